@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from .._checks import positive_scalar
+from .._checks import float_array, positive_scalar
 from ..errors import PlantError
 from ..models import SHIPPED, model_path
 from .scene import SceneItem, compose
@@ -334,7 +334,7 @@ class Plant:
 
     def _vector(self, value: object, idx: np.ndarray, name: str) -> np.ndarray:
         try:
-            arr = np.array(value, dtype=float)
+            arr = float_array(value)
         except (TypeError, ValueError) as exc:
             raise PlantError(f"{name} must be numeric of shape ({idx.size},)") from exc
         if arr.shape != (idx.size,):

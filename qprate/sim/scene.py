@@ -27,6 +27,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from .._checks import float_array
 from ..errors import PlantError
 from ..models import models_dir
 
@@ -93,7 +94,7 @@ def rpy_to_quat(rpy: Sequence[float]) -> np.ndarray:
 
 def _vector3(value: object, name: str) -> np.ndarray:
     try:
-        arr = np.array(value, dtype=float)
+        arr = float_array(value)
     except (TypeError, ValueError) as exc:
         raise PlantError(f"{name} must be 3 numbers") from exc
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):

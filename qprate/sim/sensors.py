@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from .._checks import float_array
 from ..errors import PlantError
 from .plant import Plant
 
@@ -149,7 +150,7 @@ class ForceTorqueSensor:
 
 def _six(value: np.ndarray, name: str) -> np.ndarray:
     try:
-        arr = np.array(value, dtype=float)
+        arr = float_array(value)
     except (TypeError, ValueError) as exc:
         raise PlantError(f"{name} must be 6 numbers") from exc
     if arr.shape != (6,) or not np.all(np.isfinite(arr)):

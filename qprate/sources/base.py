@@ -33,7 +33,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
-from .._checks import nonnegative_vector
+from .._checks import float_array, nonnegative_vector
 from ..arm import _COORDS, Arm
 from ..errors import FrameError, InvalidParameterError, NonFiniteInputError
 
@@ -70,9 +70,18 @@ def check_name(name: object, what: str = "source name") -> str:
 
 
 def check_time(t: object, name: str = "t") -> float:
-    """Return ``t`` [s] as a finite float; raise a named error otherwise."""
+    """Return ``t`` [s] as a finite float; raise a named error otherwise.
+
+    Raises:
+        InvalidParameterError: not one real number (a string, None, a bool, an array of
+            several values...; see :func:`qprate._checks.float_array`).
+        NonFiniteInputError: NaN or inf.
+    """
     try:
-        x = float(t)  # type: ignore[arg-type]
+        arr = float_array(t)
+        if arr.size != 1:
+            raise ValueError(f"{arr.size} values")
+        x = float(arr.reshape(()))
     except (TypeError, ValueError) as exc:
         raise InvalidParameterError(f"{name} must be a time in seconds (a real number); got {t!r}") from exc
     if not math.isfinite(x):

@@ -48,7 +48,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_vector, positive_scalar
+from .._checks import as_vector, float_array, positive_scalar
 from ..arm import Arm
 from ..errors import FrameError, InputShapeError, InvalidParameterError
 from .base import (
@@ -170,7 +170,7 @@ class ForceSource(RateSource):
             InputShapeError: not 6 numbers (state unchanged).
         """
         try:
-            arr = np.asarray(wrench_S, dtype=float)
+            arr = float_array(wrench_S)
         except (TypeError, ValueError) as exc:
             raise InputShapeError(f"wrench_S of source {self.name!r} must be 6 numbers") from exc
         if arr.shape != (6,):
