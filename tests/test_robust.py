@@ -52,6 +52,9 @@ def _assert_fuzz(stats: H.FuzzStats) -> None:
     assert bad >= 0.15 * stats.steps, "the fuzz delivers malformed inputs at the advertised rates"
     assert stats.good_steps >= 0.6 * stats.steps
     assert stats.bad_inputs["q0_outside"] > 0 and stats.raised["JointLimitError"] >= stats.bad_inputs["q0_outside"]
+    assert stats.speed_excess <= H.SPEED_TOL, "no tool point above the speed cap"
+    if not stats.model.startswith("dual"):
+        assert stats.bad_inputs["gains_not_numbers"] > 0, "gains are also given strings, objects, None"
 
 
 @pytest.mark.parametrize("model", FUZZ_MODELS)
@@ -459,6 +462,18 @@ CONFIG_CASES = {
     "check_force_gain dt 0": (lambda: check_force_gain(0.01, 1e4, 0.0), "dt"),
     "check_force_gain gains < 0": (lambda: check_force_gain(-0.01, 1e4, 2e-3), "K_F"),
     "check_force_gain delay < 0": (lambda: check_force_gain(0.01, 1e4, 2e-3, delay=-1), "delay"),
+    # Values that are not numbers at all, several of which a bare float() or np.array(dtype=float) accepts.
+    "JoystickSource gains string": (lambda: JoystickSource().set_gains("x"), "K_HC"),
+    "JoystickSource gains numeric string": (lambda: JoystickSource("0.2"), "K_HC"),
+    "ForceSource gains None": (lambda: ForceSource(0.01).set_gains(None), "K_F"),
+    "VisionSource gains object": (lambda: VisionSource(object()), "K_V"),
+    "PositionSource gains bool": (lambda: PositionSource(_I, True), "K_P"),
+    "QPResolver task_weights strings": (lambda: QPResolver(task_weights=["1"] * 6), "task_weights"),
+    "RateController dt string": (lambda: RateController(_panda(), QPResolver(), "0.002", _Q0), "dt"),
+    "JointBounds v_max string": (lambda: JointBounds(-np.ones(3), np.ones(3), "1"), "v_max"),
+    "SpeedCap v_max None": (lambda: SpeedCap(None), "v_max"),  # type: ignore[arg-type]
+    "SafeController resume_time string": (lambda: SafeController(RateController(_panda(), QPResolver(), 2e-3, _Q0),
+                                                                 resume_time="0.1"), "resume_time"),
 }
 
 
@@ -467,6 +482,55 @@ def test_configuration_validation_names_the_field(case: str) -> None:
     build, field = CONFIG_CASES[case]
     with pytest.raises(QprateError, match=field):
         build()
+
+
+NOT_NUMBERS = ("x", "0.5", b"1", None, object(), {"k": 1.0}, True, 1.0 + 2.0j, ["0.1"] * 6,
+               [0.1, "a", 0.1, 0.1, 0.1, 0.1], [1.0 + 0.0j] * 6, [[0.1, 0.1], [0.1]])
+
+
+@pytest.mark.parametrize("value", NOT_NUMBERS, ids=[repr(v)[:24] for v in NOT_NUMBERS])
+def test_non_numeric_gains_raise_a_named_error_naming_the_field(value: object) -> None:
+    """Strings, numeric strings, bytes, None, objects, dicts, bools, complex numbers and ragged lists as gains."""
+    for src, field in ((JoystickSource(0.1), "K_HC"), (ForceSource(0.01), "K_F"), (VisionSource(0.5), "K_V"),
+                       (PositionSource(_I, 1.0), "K_P")):
+        before = src.gains.copy()
+        with pytest.raises(QprateError, match=field):
+            src.set_gains(value)
+        assert np.array_equal(src.gains, before), "nothing changed"
+
+
+@pytest.mark.parametrize("value", NOT_NUMBERS, ids=[repr(v)[:24] for v in NOT_NUMBERS])
+def test_non_numeric_inputs_raise_named_errors_before_any_state_change(value: object) -> None:
+    """The same values as samples, wrenches, encoder readings, twists and times of a supervised step."""
+    arm = _panda()
+    safe = SafeController(RateController(arm, QPResolver(), H.DT, _Q0))
+    stick = JoystickSource(0.1)
+    force = ForceSource(0.01)
+    before = (safe.snapshot(), stick.sample, force.reading, force.bad_samples)
+    with pytest.raises(QprateError, match="joystick sample"):
+        stick.push(value, 0.0)
+    with pytest.raises(QprateError, match="wrench_S"):
+        force.set_wrench(value, 0.0)
+    with pytest.raises(QprateError, match="xdot_mrf"):
+        safe.step(value, "world", t=0.0)
+    if value is not None:  # None means "the commanded angles" for q_measured, and "clock()" for t
+        with pytest.raises(QprateError, match="q_measured"):
+            safe.step(np.zeros(6), "world", value, t=0.0)
+        with pytest.raises(QprateError, match="t must be"):
+            safe.step(np.zeros(6), "world", t=value)
+    assert H._same(before, (safe.snapshot(), stick.sample, force.reading, force.bad_samples))
+
+
+def test_real_number_types_are_still_accepted() -> None:
+    """ints, numpy scalars, 0-d arrays and Fractions are numbers: accepted as before."""
+    from fractions import Fraction
+
+    src = JoystickSource()
+    for value, expect in ((1, 1.0), (np.float32(0.5), 0.5), (np.array(0.25), 0.25), (Fraction(1, 4), 0.25),
+                          (np.arange(6), np.arange(6.0)), ([1, 2.0, 3, 4, 5, 6], np.arange(1.0, 7.0))):
+        src.set_gains(value)
+        assert np.array_equal(src.gains, np.broadcast_to(expect, (6,)))
+    assert RateController(_panda(), QPResolver(), np.float32(0.002), _Q0).dt == pytest.approx(0.002)
 
 
 def test_safe_controller_rejects_non_controllers() -> None:

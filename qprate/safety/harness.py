@@ -5,7 +5,7 @@ test with the real ``time.monotonic`` lives in the tests) and returns plain numb
 dataclasses, so that the tests assert on them and the report prints them.
 
 Models: ``"puma560"`` (6 dof), ``"panda"`` (7 dof), ``"dual_distributed"`` and
-``"dual_stacked"`` (the two Pandas of ``dual_panda`` in separate mode, under
+``"dual_stacked"`` (the two Pandas of ``dual_panda``, in separate mode and then grasped, under
 :class:`~qprate.multiarm.DistributedCellController` or
 :class:`~qprate.multiarm.StackedCellController`).
 """
@@ -28,6 +28,7 @@ from ..errors import QprateError
 from ..multiarm import Cell, DistributedCellController, StackedCellController
 from ..resolvers import QPResolver
 from ..sources import ForceSource, JoystickSource, SummingJunction, VisionSource
+from .singularity import SingularityLevel
 from .supervisor import SafeCellController, SafeController, SafetyState
 
 DT = 2e-3
@@ -37,6 +38,8 @@ Q0 = {
     "panda": np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785]),
 }
 LIMIT_TOL = 1e-9
+#: Round-off allowed on a capped tool-point speed [m/s].
+SPEED_TOL = 1e-12
 #: Intrinsics of the fuzz's tiny camera images (no marker is ever visible in them).
 _K = np.array([[40.0, 0.0, 8.0], [0.0, 40.0, 8.0], [0.0, 0.0, 1.0]])
 
@@ -66,6 +69,8 @@ class FuzzStats:
         dropped_wrenches: NaN/inf wrench samples flagged and dropped by the force source.
         limit_excess: worst commanded-angle excess over a position limit after a step [rad].
         rate_excess: worst ``|qdot| - v_max`` [rad/s].
+        speed_excess: worst tool-point speed over the Cartesian speed cap, as the supervisor
+            reports it after the cap [m/s].
         nonfinite_outputs: steps with a NaN or inf in the commanded angles or rates.
         max_step_time: slowest step [s] (a hang would show here).
         seconds: wall time of the run [s].
@@ -82,6 +87,7 @@ class FuzzStats:
     dropped_wrenches: int = 0
     limit_excess: float = 0.0
     rate_excess: float = -math.inf
+    speed_excess: float = -math.inf
     nonfinite_outputs: int = 0
     max_step_time: float = 0.0
     seconds: float = 0.0
@@ -91,26 +97,41 @@ class FuzzStats:
     def ok(self) -> bool:
         """No unnamed error, no state change on bad input, no limit or rate violation, no NaN output."""
         return (self.unnamed_errors == 0 and self.state_changed == 0 and self.limit_excess <= LIMIT_TOL
-                and self.rate_excess <= LIMIT_TOL and self.nonfinite_outputs == 0)
+                and self.rate_excess <= LIMIT_TOL and self.speed_excess <= SPEED_TOL and self.nonfinite_outputs == 0)
 
 
-def _corrupt(rng: np.random.Generator, good: np.ndarray, kind: str, *, text: bool = True) -> Any:
+#: Malformed values that are not numbers at all (the last five are also accepted by a bare
+#: ``np.array(x, dtype=float)`` or ``float(x)``, which is why they are here).
+_NOT_NUMBERS: tuple[Any, ...] = ("not numbers", object(), {"gain": 1.0}, b"\x00\x01", ["0.1", "a"],
+                                 "0.1", None, True, [1.0 + 2.0j], ["1.0"])
+
+
+def _corrupt(rng: np.random.Generator, good: np.ndarray, kind: str, *, none: bool = True) -> Any:
     """A malformed version of ``good``: ``"nonfinite"`` (one entry NaN/+inf/-inf) or ``"shape"``.
 
-    ``"shape"`` gives a longer, shorter or stacked array, or (with ``text``) a string.
+    ``"shape"`` gives, with equal chances, a longer, a shorter or a stacked array, or a value
+    that is not numbers (:data:`_NOT_NUMBERS`: strings, numeric strings, objects, dicts, bytes,
+    None, a bool, complex numbers, or a sequence of the same length holding a string);
+    ``none=False`` leaves out None (for arguments where None has a meaning).
     """
     if kind == "nonfinite":
         bad = np.array(good, dtype=float, copy=True)
         bad.flat[int(rng.integers(bad.size))] = rng.choice([np.nan, np.inf, -np.inf])
         return bad
-    choice = int(rng.integers(4 if text else 3))
+    choice = int(rng.integers(4))
     if choice == 0:
         return np.zeros(good.size + 1 + int(rng.integers(3)))
     if choice == 1:
         return np.zeros(max(good.size - 1 - int(rng.integers(2)), 0))
     if choice == 2:
         return np.zeros((2, *good.shape))
-    return "not numbers"
+    pool = [v for v in _NOT_NUMBERS if none or v is not None]
+    k = int(rng.integers(len(pool) + 1))
+    if k == len(pool):  # right length, one entry a string
+        bad_list: list[Any] = np.asarray(good, dtype=float).ravel().tolist()
+        bad_list[int(rng.integers(len(bad_list)))] = "x"
+        return bad_list
+    return pool[k]
 
 
 def _outside(rng: np.random.Generator, arm: Arm, q: np.ndarray) -> np.ndarray:
@@ -175,8 +196,10 @@ def fuzz(model: str, steps: int, seed: int = 0) -> FuzzStats:
     """Random teleoperation with malformed inputs (point 1 of the robustness issue).
 
     Per step each input field is malformed with probability 5 % (NaN or inf in one entry)
-    plus 5 % (wrong shape or type): joystick sample, joystick gains, F/T wrench, camera
-    image, extra twist, encoder readings; 5 % of steps also try a restart from angles
+    plus 5 % (wrong shape or not numbers, see :func:`_corrupt`): joystick sample, joystick
+    gains, F/T wrench, camera image, extra twist, encoder readings; gain changes are also
+    negative (5 %) or not numbers at all (5 %: strings, numeric strings, objects, None,
+    bools, complex; counted as ``gains_not_numbers``); 5 % of steps also try a restart from angles
     outside the joint limits (1e-6 to 0.5 rad past one limit), which must be refused. Every
     malformed input must raise a named :class:`~qprate.errors.QprateError` and leave the
     snapshot of the controller and source state unchanged, except NaN/inf wrench samples,
@@ -222,10 +245,12 @@ def fuzz(model: str, steps: int, seed: int = 0) -> FuzzStats:
             if r < 0.05:
                 fz.expect_error("gains", stick.set_gains, _corrupt(rng, g, "nonfinite"))
             elif r < 0.10:
-                # no strings: qprate/_checks.nonnegative_vector raises a plain ValueError on them
-                fz.expect_error("gains", stick.set_gains, _corrupt(rng, g, "shape", text=False))
+                fz.expect_error("gains", stick.set_gains, _corrupt(rng, g, "shape"))
             elif r < 0.15:
                 fz.expect_error("gains", stick.set_gains, -g - 0.01)
+            elif r < 0.20:  # strings, numeric strings, objects, None, bools, complex: not numbers
+                junk = _NOT_NUMBERS[int(rng.integers(len(_NOT_NUMBERS)))]
+                fz.expect_error("gains_not_numbers", stick.set_gains, junk)
             else:
                 stick.set_gains(g)
         # Wrench.
@@ -249,7 +274,9 @@ def fuzz(model: str, steps: int, seed: int = 0) -> FuzzStats:
             if r < 0.05:
                 fz.expect_error("image", vision.set_image, np.full((16, 16, 3), np.nan), t)
             elif r < 0.10:
-                fz.expect_error("image", vision.set_image, img[:, :, :2].copy(), t)
+                shape_bad = int(rng.integers(3))
+                fz.expect_error("image", vision.set_image, img[:, :, :2].copy() if shape_bad == 0 else (
+                    img.astype(float) if shape_bad == 1 else _NOT_NUMBERS[int(rng.integers(len(_NOT_NUMBERS)))]), t)
             else:
                 vision.set_image(img, t)
         # Restart attempts from outside the limits.
@@ -265,7 +292,7 @@ def fuzz(model: str, steps: int, seed: int = 0) -> FuzzStats:
             ok_step = False
         elif r < 0.10:
             fz.expect_error("q_measured", safe.step, extra, "world",
-                            _corrupt(rng, q_meas, "shape"), t)
+                            _corrupt(rng, q_meas, "shape", none=False), t)
             ok_step = False
         r = rng.random()
         if ok_step and r < 0.05:
@@ -284,6 +311,8 @@ def fuzz(model: str, steps: int, seed: int = 0) -> FuzzStats:
         res = safe.step(rec.total + extra, rec.coords, q_meas, t)  # type: ignore[arg-type]
         stats.max_step_time = max(stats.max_step_time, time.perf_counter() - t0)
         _check_outputs(stats, arm, res.q_cmd, res.qdot)
+        if np.isfinite(res.tool_speed):
+            stats.speed_excess = max(stats.speed_excess, res.tool_speed - safe.resolver.speed_cap.v_max)  # type: ignore[union-attr]
         stats.good_steps += 1
     stats.seconds = time.perf_counter() - t_start
     return stats
@@ -305,7 +334,18 @@ def dual_cell() -> Cell:
     return Cell(arms)
 
 
+def grasp_midway(cell: Cell, q: list[np.ndarray]) -> None:
+    """Grasp (joint mode) with the MRF midway between the arms' MRF origins, axes of the first arm's MRF."""
+    import pinocchio as pin
+
+    cell.update(q)
+    poses = cell.mrf_poses()
+    mid = np.mean([p.translation for p in poses], axis=0)
+    cell.grasp(pin.SE3(poses[0].rotation, mid))
+
+
 def _fuzz_cell(model: str, steps: int, seed: int) -> FuzzStats:
+    """Fuzz of a dual-arm cell: separate mode for the first half of the steps, joint mode (grasped) after."""
     rng = np.random.default_rng(seed)
     clock = _Clock()
     cell = dual_cell()
@@ -315,21 +355,28 @@ def _fuzz_cell(model: str, steps: int, seed: int) -> FuzzStats:
     else:
         inner = StackedCellController(cell, DT, q0)
     safe = SafeCellController(inner, clock=clock)
+    v_max = safe.speed_cap.v_max  # type: ignore[union-attr]
     stats = FuzzStats(model)
     fz = _Fuzzer(stats, safe.snapshot)
     t_start = time.perf_counter()
-    for _ in range(steps):
+    for k in range(steps):
+        if k == steps // 2:
+            grasp_midway(cell, safe.controller.q_cmd)
+        joint = cell.mode == "joint"
         stats.steps += 1
         clock.t += DT
         t = clock.t
-        x = rng.normal(0.0, 0.15, (2, 6))
+        x = rng.normal(0.0, 0.15, 6 if joint else (2, 6))
         qm = [q + rng.normal(0.0, 1e-4, q.shape) for q in safe.controller.q_cmd]
         r = rng.random()
         if r < 0.05:
             fz.expect_error("twist", safe.step, _corrupt(rng, x, "nonfinite"), "world", qm, t)
             continue
         if r < 0.10:
-            fz.expect_error("twist", safe.step, _corrupt(rng, x, "shape"), "world", qm, t)
+            bad_x = _corrupt(rng, x, "shape")
+            if joint and rng.random() < 0.25:
+                bad_x = rng.normal(0.0, 0.15, (2, 6))  # separate-mode twists while grasped
+            fz.expect_error("twist", safe.step, bad_x, "world", qm, t)
             continue
         r = rng.random()
         if r < 0.05:
@@ -339,17 +386,27 @@ def _fuzz_cell(model: str, steps: int, seed: int) -> FuzzStats:
             fz.expect_error("q_measured", safe.step, x, "world", bad, t)
             continue
         if r < 0.10:
-            bad = [qm[0]] if rng.random() < 0.5 else [qm[0], qm[1], qm[0]]  # 1 or 3 arms
+            c = int(rng.integers(3))
+            if c == 0:
+                bad = [qm[0]] if rng.random() < 0.5 else [qm[0], qm[1], qm[0]]  # 1 or 3 arms
+            elif c == 1:  # one arm's reading of the wrong shape or not numbers
+                i = int(rng.integers(2))
+                bad = list(qm)
+                bad[i] = _corrupt(rng, qm[i], "shape")
+            else:  # not a sequence of readings at all
+                bad = [v for v in _NOT_NUMBERS if v is not None][int(rng.integers(len(_NOT_NUMBERS) - 1))]
             fz.expect_error("q_measured", safe.step, x, "world", bad, t)
             continue
         if rng.random() < 0.05:
             qs = [safe.controller.q_cmd[0], _outside(rng, cell.arms[1], safe.controller.q_cmd[1])]
             fz.expect_error("q0_outside", safe.controller.reset, qs)
         t0 = time.perf_counter()
-        res, _state = safe.step(x, "world", qm, t)
+        st = safe.step(x, "world", qm, t)
         stats.max_step_time = max(stats.max_step_time, time.perf_counter() - t0)
+        res = st.result
         for a, qc, qd in zip(cell.arms, res.q_cmd, res.qdot, strict=True):
             _check_outputs(stats, a, qc, qd)
+        stats.speed_excess = max(stats.speed_excess, max(st.tool_speed) - v_max)
         stats.good_steps += 1
     stats.seconds = time.perf_counter() - t_start
     return stats
@@ -401,15 +458,140 @@ def rss_mb() -> float:
         return float("nan")
 
 
+class SoakRig:
+    """The soak's controller, sources and random operator, one step at a time (shared with the RSS probe).
+
+    A kinematic Panda (or PUMA) under a :class:`SafeController` (heartbeat timeout 0.1 s, default
+    singularity filter and speed cap) fed by a junction of a joystick (with dropouts, so its
+    watchdog fires), a force source (random wrenches, 1 % NaN) and a vision source (poses
+    delivered directly, with losses), switched on and off at random; the operator heartbeat
+    stops now and then and halts are commanded and released. The measured angles are the
+    commanded ones plus encoder noise.
+
+    Args:
+        seed: random seed.
+        model: ``"panda"`` or ``"puma560"``.
+        resolver: the arm's resolver (default a :class:`QPResolver`).
+    """
+
+    def __init__(self, seed: int = 0, model: str = "panda", resolver: Any = None) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.rng = np.random.default_rng(seed)
+        self.clock = _Clock()
+        clock = self.clock
+        self.arm = arm = load_arm(model)
+        arm.set_mrf("tool_tip")
+        self.ctrl = RateController(arm, QPResolver() if resolver is None else resolver, DT, Q0[model])
+        self.safe = SafeController(self.ctrl, clock=clock, heartbeat_timeout=0.1)
+        self.stick = JoystickSource(np.array([0.2, 0.2, 0.2, 0.8, 0.8, 0.8]), coords="world", timeout=0.05,
+                                    max_rate_change=5.0, clock=clock)
+        self.force = ForceSource(np.array([0.002, 0.002, 0.002, 0.02, 0.02, 0.02]), sensor="ft_sensor",
+                                 clock=clock)
+        self.vision = VisionSource(0.5, lens="ft_sensor", clock=clock)
+        self.vision.set_reference_pose(pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.3])))
+        self.junction = SummingJunction([self.stick, self.force, self.vision], coords="world", clock=clock)
+        self.names = self.junction.names
+        self.switches = self.halts = self.stops = 0
+        self._stick_hold = np.zeros(6)
+        self._beat = True
+        self.q_meas = np.empty(arm.nv)
+
+    def inputs(self) -> float:
+        """Advance the clock one period and deliver one step's random operator and sensor inputs; the time [s]."""
+        rng, pin = self.rng, self._pin
+        self.clock.t += DT
+        t = self.clock.t
+        if rng.random() < 2e-3:
+            name = self.names[int(rng.integers(len(self.names)))]
+            self.junction.set_enabled(name, not self.junction.is_enabled(name))
+            self.switches += 1
+        if rng.random() < 0.02:
+            self._stick_hold = rng.uniform(-1, 1, 6) * (rng.random() < 0.8)
+        if rng.random() < 0.98:  # 2 % of samples lost: the watchdog fires on runs of losses
+            self.stick.push(self._stick_hold, t)
+        w = rng.normal(0.0, 2.0, 6)
+        if rng.random() < 0.01:
+            w[int(rng.integers(6))] = np.nan
+        self.force.set_wrench(w, t)
+        if rng.random() < 0.05:
+            pose = pin.SE3(pin.exp3(rng.normal(0, 0.05, 3)), np.array([0.0, 0.0, 0.3]) + rng.normal(0, 0.02, 3))
+            self.vision.set_pose(None if rng.random() < 0.2 else pose, t)
+        if rng.random() < (2e-4 if self._beat else 4e-3):  # heartbeat lost about every 10 s, for about 0.5 s
+            self._beat = not self._beat
+        if self._beat:
+            self.safe.heartbeat(t)
+        if rng.random() < 5e-5:
+            self.safe.halt()
+            self.halts += 1
+        elif self.safe.halted and rng.random() < 0.01:
+            self.safe.reset_halt()
+        np.add(self.ctrl.q_cmd, rng.normal(0.0, 1e-5, self.arm.nv), out=self.q_meas)
+        return t
+
+    def control(self, t: float) -> Any:
+        """One control step at time ``t`` [s] (kinematics, junction, supervised step); the :class:`SafeStep`."""
+        self.arm.update(self.q_meas)
+        rec = self.junction.step(self.arm, t)
+        res = self.safe.step(rec.total, rec.coords, self.q_meas, t)  # type: ignore[arg-type]
+        self.stops += res.state is SafetyState.WATCHDOG_STOP
+        return res
+
+    def violated(self, res: Any) -> bool:
+        """Whether a step's output broke a position limit or a velocity bound, or is non-finite."""
+        arm = self.arm
+        return bool(np.max(arm.limit_violation(res.q_cmd)) > LIMIT_TOL
+                    or np.any(np.abs(res.qdot) > arm.v_max + LIMIT_TOL) or not np.all(np.isfinite(res.qdot)))
+
+
+class StepTimes:
+    """Step times in one preallocated, prefaulted buffer, with percentiles computed without temporaries.
+
+    ``np.zeros`` of a large array maps zero pages lazily, so writing it step by step grows the
+    resident set by 4 bytes per step; and ``np.percentile`` of a growing slice allocates a
+    copy of it each time, which glibc serves from the heap once its dynamic mmap threshold
+    has risen. Both show as RSS growth of the measuring loop itself. Here both buffers are
+    touched at construction and percentiles partition a preallocated scratch copy in place.
+
+    Args:
+        capacity: number of step times the buffer holds.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.values = np.full(max(int(capacity), 1), 0.0, dtype=np.float32)  # written now: resident from the start
+        self._scratch = np.full(self.values.shape, 0.0, dtype=np.float32)
+        self.count = 0
+
+    def add(self, seconds: float) -> None:
+        """Record one step time [s]."""
+        self.values[self.count] = seconds
+        self.count += 1
+
+    def percentile(self, p: float, start: int = 0) -> float:
+        """The ``p``-th percentile [s] of the times recorded from index ``start`` on (linear interpolation)."""
+        k = self.count - start
+        if k <= 0:
+            return float("nan")
+        s = self._scratch[:k]
+        s[:] = self.values[start:self.count]
+        pos = p / 100.0 * (k - 1)
+        lo, hi = math.floor(pos), math.ceil(pos)
+        s.partition([lo, hi] if hi != lo else lo)
+        return float(s[lo]) + (pos - lo) * (float(s[hi]) - float(s[lo]))
+
+    def max(self, start: int = 0) -> float:
+        """The slowest step [s] recorded from index ``start`` on."""
+        return float(self.values[start:self.count].max()) if self.count > start else float("nan")
+
+
 def soak(steps: int, seed: int = 0, *, model: str = "panda", interval: int = 50_000, resolver: Any = None,
          max_seconds: float = math.inf, trace: bool = False) -> Iterator[SoakProgress]:
-    """Random teleoperation for ``steps`` steps with every source switching on and off.
+    """Random teleoperation for ``steps`` steps with every source switching on and off (:class:`SoakRig`).
 
-    Kinematic (no plant): the measured angles are the commanded ones plus encoder noise.
-    Joystick (with dropouts, so its watchdog fires), force (random wrenches, 1 % NaN), and
-    vision (poses delivered directly, with losses) sources are switched at random; the
-    operator heartbeat stops now and then (watchdog stops) and halts are commanded and
-    released. Yields a :class:`SoakProgress` every ``interval`` steps and at the end.
+    Yields a :class:`SoakProgress` every ``interval`` steps and at the end. Step times
+    (kinematics, junction and the supervised step) go to a :class:`StepTimes`, so the
+    measuring itself allocates nothing per step.
 
     Args:
         steps: number of control steps.
@@ -422,89 +604,40 @@ def soak(steps: int, seed: int = 0, *, model: str = "panda", interval: int = 50_
     """
     import tracemalloc
 
-    import pinocchio as pin
-
-    rng = np.random.default_rng(seed)
-    clock = _Clock()
-    arm = load_arm(model)
-    arm.set_mrf("tool_tip")
-    ctrl = RateController(arm, QPResolver() if resolver is None else resolver, DT, Q0[model])
-    safe = SafeController(ctrl, clock=clock, heartbeat_timeout=0.1)
-    stick = JoystickSource(np.array([0.2, 0.2, 0.2, 0.8, 0.8, 0.8]), coords="world", timeout=0.05,
-                           max_rate_change=5.0, clock=clock)
-    force = ForceSource(np.array([0.002, 0.002, 0.002, 0.02, 0.02, 0.02]), sensor="ft_sensor", clock=clock)
-    vision = VisionSource(0.5, lens="ft_sensor", clock=clock)
-    vision.set_reference_pose(pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.3])))
-    junction = SummingJunction([stick, force, vision], coords="world", clock=clock)
-    names = junction.names
-    times = np.zeros(interval)
-    all_times = np.zeros(steps, dtype=np.float32)  # preallocated: the run's memory stays flat
-    violations = errors = switches = halts = stops = 0
-    stick_hold = np.zeros(6)
+    rig = SoakRig(seed, model, resolver)
+    times = StepTimes(steps)
+    violations = errors = 0
     if trace:
         tracemalloc.start()
     t_start = time.perf_counter()
     k = 0
-    beat = True
-    q_meas = np.empty(arm.nv)
+    window_start = 0
     while k < steps:
-        clock.t += DT
-        t = clock.t
-        if rng.random() < 2e-3:
-            name = names[int(rng.integers(len(names)))]
-            junction.set_enabled(name, not junction.is_enabled(name))
-            switches += 1
-        if rng.random() < 0.02:
-            stick_hold = rng.uniform(-1, 1, 6) * (rng.random() < 0.8)
-        if rng.random() < 0.98:  # 2 % of samples lost: the watchdog fires on runs of losses
-            stick.push(stick_hold, t)
-        w = rng.normal(0.0, 2.0, 6)
-        if rng.random() < 0.01:
-            w[int(rng.integers(6))] = np.nan
-        force.set_wrench(w, t)
-        if rng.random() < 0.05:
-            pose = pin.SE3(pin.exp3(rng.normal(0, 0.05, 3)), np.array([0.0, 0.0, 0.3]) + rng.normal(0, 0.02, 3))
-            vision.set_pose(None if rng.random() < 0.2 else pose, t)
-        if rng.random() < (2e-4 if beat else 4e-3):  # heartbeat lost about every 10 s, for about 0.5 s
-            beat = not beat
-        if beat:
-            safe.heartbeat(t)
-        if rng.random() < 5e-5:
-            safe.halt()
-            halts += 1
-        elif safe.halted and rng.random() < 0.01:
-            safe.reset_halt()
-        np.add(ctrl.q_cmd, rng.normal(0.0, 1e-5, arm.nv), out=q_meas)
+        t = rig.inputs()
         t0 = time.perf_counter()
         try:
-            arm.update(q_meas)
-            rec = junction.step(arm, t)
-            res = safe.step(rec.total, rec.coords, q_meas, t)  # type: ignore[arg-type]
+            res = rig.control(t)
         except Exception:  # the soak reports any unhandled exception and stops
             errors += 1
             import traceback
 
             traceback.print_exc()
             break
-        times[k % interval] = all_times[k] = time.perf_counter() - t0
-        stops += res.state is SafetyState.WATCHDOG_STOP
-        if (np.max(arm.limit_violation(res.q_cmd)) > LIMIT_TOL or np.any(np.abs(res.qdot) > arm.v_max + LIMIT_TOL)
-                or not np.all(np.isfinite(res.qdot))):
-            violations += 1
+        times.add(time.perf_counter() - t0)
+        violations += rig.violated(res)
         k += 1
         elapsed = time.perf_counter() - t_start
         if k % interval == 0 or k == steps or elapsed > max_seconds:
-            window = times[: (k - 1) % interval + 1]
-            yield SoakProgress(k, elapsed, rss_mb(), _traced(trace),
-                               float(np.percentile(window, 99)) * 1e3, float(window.max()) * 1e3,
-                               violations, errors, switches, float(np.percentile(all_times[:k], 99)) * 1e3,
-                               halts, stops)
+            yield SoakProgress(k, elapsed, rss_mb(), _traced(trace), times.percentile(99, window_start) * 1e3,
+                               times.max(window_start) * 1e3, violations, errors, rig.switches,
+                               times.percentile(99) * 1e3, rig.halts, rig.stops)
+            window_start = k
             if elapsed > max_seconds:
                 break
     if errors:
         elapsed = time.perf_counter() - t_start
         yield SoakProgress(k, elapsed, rss_mb(), _traced(trace), float("nan"),
-                           float("nan"), violations, errors, switches)
+                           float("nan"), violations, errors, rig.switches)
     if trace:
         tracemalloc.stop()
 
@@ -881,6 +1014,96 @@ def singularity_approach(case: str, steps: int = 1000, rate: float = 1.0) -> App
                           float(np.max(np.abs(r) / arm.v_max)), per_s, away_passed, sigma_end - sigma_back0)
 
 
+@dataclass(frozen=True)
+class CellApproachResult:
+    """A dual-arm cell driven into the left arm's stretched-elbow singularity, then away (point 4, cells).
+
+    Attributes:
+        method: ``"distributed"`` or ``"stacked"``.
+        mode: ``"separate"`` or ``"joint"``.
+        sequences: per arm, the distinct singularity levels in the order first met while approaching.
+        sigma_floor: per arm, lowest ``sigma_min`` while approaching.
+        halt_threshold: the monitor's halt threshold.
+        max_rate_ratio: ``max |qdot_i| / v_max_i`` over both arms.
+        away_passed: on the way back no arm's filter reduced the command.
+        max_mismatch: joint mode: largest closed-chain residual of the rates after the safety
+            layer [m/s, rad/s]; NaN in separate mode.
+        states_match: every step's per-arm :class:`SafetyState` matched that arm's level.
+    """
+
+    method: str
+    mode: str
+    sequences: tuple[tuple[int, ...], ...]
+    sigma_floor: tuple[float, ...]
+    halt_threshold: float
+    max_rate_ratio: float
+    away_passed: bool
+    max_mismatch: float
+    states_match: bool
+
+
+def cell_singularity_approach(method: str, mode: str, steps: int = 800, rate: float = 1.0) -> CellApproachResult:
+    """Drive the left Panda of the dual cell into its stretched elbow (joint 4) while the right one is far from any.
+
+    The left arm starts as in :func:`singularity_approach` (``panda_elbow``), the right one at
+    the start configuration. The command is the MRF twist ``X = J_MRF,left(q) (-sign rate e_4)``
+    that moves only the left elbow towards its singular angle; in separate mode the right arm
+    gets a small constant twist (0.02 m/s along World x), in joint mode (grasped, MRF midway)
+    both arms get ``X``. Then the opposite twist for ``steps // 3`` steps.
+    """
+    from ..multiarm import mrf_jacobian
+    from .singularity import SingularityMonitor
+
+    _single_arm, qs, j, centre = singular_case("panda_elbow")
+    monitor = SingularityMonitor()
+    cell = dual_cell()
+    left = cell.arms[0]
+    q_left = qs.copy()
+    for off in np.arange(0.05, 2.0, 0.05):
+        cands = [c for c in (centre + off, centre - off) if left.q_min[j] <= c <= left.q_max[j]]
+        good = [c for c in cands if _sigma(left, np.r_[qs[:j], c, qs[j + 1:]]) >= 1.5 * monitor.decelerate]
+        if good:
+            q_left[j] = good[0]
+            break
+    side = 1.0 if q_left[j] > centre else -1.0
+    q0 = [q_left, Q0["panda"].copy()]
+    ctrl: Any = (DistributedCellController(cell, "qp", DT, q0) if method == "distributed"
+                 else StackedCellController(cell, DT, q0))
+    joint = mode == "joint"
+    if joint:
+        grasp_midway(cell, q0)
+    safe = SafeCellController(ctrl, singularity=monitor, speed_cap=None)
+    levels: list[list[int]] = [[], []]
+    sigmas: list[list[float]] = [[], []]
+    ratio, mismatch, away, match = 0.0, 0.0, True, True
+    direction = np.zeros(left.nv)
+    jac = np.empty((6, left.nv))
+    for k in range(steps + steps // 3):
+        q = ctrl.q_cmd
+        left.update(q[0])
+        direction[j] = -side * rate if k < steps else side * rate
+        x_left = mrf_jacobian(left, jac) @ direction
+        x = x_left if joint else np.array([x_left, [0.02, 0.0, 0.0, 0.0, 0.0, 0.0]])
+        st = safe.step(x, "world", t=k * DT)
+        for i, sing in enumerate(st.singularity):
+            assert sing is not None
+            want = {SingularityLevel.NORMAL: SafetyState.NORMAL, SingularityLevel.DECELERATE: SafetyState.DECELERATE,
+                    SingularityLevel.HALT: SafetyState.SINGULAR_HALT}[sing.level]
+            match &= st.states[i] is want
+            if k < steps:
+                levels[i].append(int(sing.level))
+                sigmas[i].append(sing.sigma_min)
+            else:
+                away &= not sing.reducing
+        res = st.result
+        ratio = max(ratio, max(float(np.max(np.abs(qd) / a.v_max)) for qd, a in zip(res.qdot, cell.arms, strict=True)))
+        if joint:
+            mismatch = max(mismatch, float(res.twist_mismatch))
+    seqs = tuple(tuple(dict.fromkeys(lv)) for lv in levels)
+    return CellApproachResult(method, mode, seqs, tuple(float(min(sg)) for sg in sigmas), monitor.halt, ratio, away,
+                              mismatch if joint else float("nan"), match)
+
+
 # ====================================================================== watchdog and halt
 @dataclass(frozen=True)
 class WatchdogRun:
@@ -1066,6 +1289,146 @@ def speed(model: str, commands: int, seed: int = 0, v_max: float = 0.25) -> Spee
         p1 = [data.oMf[f].act(o) for f, o in pts]
         chord = max(chord, max(float(np.linalg.norm(b - a)) / DT for a, b in zip(p0, p1, strict=True)))
     return SpeedStats(model, commands, capped, v_max, top, chord)
+
+
+@dataclass(frozen=True)
+class CellSpeedStats:
+    """Speed cap on every arm of a dual-arm cell over random commands (point 6, cells).
+
+    Attributes:
+        method: ``"distributed"`` or ``"stacked"``.
+        mode: ``"separate"`` or ``"joint"``.
+        commands: random commands.
+        capped: commands where at least one arm's rates were scaled.
+        v_max: the cap [m/s].
+        max_speed: per arm, largest instantaneous tool-point speed after the cap [m/s],
+            recomputed from Pinocchio frame Jacobians at the step's angles.
+        max_chord_speed: per arm, largest ``|p(q+) - p(q)| / dt`` of the integrated step [m/s].
+        limited_by: joint mode: per arm, the capped commands whose common factor it set.
+        unequal_scales: joint mode: commands where the arms' applied factors differed.
+        max_mismatch: joint mode: largest closed-chain residual ``max |J_MRF,i qdot_i - J_MRF,1 qdot_1|``
+            of the rates after the cap, recomputed [m/s, rad/s] (NaN in separate mode).
+        consistent: joint mode: commands whose rates *before* the cap had a residual <= 1e-9.
+        max_mismatch_consistent: the largest residual after the cap over those commands.
+        worst_mismatch_growth: largest ``after - c s * before`` (the cap scales the residual by
+            ``s``; ``c`` is the command scale, below 1 when the command was resolved again).
+        rescaled: joint mode, distributed: commands resolved a second time at the common
+            factor because an arm could not follow the full one (``command_scale < 1``).
+        consistent_after: joint mode: commands whose rates after the safety layer had a
+            residual <= 1e-9.
+    """
+
+    method: str
+    mode: str
+    commands: int
+    capped: int
+    v_max: float
+    max_speed: tuple[float, ...]
+    max_chord_speed: tuple[float, ...]
+    limited_by: tuple[int, ...]
+    unequal_scales: int
+    max_mismatch: float
+    consistent: int
+    max_mismatch_consistent: float
+    worst_mismatch_growth: float
+    rescaled: int = 0
+    consistent_after: int = 0
+
+
+def _random_twist(rng: np.random.Generator) -> np.ndarray:
+    """A twist of random direction, linear size log-uniform in 0.02-2 m/s, angular in 0.05-6 rad/s."""
+    v, w = rng.normal(size=3), rng.normal(size=3)
+    size_v = 10.0 ** rng.uniform(math.log10(0.02), math.log10(2.0))
+    size_w = 10.0 ** rng.uniform(math.log10(0.05), math.log10(6.0))
+    return np.concatenate([v * size_v / np.linalg.norm(v), w * size_w / np.linalg.norm(w)])
+
+
+def speed_cell(method: str, mode: str, commands: int, seed: int = 0, v_max: float = 0.25) -> CellSpeedStats:
+    """Random configurations and MRF twists (:func:`_random_twist`) through a :class:`SafeCellController`.
+
+    Every 20 commands both Pandas restart from new configurations (the start configuration
+    plus up to +-0.6 rad per joint, inside the limits); in joint mode the cell then grasps
+    with the MRF midway between the tool tips.
+    """
+    import pinocchio as pin
+
+    from ..multiarm import mrf_jacobian
+    from .speed import SpeedCap
+
+    rng = np.random.default_rng(seed)
+    cell = dual_cell()
+    q0 = [Q0["panda"].copy(), Q0["panda"].copy()]
+    ctrl: Any = (DistributedCellController(cell, "qp", DT, q0) if method == "distributed"
+                 else StackedCellController(cell, DT, q0))
+    cap = SpeedCap(v_max)
+    safe = SafeCellController(ctrl, speed_cap=cap, singularity=None)
+    arms = cell.arms
+    datas = [a.model.createData() for a in arms]
+    pts = [cap.points_for(a) for a in arms]
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    n = len(arms)
+    top, chord = [0.0] * n, [0.0] * n
+    limited = [0] * n
+    capped = unequal = consistent = rescaled = consistent_after = 0
+    worst_mm, worst_cons, growth = 0.0, 0.0, -math.inf
+    joint = mode == "joint"
+    jac = [np.empty((6, a.nv)) for a in arms]
+
+    def start() -> list[np.ndarray]:
+        qs = []
+        for a in arms:
+            q = Q0["panda"] + rng.uniform(-0.6, 0.6, a.nv)
+            qs.append(np.clip(q, a.q_min + 0.05, a.q_max - 0.05))
+        return qs
+
+    for k in range(commands):
+        if k % 20 == 0:
+            qs = start()
+            if cell.mode == "joint":
+                cell.release()
+            ctrl.reset(qs)
+            if joint:
+                grasp_midway(cell, qs)
+        x = _random_twist(rng) if joint else np.array([_random_twist(rng) for _ in range(n)])
+        q_prev = ctrl.q_cmd
+        st = safe.step(x, "world", t=k * DT)
+        res = st.result
+        capped += min(st.speed_scales) < 1.0 or st.command_scale < 1.0
+        rescaled += st.command_scale < 1.0
+        if joint:
+            unequal += len(set(st.speed_scales)) > 1
+            if st.limiting_arm is not None:
+                limited[st.limiting_arm] += 1
+        for i, a in enumerate(arms):
+            d = datas[i]
+            qd = res.qdot[i]
+            pin.computeJointJacobians(a.model, d, q_prev[i])
+            pin.updateFramePlacements(a.model, d)
+            p0 = [d.oMf[f].act(o) for f, o in pts[i]]
+            for f, o in pts[i]:
+                jf = pin.getFrameJacobian(a.model, d, f, lwa)
+                v = jf[:3] @ qd + np.cross(jf[3:] @ qd, d.oMf[f].rotation @ o)
+                top[i] = max(top[i], float(np.linalg.norm(v)))
+            pin.framesForwardKinematics(a.model, d, res.q_cmd[i])
+            p1 = [d.oMf[f].act(o) for f, o in pts[i]]
+            chord[i] = max(chord[i], max(float(np.linalg.norm(b - c)) / DT for c, b in zip(p0, p1, strict=True)))
+        if joint:
+            for i, a in enumerate(arms):
+                a.update(q_prev[i])
+                mrf_jacobian(a, jac[i])
+            tw = [jac[i] @ res.qdot[i] for i in range(n)]
+            mm = max(float(np.max(np.abs(tw[i] - tw[0]))) for i in range(1, n))
+            worst_mm = max(worst_mm, mm)
+            before = st.twist_mismatch_before
+            growth = max(growth, mm - st.command_scale * st.speed_scales[0] * before)
+            consistent_after += mm <= 1e-9
+            if before <= 1e-9:
+                consistent += 1
+                worst_cons = max(worst_cons, mm)
+    nan = float("nan")
+    return CellSpeedStats(method, mode, commands, capped, v_max, tuple(top), tuple(chord), tuple(limited), unequal,
+                          worst_mm if joint else nan, consistent, worst_cons if joint else nan,
+                          growth if joint else nan, rescaled, consistent_after)
 
 
 # ====================================================================== force control in MuJoCo

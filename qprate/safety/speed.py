@@ -86,6 +86,11 @@ class SpeedCap:
     def points_for(self, arm: Arm) -> tuple[tuple[int, np.ndarray], ...]:
         """``(frame id, offset)`` of every point on ``arm`` (resolved once per model).
 
+        A default point whose frame the arm lacks is looked up under the arm's prefix: the
+        one frame named ``<prefix>_<frame>`` that moves rigidly with the arm's wrist
+        (``left_tool_tip`` on the left arm of ``dual_panda``, whose model also holds the right
+        arm's frames).
+
         Raises:
             FrameError: an explicitly given frame the arm does not have.
         """
@@ -98,6 +103,10 @@ class SpeedCap:
                     out.append((arm.frame_id(p.frame), p.offset))
                 elif self._explicit:
                     raise FrameError(f"tool point frame {p.frame!r} is not a frame of arm {arm.name!r}")
+                else:
+                    prefixed = _prefixed_frame(arm, p.frame)
+                    if prefixed is not None:
+                        out.append((arm.frame_id(prefixed), p.offset))
             if not out:
                 out.append((arm.wrist_id, np.zeros(3)))
             got = self._resolved[key] = tuple(out)
@@ -161,3 +170,10 @@ class SpeedCap:
             delta = d1.oMf[fid].act(off) - d0.oMf[fid].act(off)
             top = max(top, float(np.sqrt(delta @ delta)) / dt)
         return top
+
+
+def _prefixed_frame(arm: Arm, frame: str) -> str | None:
+    """The one frame ``<prefix>_<frame>`` of ``arm`` rigid with its wrist, or None."""
+    suffix = "_" + frame
+    found = [f.name for f in arm.model.frames if f.name.endswith(suffix) and arm.is_rigid_with_wrist(f.name)]
+    return found[0] if len(found) == 1 else None

@@ -366,33 +366,192 @@ class SafeController:
                             active_upper=np.zeros(n, dtype=bool), failure=failure)
 
 
+@dataclass(frozen=True)
+class SafeCellStep:
+    """Outcome of one supervised cell step.
+
+    Attributes:
+        result: the cell controller's :class:`~qprate.multiarm.CellStepResult` after the safety
+            layer (rates scaled, angles integrated from them), or None when the cell holds
+            (halt latch, heartbeat stop).
+        state: the most severe :class:`SafetyState` over the arms.
+        states: per arm, its :class:`SafetyState` (``HALTED`` and ``WATCHDOG_STOP`` hold every arm).
+        singularity: per arm, its :class:`SingularityStatus` (None when the monitor is off or
+            the cell holds).
+        speed_scales: per arm, the factor its joint rates were multiplied by (speed cap and
+            singularity halt); in joint mode one common factor for every arm.
+        needed_scales: per arm, the factor its own tool points needed (1 when within the cap).
+        limiting_arm: joint mode: index of the arm whose tool points set the common factor
+            (None when no arm needed scaling); separate mode: None.
+        tool_speed: per arm, the largest instantaneous tool-point speed of its rates after
+            the cap [m/s] (NaN when the cap is off or the cell holds).
+        twist_mismatch_before: joint mode: the controller's closed-chain residual
+            ``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` of the rates before the safety
+            layer scaled them [m/s, rad/s] (``result.twist_mismatch`` is after); NaN in
+            separate mode or when holding.
+        ramp: resume-ramp factor applied to the commanded twist(s), in [0, 1].
+        time: the step's time on the monotonic clock [s].
+        command_scale: joint mode, distributed cells: the factor the shared MRF twist was
+            multiplied by before it was resolved a second time (1 when it was not; see
+            :class:`SafeCellController`, step 5); the rates were then scaled by ``speed_scales``.
+    """
+
+    result: Any
+    state: SafetyState
+    states: tuple[SafetyState, ...]
+    singularity: tuple[SingularityStatus | None, ...]
+    speed_scales: tuple[float, ...]
+    needed_scales: tuple[float, ...]
+    limiting_arm: int | None
+    tool_speed: tuple[float, ...]
+    twist_mismatch_before: float
+    ramp: float
+    time: float
+    command_scale: float = 1.0
+
+
+#: Closed-chain residual [m/s, rad/s] below which the arms' MRF twists count as equal.
+_CONSISTENT = 1e-9
+
+
+class _ReplayResolver:
+    """An arm resolver of a distributed cell that returns the rates the cell supervisor prepared.
+
+    :class:`SafeCellController` resolves every arm first (with ``inner``), applies the speed
+    cap and the singularity halt to all of them (one factor in joint mode), then lets the
+    cell controller integrate: each arm's :meth:`resolve` returns the prepared solution when
+    it is asked for the angles it was prepared at. Without a prepared solution (the cell
+    controller stepped directly) it resolves through ``fallback``, a per-arm
+    :class:`SafetyResolver`.
+    """
+
+    def __init__(self, inner: Resolver, fallback: SafetyResolver) -> None:
+        self.inner = inner
+        self.fallback = fallback
+        self._prepared: tuple[np.ndarray, RateSolution] | None = None
+
+    def prepare(self, q: np.ndarray, solution: RateSolution) -> None:
+        """Return ``solution`` from the next :meth:`resolve` at angles ``q`` [rad]."""
+        self._prepared = (q.copy(), solution)
+
+    def clear(self) -> None:
+        """Forget a prepared solution."""
+        self._prepared = None
+
+    def resolve(self, arm: Arm, task: TwistTask, q: np.ndarray, dt: float,
+                qdot_prev: np.ndarray | None = None) -> RateSolution:
+        """The prepared solution at its angles, else the fallback's (see the class docstring)."""
+        prepared, self._prepared = self._prepared, None
+        if prepared is not None and np.array_equal(prepared[0], q):
+            return prepared[1]
+        return self.fallback.resolve(arm, task, q, dt, qdot_prev)
+
+
 class SafeCellController:
-    """Heartbeat, halt latch, resume ramp and input validation around a multi-arm cell controller.
+    """The safety layer around a multi-arm cell controller.
 
     Wraps a :class:`~qprate.multiarm.DistributedCellController` or
-    :class:`~qprate.multiarm.StackedCellController`. A stop (stale heartbeat) or a halt holds
-    every arm's commanded angles (a halt first sets them to the measured ones) at zero rate;
-    the resume ramp is shared by all arms, so the closed chain is kept. The singularity
-    filter and the speed cap are per-arm operations and are not applied to cells.
+    :class:`~qprate.multiarm.StackedCellController`. Per step, in this order:
+
+    1. **Validation** of every argument before any state changes (named errors).
+    2. **Halt latch** and **heartbeat watchdog**: every arm's commanded angles are held (a halt
+       first sets them to the measured ones, clipped into the limits) at zero rate.
+    3. **Resume ramp**, shared by all arms (the closed chain is kept).
+    4. **Singularity filter** (:class:`SingularityMonitor`) on each arm's task, applied to the
+       commanded twist *before* the cell controller resolves it. Separate mode: each arm's
+       twist is filtered for that arm. Joint mode: the one shared MRF twist is filtered for
+       every arm in turn (arm ``i``'s correction ``-(1 - k) c u`` of its wrist twist, mapped
+       back through Eq. 1 to the MRF twist, is applied to the shared command), so every arm
+       still receives the same MRF twist.
+    5. The cell controller resolves the twist(s); then, per arm, non-finite rates become zero,
+       a zero commanded twist gives exactly zero rate, a rate that still lowers the health of
+       an arm in the singularity HALT band to first order is blocked (factor 0), and the
+       **Cartesian speed cap** (:class:`SpeedCap`, default 250 mm/s on every arm's tool tip and
+       flange) gives the factor ``s_i`` that arm's tool points need (instantaneous and chord
+       speed). Separate mode: arm ``i``'s rates are multiplied by ``s_i``. Joint mode: every
+       arm's rates are multiplied by one common factor ``s = min_i s_i`` (reduced further
+       until every arm's chord speed is within the cap), which keeps the arms' MRF twists
+       ``J_MRF,i qdot_i`` in the ratio they had: equal rates stay equal and the grasp is
+       kept; :attr:`SafeCellStep.limiting_arm` names the arm that set ``s``. A distributed
+       cell whose arms could not all follow the full command (a bound active on one arm, so
+       their MRF twists differ by more than 1e-9) resolves the shared command scaled by ``s``
+       once more and keeps that answer when it is more consistent
+       (:attr:`SafeCellStep.command_scale`); its rates are then capped as above.
+    6. The commanded angles are integrated from the scaled rates.
+
+    Distributed cells are stepped through their public API: the arms' resolvers are wrapped
+    (:class:`_ReplayResolver`) and every arm is resolved before any is integrated. Stacked
+    cells solve all arms in one QP inside their ``step``; their scaled rates are then
+    written back as the step's rates and the angles re-integrated from the step's start
+    (``StackedCellController`` has no public hook for that; see :meth:`_commit_stacked`).
 
     Args:
         controller: the cell controller.
+        singularity: a :class:`SingularityMonitor`, ``"default"`` or None (as :class:`SafeController`).
+        speed_cap: a :class:`SpeedCap`, ``"default"`` or None. Its default points are found on
+            each arm under the arm's prefix (``left_tool_tip`` for the default ``tool_tip``).
         heartbeat_timeout: as :class:`SafeController`.
         resume_time: as :class:`SafeController`.
+        zero_command_holds: a zero commanded twist gives exactly zero rate on that arm (joint
+            mode: on every arm).
         clock: as :class:`SafeController`.
+
+    Raises:
+        InvalidParameterError / FrameError: a malformed parameter (named), a controller that is
+            neither cell controller while a singularity monitor or speed cap is asked for, or an
+            explicit tool-point frame an arm does not have.
     """
 
-    def __init__(self, controller: Any, *, heartbeat_timeout: float | None = None, resume_time: float = 0.2,
+    def __init__(self, controller: Any, *, singularity: SingularityMonitor | None = _DEFAULT,
+                 speed_cap: SpeedCap | None = _DEFAULT, heartbeat_timeout: float | None = None,
+                 resume_time: float = 0.2, zero_command_holds: bool = True,
                  clock: Clock = time.monotonic) -> None:
+        from ..multiarm import DistributedCellController, StackedCellController
+
         if not callable(getattr(controller, "step", None)) or not hasattr(controller, "cell"):
             raise InvalidParameterError(f"controller must be a cell controller; got {type(controller).__name__}")
+        if singularity == _DEFAULT:
+            singularity = SingularityMonitor()
+        if speed_cap == _DEFAULT:
+            speed_cap = SpeedCap()
+        if singularity is not None and not isinstance(singularity, SingularityMonitor):
+            raise InvalidParameterError(f"singularity must be a SingularityMonitor or None; got {singularity!r}")
+        if speed_cap is not None and not isinstance(speed_cap, SpeedCap):
+            raise InvalidParameterError(f"speed_cap must be a SpeedCap or None; got {speed_cap!r}")
+        timeout = None if heartbeat_timeout is None else positive_scalar(heartbeat_timeout, "heartbeat_timeout")
+        resume = positive_scalar(resume_time, "resume_time", allow_zero=True)
+        if not callable(clock):
+            raise InvalidParameterError(f"clock must be a callable returning seconds; got {clock!r}")
+        self._kind = ("distributed" if isinstance(controller, DistributedCellController)
+                      else "stacked" if isinstance(controller, StackedCellController) else "other")
+        if self._kind == "other" and (singularity is not None or speed_cap is not None):
+            raise InvalidParameterError(
+                f"controller {type(controller).__name__}: the singularity filter and the speed cap support "
+                "DistributedCellController and StackedCellController; pass singularity=None and speed_cap=None")
+        cell = controller.cell
+        if speed_cap is not None:
+            for arm in cell.arms:
+                speed_cap.points_for(arm)  # an unknown explicit frame fails here, not mid-run
         self.controller = controller
-        self.cell = controller.cell
-        self.dt = float(controller.dt)
-        self.heartbeat_timeout = (None if heartbeat_timeout is None
-                                  else positive_scalar(heartbeat_timeout, "heartbeat_timeout"))
-        self.resume_time = positive_scalar(resume_time, "resume_time", allow_zero=True)
+        self.cell = cell
+        self.dt = positive_scalar(controller.dt, "controller.dt")
+        self.singularity = singularity
+        self.speed_cap = speed_cap
+        self.zero_command_holds = bool(zero_command_holds)
+        self.heartbeat_timeout = timeout
+        self.resume_time = resume
         self.clock = clock
+        self._bounds = [JointBounds.from_arm(a) for a in cell.arms]
+        self._replay: list[_ReplayResolver] = []
+        if self._kind == "distributed":
+            for c in controller.controllers:
+                inner = c.resolver
+                while isinstance(inner, (_ReplayResolver, SafetyResolver)):
+                    inner = inner.inner
+                rep = _ReplayResolver(inner, SafetyResolver(inner, singularity, speed_cap,
+                                                            zero_command_holds=zero_command_holds))
+                c.resolver = rep
+                self._replay.append(rep)
         self._t_heartbeat = -math.inf
         self._t_last = -math.inf
         self._ramp = 1.0
@@ -400,8 +559,9 @@ class SafeCellController:
         self._hold_set = False
         self._stopped = False
 
+    # ------------------------------------------------------------------ commands
     def heartbeat(self, t: float | None = None) -> None:
-        """Operator heartbeat at ``t`` [s]."""
+        """Operator heartbeat at ``t`` [s] on the monotonic clock (default ``clock()``)."""
         t = check_time(self.clock() if t is None else t)
         self._t_heartbeat = max(self._t_heartbeat, t)
 
@@ -414,18 +574,40 @@ class SafeCellController:
         self._halted, self._hold_set = False, False
         self._ramp = 0.0 if self.resume_time > 0 else 1.0
 
+    @property
+    def halted(self) -> bool:
+        """Whether the halt latch is set."""
+        return self._halted
+
     def snapshot(self) -> tuple[Any, ...]:
         """Copies of the state a step may change."""
-        qd = [np.array(c) for c in getattr(self.controller, "_qdot", [])] or [
-            c.qdot for c in getattr(self.controller, "controllers", [])]
-        return (self.controller.q_cmd, qd, self._ramp, self._halted, self._t_heartbeat, self._t_last)
+        return (self.controller.q_cmd, self._rates(), self._ramp, self._halted, self._hold_set, self._stopped,
+                self._t_heartbeat, self._t_last)
+
+    def _rates(self) -> list[np.ndarray]:
+        if self._kind == "distributed":
+            return [c.qdot for c in self.controller.controllers]
+        return [np.array(q) for q in getattr(self.controller, "_qdot", [])]
 
     def _hold(self, qs: Sequence[np.ndarray]) -> None:
         self.controller.reset([np.clip(q, a.q_min, a.q_max) for a, q in zip(self.cell.arms, qs, strict=True)])
 
+    # ------------------------------------------------------------------ stepping
+    def _holding(self, state: SafetyState, t: float) -> SafeCellStep:
+        n = self.cell.n
+        return SafeCellStep(None, state, (state,) * n, (None,) * n, (0.0,) * n, (1.0,) * n, None,
+                            (float("nan"),) * n, float("nan"), 0.0, t)
+
     def step(self, xdot_mrf: np.ndarray, coords: Coords = "crf", q_measured: Sequence[np.ndarray] | None = None,
-             t: float | None = None) -> tuple[Any, SafetyState]:
-        """One supervised cell step; returns the cell controller's result (None when holding) and the state.
+             t: float | None = None) -> SafeCellStep:
+        """One supervised cell step (see the class docstring).
+
+        Args:
+            xdot_mrf: joint mode: ``(6,)`` twist of the shared MRF relative to the CRF in
+                ``coords`` [m/s, rad/s]; separate mode: ``(n, 6)``, one per arm.
+            coords: axes of the twist(s).
+            q_measured: per arm, ``(nv_i,)`` encoder readings [rad], or None for the commanded angles.
+            t: the step's time on the monotonic clock [s] (default ``clock()``); must not decrease.
 
         Raises:
             InputShapeError / NonFiniteInputError / FrameError / CellSizeError / InvalidParameterError:
@@ -435,25 +617,245 @@ class SafeCellController:
 
         x = check_twists(self.cell, xdot_mrf)
         coords = check_coords(coords)  # type: ignore[assignment]
-        qm = None if q_measured is None else self.cell.check_configurations(q_measured, "q_measured")
+        qm = None if q_measured is None else self._check_measured(q_measured)
         t = check_time(self.clock() if t is None else t)
         if t < self._t_last:
-            raise InvalidParameterError(f"t = {t} s is earlier than the previous step's {self._t_last} s")
+            raise InvalidParameterError(f"t = {t} s is earlier than the previous step's {self._t_last} s; "
+                                        "the clock must be monotonic")
         self._t_last = t
         if self._halted:
             if not self._hold_set:
                 self._hold(self.controller.q_cmd if qm is None else qm)
                 self._hold_set = True
-            return None, SafetyState.HALTED
+            return self._holding(SafetyState.HALTED, t)
         if self.heartbeat_timeout is not None and t - self._t_heartbeat > self.heartbeat_timeout:
             if not self._stopped:
                 self._hold(self.controller.q_cmd)
                 self._stopped = True
             self._ramp = 0.0
-            return None, SafetyState.WATCHDOG_STOP
+            return self._holding(SafetyState.WATCHDOG_STOP, t)
         self._stopped = False
         if self._ramp < 1.0:
             self._ramp = min(1.0, self._ramp + self.dt / self.resume_time) if self.resume_time > 0 else 1.0
-        res = self.controller.step(np.asarray(x) * self._ramp if self.cell.mode != "joint" else x[0] * self._ramp,
-                                   coords, qm)
-        return res, SafetyState.NORMAL
+        joint = self.cell.mode == "joint"
+        x = np.array(x, dtype=float) * self._ramp  # (n, 6); joint mode: equal rows
+        if self._kind == "other":
+            res = self.controller.step(x[0] if joint else x, coords, qm)
+            n = self.cell.n
+            return SafeCellStep(res, SafetyState.NORMAL, (SafetyState.NORMAL,) * n, (None,) * n, (1.0,) * n,
+                                (1.0,) * n, None, (float("nan"),) * n, float(getattr(res, "twist_mismatch", "nan")),
+                                self._ramp, t)
+        q_prev = self.controller.q_cmd
+        q_eval = q_prev if qm is None else qm
+        statuses: list[SingularityStatus | None] = [None] * self.cell.n
+        if self.singularity is not None:
+            x = self._filter(x, coords, q_eval, statuses, joint)
+        if self._kind == "distributed":
+            return self._step_distributed(x, coords, qm, q_prev, q_eval, statuses, joint, t)
+        return self._step_stacked(x, coords, qm, q_prev, q_eval, statuses, joint, t)
+
+    def _check_measured(self, q_measured: Any) -> list[np.ndarray]:
+        from ..errors import CellSizeError
+
+        if isinstance(q_measured, (str, bytes)) or not hasattr(q_measured, "__len__") \
+                or not hasattr(q_measured, "__iter__"):
+            raise CellSizeError(f"q_measured must hold one configuration per arm ({self.cell.n}); "
+                                f"got {type(q_measured).__name__}")
+        return self.cell.check_configurations(q_measured, "q_measured")
+
+    # ------------------------------------------------------------------ the filters
+    def _filter(self, x: np.ndarray, coords: str, q_eval: Sequence[np.ndarray],
+                statuses: list[SingularityStatus | None], joint: bool) -> np.ndarray:
+        """Singularity filter of every arm's task, as a correction of the commanded MRF twist(s)."""
+        import pinocchio as pin
+
+        monitor = self.singularity
+        assert monitor is not None
+        for i, arm in enumerate(self.cell.arms):
+            arm.update(q_eval[i])
+            row = x[0] if joint else x[i]
+            task = arm.task(row, coords)  # type: ignore[arg-type]
+            filtered, status = monitor.filter(arm, task.jacobian, task.target)
+            statuses[i] = status
+            if not status.reducing:
+                continue
+            # Eq. 1 in coords axes: target = (v + r x w, w), r from the wrist origin to the MRF origin.
+            r = arm.rotation_to(coords) @ (arm.world_T_wrist.rotation @ arm.wrist_T_mrf.translation)  # type: ignore[arg-type]
+            delta = pin.SE3(np.eye(3), r).actInv(pin.Motion(filtered - task.target)).vector
+            if joint:
+                x += delta  # every row: the shared twist stays shared
+            else:
+                x[i] += delta
+        return x
+
+    def _limits(self, qdots: Sequence[np.ndarray], x: np.ndarray, q_prev: Sequence[np.ndarray],
+                statuses: Sequence[SingularityStatus | None], joint: bool
+                ) -> tuple[list[np.ndarray], list[float], list[float], int | None, list[float], list[bool]]:
+        """Zero/non-finite guard, singularity halt and speed cap of every arm's rates (arms updated).
+
+        Returns:
+            The scaled rates, the applied factors, the needed factors, the limiting arm, the
+            tool speeds after the cap [m/s] and, per arm, whether its rates were replaced
+            (non-finite or zero command).
+        """
+        cap, monitor, dt = self.speed_cap, self.singularity, self.dt
+        n = self.cell.n
+        rates, needed, top, blocked, replaced = [], [1.0] * n, [float("nan")] * n, [False] * n, [False] * n
+        boxes = []
+        for i, arm in enumerate(self.cell.arms):
+            lb, ub, _ = self._bounds[i].box(q_prev[i], dt)
+            boxes.append((lb, ub))
+            qd = np.array(qdots[i], dtype=float)
+            if qd.shape != (arm.nv,) or not np.all(np.isfinite(qd)) or (self.zero_command_holds and not np.any(x[i])):
+                qd = np.clip(np.zeros(arm.nv), lb, ub)
+                replaced[i] = True
+            st = statuses[i]
+            if (monitor is not None and st is not None and st.level is SingularityLevel.HALT and np.any(qd)
+                    and monitor.rate_of_health(arm, arm.q, qd) < -monitor.halt_tol):
+                blocked[i] = True
+            if cap is not None and np.any(qd):
+                s_i, speeds = cap.scale(arm, qd, q_prev[i], dt)
+                needed[i] = s_i
+                top[i] = float(np.max(speeds))
+            elif cap is not None:
+                top[i] = 0.0
+            rates.append(qd)
+        limiting: int | None = None
+        if joint:
+            s = 0.0 if any(blocked) else min(needed)
+            if s < 1.0 and not any(blocked):
+                limiting = int(np.argmin(needed))
+                if cap is not None:
+                    s = self._common_chord(rates, q_prev, s)
+            applied = [s] * n
+        else:
+            applied = [0.0 if b else s_i for b, s_i in zip(blocked, needed, strict=True)]
+        out = []
+        for i, (qd, (lb, ub)) in enumerate(zip(rates, boxes, strict=True)):
+            scaled = qd * applied[i] if applied[i] < 1.0 else qd
+            np.clip(scaled, lb, ub, out=scaled)
+            out.append(scaled)
+            if cap is not None:
+                top[i] = top[i] * applied[i] if np.isfinite(top[i]) else top[i]
+        return out, applied, needed, limiting, top, replaced
+
+    def _common_chord(self, rates: Sequence[np.ndarray], q_prev: Sequence[np.ndarray], s: float) -> float:
+        """Reduce the common factor until every arm's chord speed at ``s`` is within the cap."""
+        cap = self.speed_cap
+        assert cap is not None
+        for _ in range(3):
+            worst = max(cap.chord_speed(arm, q_prev[i], s * rates[i], self.dt) for i, arm in enumerate(self.cell.arms))
+            if worst <= cap.v_max:
+                break
+            s *= cap.v_max / worst * (1.0 - 1e-12)
+        return s
+
+    def _states(self, statuses: Sequence[SingularityStatus | None]) -> tuple[tuple[SafetyState, ...], SafetyState]:
+        per = []
+        for st in statuses:
+            if st is not None and st.level is SingularityLevel.HALT:
+                per.append(SafetyState.SINGULAR_HALT)
+            elif st is not None and st.level is SingularityLevel.DECELERATE:
+                per.append(SafetyState.DECELERATE)
+            else:
+                per.append(SafetyState.NORMAL)
+        return tuple(per), max(per)
+
+    def _report(self, res: Any, statuses: Sequence[SingularityStatus | None], applied: Sequence[float],
+                needed: Sequence[float], limiting: int | None, top: Sequence[float], before: float,
+                t: float, command_scale: float = 1.0) -> SafeCellStep:
+        states, worst = self._states(statuses)
+        return SafeCellStep(res, worst, states, tuple(statuses), tuple(applied), tuple(needed), limiting,
+                            tuple(top), before, self._ramp, t, command_scale)
+
+    @staticmethod
+    def _adjusted(sol: RateSolution, task: TwistTask, qd: np.ndarray, factor: float, replaced: bool,
+                  t0: float) -> RateSolution:
+        scaling = 0.0 if replaced and not np.any(qd) else sol.scaling * factor
+        err = float(np.linalg.norm(task.jacobian @ qd - task.target))
+        return dataclasses.replace(sol, qdot=qd, scaling=scaling, task_error=err,
+                                   solve_time=sol.solve_time + (time.perf_counter() - t0))
+
+    def _resolve_all(self, x: np.ndarray, coords: str, q_prev: Sequence[np.ndarray],
+                     q_eval: Sequence[np.ndarray]) -> tuple[list[RateSolution], list[TwistTask]]:
+        """Every arm's own resolver on its twist ``x[i]`` (distributed cells), nothing integrated."""
+        sols, tasks = [], []
+        for i, (c, rep) in enumerate(zip(self.controller.controllers, self._replay, strict=True)):
+            arm = c.arm
+            arm.update(q_eval[i])
+            task = arm.task(x[i], coords)  # type: ignore[arg-type]
+            sols.append(rep.inner.resolve(arm, task, q_prev[i], self.dt, c.qdot))
+            tasks.append(task)
+        return sols, tasks
+
+    def _mismatch(self, qdots: Sequence[np.ndarray]) -> float:
+        from ..multiarm.distributed import twist_mismatch
+
+        if not all(q.shape == (a.nv,) and np.all(np.isfinite(q)) for q, a in zip(qdots, self.cell.arms, strict=True)):
+            return float("inf")
+        return twist_mismatch(self.cell, qdots, [np.empty((6, a.nv)) for a in self.cell.arms])
+
+    def _step_distributed(self, x: np.ndarray, coords: str, qm: list[np.ndarray] | None,
+                          q_prev: list[np.ndarray], q_eval: Sequence[np.ndarray],
+                          statuses: list[SingularityStatus | None], joint: bool, t: float) -> SafeCellStep:
+        t0 = time.perf_counter()
+        sols, tasks = self._resolve_all(x, coords, q_prev, q_eval)
+        qdots = [np.asarray(s.qdot, dtype=float) for s in sols]
+        before = self._mismatch(qdots) if joint else float("nan")
+        rates, applied, needed, limiting, top, replaced = self._limits(qdots, x, q_prev, statuses, joint)
+        command_scale = 1.0
+        if joint and 0.0 < applied[0] < 1.0 and before > _CONSISTENT:
+            # An arm's resolver could not follow the full command (a bound was active), so the
+            # arms' MRF twists differ; scaling those rates would keep the difference. Scale the
+            # shared command instead and resolve again: the slower command usually fits.
+            x2 = x * applied[0]
+            sols2, tasks2 = self._resolve_all(x2, coords, q_prev, q_eval)
+            qdots2 = [np.asarray(s.qdot, dtype=float) for s in sols2]
+            if self._mismatch(qdots2) < before:
+                command_scale = applied[0]
+                x, sols, tasks = x2, sols2, tasks2
+                rates, applied, _needed2, _lim2, top, replaced = self._limits(qdots2, x2, q_prev, statuses, joint)
+        for i, rep in enumerate(self._replay):
+            rep.prepare(q_prev[i], self._adjusted(sols[i], tasks[i], rates[i], applied[i], replaced[i], t0))
+        try:
+            res = self.controller.step(x[0] if joint else x, coords, qm)
+        finally:
+            for rep in self._replay:
+                rep.clear()
+        return self._report(res, statuses, applied, needed, limiting, top, before, t, command_scale)
+
+    def _step_stacked(self, x: np.ndarray, coords: str, qm: list[np.ndarray] | None,
+                      q_prev: list[np.ndarray], q_eval: Sequence[np.ndarray],
+                      statuses: list[SingularityStatus | None], joint: bool, t: float) -> SafeCellStep:
+        res = self.controller.step(x[0] if joint else x, coords, qm)
+        t0 = time.perf_counter()
+        before = float(res.twist_mismatch)
+        rates, applied, needed, limiting, top, replaced = self._limits(res.qdot, x, q_prev, statuses, joint)
+        if any(not np.array_equal(r, q) for r, q in zip(rates, res.qdot, strict=True)):
+            tasks = [arm.task(x[i], coords) for i, arm in enumerate(self.cell.arms)]  # type: ignore[arg-type]
+            res = self._commit_stacked(res, rates, applied, replaced, q_prev, tasks, t0)
+        return self._report(res, statuses, applied, needed, limiting, top, before, t)
+
+    def _commit_stacked(self, res: Any, rates: Sequence[np.ndarray], applied: Sequence[float],
+                        replaced: Sequence[bool], q_prev: Sequence[np.ndarray], tasks: Sequence[TwistTask],
+                        t0: float) -> Any:
+        """Make the scaled rates the stacked controller's step: its rates and angles from the step's start.
+
+        ``StackedCellController`` keeps them in ``_qdot`` and ``_q_cmd`` (per arm); it has no
+        public hook to filter the rates before it integrates them, so they are replaced here.
+        """
+        from ..multiarm.distributed import twist_mismatch
+
+        ctrl, cell = self.controller, self.cell
+        q_cmd = []
+        for i, arm in enumerate(cell.arms):
+            q_new = arm.integrate(q_prev[i], rates[i], self.dt)
+            ctrl._q_cmd[i] = q_new
+            ctrl._qdot[i] = rates[i].copy()
+            q_cmd.append(q_new.copy())
+        sols = tuple(self._adjusted(s, task, r, f, rep, t0)
+                     for s, task, r, f, rep in zip(res.solutions, tasks, rates, applied, replaced, strict=True))
+        mismatch = (twist_mismatch(cell, rates, [np.empty((6, a.nv)) for a in cell.arms])
+                    if cell.mode == "joint" else float("nan"))
+        return dataclasses.replace(res, q_cmd=tuple(q_cmd), qdot=tuple(r.copy() for r in rates), solutions=sols,
+                                   twist_mismatch=mismatch)
