@@ -12,7 +12,12 @@ Both are compiled **inactive**. :meth:`BeamScene.grasp` writes the current relat
 beam and tool into each weld (MuJoCo's weld data: ``eq_data[0:3]`` the anchor in the beam
 frame, ``eq_data[3:6]`` the same point in the tool frame, ``eq_data[6:10]`` the quaternion
 ``w, x, y, z`` of ``tool_R_beam``) and activates it, so the constraint starts with zero
-violation and nothing jumps; :meth:`BeamScene.release` deactivates both.
+violation and nothing jumps; :meth:`BeamScene.release` deactivates both. A grasp may be
+checked first (``max_distance``, ``max_angle``): a real gripper closes on the beam only when
+its tool is at the grasp point, so each tool tip (site ``{p}tool_tip``) must then be within
+``max_distance`` of its grasp site and within ``max_angle`` of the nominal grasp orientation
+:data:`BEAM_R_TIP` (:meth:`BeamScene.grasp_errors`, plant side), else :class:`GraspError`
+names the arm and how far it is, and nothing is welded.
 While welded, everything the beam needs is transmitted through the tools, so each arm's
 F/T sensor (site ``{p}ft_sensor``, between ``{p}link7`` and ``{p}tool``) measures the tool's
 weight plus its share of the beam load plus any internal (squeeze) wrench: MuJoCo's
@@ -43,8 +48,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from .._checks import positive_scalar
 from ..arm import Arm
-from ..errors import PlantError
+from ..errors import CellError, InvalidParameterError, PlantError
 from ..models import model_path
 from ..sim.plant import PIDGains, Plant
 from ..sim.scene import SceneItem, compose_spec
@@ -59,6 +65,13 @@ BEAM_GRASPS = np.array([[0.4, 0.0, 0.025], [-0.4, 0.0, 0.025]])
 BEAM_GRASPS.flags.writeable = False
 #: Arm prefixes of dual_panda, in the order of :data:`BEAM_GRASPS`.
 PREFIXES = ("left_", "right_")
+#: Arm labels in reports and task scripts, in the same order.
+ARM_LABELS = ("left", "right")
+#: ``B_R_tip``: the nominal orientation of both tool tips on the beam (tool axis +z of the tip
+#: down onto the top face, tip +x along the beam's -y): ``Rz(90 deg)^T diag(1, -1, -1)``, i.e.
+#: ``diag(1, -1, -1)`` in World for a beam along World +y.
+BEAM_R_TIP = pin.rpy.rpyToMatrix(0.0, 0.0, np.pi / 2).T @ np.diag([1.0, -1.0, -1.0])
+BEAM_R_TIP.flags.writeable = False
 #: Weld impedance (see the module doc).
 WELD_SOLREF = (0.002, 1.0)
 WELD_SOLIMP = (0.99, 0.995, 0.001, 0.5, 2.0)
@@ -77,6 +90,29 @@ class WeldViolation:
 
     position: np.ndarray
     angle: np.ndarray
+
+
+class GraspError(CellError):
+    """A grasp was asked while an arm's tool is not at its grasp point on the beam (nothing welded).
+
+    Attributes:
+        arm: label of the first arm out of tolerance (``"left"``, ``"right"``).
+        distance: its tool tip's distance to its grasp site [m].
+        angle: its tool tip's rotation angle from the nominal grasp orientation [rad].
+        max_distance: the allowed distance [m].
+        max_angle: the allowed angle [rad].
+        errors: ``(2, 2)`` every arm's ``(distance [m], angle [rad])``.
+    """
+
+    def __init__(self, message: str, *, arm: str, distance: float, angle: float, max_distance: float,
+                 max_angle: float, errors: np.ndarray) -> None:
+        super().__init__(message)
+        self.arm = arm
+        self.distance = distance
+        self.angle = angle
+        self.max_distance = max_distance
+        self.max_angle = max_angle
+        self.errors = errors
 
 
 def tool_ik(arm: Arm, frame: str, target: pin.SE3, q0: np.ndarray, *, iterations: int = 200,
@@ -202,6 +238,10 @@ class BeamScene:
         return tuple(pin.SE3(d.site_xmat[s].reshape(3, 3).copy(), d.site_xpos[s].copy())
                      for s in self._tip_sites)  # type: ignore[return-value]
 
+    def tool_tip_positions(self) -> np.ndarray:
+        """Plant-side ``(2, 3)`` positions of both arms' ``{p}tool_tip`` sites in World [m]."""
+        return self.plant.data.site_xpos[list(self._tip_sites)].copy()
+
     def grasp_positions(self) -> np.ndarray:
         """Plant-side ``(2, 3)`` positions of the grasp sites in World [m]."""
         return self.plant.data.site_xpos[list(self._grasp_sites)].copy()
@@ -237,9 +277,67 @@ class BeamScene:
         self.place_beam(pose)
         return pose
 
+    def grasp_errors(self) -> np.ndarray:
+        """``(2, 2)`` per arm, how far its tool tip is from its grasp point (plant side).
+
+        Row ``i`` is ``(distance [m], angle [rad])``: the distance of site ``{p}tool_tip`` to
+        the grasp site (``beam/grasp_a`` for the left arm, ``beam/grasp_b`` for the right) and
+        the rotation angle of ``B_R_tip`` from the nominal :data:`BEAM_R_TIP`.
+        """
+        beam = self.beam_pose()
+        out = np.empty((2, 2))
+        for i, (tip, site) in enumerate(zip(self.tool_tip_poses(), self.grasp_positions(), strict=True)):
+            out[i, 0] = float(np.linalg.norm(tip.translation - site))
+            err = BEAM_R_TIP.T @ beam.rotation.T @ tip.rotation
+            out[i, 1] = float(np.linalg.norm(pin.log3(err)))
+        return out
+
+    def check_grasp(self, max_distance: float, max_angle: float) -> np.ndarray:
+        """Raise :class:`GraspError` unless every tool is within the tolerances of its grasp point.
+
+        Args:
+            max_distance: largest distance of a tool tip to its grasp site [m], > 0.
+            max_angle: largest angle from the nominal grasp orientation [rad], > 0.
+
+        Returns:
+            :meth:`grasp_errors` (every arm within the tolerances).
+
+        Raises:
+            InvalidParameterError: a tolerance that is not finite and > 0.
+            GraspError: an arm out of tolerance (the message names every such arm).
+        """
+        max_distance = positive_scalar(max_distance, "max_distance")
+        max_angle = positive_scalar(max_angle, "max_angle")
+        mujoco.mj_forward(self.plant.model, self.plant.data)
+        errors = self.grasp_errors()
+        bad = [i for i in range(2) if errors[i, 0] > max_distance or errors[i, 1] > max_angle]
+        if bad:
+            parts = [f"the {ARM_LABELS[i]} arm's tool tip is {errors[i, 0] * 1e3:.2f} mm / "
+                     f"{np.rad2deg(errors[i, 1]):.2f} deg from its grasp point beam/{_GRASP_SITES[i]}"
+                     for i in bad]
+            i = bad[0]
+            raise GraspError(
+                f"cannot grasp: {'; '.join(parts)} (allowed {max_distance * 1e3:.2f} mm / "
+                f"{np.rad2deg(max_angle):.2f} deg); nothing welded",
+                arm=ARM_LABELS[i], distance=float(errors[i, 0]), angle=float(errors[i, 1]),
+                max_distance=max_distance, max_angle=max_angle, errors=errors)
+        return errors
+
     # ------------------------------------------------------------------ grasp / release
-    def grasp(self) -> None:
-        """Weld the beam to both tools at their current relative poses (no jump) and activate."""
+    def grasp(self, max_distance: float | None = None, max_angle: float | None = None) -> None:
+        """Weld the beam to both tools at their current relative poses (no jump) and activate.
+
+        Args:
+            max_distance: if given (with ``max_angle``), :meth:`check_grasp` first [m].
+            max_angle: the angle tolerance of the check [rad].
+
+        Raises:
+            GraspError / InvalidParameterError: the check failed (nothing welded).
+        """
+        if (max_distance is None) != (max_angle is None):
+            raise InvalidParameterError("give both max_distance and max_angle, or neither")
+        if max_distance is not None:
+            self.check_grasp(max_distance, max_angle)  # type: ignore[arg-type]
         m, d = self.plant.model, self.plant.data
         mujoco.mj_forward(m, d)
         b = self.beam_body
