@@ -50,6 +50,29 @@ plant's sensor and beam orientations, and ``u`` the unit vector from grasp 1 (le
 the equal-and-opposite part of the two grasp forces along the line joining the grasps:
 positive when the arms compress the beam, negative when they stretch it. A weight share
 adds nothing to it while the beam is level (gravity has no component along the beam).
+
+**Separate motion, release and re-grasp.** :meth:`BeamCellLoop.release` opens both welds in
+the plant and switches the cell to separate mode (:meth:`Cell.release`): every arm's MRF is
+then its own grasp frame (``{p}tool_tip``, :data:`GRASP_FRAMES`) and its CRF is World, and
+the command of a step is an ``(2, 6)`` array, one MRF twist per arm (CRF axes), e.g. from a
+:class:`SeparateMotion` (one pose controller per arm, with an optional joystick per arm).
+Each arm's twist goes to its own resolver alone (step 4 without the shared twist; FMA, if on,
+with ``F_DES,i = 0``: the arm yields to any contact, its tool weight compensated), so the
+arms move independently. The grasp frames' poses at the release (controller side, from the
+measured joints) are kept as :attr:`BeamCellLoop.grasp_poses`: where the beam's grasp points
+are while it rests on its supports. :meth:`BeamCellLoop.grasp` re-attaches: the plant checks
+that every tool tip is at its grasp point (:meth:`BeamScene.check_grasp`, else
+:class:`~qprate.multiarm.beam_scene.GraspError` naming the arm and the distance, nothing
+changed), welds at the current relative poses, and the shared MRF is re-defined from the
+measured forward kinematics (the mean over the arms of ``World_T_Grasp_i(q_i) Grasp_i_T_MRF``
+with the grasp geometry of the previous grasp), so the MRF seen through both arms agrees and
+the first joint-mode command starts from the measured state (no jump in the commanded rates).
+
+**Load transfer.** ``F_p`` carries :attr:`BeamCellLoop.load_scale` times the beam's weight
+(1 after :meth:`BeamCellLoop.start`, 0 after a grasp). Ramping it smoothly from 1 to 0 before
+a release lets FMA hand the beam's weight to its supports (the arms then release a beam they
+no longer carry), and from 0 to 1 after a grasp lets the arms take it back; either way the
+servos and the F/T readings change gradually instead of in one step.
 """
 
 from __future__ import annotations
@@ -60,21 +83,27 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .._checks import positive_scalar
+from .._checks import as_array, positive_scalar
 from ..arm import Arm
-from ..errors import CellSizeError
+from ..errors import CellModeError, CellSizeError, InputShapeError, InvalidParameterError
 from ..models import load_arm, model_path
 from ..sources.base import change_coords
 from ..sources.force import ForceSource
+from ..sources.joystick import JoystickSource
 from .beam_scene import BEAM_GRASPS, BEAM_MASS, PREFIXES, BeamScene
-from .cell import Cell, Divergence
-from .distributed import DistributedCellController, finish_step
+from .cell import Cell, Divergence, se3_mean
+from .distributed import DistributedCellController, check_twists, finish_step
 from .load_balance import LoadBalancer, payload_wrench
 from .result import CellStepResult
 
 #: Default FMA gains ``K_F``: forces [m/(N s)], moments [1/(N m s)].
 DEFAULT_FMA_GAINS = np.array([0.002, 0.002, 0.002, 0.01, 0.01, 0.01])
 
+#: Each arm's grasp frame (its MRF in separate mode), in the order of ``PREFIXES``.
+GRASP_FRAMES = tuple(f"{p}tool_tip" for p in PREFIXES)
+
+#: ``command(t, cell)``: the MRF twist(s) of a step, CRF axes [m/s, rad/s]: ``(6,)`` shared
+#: in joint mode, ``(2, 6)`` one per arm in separate mode.
 SharedCommand = Callable[[float, Cell], np.ndarray]
 
 
@@ -203,21 +232,106 @@ class SharedMotion:
         rate = ds / self.duration
         return pose, np.concatenate([rate * self._dp, rate * self._w])
 
-    def __call__(self, t: float, cell: Cell) -> np.ndarray:
-        """The shared twist at ``t`` for the cell's current MRF estimate [m/s, rad/s]."""
+    def twist(self, t: float, current: pin.SE3) -> np.ndarray:
+        """The twist at ``t`` for an MRF at ``current`` (``World_T_MRF``) [m/s, rad/s].
+
+        Also sets :attr:`error`, ``(6,)``: the pose error to the path pose (World axes) [m, rad].
+        The returned array is reused by the next call.
+        """
         des, ff = self.pose(t)
-        cur = cell.world_T_mrf()
         e = self.error
-        e[:3] = des.translation - cur.translation
-        e[3:] = cur.rotation @ pin.log3(cur.rotation.T @ des.rotation)
+        e[:3] = des.translation - current.translation
+        e[3:] = current.rotation @ pin.log3(current.rotation.T @ des.rotation)
         np.multiply(self.gains, e, out=self._out)
         self._out += ff
         return self._out
+
+    def __call__(self, t: float, cell: Cell) -> np.ndarray:
+        """The shared twist at ``t`` for the cell's current MRF estimate [m/s, rad/s]."""
+        return self.twist(t, cell.world_T_mrf())
 
 
 def hold(pose: pin.SE3, gains: float | np.ndarray = 2.0) -> SharedMotion:
     """A :class:`SharedMotion` that keeps the MRF at ``pose``."""
     return SharedMotion(pose, pose, 0.0, 1.0, gains)
+
+
+class SeparateMotion:
+    """Separate-mode command: one pose controller (and optional joystick) per arm, on its own MRF.
+
+    Arm ``i``'s twist is ``Xdot_i = Xdot_path,i(t) + K_P e_i (+ K_HC u_i)``: the law of
+    :class:`SharedMotion` from ``starts[i]`` to ``goals[i]`` applied to the arm's own MRF
+    ``World_T_MRF,i`` (its grasp frame after a release), plus, when ``joysticks[i]`` is
+    given, that joystick's contribution rotated into CRF axes. Nothing couples the arms.
+
+    Args:
+        starts: per arm, ``World_T_MRF,i`` at ``t0`` [SE3, m].
+        goals: per arm, the goal ``World_T_MRF,i`` at ``t0 + duration`` [SE3, m].
+        t0: start time [s].
+        duration: path duration [s], > 0 (the same for every arm).
+        gains: ``K_P`` (6,) [1/s], or one (6,) per arm as ``(n, 6)``.
+        joysticks: per arm, a :class:`~qprate.sources.JoystickSource` or None (default none).
+
+    Raises:
+        CellSizeError: per-arm sequences of different lengths.
+        InputShapeError / InvalidParameterError: bad gains or duration.
+    """
+
+    def __init__(self, starts: Sequence[pin.SE3], goals: Sequence[pin.SE3], t0: float, duration: float,
+                 gains: float | np.ndarray = 2.0,
+                 joysticks: Sequence[JoystickSource | None] | None = None) -> None:
+        starts, goals = list(starts), list(goals)
+        n = len(starts)
+        joys = [None] * n if joysticks is None else list(joysticks)
+        if len(goals) != n or len(joys) != n or n == 0:
+            raise CellSizeError(f"starts, goals and joysticks need one entry per arm; got {n}, {len(goals)}, "
+                                f"{len(joys)}")
+        g = np.asarray(gains, dtype=float)
+        g = as_array(np.broadcast_to(g, (n, 6)) if g.ndim < 2 else g, (n, 6), "gains")
+        if np.any(g < 0.0):
+            raise InvalidParameterError("gains K_P must be >= 0")
+        for k, js in enumerate(joys):
+            if js is not None and not isinstance(js, JoystickSource):
+                raise InputShapeError(f"joysticks[{k}] must be a JoystickSource or None")
+        self.n = n
+        self.motions = [SharedMotion(a, b, t0, duration, gi) for a, b, gi in zip(starts, goals, g, strict=True)]
+        self.joysticks = joys
+        #: ``(n, 6)`` per arm, the pose error of its MRF to its path pose (World axes) [m, rad].
+        self.errors = np.zeros((n, 6))
+        #: ``(n, 6)`` per arm, the joystick contribution of the last call (CRF axes) [m/s, rad/s].
+        self.joystick_rates = np.zeros((n, 6))
+        self._out = np.zeros((n, 6))
+
+    @property
+    def goals(self) -> list[pin.SE3]:
+        """Per arm, the goal ``World_T_MRF,i`` [SE3, m] (copies)."""
+        return [m.goal.copy() for m in self.motions]
+
+    def goal_errors(self, cell: Cell) -> np.ndarray:
+        """``(n, 2)`` per arm, distance [m] and rotation angle [rad] of its MRF to its goal (last update)."""
+        out = np.empty((self.n, 2))
+        for i, (arm, m) in enumerate(zip(cell.arms, self.motions, strict=True)):
+            cur = arm.world_T_mrf
+            out[i, 0] = float(np.linalg.norm(m.goal.translation - cur.translation))
+            out[i, 1] = float(np.linalg.norm(pin.log3(cur.rotation.T @ m.goal.rotation)))
+        return out
+
+    def __call__(self, t: float, cell: Cell) -> np.ndarray:
+        """``(n, 6)`` the arms' twists at ``t`` [m/s, rad/s], CRF axes (reused by the next call).
+
+        Raises:
+            CellModeError: the cell is in joint mode (its arms share one MRF).
+        """
+        if cell.mode != "separate":
+            raise CellModeError("SeparateMotion needs separate mode (one MRF per arm); release first")
+        for i, (arm, m, js) in enumerate(zip(cell.arms, self.motions, self.joysticks, strict=True)):
+            self._out[i] = m.twist(t, arm.world_T_mrf)
+            self.errors[i] = m.error
+            if js is not None:
+                out = js.contribution(arm, t)
+                self.joystick_rates[i] = change_coords(arm, out.rate, out.coords, "crf") if out.valid else 0.0
+                self._out[i] += self.joystick_rates[i]
+        return self._out
 
 
 class ScriptedTwist:
@@ -268,8 +382,15 @@ class BeamLog:
         mrf_error: (N, 6) shared-command pose error (CRF axes) [m, rad] (zeros for a
             callable that is no :class:`SharedMotion`).
         beam_pos: (N, 3) plant beam centre in World [m].
-        twist_mismatch: (N,) difference of the arms' commanded MRF twists [m/s, rad/s].
+        twist_mismatch: (N,) difference of the arms' commanded MRF twists [m/s, rad/s]
+            (NaN in separate mode).
         reestimated: (N,) whether the MRF was re-estimated after the step.
+        qdot: (N, 2, 7) commanded joint rates of the step [rad/s].
+        joint: (N,) whether the cell was in joint mode (shared MRF) during the step.
+        welded: (N,) whether both welds were active during the step (plant).
+        load_scale: (N,) :attr:`BeamCellLoop.load_scale` of the step.
+        arm_error: (N, 2, 6) separate mode: each arm's pose error to its own path pose
+            (World axes) [m, rad] (zeros for a command that is no :class:`SeparateMotion`).
     """
 
     def __init__(self, steps: int) -> None:
@@ -286,6 +407,11 @@ class BeamLog:
         self.beam_pos = np.zeros((n, 3))
         self.twist_mismatch = np.zeros(n)
         self.reestimated = np.zeros(n, dtype=bool)
+        self.qdot = np.zeros((n, 2, 7))
+        self.joint = np.zeros(n, dtype=bool)
+        self.welded = np.zeros(n, dtype=bool)
+        self.load_scale = np.zeros(n)
+        self.arm_error = np.zeros((n, 2, 6))
         self.count = 0
 
     def view(self, name: str) -> np.ndarray:
@@ -296,6 +422,9 @@ class BeamLog:
 # ---------------------------------------------------------------------------- loop
 class BeamCellLoop:
     """dual_panda + welded beam in MuJoCo, controlled by the cell's distributed controller with FMA.
+
+    Joint mode after :meth:`start` and :meth:`grasp` (one shared MRF on the beam), separate
+    mode after :meth:`release` (one MRF per arm, its grasp frame); see the module doc.
 
     Args:
         scene: the plant (:class:`BeamScene`).
@@ -334,6 +463,9 @@ class BeamCellLoop:
             for s, p in zip(scene.sensors, PREFIXES, strict=True)
         )
         self.fma = bool(fma)
+        #: Fraction of the beam's weight in ``F_p`` (joint mode) [-], in [0, 1]; see the module doc.
+        self.load_scale = 1.0
+        self._grasp_poses: list[pin.SE3] = []
         self.weights = weights
         self.resolver = resolver
         self.auto_reestimate = bool(auto_reestimate)
@@ -388,6 +520,8 @@ class BeamCellLoop:
         self.mrf_com = np.array([0.0, 0.0, -BEAM_GRASPS[0, 2]])
         self._payload_T_grasps = [mrf.actInv(t) for t in tips]
         self._rebalance()
+        self.load_scale = 1.0
+        self._grasp_poses = []
         self.controller = DistributedCellController(self.cell, self.resolver, self.dt, qs,
                                                     auto_reestimate=self.auto_reestimate)
         self.log.count = 0
@@ -424,14 +558,114 @@ class BeamCellLoop:
 
         Returns:
             The new ``World_T_MRF`` [SE3, m].
+
+        Raises:
+            CellModeError: in separate mode (there is no shared MRF to move).
         """
         assert self.controller is not None, "call start() first"
+        if self.cell.mode != "joint":
+            raise CellModeError("move_mrf needs joint mode (a shared MRF on the grasped beam)")
         new = self.cell.world_T_mrf() * mrf_T_new
         self.cell.grasp(new)
         self.mrf_com = mrf_T_new.actInv(self.mrf_com)
         self._payload_T_grasps = [mrf_T_new.actInv(g) for g in self._payload_T_grasps]
         self._rebalance()
         return new
+
+    # ------------------------------------------------------------------ modes
+    @property
+    def mode(self) -> str:
+        """``"joint"`` (beam welded, one shared MRF) or ``"separate"`` (released, one MRF per arm)."""
+        return self.cell.mode
+
+    @property
+    def grasp_poses(self) -> list[pin.SE3]:
+        """Per arm, ``World_T_Grasp_i`` at the last :meth:`release` (controller side) [SE3, m] (copies).
+
+        Where the arm's grasp frame was on the beam when it let go; empty before any release.
+        """
+        return [g.copy() for g in self._grasp_poses]
+
+    def set_fma(self, on: bool) -> None:
+        """Switch FMA (both arms' force sources) on or off from the next step."""
+        self.fma = bool(on)
+        for fs in self.forces:
+            fs.enabled = self.fma
+
+    def set_load_scale(self, scale: float) -> None:
+        """Set :attr:`load_scale`, the fraction of the beam's weight the arms carry (joint mode) [-].
+
+        Raises:
+            InvalidParameterError: not a finite number in [0, 1] (nothing changed).
+        """
+        s = positive_scalar(scale, "load_scale", allow_zero=True)
+        if s > 1.0:
+            raise InvalidParameterError(f"load_scale must be in [0, 1]; got {s}")
+        self.load_scale = s
+
+    def release(self) -> list[pin.SE3]:
+        """Let go of the beam: open both welds, and switch the cell to separate mode.
+
+        Every arm's MRF becomes its grasp frame (:data:`GRASP_FRAMES`), its CRF stays World;
+        the grasp frames' poses from the measured joints are kept (:attr:`grasp_poses`). The
+        beam must rest on something (its supports) by then, and should have been unloaded
+        (:attr:`load_scale` ramped to 0) so that nothing jumps. FMA stays as it is
+        (:meth:`set_fma`); in separate mode its ``F_DES`` is zero.
+
+        Returns:
+            :attr:`grasp_poses`.
+
+        Raises:
+            CellModeError: not in joint mode, or :meth:`start` not called (nothing changed).
+        """
+        if self.controller is None or self.cell.mode != "joint":
+            raise CellModeError("release needs the beam grasped (joint mode after start() or grasp())")
+        self.cell.update([self.controller_angles(i) for i in range(2)])
+        self.scene.release()
+        self.cell.release(mrfs=GRASP_FRAMES)
+        self._grasp_poses = [a.world_T_mrf for a in self.arms]
+        self.load_scale = 0.0
+        return self.grasp_poses
+
+    def grasp(self, max_distance: float, max_angle: float) -> pin.SE3:
+        """Re-attach the beam: check, weld, re-define the shared MRF from the measured state.
+
+        1. The plant checks that every tool tip is within ``max_distance`` of its grasp site
+           and ``max_angle`` of the nominal grasp orientation
+           (:meth:`~qprate.multiarm.beam_scene.BeamScene.check_grasp`);
+        2. both welds are activated at the current relative poses (no jump);
+        3. the shared MRF: each arm's estimate ``World_T_Grasp_i(q_i) inv(MRF_T_Grasp_i)`` from
+           its measured joints and the grasp geometry of the previous grasp (so the MRF is
+           the same point of the beam as before), averaged over the arms (:func:`se3_mean`);
+           every ``Wrist_i_T_MRF`` is set from it (:meth:`Cell.grasp`), the grasp frames
+           ``MRF_T_Grasp_i`` are re-measured and the load balancer follows;
+        4. :attr:`load_scale` is 0: the arms carry nothing yet (ramp it up to 1).
+
+        Args:
+            max_distance: the grasp check's distance tolerance [m], > 0.
+            max_angle: its angle tolerance [rad], > 0.
+
+        Returns:
+            The new ``World_T_MRF`` [SE3, m].
+
+        Raises:
+            CellModeError: not in separate mode (nothing changed).
+            GraspError: an arm's tool is out of tolerance; names the arm and the distance
+                (nothing changed, nothing welded).
+            InvalidParameterError: a tolerance that is not > 0.
+        """
+        if self.controller is None or self.cell.mode != "separate":
+            raise CellModeError("grasp needs the beam released (separate mode after release())")
+        self.scene.grasp(max_distance, max_angle)  # raises before welding anything
+        qs = [self.controller_angles(i) for i in range(2)]
+        self.cell.update(qs)
+        tips = [a.world_T_mrf for a in self.arms]  # the grasp frames (separate mode)
+        mrf = se3_mean([t * g.inverse() for t, g in zip(tips, self._payload_T_grasps, strict=True)])
+        self.cell.grasp(mrf)
+        self._payload_T_grasps = [mrf.actInv(t) for t in tips]
+        self._rebalance()
+        self.load_scale = 0.0
+        return mrf.copy()
 
     def inject_mrf_error(self, i: int, error: pin.SE3) -> None:
         """Corrupt arm ``i``'s ``Wrist_i_T_MRF`` by ``error`` (right-multiplied, MRF axes) [SE3, m]."""
@@ -440,27 +674,40 @@ class BeamCellLoop:
 
     # ------------------------------------------------------------------ stepping
     def step(self, shared: SharedCommand) -> CellStepResult:
-        """One control period (module doc); appends a row to :attr:`log`."""
+        """One control period (module doc); appends a row to :attr:`log`.
+
+        Args:
+            shared: ``command(t, cell)``: joint mode, the shared MRF twist ``(6,)``;
+                separate mode, one twist per arm ``(2, 6)`` (CRF axes) [m/s, rad/s].
+
+        Raises:
+            InputShapeError / NonFiniteInputError: a command of the wrong shape for the mode
+                (before any arm is commanded).
+        """
         assert self.controller is not None, "call start() first"
         plant, cell, log = self.plant, self.cell, self.log
         t = plant.time
         qs = [plant.read_joints(a) + d for a, d in zip(self.arms, self._delta, strict=True)]
         cell.update(qs)
+        xs = check_twists(cell, shared(t, cell))  # (2, 6): the shared twist repeated, or one per arm
         k = log.count
         wrench = log.wrench_S[k]
         for i, (s, fs) in enumerate(zip(self.scene.sensors, self.forces, strict=True)):
             wrench[i] = s.read()
             fs.set_wrench(wrench[i], t)
-        # Load balancing: F_p in MRF axes for the current orientation, F_DES,i = map_i F_p.
-        world_R_mrf = cell.arms[0].world_T_mrf.rotation
-        self._f_p[:] = payload_wrench(BEAM_MASS, self.mrf_com, world_R_mrf)
-        self._f_p += self.task_wrench
-        np.einsum("nij,j->ni", self._share_map, self._f_p, out=self._fdes)
-        xs = shared(t, cell)
+        if cell.mode == "joint":
+            # Load balancing: F_p in MRF axes for the current orientation, F_DES,i = map_i F_p.
+            world_R_mrf = cell.arms[0].world_T_mrf.rotation
+            self._f_p[:] = payload_wrench(BEAM_MASS, self.mrf_com, world_R_mrf)
+            self._f_p *= self.load_scale
+            self._f_p += self.task_wrench
+            np.einsum("nij,j->ni", self._share_map, self._f_p, out=self._fdes)
+        else:
+            self._fdes[:] = 0.0  # nothing to carry: FMA only yields to contact
         for i, (arm, fs) in enumerate(zip(self.arms, self.forces, strict=True)):
             fs.set_desired(self._fdes[i])
             log.f_mrf[k, i] = fs.applied_wrench(arm)
-            self._twists[i] = xs
+            self._twists[i] = xs[i]
             if self.fma:
                 out = fs.contribution(arm, t)
                 self._twists[i] += change_coords(arm, out.rate, out.coords, "crf")
@@ -499,6 +746,13 @@ class BeamCellLoop:
         log.divergence[k] = (div.position, div.angle)
         if isinstance(shared, SharedMotion):
             log.mrf_error[k] = shared.error
+        elif isinstance(shared, SeparateMotion):
+            log.arm_error[k] = shared.errors
+        for i, qd in enumerate(res.qdot):
+            log.qdot[k, i] = qd
+        log.joint[k] = self.cell.mode == "joint"
+        log.welded[k] = sc.grasped
+        log.load_scale[k] = self.load_scale
         log.beam_pos[k] = d.xpos[sc.beam_body]
         log.twist_mismatch[k] = res.twist_mismatch
         log.reestimated[k] = res.reestimated
