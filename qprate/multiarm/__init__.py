@@ -10,11 +10,12 @@
   each arm's ``F_DES``.
 * :class:`BeamInsertion` (:mod:`.beam_insertion`): the paper's example, a dual-arm beam
   insertion into two receptacle nodes (position, vision on each end, force), run from a
-  task script (:func:`load_task`).
+  task script (:func:`load_task`), which may also release the beam, move the arms
+  separately (:class:`SeparateMotion`, one MRF per arm) and grasp it again.
 """
 
-from .beam_insertion import BeamInsertion, BeamTask, InsertionReport, PhaseReport, load_task, run_task
-from .beam_scene import BeamScene, WeldViolation, tool_ik
+from .beam_insertion import ArmGoal, BeamInsertion, BeamTask, InsertionReport, PhaseReport, load_task, run_task
+from .beam_scene import BeamScene, GraspError, WeldViolation, tool_ik
 from .cell import Cell, Divergence, ReestimateRecord, mrf_jacobian, pose_divergence, se3_mean
 from .distributed import DistributedCellController
 from .load_balance import LoadBalancer, WrenchDistribution, grasp_map, payload_wrench
@@ -23,6 +24,7 @@ from .plant_loop import (
     BeamLog,
     CalibrationError,
     ScriptedTwist,
+    SeparateMotion,
     SharedMotion,
     miscalibrated_arm,
     weights_for_vertical_share,
@@ -31,6 +33,7 @@ from .result import CellStepResult
 from .stacked import StackedCellController
 
 __all__ = [
+    "ArmGoal",
     "BeamCellLoop",
     "BeamInsertion",
     "BeamLog",
@@ -41,11 +44,13 @@ __all__ = [
     "CellStepResult",
     "DistributedCellController",
     "Divergence",
+    "GraspError",
     "InsertionReport",
     "LoadBalancer",
     "PhaseReport",
     "ReestimateRecord",
     "ScriptedTwist",
+    "SeparateMotion",
     "SharedMotion",
     "StackedCellController",
     "WeldViolation",

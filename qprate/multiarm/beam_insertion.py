@@ -47,7 +47,37 @@ Sequence (one :class:`PhaseSpec` per phase, run in order; the first failure ends
   (below) exceeds ``threshold`` for ``hold`` seconds; fails on timeout ("threshold never
   reached"). Success also needs both ends inserted to depth (plant truth, ``depth_tolerance``).
 
-FMA (``F_DES = `` the load share) runs on both arms in every phase.
+FMA (``F_DES = `` the load share) runs on both arms in every phase (a position, release or
+grasp phase may switch it off with ``fma = false``).
+
+Release, separate motion and re-grasp (the task starts grasped, joint mode):
+
+* ``release`` -- with the beam resting on its supports (e.g. seated in the nodes), the
+  shared MRF is held while :attr:`~qprate.multiarm.plant_loop.BeamCellLoop.load_scale` ramps
+  from 1 to 0 (minimum jerk, ``unload`` seconds), so FMA hands the beam's weight to the
+  supports; once both arms' F/T readings are within ``force_tolerance`` of the tool's weight
+  (by ``timeout``, else "still loaded" with the welds kept closed) the
+  welds open and the cell switches to separate mode
+  (:meth:`~qprate.multiarm.plant_loop.BeamCellLoop.release`: each arm's MRF is its grasp
+  frame ``{p}tool_tip``, whose pose at that moment is kept as the arm's *grasp pose*), and
+  every arm holds its grasp pose for ``settle`` seconds. Done when both arms' F/T readings
+  are still within ``force_tolerance`` of the tool's weight and the beam (plant) moved less
+  than ``drift_tolerance`` meanwhile (else "beam not supported").
+* ``position`` with ``motion = "separate"`` -- every arm has its own goal (relative to its
+  grasp pose, in grasp-frame axes, or in World), its own minimum-jerk path and pose feedback
+  and optionally its own scripted joystick
+  (:class:`~qprate.multiarm.plant_loop.SeparateMotion`), resolved by its own resolver; done
+  when every arm is within the tolerances of its goal for ``hold`` after the path.
+* ``grasp`` -- the plant checks every tool tip against its grasp point on the beam
+  (``max_distance``, ``max_angle_deg``; else the phase fails with the
+  :class:`~qprate.multiarm.beam_scene.GraspError` message naming the arm and how far it is),
+  the welds close at the current relative poses, the shared MRF is re-defined from the
+  measured forward kinematics (:meth:`~qprate.multiarm.plant_loop.BeamCellLoop.grasp`), and
+  the load scale ramps from 0 to 1 over ``load`` seconds with the MRF held, then ``settle``.
+
+The loader follows the grasp state through the phases, so a script that moves the beam
+jointly (or runs a vision or force phase) while released, moves an arm separately while
+grasped, releases twice or grasps twice fails at load time naming the field.
 
 Insertion-direction force (controller side, from the two F/T sensors): with ``f_i`` the
 force tool i applies to the beam (``F_MRF,i``, MRF axes) and ``m g`` the beam's weight in MRF
@@ -85,9 +115,19 @@ from ..sim.scene import SceneItem
 from ..sources.base import change_coords
 from ..sources.joystick import JoystickSource, trace_from_segments
 from ..sources.vision import MarkerDetector, VisionSource
-from .beam_scene import BEAM_GRASPS, BEAM_MASS, BEAM_SIZE, PREFIXES, BeamScene, tool_ik
+from .beam_scene import (
+    ARM_LABELS,
+    BEAM_GRASPS,
+    BEAM_MASS,
+    BEAM_R_TIP,
+    BEAM_SIZE,
+    PREFIXES,
+    BeamScene,
+    GraspError,
+    tool_ik,
+)
 from .cell import se3_mean
-from .plant_loop import BeamCellLoop, SharedMotion
+from .plant_loop import BeamCellLoop, SeparateMotion, SharedMotion, hold, minimum_jerk
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -108,7 +148,7 @@ MARKER_IDS = (1, 2)
 #: Height of the pre-insertion pose above the assembled pose [m].
 STANDOFF = 0.045
 #: Arm names of the task script, in the order of :data:`~qprate.multiarm.beam_scene.PREFIXES`.
-ARM_NAMES = ("left", "right")
+ARM_NAMES = ARM_LABELS
 #: Node labels in the same order (node A receives end A, held by the left arm).
 NODE_LABELS = ("a", "b")
 
@@ -127,7 +167,7 @@ MRF_POINTS: dict[str, pin.SE3] = {
     "end_b": pin.SE3(np.eye(3), np.array([-_HALF_L, 0.0, 0.0])),
 }
 #: ``B_R_tip``: the tool tips' nominal orientation on the beam (tool axis down onto the top face).
-_TIP_ROT = _BEAM_ROT.T @ np.diag([1.0, -1.0, -1.0])
+_TIP_ROT = BEAM_R_TIP
 #: ``B_T_tip,i`` of both grasps.
 BEAM_T_TIPS = tuple(pin.SE3(_TIP_ROT, g.copy()) for g in BEAM_GRASPS)
 _IK_GUESSES = (np.array([-0.5, 0.3, 0.0, -2.0, 0.0, 2.3, 0.8]), np.array([0.5, 0.3, 0.0, -2.0, 0.0, 2.3, 0.8]))
@@ -254,13 +294,43 @@ class JoystickScript:
 
 
 @dataclass(frozen=True)
+class ArmGoal:
+    """One arm's goal in a separate-motion phase.
+
+    Attributes:
+        position: ``(3,)`` goal position [m]: in the arm's grasp-frame axes from its grasp
+            pose (``frame = "grasp"``) or in World (``frame = "world"``).
+        rpy: ``(3,)`` goal orientation ``Rz(yaw) Ry(pitch) Rx(roll)`` [rad], relative to the
+            grasp pose's orientation (``"grasp"``) or World's (``"world"``).
+        frame: ``"grasp"`` or ``"world"``.
+        joystick: the arm's scripted operator stick during the phase, or None.
+    """
+
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    frame: str = "grasp"
+    joystick: JoystickScript | None = None
+
+    def pose(self, world_T_grasp: pin.SE3) -> pin.SE3:
+        """The goal ``World_T_MRF,i`` of the arm's grasp frame [SE3, m].
+
+        Args:
+            world_T_grasp: the arm's grasp pose (where its grasp frame let go of the beam) [SE3, m].
+        """
+        local = pin.SE3(pin.rpy.rpyToMatrix(*self.rpy), np.array(self.position))
+        return world_T_grasp * local if self.frame == "grasp" else local
+
+
+@dataclass(frozen=True)
 class PhaseSpec:
     """One phase of the sequence (see the module doc and ``problems/README.md``).
 
     Attributes:
         name: label.
-        kind: ``"position"``, ``"vision"`` or ``"force"``.
-        timeout: the phase fails when not done after this long [s].
+        kind: ``"position"``, ``"vision"``, ``"force"``, ``"release"`` or ``"grasp"``.
+        timeout: the phase fails when not done after this long [s] (release: the welds must
+            open within ``timeout - settle`` of the phase start, and ``settle`` follows; grasp:
+            its fixed duration ``load + settle``).
         hold: the end condition must hold this long [s].
         position_tolerance / angle_tolerance: end condition of position and vision phases [m, rad].
         goal: position phase: ``World_T_MRF`` of the MRF at ``"mid"`` [SE3, m].
@@ -275,6 +345,21 @@ class PhaseSpec:
         threshold: force phase: insertion force that ends the phase [N].
         direction: force phase: (3,) unit insertion direction in MRF axes.
         depth_tolerance: force phase: largest height of a beam end above its seat for "inserted" [m].
+        motion: position phase: ``"joint"`` (the shared MRF to ``goal``) or ``"separate"``
+            (every arm to its own goal in ``goals``).
+        goals: separate position phase: per arm (order of ``ARM_NAMES``) its
+            :class:`ArmGoal`, or None to hold the pose it has at the phase start.
+        fma: position, release and grasp phases: whether FMA runs during the phase.
+        fma_gains: position, release and grasp phases: ``(6,)`` FMA gains ``K_F`` of both arms
+            during the phase [m/(N s), 1/(N m s)], or None for the task's (``[fma] gains``).
+        unload: release: duration of the unloading ramp of the load scale, 1 to 0 [s].
+        load: grasp: duration of the loading ramp, 0 to 1 [s].
+        settle: release / grasp: time held after the welds open / after the ramp [s].
+        force_tolerance: release: largest gravity-compensated F/T force of each arm at the
+            end, i.e. its reading minus the tool's weight [N].
+        drift_tolerance: release: largest motion of the (plant) beam from the weld opening
+            to the end [m].
+        max_distance / max_angle: grasp: the grasp check's tolerances [m, rad].
     """
 
     name: str
@@ -296,6 +381,17 @@ class PhaseSpec:
     threshold: float = 0.0
     direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
     depth_tolerance: float = 2e-3
+    motion: str = "joint"
+    goals: tuple[ArmGoal | None, ...] = ()
+    fma: bool = True
+    fma_gains: tuple[float, ...] | None = None
+    unload: float = 0.5
+    load: float = 0.5
+    settle: float = 0.2
+    force_tolerance: float = 2.0
+    drift_tolerance: float = 1e-3
+    max_distance: float = 2e-3
+    max_angle: float = np.deg2rad(1.0)
 
 
 @dataclass(frozen=True)
@@ -469,9 +565,133 @@ def load_task(path: str | Path | None = None) -> BeamTask:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise TaskScriptError(f"phase names must be distinct; {dup[0]!r} repeats", "phase")
+    _check_grasp_sequence(phases)
     top.finish()
     return BeamTask(name, resolver, rate, start_pose, perturbation, seed, fma_gains, cam_size, cam_every,
                     vid_size, vid_fps, tuple(phases))
+
+
+def _check_grasp_sequence(phases: Sequence[PhaseSpec]) -> None:
+    """Follow the grasp state (grasped at the start) through the phases; raise on an impossible step."""
+    grasped, since = True, "the start"
+    for k, p in enumerate(phases):
+        where = f"phase[{k}]"
+        state = "grasped" if grasped else f"released (by phase {since!r})"
+        if p.kind == "release" and not grasped:
+            raise TaskScriptError(f"field {where + '.kind'!r}: phase {p.name!r} releases the beam, but it is "
+                                  f"already {state}", where + ".kind")
+        if p.kind == "grasp" and grasped:
+            raise TaskScriptError(f"field {where + '.kind'!r}: phase {p.name!r} grasps the beam, but it is "
+                                  f"already grasped (since {since}); release it first", where + ".kind")
+        if p.kind in ("vision", "force") and not grasped:
+            raise TaskScriptError(f"field {where + '.kind'!r}: a {p.kind} phase moves the grasped beam, but "
+                                  f"the beam is {state}; add a grasp phase before {p.name!r}", where + ".kind")
+        if p.kind == "position" and p.motion == "joint" and not grasped:
+            raise TaskScriptError(f"field {where + '.motion'!r}: phase {p.name!r} moves the beam jointly, but "
+                                  f"it is {state}; add a grasp phase or use motion = 'separate'",
+                                  where + ".motion")
+        if p.kind == "position" and p.motion == "separate" and grasped:
+            raise TaskScriptError(f"field {where + '.motion'!r}: phase {p.name!r} moves the arms separately, "
+                                  f"but they hold the beam (grasped since {since}); add a release phase first",
+                                  where + ".motion")
+        if p.kind in ("release", "grasp"):
+            grasped, since = p.kind == "grasp", p.name
+
+
+def _arm_goals(table: Any, where: str) -> tuple[ArmGoal | None, ...]:
+    if not isinstance(table, dict):
+        raise TaskScriptError(f"field {where!r} must be a table of arms ({', '.join(ARM_NAMES)})", where)
+    for arm in table:
+        if arm not in ARM_NAMES:
+            raise TaskScriptError(f"field {where + '.' + arm!r}: unknown arm {arm!r}; arms are "
+                                  f"{', '.join(ARM_NAMES)}", f"{where}.{arm}")
+    if not table:
+        raise TaskScriptError(f"field {where!r} needs a goal for at least one arm ({', '.join(ARM_NAMES)})", where)
+    goals: list[ArmGoal | None] = []
+    for arm in ARM_NAMES:
+        if arm not in table:
+            goals.append(None)
+            continue
+        name = f"{where}.{arm}"
+        if not isinstance(table[arm], dict):
+            raise TaskScriptError(f"field {name!r} must be a table (position, rpy_deg, frame, joystick)", name)
+        g = _Fields(table[arm], name)
+        frame = g.get("frame", "grasp", str)
+        if frame not in ("grasp", "world"):
+            raise TaskScriptError(f"field {name + '.frame'!r} must be 'grasp' or 'world'; got {frame!r}",
+                                  name + ".frame")
+        default: Any = (0.0, 0.0, 0.0) if frame == "grasp" else ...
+        position = g.vector("position", 3, default)
+        rpy = tuple(float(v) for v in np.deg2rad(g.vector("rpy_deg", 3, default)))
+        joy = None if "joystick" not in table[arm] else _joystick(g.get("joystick"), name + ".joystick")
+        g.finish()
+        goals.append(ArmGoal(position, rpy, frame, joy))  # type: ignore[arg-type]
+    return tuple(goals)
+
+
+def _fma_gains(f: _Fields) -> tuple[float, ...] | None:
+    if "fma_gains" not in f.table:
+        return None
+    gains = f.vector("fma_gains", 6, allow_scalar=True)
+    if min(gains) < 0.0:
+        raise TaskScriptError(f"field {f._name('fma_gains')!r} must be >= 0; got {list(gains)}", f._name("fma_gains"))
+    return gains
+
+
+def _position_phase(f: _Fields, table: dict[str, Any], where: str, common: dict[str, Any]) -> PhaseSpec:
+    motion = f.get("motion", "joint", str)
+    path = {"duration": f.number("duration", positive=True), "gains": f.vector("gains", 6, allow_scalar=True),
+            "position_tolerance": f.number("position_tolerance", positive=True),
+            "angle_tolerance": np.deg2rad(f.number("angle_tolerance_deg", positive=True)),
+            "fma": f.get("fma", True, bool), "fma_gains": _fma_gains(f)}
+    if motion == "joint":
+        if "goals" in table:
+            raise TaskScriptError(f"field {where + '.goals'!r}: per-arm goals are for motion = 'separate'; a "
+                                  "joint phase moves the shared MRF to goal_position / goal_rpy_deg",
+                                  where + ".goals")
+        return PhaseSpec(**common, **path, goal=_pose(f, "goal_position", "goal_rpy_deg"),
+                         joystick=None if "joystick" not in table else _joystick(f.get("joystick"),
+                                                                                 f"{where}.joystick"))
+    if motion != "separate":
+        raise TaskScriptError(f"field {where + '.motion'!r} must be 'joint' or 'separate'; got {motion!r}",
+                              where + ".motion")
+    for key, hint in (("goal_position", "goals.<arm>.position"), ("goal_rpy_deg", "goals.<arm>.rpy_deg"),
+                      ("joystick", "goals.<arm>.joystick")):
+        if key in table:
+            raise TaskScriptError(f"field {where + '.' + key!r}: a separate phase has one goal per arm; use "
+                                  f"{hint}", f"{where}.{key}")
+    return PhaseSpec(**common, **path, motion="separate", goals=_arm_goals(f.get("goals"), where + ".goals"))
+
+
+def _action_phase(f: _Fields, table: dict[str, Any], where: str, name: str, kind: str) -> PhaseSpec:
+    for key in ("timeout", "hold") if kind == "grasp" else ("hold",):
+        if key in table:
+            raise TaskScriptError(f"field {where + '.' + key!r}: a {kind} phase has no {key}; it lasts "
+                                  f"{'load + settle' if kind == 'grasp' else 'until the welds open, then settle'} "
+                                  "seconds", f"{where}.{key}")
+    fma = f.get("fma", True, bool)
+    fma_gains = _fma_gains(f)
+    gains = f.vector("gains", 6, 2.0, allow_scalar=True)
+    ramp_key = "unload" if kind == "release" else "load"
+    ramp = f.number(ramp_key, 0.5, low=0.0)
+    if ramp > 0.0 and not fma:
+        raise TaskScriptError(f"field {where + '.' + ramp_key!r}: the load transfer needs FMA; with fma = false "
+                              f"set {ramp_key} = 0", f"{where}.{ramp_key}")
+    if kind == "release":
+        settle = f.number("settle", 0.2, positive=True)
+        timeout = f.number("timeout", max(2.0 * ramp, 0.1), positive=True)
+        if timeout < ramp:
+            raise TaskScriptError(f"field {where + '.timeout'!r} ({timeout} s) must be >= unload ({ramp} s)",
+                                  where + ".timeout")
+        return PhaseSpec(name, kind, timeout=timeout + settle, gains=gains, fma=fma, fma_gains=fma_gains,
+                         unload=ramp, settle=settle,
+                         force_tolerance=f.number("force_tolerance", 2.0, positive=True),
+                         drift_tolerance=f.number("drift_tolerance", 1e-3, positive=True))
+    settle = f.number("settle", 0.1, low=0.0)
+    return PhaseSpec(name, kind, timeout=max(ramp + settle, 1e-9), gains=gains, fma=fma, fma_gains=fma_gains,
+                     load=ramp,
+                     settle=settle, max_distance=f.number("max_distance", 2e-3, positive=True),
+                     max_angle=np.deg2rad(f.number("max_angle_deg", 1.0, positive=True)))
 
 
 def _phase(table: Any, where: str, folder: Path) -> PhaseSpec:
@@ -480,16 +700,14 @@ def _phase(table: Any, where: str, folder: Path) -> PhaseSpec:
     f = _Fields(table, where)
     name = f.get("name", kind=str)
     kind = f.get("kind", kind=str)
+    if kind in ("release", "grasp"):
+        spec = _action_phase(f, table, where, name, kind)
+        f.finish()
+        return spec
     common: dict[str, Any] = {"name": name, "kind": kind, "timeout": f.number("timeout", positive=True),
                               "hold": f.number("hold", 0.1, low=0.0)}
     if kind == "position":
-        spec = PhaseSpec(**common, goal=_pose(f, "goal_position", "goal_rpy_deg"),
-                         duration=f.number("duration", positive=True),
-                         gains=f.vector("gains", 6, allow_scalar=True),
-                         position_tolerance=f.number("position_tolerance", positive=True),
-                         angle_tolerance=np.deg2rad(f.number("angle_tolerance_deg", positive=True)),
-                         joystick=None if "joystick" not in table else _joystick(f.get("joystick"),
-                                                                                 f"{where}.joystick"))
+        spec = _position_phase(f, table, where, common)
     elif kind == "vision":
         arm = f.get("arm", kind=str)
         if arm not in ARM_NAMES:
@@ -515,8 +733,8 @@ def _phase(table: Any, where: str, folder: Path) -> PhaseSpec:
                          gains=f.vector("gains", 6, allow_scalar=True),
                          depth_tolerance=f.number("depth_tolerance", positive=True))
     else:
-        raise TaskScriptError(f"field {where + '.kind'!r} must be 'position', 'vision' or 'force'; got {kind!r}",
-                              where + ".kind")
+        raise TaskScriptError(f"field {where + '.kind'!r} must be 'position', 'vision', 'force', 'release' or "
+                              f"'grasp'; got {kind!r}", where + ".kind")
     f.finish()
     return spec
 
@@ -537,14 +755,22 @@ class PhaseReport:
             MRF to its goal; vision, the image error of the lens to the stored view (``nan``
             before any detection); force, the larger end height above its seat
             (``(position [m], angle [rad])``).
-        beam_error: final plant-side beam pose error to the phase's target pose (position,
-            vision: the pre-insertion pose; force: the assembled pose) ``(position [m], angle [rad])``.
+        beam_error: final plant-side beam pose error to the phase's target pose (joint position,
+            vision: the pre-insertion pose; force: the assembled pose; separate position,
+            release, grasp: the beam's pose at the phase start, i.e. how far it moved)
+            ``(position [m], angle [rad])``.
         peak_contact: largest total contact force between beam and nodes (plant) [N].
         peak_internal: largest internal force ``|(f_1 - f_2) / 2|`` on the beam (plant) [N].
         peak_insertion: largest insertion-direction force (controller side, filtered) [N].
         min_margin: smallest joint-limit margin over both arms [rad].
         images: wrist-camera images processed (vision phases).
         detections: of which showed the marker.
+        arm_errors: ``(2, 2)`` per arm ``(position [m], angle [rad])``: separate position
+            phases, the final error of its grasp frame to its goal; grasp phases, the grasp
+            check's distance and angle of its tool tip to its grasp point (plant); nan otherwise.
+        arm_loads: ``(2,)`` release and grasp phases: each arm's gravity-compensated F/T force
+            at the phase end (its reading minus the tool's weight, controller side) [N]; nan
+            otherwise.
     """
 
     name: str
@@ -562,6 +788,8 @@ class PhaseReport:
     min_margin: float = np.inf
     images: int = 0
     detections: int = 0
+    arm_errors: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
+    arm_loads: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
 
 
 @dataclass
@@ -605,10 +833,11 @@ class InsertionReport:
                 f"{'internal':>8} {'insert':>7} {'margin':>7}  result")
         lines = [f"beam insertion '{self.task}' ({self.resolver}, seed {self.seed}): ", head, "-" * len(head)]
         for p in self.phases:
-            ctrl = f"{p.control_error[0] * 1e3:6.2f} mm {_num(np.rad2deg(p.control_error[1]), '5.2f')}d"
+            ctrl = f"{_num(p.control_error[0] * 1e3, '6.2f')} mm {_num(np.rad2deg(p.control_error[1]), '5.2f')}d"
             beam = f"{p.beam_error[0] * 1e3:6.2f} mm {np.rad2deg(p.beam_error[1]):5.2f}d"
+            margin = _num(np.rad2deg(p.min_margin), "6.1f")
             lines.append(f"{p.name:<16} {p.kind:<8} {p.duration:6.2f} {ctrl:>16} {beam:>16} {p.peak_contact:7.2f}N "
-                         f"{p.peak_internal:7.2f}N {_num(p.peak_insertion, '6.2f')}N {np.rad2deg(p.min_margin):6.1f}d  "
+                         f"{p.peak_internal:7.2f}N {_num(p.peak_insertion, '6.2f')}N {margin}d  "
                          f"{'ok' if p.success else 'FAILED'}: {p.reason}")
         for name in self.not_run:
             lines.append(f"{name:<16} (not run)")
@@ -636,7 +865,14 @@ class InsertionLog:
         internal: (N,) ``|(f_1 - f_2) / 2|`` (plant) [N].
         margin: (N,) smallest joint-limit margin of both arms [rad].
         vision_err: (N, 2) image error ``(|e_p| [m], |e_o| [rad])`` (nan outside vision phases).
-        joystick: (N, 3) linear part of the joystick contribution, World axes [m/s].
+        joystick: (N, 3) linear part of the joystick contribution, World axes [m/s] (separate
+            phases: the left arm's).
+        arm_error: (N, 2, 2) separate phases: each arm's ``(|e_p| [m], |e_o| [rad])`` to its goal
+            (nan otherwise).
+        load: (N, 2) each arm's gravity-compensated F/T force (reading minus tool weight) [N].
+        welded: (N,) both welds active (plant).
+        joint: (N,) the cell in joint mode (one shared MRF).
+        tool_tips: (N, 2, 3) both arms' tool tips (sites ``{p}tool_tip``) in World, plant side [m].
     """
 
     def __init__(self, steps: int) -> None:
@@ -652,6 +888,11 @@ class InsertionLog:
         self.margin = np.zeros(n)
         self.vision_err = np.full((n, 2), np.nan)
         self.joystick = np.zeros((n, 3))
+        self.arm_error = np.full((n, 2, 2), np.nan)
+        self.load = np.zeros((n, 2))
+        self.welded = np.zeros(n, dtype=bool)
+        self.joint = np.zeros(n, dtype=bool)
+        self.tool_tips = np.zeros((n, 2, 3))
         self.count = 0
 
     def view(self, name: str) -> np.ndarray:
@@ -738,6 +979,7 @@ class BeamInsertion:
         self._ins_buf = np.zeros(10)
         self._ins_k = 0
         self._mrf_point = "mid"
+        self._beam_at_start = pin.SE3.Identity()
         self._weight = np.array([0.0, 0.0, -BEAM_MASS * 9.81])
         self._end_points = np.array([[_HALF_L, 0.0, -_HALF_H], [-_HALF_L, 0.0, -_HALF_H]])
 
@@ -809,6 +1051,10 @@ class BeamInsertion:
             lg.vision_err[k] = vision_err
         if joystick is not None:
             lg.joystick[k] = joystick[:3]
+        lg.load[k] = np.linalg.norm(bl.f_mrf[row, :, :3], axis=1)
+        lg.welded[k] = bl.welded[row]
+        lg.joint[k] = bl.joint[row]
+        lg.tool_tips[k] = self.scene.tool_tip_positions()
         lg.count = k + 1
 
     def _contact_force(self) -> float:
@@ -844,7 +1090,15 @@ class BeamInsertion:
                 self._ins_k = 0
                 rep = PhaseReport(spec.name, spec.kind, t_start=self.plant.time)
                 k0, w0 = self.log.count, time.perf_counter()
-                runner = {"position": self._position, "vision": self._vision, "force": self._force}[spec.kind]
+                self._beam_at_start = self.scene.beam_pose()
+                self.loop.set_fma(spec.fma)
+                fma_gains = np.array(self.task.fma_gains if spec.fma_gains is None else spec.fma_gains)
+                for fs in self.loop.forces:
+                    fs.set_gains(fma_gains)
+                runner = {"position": self._position, "vision": self._vision, "force": self._force,
+                          "release": self._release, "grasp": self._grasp}[spec.kind]
+                if spec.kind == "position" and spec.motion == "separate":
+                    runner = self._separate
                 runner(k, spec, rep)
                 self._summarise(rep, k0, w0)
                 report.phases.append(rep)
@@ -878,7 +1132,11 @@ class BeamInsertion:
             rep.peak_internal = float(lg.internal[sl].max())
             rep.peak_insertion = float(lg.insertion[sl].max()) if rep.kind == "force" else np.nan
             rep.min_margin = float(lg.margin[sl].min())
-        target = ASSEMBLED if rep.kind == "force" else PRE_INSERT
+        spec = next(p for p in self.task.phases if p.name == rep.name)
+        if rep.kind in ("release", "grasp") or spec.motion == "separate":
+            target = self._beam_at_start
+        else:
+            target = ASSEMBLED if rep.kind == "force" else PRE_INSERT
         beam = self.scene.beam_pose()
         rep.beam_error = (float(np.linalg.norm(beam.translation - target.translation)),
                           float(np.linalg.norm(pin.log3(target.rotation.T @ beam.rotation))))
@@ -892,13 +1150,7 @@ class BeamInsertion:
         t0 = self.plant.time
         assert spec.goal is not None
         motion = SharedMotion(cell.world_T_mrf(), spec.goal, t0, spec.duration, np.array(spec.gains))
-        joy: JoystickSource | None = None
-        if spec.joystick is not None:
-            js = spec.joystick
-            trace = trace_from_segments([(d, np.array(v)) for d, v in js.segments], js.dt)
-            trace = type(trace)(trace.times + t0, trace.samples, interpolation="hold")
-            joy = JoystickSource(np.array(js.gains), coords="crf", provider=trace, timeout=max(0.1, 2 * js.dt),
-                                 max_rate_change=js.max_rate_change, name="operator")
+        joy = None if spec.joystick is None else _joystick_source(spec.joystick, t0, "operator")
         arm0 = self.arms[0]
         joy_rate = np.zeros(6)
         shared_buf = self._shared
@@ -930,6 +1182,133 @@ class BeamInsertion:
         rep.reason = (f"timeout after {spec.timeout:.2f} s: MRF still {rep.control_error[0] * 1e3:.2f} mm / "
                       f"{np.rad2deg(rep.control_error[1]):.2f} deg from the goal (tolerance "
                       f"{spec.position_tolerance * 1e3:.1f} mm / {np.rad2deg(spec.angle_tolerance):.2f} deg)")
+
+    def _separate(self, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+        """Every arm to its own goal (its own path, pose feedback and stick), no shared MRF."""
+        loop = self.loop
+        cell = loop.cell
+        t0 = self.plant.time
+        starts = [a.world_T_mrf for a in self.arms]
+        grasps = loop.grasp_poses
+        goals = [s if g is None else g.pose(w) for s, g, w in zip(starts, spec.goals, grasps, strict=True)]
+        joys = [None if g is None or g.joystick is None else
+                _joystick_source(g.joystick, t0, f"operator_{ARM_NAMES[i]}") for i, g in enumerate(spec.goals)]
+        motion = SeparateMotion(starts, goals, t0, spec.duration, np.array(spec.gains), joys)
+        errors = np.full((2, 2), np.nan)
+        held, need = 0, self._hold_steps(spec)
+        for _ in range(round(spec.timeout / self.dt)):
+            self._step(motion, k, spec, joystick=motion.joystick_rates[0])
+            errors[:] = motion.goal_errors(cell)  # at this step's measured joints
+            self.log.arm_error[self.log.count - 1] = errors
+            rep.arm_errors = errors.copy()
+            rep.control_error = (float(errors[:, 0].max()), float(errors[:, 1].max()))
+            path_done = self.plant.time >= t0 + spec.duration
+            ok = path_done and bool(np.all(errors[:, 0] < spec.position_tolerance)
+                                    and np.all(errors[:, 1] < spec.angle_tolerance))
+            held = held + 1 if ok else 0
+            if held >= need:
+                rep.success = True
+                rep.reason = ("every arm at its own goal: " + ", ".join(
+                    f"{ARM_NAMES[i]} {errors[i, 0] * 1e3:.2f} mm / {np.rad2deg(errors[i, 1]):.2f} deg"
+                    for i in range(2)) + f" (tolerance {spec.position_tolerance * 1e3:.1f} mm / "
+                    f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
+                return
+        worst = [i for i in range(2) if errors[i, 0] >= spec.position_tolerance
+                 or errors[i, 1] >= spec.angle_tolerance]
+        rep.reason = (f"timeout after {spec.timeout:.2f} s: " + ", ".join(
+            f"{ARM_NAMES[i]} arm still {errors[i, 0] * 1e3:.2f} mm / {np.rad2deg(errors[i, 1]):.2f} deg from its "
+            "goal" for i in worst) + f" (tolerance {spec.position_tolerance * 1e3:.1f} mm / "
+            f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
+
+    def _ramp_load(self, k: int, spec: PhaseSpec, motion: Callable[[float, Any], np.ndarray], duration: float,
+                   start: float, end: float) -> None:
+        """Ramp the loop's load scale from ``start`` to ``end`` (minimum jerk) over ``duration`` [s]."""
+        n = round(duration / self.dt)
+        for j in range(n):
+            s, _ = minimum_jerk((j + 1) / n)
+            self.loop.set_load_scale(start + (end - start) * s)
+            self._step(motion, k, spec)
+        self.loop.set_load_scale(end)
+
+    def _release(self, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+        """Unload onto the supports with the MRF held, open the welds, hold every arm at its grasp pose.
+
+        With ``unload > 0`` the welds open only once both arms' F/T readings are within
+        ``force_tolerance`` of the tool's weight (by ``timeout`` from the phase start, else the
+        phase fails with the welds closed): a gripper does not let go of a beam it still
+        carries. With ``unload = 0`` (FMA off) they open at once.
+        """
+        loop = self.loop
+        k0 = self.log.count
+        before = self.log.load[k0 - 1].copy() if k0 else np.full(2, np.nan)  # F/T at the phase start
+        motion = hold(loop.cell.world_T_mrf(), np.array(spec.gains))
+        self._ramp_load(k, spec, motion, spec.unload, 1.0, 0.0)
+        wait = round((spec.timeout - spec.settle - spec.unload) / self.dt) if spec.unload > 0.0 else 0
+        loads = self.log.load[self.log.count - 1].copy() if self.log.count > k0 else before
+        for _ in range(wait):
+            if np.all(loads < spec.force_tolerance):
+                break
+            self._step(motion, k, spec)
+            loads = self.log.load[self.log.count - 1].copy()
+        if spec.unload > 0.0:
+            carried = (f"unloaded over {spec.unload:.2f} s (arms carried {before[0]:.2f} N / {before[1]:.2f} N, "
+                       f"{loads[0]:.2f} N / {loads[1]:.2f} N at the end")
+        else:
+            carried = "opened at once (no unloading"
+            if np.all(np.isfinite(loads)):
+                carried += f"; arms carried {loads[0]:.2f} N / {loads[1]:.2f} N"
+        if spec.unload > 0.0 and np.any(loads >= spec.force_tolerance):
+            rep.arm_loads = loads
+            rep.reason = (f"still loaded: {carried} of {spec.timeout - spec.settle:.2f} s, tolerance "
+                          f"{spec.force_tolerance:.2f} N); welds kept closed")
+            return
+        opened = self.scene.beam_pose()
+        poses = loop.release()
+        motion = SeparateMotion(poses, poses, self.plant.time, 1.0, np.array(spec.gains))
+        for _ in range(max(1, round(spec.settle / self.dt))):
+            self._step(motion, k, spec)
+        loads = self.log.load[self.log.count - 1].copy()
+        beam = self.scene.beam_pose()
+        drift = float(np.linalg.norm(beam.translation - opened.translation))
+        rep.arm_loads = loads
+        text = (f"{carried}), welds open at t = {self.plant.time - spec.settle:.3f} s; F/T minus tool weight "
+                f"{loads[0]:.2f} N (left) / {loads[1]:.2f} N (right) after {spec.settle:.2f} s (tolerance "
+                f"{spec.force_tolerance:.2f} N); beam moved {drift * 1e3:.2f} mm (tolerance "
+                f"{spec.drift_tolerance * 1e3:.2f} mm)")
+        if drift >= spec.drift_tolerance:
+            rep.reason = "beam not supported: " + text
+        elif np.any(loads >= spec.force_tolerance):
+            rep.reason = "still loaded after opening: " + text
+        else:
+            rep.success = True
+            rep.reason = "released: " + text
+
+    def _grasp(self, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+        """Check the tools at the grasp points, weld, re-define the MRF, take the load back."""
+        loop = self.loop
+        try:
+            mrf = loop.grasp(spec.max_distance, spec.max_angle)
+        except GraspError as exc:
+            rep.arm_errors = exc.errors.copy()
+            rep.control_error = (float(exc.errors[:, 0].max()), float(exc.errors[:, 1].max()))
+            rep.reason = str(exc)
+            return
+        errors = self.scene.grasp_errors()
+        rep.arm_errors = errors
+        rep.control_error = (float(errors[:, 0].max()), float(errors[:, 1].max()))
+        motion = hold(mrf, np.array(spec.gains))
+        self._ramp_load(k, spec, motion, spec.load, 0.0, 1.0)
+        for _ in range(round(spec.settle / self.dt)):
+            self._step(motion, k, spec)
+        if self.log.count:
+            rep.arm_loads = self.log.load[self.log.count - 1].copy()
+        div = loop.cell.divergence()
+        rep.success = True
+        rep.reason = ("grasped: " + ", ".join(
+            f"{ARM_NAMES[i]} tool {errors[i, 0] * 1e3:.2f} mm / {np.rad2deg(errors[i, 1]):.2f} deg from its grasp point"
+            for i in range(2)) + f" (allowed {spec.max_distance * 1e3:.2f} mm / {np.rad2deg(spec.max_angle):.2f} deg); "
+            f"MRF re-defined from the measured joints, divergence {div.position * 1e3:.3f} mm / {div.angle:.2e} rad; "
+            f"arms carry {rep.arm_loads[0]:.2f} N / {rep.arm_loads[1]:.2f} N")
 
     def _reference(self, spec: PhaseSpec, camera: Camera) -> np.ndarray:
         assert spec.reference is not None
@@ -1041,6 +1420,14 @@ class BeamInsertion:
             return
         rep.success = True
         rep.reason = f"seated: insertion force > {spec.threshold:.1f} N, {depth}"
+
+
+def _joystick_source(js: JoystickScript, t0: float, name: str) -> JoystickSource:
+    """The scripted stick ``js`` as a rate-mode joystick in CRF axes, its trace starting at ``t0`` [s]."""
+    trace = trace_from_segments([(d, np.array(v)) for d, v in js.segments], js.dt)
+    trace = type(trace)(trace.times + t0, trace.samples, interpolation="hold")
+    return JoystickSource(np.array(js.gains), coords="crf", provider=trace, timeout=max(0.1, 2 * js.dt),
+                          max_rate_change=js.max_rate_change, name=name)
 
 
 def run_task(task: BeamTask | str | Path | None = None, **kwargs: Any) -> InsertionReport:
