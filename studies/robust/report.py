@@ -1,20 +1,28 @@
-"""Regenerate ``studies/robust/REPORT.md``: the reliability measurements of points 1-9 at report sizes.
+"""Regenerate ``studies/robust/REPORT.md``: the reliability measurements of points 1-9.
 
-Runs :mod:`qprate.safety.harness` (fuzz, out-of-limit recovery, solver trouble, singularity
-sweeps and approaches, watchdog, direction preservation, speed cap, force control in
-MuJoCo), counts the configuration-validation cases of ``tests/test_robust.py``, and reads
-the soak output written by ``studies/robust/soak.py`` (``soak_output.txt``; the soak itself
-is a separate, long command).
+Runs :mod:`qprate.safety.harness` at report sizes (fuzz, out-of-limit recovery, solver
+trouble, singularity sweeps and approaches on single arms and on a dual-arm cell, watchdog,
+direction preservation, speed cap on single arms and cells, force control in MuJoCo),
+counts the configuration-validation cases of ``tests/test_robust.py``, and reads what the
+separate long commands stored:
+
+* the 10^5-step fuzz and the 10^5-command speed caps, ``studies/robust/long/*.json``,
+  written by ``studies/robust/long_runs.py``;
+* the 10^6-step soak, ``soak_output.txt``, written by ``studies/robust/soak.py``;
+* the RSS probe of the soak's pieces, ``rss_probe_output.txt``, written by
+  ``studies/robust/rss_probe.py``.
 
 Usage::
 
     python studies/robust/report.py [--quick]
-    python studies/robust/report.py --soak-only   # refresh section 9 from soak_output.txt only
+    python studies/robust/report.py --stored-only   # refresh only what the long commands stored
+    python studies/robust/report.py --soak-only     # refresh section 9 only
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
 import platform
 import re
@@ -29,6 +37,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # this checkout's 
 from qprate import QprateError
 from qprate.safety import check_force_gain
 from qprate.safety import harness as H
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import long_runs  # studies/robust/long_runs.py: where the long runs are stored
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
@@ -52,31 +63,162 @@ def _config_cases() -> tuple[int, list[str]]:
     return len(mod.CONFIG_CASES), failures
 
 
+SOAK_HEADING = "## 9. Soak"
+LONG_FUZZ_HEADING = "### 10^5 steps per model"
+LONG_SPEED_HEADING = "### 10^5 commands per arm and per cell"
+
+
+def _num(pattern: str, text: str) -> float:
+    m = re.search(pattern, text)
+    return float(m.group(1)) if m else float("nan")
+
+
 def _soak_section() -> list[str]:
-    lines = ["## 9. Soak", ""]
+    lines = [SOAK_HEADING, ""]
     soak_file = HERE / "soak_output.txt"
-    if soak_file.is_file():
-        lines += ["`python studies/robust/soak.py` (kinematic Panda, `SafeController` with heartbeat, halt, "
-                  "singularity filter and speed cap; joystick with dropouts, force with 1 % NaN, vision with "
-                  "losses, all switched at random; heartbeat lost about every 10 s for about 0.5 s, halts "
-                  "commanded and released at random). Step times include the junction and the safety layer; "
-                  "the machine was shared with other jobs, so the tail of the step times reflects its load. "
-                  "RSS rose by about 0.4 MB per 50,000 steps; a separate run under tracemalloc showed the "
-                  "Python-level allocations of the loop growing only from 0.219 to 0.233 MB over 15,000 steps, "
-                  "so the RSS drift is below Python (allocator or extension level) and not located yet. "
-                  "Output, verbatim:", "", "```", soak_file.read_text().rstrip(), "```"]
-    else:
-        lines += ["No soak output found: run `python studies/robust/soak.py`."]
+    if not soak_file.is_file():
+        return [*lines, "No soak output found: run `nice -n 19 python studies/robust/soak.py`.", ""]
+    text = soak_file.read_text().rstrip()
+    steps = _num(r"summary: steps=(\d+)", text)
+    asked = _num(r"of (\d+) requested", text)
+    p99 = _num(r"p99 step time ([\d.]+) ms over the whole run", text)
+    first = _num(r"RSS first interval ([\d.]+) MB", text)
+    last = _num(r"last ([\d.]+) MB \(growth", text)
+    per = _num(r"([+-][\d.]+) MB per 10\^5 steps", text)
+    trimmed = _num(r"after malloc_trim\(0\) ([\d.]+) MB", text)
+    exc = _num(r"unhandled exceptions=(\d+)", text)
+    viol = _num(r"limit/rate violations=(\d+)", text)
+    done = "ran to completion" if steps == asked else f"stopped after {steps:.0f} of {asked:.0f} steps"
+    lines += ["`nice -n 19 python studies/robust/soak.py` (kinematic Panda, `SafeController` with heartbeat, halt, "
+              "singularity filter and speed cap; joystick with dropouts, force with 1 % NaN, vision with losses, all "
+              "switched at random; heartbeat lost about every 10 s for about 0.5 s, halts commanded and released at "
+              "random). Step times include the junction and the safety layer; the machine was shared with other "
+              "jobs (the run itself at the lowest priority), so the tail of the step times reflects its load.", ""]
+    lines += [f"The run {done}: {exc:.0f} unhandled exceptions, {viol:.0f} limit or rate violations, p99 step "
+              f"time {p99:.3f} ms. RSS {first:.2f} MB at the first progress line and {last:.2f} MB at the last, "
+              f"{per:+.3f} MB per 10^5 steps in between; {trimmed:.2f} MB after `malloc_trim(0)` at the end.", ""]
+    lines += ["Output, verbatim:", "", "```", text, "```", ""]
+    lines += _rss_probe_section()
+    return lines
+
+
+def _rss_probe_section() -> list[str]:
+    probe = HERE / "rss_probe_output.txt"
+    lines = ["### Where the earlier RSS growth came from", ""]
+    if not probe.is_file():
+        return [*lines, "No probe output: run `nice -n 19 python studies/robust/rss_probe.py --arena-max 2`.", ""]
+    lines += ["`nice -n 19 python studies/robust/rss_probe.py --arena-max 2` runs each piece of the soak loop alone, "
+              "in a fresh process, and samples RSS every tenth of the run; `after trim` is RSS after glibc's "
+              "`malloc_trim(0)` at the end (memory freed but kept by the allocator is given back), `kept after "
+              "trim` what remains of the growth. `rig` is the soak's control step (inputs, kinematics, junction, "
+              "supervised QP step) without any timing bookkeeping; `rig_old_timing` adds the soak's former "
+              "step-time bookkeeping (a lazily mapped `np.zeros` buffer of every step time written step by step, "
+              "`np.percentile` of its growing slice every 50,000 steps); `rig_new_timing` the current one "
+              "(`StepTimes`: buffers written at construction, percentiles by in-place partition of a preallocated "
+              "copy). Output, verbatim:", "", "```", probe.read_text().rstrip(), "```", ""]
+    return lines
+
+
+def _long_fuzz_section() -> list[str]:
+    runs = long_runs.load()
+    lines = [LONG_FUZZ_HEADING, ""]
+    have = [runs[("fuzz", m)] for m in long_runs.RUNS["fuzz"] if ("fuzz", m) in runs]
+    if not have:
+        return [*lines, "Not run yet: `nice -n 19 python studies/robust/long_runs.py fuzz` (stores "
+                "`studies/robust/long/fuzz_<model>.json`).", ""]
+    lines += ["Stored by `python studies/robust/long_runs.py fuzz <model>` (seed 12, the seed of the slow test "
+              "`pytest -m slow tests/test_robust.py -k fuzz_long`, which asserts on this very run); the command, "
+              "date and wall time of each row are in its JSON file.", ""]
+    lines += ["| model | command | date | steps run | bad inputs | of which gains not numbers | named errors raised | "
+              "unnamed errors | state changed | NaN wrench dropped | worst limit excess [rad] | worst rate excess "
+              "[rad/s] | worst speed-cap excess [m/s] | NaN outputs | slowest step [ms] | wall [s] | ok |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in have:
+        st = r["stats"]
+        bad = st["bad_inputs"]
+        raised = ", ".join(f"{k} {v}" for k, v in sorted(st["raised"].items()))
+        lines.append(
+            f"| {r['target']} | `{r['command']}` | {r['date'][:10]} | {st['good_steps']}/{st['steps']} | "
+            f"{sum(bad.values())} | {bad.get('gains_not_numbers', 0)} | {raised} | {st['unnamed_errors']} | "
+            f"{st['state_changed']} | {st['dropped_wrenches']} | {float(st['limit_excess']):.1e} | "
+            f"{max(float(st['rate_excess']), 0.0):.1e} | {max(float(st['speed_excess']), 0.0):.1e} | "
+            f"{st['nonfinite_outputs']} | {st['max_step_time'] * 1e3:.1f} | {r['seconds']:.0f} | "
+            f"{'yes' if r['ok'] else 'NO'} |")
+    missing = [m for m in long_runs.RUNS["fuzz"] if ("fuzz", m) not in runs]
+    if missing:
+        lines += ["", f"Not run yet: {', '.join(missing)}."]
     return [*lines, ""]
 
 
-def _refresh_soak() -> int:
+def _long_speed_section() -> list[str]:
+    runs = long_runs.load()
+    lines = [LONG_SPEED_HEADING, ""]
+    singles = [runs[("speed", m)] for m in long_runs.RUNS["speed"] if ("speed", m) in runs]
+    cells = [runs[("cell_speed", m)] for m in long_runs.RUNS["cell_speed"] if ("cell_speed", m) in runs]
+    if not singles and not cells:
+        return [*lines, "Not run yet: `nice -n 19 python studies/robust/long_runs.py speed` and "
+                "`... long_runs.py cell_speed`.", ""]
+    lines += ["Stored by `python studies/robust/long_runs.py speed <arm>` (seed 9) and `... cell_speed "
+              "<method>-<mode>` (seed 15), the seeds of the slow tests `test_speed_cap_long` and "
+              "`test_cell_speed_cap_long`. Speeds are recomputed from Pinocchio frame Jacobians (instantaneous) and "
+              "from the forward kinematics of the integrated angles (chord), independently of the cap's own "
+              "arithmetic.", ""]
+    if singles:
+        lines += ["| arm | command | commands | capped | max instantaneous speed [m/s] | max chord speed [m/s] | "
+                  "wall [s] | ok |", "|---|---|---|---|---|---|---|---|"]
+        for r in singles:
+            st = r["stats"]
+            lines.append(f"| {r['target']} | `{r['command']}` | {st['commands']} | {st['capped']} | "
+                         f"{st['max_speed']:.15f} | {st['max_chord_speed']:.15f} | {r['seconds']:.0f} | "
+                         f"{'yes' if r['ok'] else 'NO'} |")
+        lines.append("")
+    if cells:
+        lines += _cell_speed_table(cells)
+    return lines
+
+
+def _cell_speed_table(rows: list[dict]) -> list[str]:
+    """Rows of :class:`~qprate.safety.harness.CellSpeedStats` (as stored dicts, with or without a command)."""
+    out = ["| cell controller, mode | command | commands | capped | max instantaneous speed left / right [m/s] | "
+           "max chord speed left / right [m/s] | common factor set by left / right | commands with unequal factors | "
+           "resolved again at the common factor | MRF twists equal (<= 1e-9) after the cap | largest residual "
+           "after the cap [m/s, rad/s] | ok |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        st = r["stats"]
+        joint = st["mode"] == "joint"
+        sp = " / ".join(f"{v:.15f}" for v in st["max_speed"])
+        ch = " / ".join(f"{v:.15f}" for v in st["max_chord_speed"])
+        lim = " / ".join(str(v) for v in st["limited_by"]) if joint else "-"
+        eq = f"{st['consistent_after']}/{st['commands']}" if joint else "-"
+        mm = f"{float(st['max_mismatch']):.1e}" if joint else "-"
+        resc = str(st["rescaled"]) if joint and st["method"] == "distributed" else "-"
+        cmd = f"`{r['command']}`" if "command" in r else "this report"
+        out.append(f"| {st['method']}, {st['mode']} | {cmd} | {st['commands']} | {st['capped']} | {sp} | {ch} | "
+                   f"{lim} | {st['unequal_scales'] if joint else '-'} | {resc} | {eq} | {mm} | "
+                   f"{'yes' if r.get('ok', True) else 'NO'} |")
+    return [*out, ""]
+
+
+def _replace(text: list[str], heading: str, block: list[str]) -> list[str]:
+    """Replace the section under ``heading`` (up to the next heading of its level or above) by ``block``."""
+    level = len(heading) - len(heading.lstrip("#"))
+    if heading not in text:
+        raise SystemExit(f"REPORT.md has no section {heading!r}: regenerate it in full first")
+    start = text.index(heading)
+    end = next((i for i in range(start + 1, len(text))
+                if text[i].startswith("#") and len(text[i]) - len(text[i].lstrip("#")) <= level), len(text))
+    return [*text[:start], *block, *text[end:]]
+
+
+def _refresh(which: str) -> int:
     report = HERE / "REPORT.md"
     text = report.read_text().splitlines()
-    start = text.index("## 9. Soak")
-    end = next(i for i in range(start + 1, len(text)) if text[i].startswith("## "))
-    report.write_text("\n".join([*text[:start], *_soak_section(), *text[end:]]) + "\n")
-    print(f"refreshed section 9 of {report}")
+    text = _replace(text, SOAK_HEADING, _soak_section())
+    if which == "stored":
+        text = _replace(text, LONG_FUZZ_HEADING, _long_fuzz_section())
+        text = _replace(text, LONG_SPEED_HEADING, _long_speed_section())
+    report.write_text("\n".join(text).rstrip("\n") + "\n")
+    print(f"refreshed {'section 9' if which == 'soak' else 'the stored sections'} of {report}")
     return 0
 
 
@@ -85,9 +227,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="small sizes (a smoke run of the report)")
     parser.add_argument("--soak-only", action="store_true",
                         help="only replace section 9 of the existing REPORT.md with the current soak output")
+    parser.add_argument("--stored-only", action="store_true",
+                        help="only replace what the long commands stored (10^5 runs, soak, RSS probe)")
     args = parser.parse_args(argv)
-    if args.soak_only:
-        return _refresh_soak()
+    if args.soak_only or args.stored_only:
+        return _refresh("soak" if args.soak_only else "stored")
     n_fuzz = 2000 if args.quick else 10_000
     n_speed = 1000 if args.quick else 10_000
     n_dir = 500 if args.quick else 3000
@@ -115,34 +259,44 @@ def main(argv: list[str] | None = None) -> int:
     w("")
     w(f"Regenerated by `python studies/robust/report.py{' --quick' if args.quick else ''}` on "
       f"{time.strftime('%Y-%m-%d')} ({platform.python_version()}, {platform.machine()}). The measurements are "
-      "in `qprate/safety/harness.py`; the tests that assert on them are `tests/test_robust.py` and "
-      "`tests/test_robust_plant.py`. Control period 2 ms throughout; QP mode = `QPResolver` (ProxQP dense).")
+      "in `qprate/safety/harness.py`; the tests that assert on them are `tests/test_robust.py`, "
+      "`tests/test_robust_cell.py` and `tests/test_robust_plant.py`. Control period 2 ms throughout; QP mode = "
+      "`QPResolver` (ProxQP dense).")
     w("")
 
     # ---------------------------------------------------------------- 1. fuzz
     print("1. fuzz", flush=True)
     w("## 1. Input fuzz")
     w("")
-    w(f"{n_fuzz} steps per model through `SafeController` (single arms: a junction of joystick, force and vision "
-      "sources; dual arm: `SafeCellController` over the two cell controllers, separate mode). Per field and step: "
-      "5 % NaN/inf, 5 % wrong shape or type; 5 % of steps also try a restart outside the limits. NaN/inf wrench "
-      "samples are flagged and dropped by the force source by design (counted, no error).")
+    w("Single arms: `SafeController` (default singularity filter and 250 mm/s speed cap) fed by a junction of "
+      "joystick, force and vision sources. Dual arm: `SafeCellController` (the same filter and cap on each arm) "
+      "over the distributed or the stacked cell controller, in separate mode for the first half of the steps and "
+      "grasped (joint mode) for the second. Per field and step: 5 % NaN/inf, 5 % wrong shape or not numbers at "
+      "all (strings, numeric strings such as `'0.1'`, objects, dicts, bytes, None, bools, complex numbers, a list "
+      "holding a string); gain changes are also negative (5 %) or not numbers (5 %, column `gains not numbers`); "
+      "5 % of steps also try a restart outside the limits. NaN/inf wrench samples are flagged and dropped by the "
+      "force source by design (counted, no error). Every bad input must raise a named QprateError with the "
+      "controller's and the sources' state unchanged.")
     w("")
-    w("| model | steps run | bad inputs | named errors raised | unnamed errors | state changed | NaN wrench dropped "
-      "| worst limit excess [rad] | worst rate excess [rad/s] | NaN outputs | slowest step [ms] |")
-    w("|---|---|---|---|---|---|---|---|---|---|---|")
+    w(f"### {n_fuzz} steps per model (this report)")
+    w("")
+    w("| model | steps run | bad inputs | of which gains not numbers | named errors raised | unnamed errors | "
+      "state changed | NaN wrench dropped | worst limit excess [rad] | worst rate excess [rad/s] | worst speed-cap "
+      "excess [m/s] | NaN outputs | slowest step [ms] |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for model in ("puma560", "panda", "dual_distributed", "dual_stacked"):
         with timed(f"fuzz {model}"):
             st = H.fuzz(model, n_fuzz, seed=21)
         raised = ", ".join(f"{k} {v}" for k, v in sorted(st.raised.items()))
-        w(f"| {model} | {st.good_steps}/{st.steps} | {sum(st.bad_inputs.values())} | {raised} | {st.unnamed_errors} "
+        w(f"| {model} | {st.good_steps}/{st.steps} | {sum(st.bad_inputs.values())} | "
+          f"{st.bad_inputs['gains_not_numbers']} | {raised} | {st.unnamed_errors} "
           f"| {st.state_changed} | {st.dropped_wrenches} | {st.limit_excess:.1e} | {max(st.rate_excess, 0.0):.1e} "
-          f"| {st.nonfinite_outputs} | {st.max_step_time * 1e3:.1f} |")
+          f"| {max(st.speed_excess, 0.0):.1e} | {st.nonfinite_outputs} | {st.max_step_time * 1e3:.1f} |")
     w("")
-    w("The long version (10^5 steps per model) is `pytest -m slow tests/test_robust.py -k fuzz_long`. Known gap "
-      "(not in qprate/safety): a *string* given as a source gain (`JoystickSource.set_gains('x')`) raises a plain "
-      "`ValueError` from `qprate/_checks.nonnegative_vector` (`np.full(n, 'x', dtype=float)`), not a QprateError; "
-      "the fuzz therefore gives gains only numeric malformed values.")
+    out.extend(_long_fuzz_section())
+    w("Values that are not numbers are refused at the root (`qprate/_checks.float_array`, used by every shared "
+      "validator, the force source's wrench and the plant's vectors): a bare `np.array(x, dtype=float)` or "
+      "`float(x)` reads `'0.1'`, `True`, `None` (as NaN) and, dropping the imaginary part, complex numbers.")
     w("")
 
     # ---------------------------------------------------------------- 2. recovery
@@ -232,6 +386,31 @@ def main(argv: list[str] | None = None) -> int:
     w("The 7-dof Panda keeps full rank with its wrist centre on the axis of joint 1 (sigma_min 0.055 there): "
       "the shoulder case is a decelerate band the arm passes through, not a singularity.")
     w("")
+    w("Cells (`SafeCellController`): the left Panda of `dual_panda` is driven into its stretched elbow "
+      "(`panda_elbow`, 1.5 rad/s on joint 4, 600 steps, then away for 200) while the right one starts at the "
+      "start configuration. Separate mode: the right arm gets 0.02 m/s along x. Joint mode (grasped, MRF midway): "
+      "both arms get the one MRF twist; the filter removes the left arm's reducing component from that shared "
+      "twist (mapped back through Eq. 1), so both arms are still handed the same MRF twist. Levels per arm, "
+      "each arm's `SafetyState` its own:")
+    w("")
+    w("| cell controller, mode | left arm: level sequence | left sigma_min floor (halt 0.02) | right arm: level "
+      "sequence | right sigma_min floor | max abs(qdot)/v_max | away commands unchanged | states per arm match | "
+      "largest closed-chain residual [m/s, rad/s] |")
+    w("|---|---|---|---|---|---|---|---|---|")
+    with timed("cell singularity approaches"):
+        for method in ("distributed", "stacked"):
+            for mode in ("separate", "joint"):
+                a = H.cell_singularity_approach(method, mode, steps=600, rate=1.5)
+                seqs = [" -> ".join(("normal", "decelerate", "halt")[i] for i in sq) for sq in a.sequences]
+                mm = f"{a.max_mismatch:.1e}" if mode == "joint" else "-"
+                w(f"| {method}, {mode} | {seqs[0]} | {a.sigma_floor[0]:.4f} | {seqs[1]} | {a.sigma_floor[1]:.3f} | "
+                  f"{a.max_rate_ratio:.3f} | {'yes' if a.away_passed else 'NO'} | "
+                  f"{'yes' if a.states_match else 'NO'} | {mm} |")
+    w("")
+    w("In joint mode the stacked QP keeps the arms' MRF twists equal to rounding; the distributed arms differ near "
+      "the singularity because the left arm's resolver damps its least squares there (the singular neighbourhood), "
+      "so it does not follow the shared twist exactly: the distributed method has nothing that couples the arms.")
+    w("")
 
     # ---------------------------------------------------------------- 5. watchdog
     print("5. watchdog", flush=True)
@@ -280,6 +459,25 @@ def main(argv: list[str] | None = None) -> int:
             s = H.speed(m, n_speed, seed=32)
             w(f"| {m} | {s.commands} | {s.capped} | {s.max_speed:.15f} | {s.max_chord_speed:.15f} |")
     w("")
+    n_cell = n_speed // 5
+    w(f"Cells, {n_cell} random commands per cell controller and mode (`SafeCellController`, singularity filter off, "
+      "cap 0.25 m/s on each arm's tool tip and flange; MRF or per-arm twists of random direction, 0.02-2 m/s and "
+      "0.05-6 rad/s log-uniform; new configurations every 20 commands, joint mode grasped midway). Separate mode: "
+      "each arm scaled by its own factor. Joint mode: one common factor, the smallest over the arms; the table "
+      "counts which arm set it. A distributed cell whose arms could not all follow the full command (a joint bound "
+      "active on one arm: their MRF twists then differ) resolves the shared command scaled by the common factor "
+      "once more. Rotations about the line through the tool tip and the flange move neither point, so they are "
+      "not capped; such commands can still hit a joint-rate bound, which is where the distributed arms disagree.")
+    w("")
+    with timed("cell speed"):
+        rows = []
+        for method in ("distributed", "stacked"):
+            for mode in ("separate", "joint"):
+                c = H.speed_cell(method, mode, n_cell, seed=33)
+                rows.append({"stats": dataclasses.asdict(c),
+                             "ok": max(*c.max_speed, *c.max_chord_speed) <= c.v_max + H.SPEED_TOL})
+        out.extend(_cell_speed_table(rows))
+    out.extend(_long_speed_section())
 
     # ---------------------------------------------------------------- 7. force
     print("7. force", flush=True)
@@ -358,12 +556,14 @@ def main(argv: list[str] | None = None) -> int:
          "feasible s reported", "weighted least squares (tasks can be violated)", "weighted least squares "
          "(tasks are soft)", "", "J v = alpha V with 0 <= alpha <= 1; kStuck when alpha < 0.01 (default)"),
         ("singularities", "NORMAL/DECELERATE/HALT on sigma_min or condition number; only motion that lowers "
-         "sigma_min is blocked", "", "", "decelerate/halt on the condition number (`lower_singularity_threshold`"
-         ", `hard_stop_singularity_threshold`), separate multiplier when leaving", ""),
+         "sigma_min is blocked; per arm of a cell", "", "",
+         "decelerate/halt on the condition number (`lower_singularity_threshold`, "
+         "`hard_stop_singularity_threshold`), separate multiplier when leaving", ""),
         ("command timeout / heartbeat", "exact zero rate within timeout + one cycle, ramped resume",
          "", "", "`incoming_command_timeout`: stops servoing without new commands", ""),
         ("halt latch", "holds the measured angles until `reset_halt()`", "", "", "", ""),
-        ("Cartesian speed cap", "tool points (default tip and flange), 0.25 m/s, instantaneous and chord",
+        ("Cartesian speed cap", "tool points (default tip and flange), 0.25 m/s, instantaneous and chord; on "
+         "every arm of a cell, one common factor in joint mode",
          "", "", "", "end-effector translational velocity and angular speed limits (pose input)"),
         ("force-loop stability check", "`check_force_gain`: raises UnstableGainError for K_F k dt >= L_stab",
          "", "", "", ""),

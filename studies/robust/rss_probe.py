@@ -1,0 +1,255 @@
+"""Where does the soak's resident set grow? RSS over steps of isolated pieces of the soak loop.
+
+Each piece runs in a fresh process (so pieces do not share heap state): a warm-up, then
+``--steps`` steps with the resident set size sampled every tenth of them, then glibc's
+``malloc_trim(0)`` and one more sample. Growth that ``malloc_trim`` gives back is memory
+freed but kept by the allocator (fragmentation, raised mmap threshold), not a leak; growth
+that survives it is held. With ``--arena-max 2`` the pieces also run under
+``MALLOC_ARENA_MAX=2`` (fewer per-thread glibc arenas).
+
+Pieces:
+
+* ``rig``: the soak's control step (:class:`qprate.safety.harness.SoakRig`: inputs,
+  kinematics, junction, supervised step) with no timing buffers.
+* ``rig_old_timing``: the same with the soak's former step-time bookkeeping (a lazily mapped
+  ``np.zeros`` buffer of all step times written step by step, and ``np.percentile`` of the
+  growing slice every interval).
+* ``rig_new_timing``: the same with :class:`qprate.safety.harness.StepTimes`.
+* ``old_timing``: the former bookkeeping alone (no control), ``new_timing``: StepTimes alone.
+* ``qp``: ``QPResolver.resolve`` alone (Panda, random configurations and twists, warm starts).
+* ``qp_recreate``: the same with the ProxQP solver object dropped and re-created every step.
+* ``junction``: the joystick, force and vision sources and the summing junction alone.
+* ``vision``: the vision source alone (poses, losses, its contribution).
+* ``supervisor``: ``SafeController.step`` with a resolver that returns zero rates (the safety
+  layer's own work: singularity filter, speed cap, box).
+* ``numpy``: the numpy temporaries of a step (SVD of a 6 x 7 matrix, products, concatenations).
+
+Usage::
+
+    python studies/robust/rss_probe.py [--steps 100000] [--pieces rig,qp,...] [--arena-max 2]
+        [--out studies/robust/rss_probe_output.txt]
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # this checkout's qprate, not another install
+
+PIECES = ("rig", "rig_old_timing", "rig_new_timing", "old_timing", "new_timing", "qp", "qp_recreate", "junction",
+          "vision", "supervisor", "numpy")
+INTERVAL_OF_SOAK = 50_000  #: the soak's progress interval (its percentiles are taken this often)
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _trim() -> bool:
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    libc.malloc_trim(0)
+    return True
+
+
+def _piece(name: str, steps: int) -> Callable[[int], None]:
+    """The per-step function of a piece (called with the step index)."""
+    import pinocchio as pin
+
+    from qprate import QPResolver, RateController, load_arm
+    from qprate.safety import SafeController
+    from qprate.safety import harness as H
+    from qprate.sources import ForceSource, JoystickSource, SummingJunction, VisionSource
+
+    if name.startswith("rig"):
+        rig = H.SoakRig(0)
+
+        if name == "rig":
+            def step(k: int) -> None:
+                rig.control(rig.inputs())
+            return step
+        if name == "rig_old_timing":
+            old = _old_timing(steps)
+
+            def step(k: int) -> None:
+                t = rig.inputs()
+                t0 = time.perf_counter()
+                rig.control(t)
+                old(k, time.perf_counter() - t0)
+            return step
+        times = H.StepTimes(steps)
+
+        def step(k: int) -> None:
+            t = rig.inputs()
+            t0 = time.perf_counter()
+            rig.control(t)
+            times.add(time.perf_counter() - t0)
+            if (k + 1) % INTERVAL_OF_SOAK == 0:
+                times.percentile(99, k + 1 - INTERVAL_OF_SOAK)
+                times.percentile(99)
+        return step
+    if name == "old_timing":
+        old = _old_timing(steps)
+        return lambda k: old(k, 1e-3)
+    if name == "new_timing":
+        times = H.StepTimes(steps)
+
+        def step(k: int) -> None:
+            times.add(1e-3)
+            if (k + 1) % INTERVAL_OF_SOAK == 0:
+                times.percentile(99, k + 1 - INTERVAL_OF_SOAK)
+                times.percentile(99)
+        return step
+    rng = np.random.default_rng(0)
+    arm = load_arm("panda")
+    arm.set_mrf("tool_tip")
+    q0 = H.Q0["panda"]
+    if name in ("qp", "qp_recreate"):
+        res = QPResolver()
+        prev = np.zeros(arm.nv)
+
+        def step(k: int) -> None:
+            nonlocal prev
+            q = q0 + rng.normal(0.0, 0.05, arm.nv)
+            arm.update(q)
+            if name == "qp_recreate":
+                res.backend.reset()
+            prev = res.resolve(arm, arm.task(rng.normal(0.0, 0.1, 6), "world"), q, H.DT, prev).qdot
+        return step
+    if name in ("junction", "vision"):
+        clock = H._Clock()
+        vision = VisionSource(0.5, lens="ft_sensor", clock=clock)
+        vision.set_reference_pose(pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.3])))
+        stick = JoystickSource(np.array([0.2, 0.2, 0.2, 0.8, 0.8, 0.8]), coords="world", timeout=0.05,
+                               max_rate_change=5.0, clock=clock)
+        force = ForceSource(np.array([0.002, 0.002, 0.002, 0.02, 0.02, 0.02]), sensor="ft_sensor", clock=clock)
+        sources = [vision] if name == "vision" else [stick, force, vision]
+        junction = SummingJunction(sources, coords="world", clock=clock)
+        arm.update(q0)
+
+        def step(k: int) -> None:
+            clock.t += H.DT
+            t = clock.t
+            if name == "junction":
+                stick.push(rng.uniform(-1, 1, 6), t)
+                w = rng.normal(0.0, 2.0, 6)
+                if rng.random() < 0.01:
+                    w[int(rng.integers(6))] = np.nan
+                force.set_wrench(w, t)
+            if rng.random() < 0.05:
+                pose = pin.SE3(pin.exp3(rng.normal(0, 0.05, 3)), np.array([0.0, 0.0, 0.3]) + rng.normal(0, 0.02, 3))
+                vision.set_pose(None if rng.random() < 0.2 else pose, t)
+            junction.step(arm, t)
+        return step
+    if name == "supervisor":
+        class _Zero:
+            def resolve(self, arm: Any, task: Any, q: np.ndarray, dt: float,
+                        qdot_prev: np.ndarray | None = None) -> Any:
+                from qprate.resolvers import Path, RateSolution
+
+                z = np.zeros(arm.nv)
+                return RateSolution(qdot=z, path=Path.QP, sigma_min=1.0, singular=False, scaling=1.0,
+                                    active_lower=np.zeros(arm.nv, bool), active_upper=np.zeros(arm.nv, bool))
+
+        safe = SafeController(RateController(arm, _Zero(), H.DT, q0))
+
+        def step(k: int) -> None:
+            safe.step(rng.normal(0.0, 0.1, 6), "world", q0 + rng.normal(0.0, 1e-5, arm.nv), t=k * H.DT)
+        return step
+    if name == "numpy":
+        def step(k: int) -> None:
+            a = rng.normal(size=(6, 7))
+            u, s, vt = np.linalg.svd(a, full_matrices=False)
+            x = np.concatenate([a @ vt[0], s, u[:, -1]])
+            np.clip(x, -1.0, 1.0, out=x)
+            np.linalg.norm(a.T @ a @ x[:7])
+        return step
+    raise SystemExit(f"unknown piece {name!r}; known: {', '.join(PIECES)}")
+
+
+def _old_timing(steps: int) -> Callable[[int, float], None]:
+    """The soak's former bookkeeping: lazily mapped buffer, ``np.percentile`` of growing slices."""
+    window = np.zeros(INTERVAL_OF_SOAK)
+    all_times = np.zeros(steps, dtype=np.float32)
+
+    def record(k: int, seconds: float) -> None:
+        window[k % INTERVAL_OF_SOAK] = all_times[k] = seconds
+        if (k + 1) % INTERVAL_OF_SOAK == 0:
+            np.percentile(window, 99)
+            np.percentile(all_times[: k + 1], 99)
+    return record
+
+
+def run_piece(name: str, steps: int, warmup: int) -> dict:
+    """Run one piece in this process; RSS samples [MB] and their times."""
+    step = _piece(name, steps + warmup)
+    for k in range(warmup):
+        step(k)
+    samples = [_rss_mb()]
+    t0 = time.perf_counter()
+    tenth = max(steps // 10, 1)
+    for k in range(warmup, warmup + steps):
+        step(k)
+        if (k - warmup + 1) % tenth == 0:
+            samples.append(_rss_mb())
+    seconds = time.perf_counter() - t0
+    trimmed = _rss_mb() if _trim() else float("nan")
+    return {"piece": name, "steps": steps, "seconds": seconds, "rss": samples, "after_trim": trimmed}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=100_000)
+    parser.add_argument("--warmup", type=int, default=10_000)
+    parser.add_argument("--pieces", default=",".join(PIECES))
+    parser.add_argument("--arena-max", type=int, default=0, help="also run every piece with MALLOC_ARENA_MAX=N")
+    parser.add_argument("--one", help=argparse.SUPPRESS)  # child mode: run one piece, print JSON
+    parser.add_argument("--out", type=Path, default=Path(__file__).with_name("rss_probe_output.txt"))
+    args = parser.parse_args(argv)
+    if args.one:
+        print(json.dumps(run_piece(args.one, args.steps, args.warmup)), flush=True)
+        return 0
+    envs = [("default", {})]
+    if args.arena_max:
+        envs.append((f"MALLOC_ARENA_MAX={args.arena_max}", {"MALLOC_ARENA_MAX": str(args.arena_max)}))
+    lines = [f"rss_probe: {args.steps} steps per piece after {args.warmup} warm-up steps, started "
+             f"{time.strftime('%Y-%m-%d %H:%M:%S')}",
+             f"{'piece':<16} {'allocator':<18} {'us/step':>8} {'RSS start':>9} {'RSS end':>8} "
+             f"{'growth/1e5 steps':>16} {'after trim':>10} {'kept after trim/1e5':>19}"]
+    print("\n".join(lines), flush=True)
+    for name in args.pieces.split(","):
+        for label, extra in envs:
+            out = subprocess.run([sys.executable, __file__, "--one", name, "--steps", str(args.steps),
+                                  "--warmup", str(args.warmup)], env={**os.environ, **extra},
+                                 capture_output=True, text=True, check=False)
+            if out.returncode != 0:
+                line = f"{name:<16} {label:<18} failed: {out.stderr.strip().splitlines()[-1:]}"
+            else:
+                r = json.loads(out.stdout.strip().splitlines()[-1])
+                rss = r["rss"]
+                per = 1e5 / r["steps"]
+                line = (f"{name:<16} {label:<18} {r['seconds'] / r['steps'] * 1e6:8.1f} {rss[0]:9.2f} "
+                        f"{rss[-1]:8.2f} {(rss[-1] - rss[0]) * per:+16.3f} {r['after_trim']:10.2f} "
+                        f"{(r['after_trim'] - rss[0]) * per:+19.3f}")
+            print(line, flush=True)
+            lines.append(line)
+    args.out.write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
