@@ -430,6 +430,8 @@ class SoakProgress:
         p99_all_ms: 99th percentile of the step time over the whole run so far [ms].
         halts: halts commanded so far.
         watchdog_stops: steps stopped by the heartbeat watchdog so far.
+        anon_mb: anonymous part of the resident set (the heap) [MB] (:func:`rss_parts_mb`).
+        file_mb: file-backed part of the resident set (mapped code and data) [MB].
     """
 
     steps: int
@@ -444,6 +446,8 @@ class SoakProgress:
     p99_all_ms: float = float("nan")
     halts: int = 0
     watchdog_stops: int = 0
+    anon_mb: float = float("nan")
+    file_mb: float = float("nan")
 
 
 def rss_mb() -> float:
@@ -456,6 +460,27 @@ def rss_mb() -> float:
         return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
     except (OSError, ValueError, IndexError):
         return float("nan")
+
+
+def rss_parts_mb() -> tuple[float, float]:
+    """``(anonymous, file-backed)`` parts of the resident set [MB] (``RssAnon``, ``RssFile`` of ``/proc/self/status``).
+
+    The heap (Python objects, numpy buffers, the extensions' allocations) is anonymous memory;
+    file-backed pages are the mapped code and data of Python and the shared libraries, which
+    grow as new code paths are first run and which the kernel may reclaim and fault in again.
+    A leak shows in the anonymous part. NaN where unavailable.
+    """
+    anon = file = float("nan")
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("RssAnon:"):
+                    anon = int(line.split()[1]) / 1024.0
+                elif line.startswith("RssFile:"):
+                    file = int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return anon, file
 
 
 class SoakRig:
@@ -630,14 +655,15 @@ def soak(steps: int, seed: int = 0, *, model: str = "panda", interval: int = 50_
         if k % interval == 0 or k == steps or elapsed > max_seconds:
             yield SoakProgress(k, elapsed, rss_mb(), _traced(trace), times.percentile(99, window_start) * 1e3,
                                times.max(window_start) * 1e3, violations, errors, rig.switches,
-                               times.percentile(99) * 1e3, rig.halts, rig.stops)
+                               times.percentile(99) * 1e3, rig.halts, rig.stops, *rss_parts_mb())
             window_start = k
             if elapsed > max_seconds:
                 break
     if errors:
         elapsed = time.perf_counter() - t_start
         yield SoakProgress(k, elapsed, rss_mb(), _traced(trace), float("nan"),
-                           float("nan"), violations, errors, rig.switches)
+                           float("nan"), violations, errors, rig.switches, float("nan"), rig.halts, rig.stops,
+                           *rss_parts_mb())
     if trace:
         tracemalloc.stop()
 

@@ -84,8 +84,12 @@ def _soak_section() -> list[str]:
     p99 = _num(r"p99 step time ([\d.]+) ms over the whole run", text)
     first = _num(r"RSS first interval ([\d.]+) MB", text)
     last = _num(r"last ([\d.]+) MB \(growth", text)
-    per = _num(r"([+-][\d.]+) MB per 10\^5 steps", text)
-    trimmed = _num(r"after malloc_trim\(0\) ([\d.]+) MB", text)
+    per = _num(r"([+-][\d.]+) MB per 10\^5 steps\); anonymous", text)
+    anon_first = _num(r"anonymous \(heap\) part ([\d.]+) ->", text)
+    anon_last = _num(r"anonymous \(heap\) part [\d.]+ -> ([\d.]+) MB", text)
+    anon_per = _num(r"-> [\d.]+ MB \(([+-][\d.]+) MB per 10\^5 steps", text)
+    trimmed = _num(r"after malloc_trim\(0\) RSS ([\d.]+) MB", text)
+    anon_trimmed = _num(r"after malloc_trim\(0\) RSS [\d.]+ MB, anonymous ([\d.]+) MB", text)
     exc = _num(r"unhandled exceptions=(\d+)", text)
     viol = _num(r"limit/rate violations=(\d+)", text)
     done = "ran to completion" if steps == asked else f"stopped after {steps:.0f} of {asked:.0f} steps"
@@ -95,8 +99,11 @@ def _soak_section() -> list[str]:
               "random). Step times include the junction and the safety layer; the machine was shared with other "
               "jobs (the run itself at the lowest priority), so the tail of the step times reflects its load.", ""]
     lines += [f"The run {done}: {exc:.0f} unhandled exceptions, {viol:.0f} limit or rate violations, p99 step "
-              f"time {p99:.3f} ms. RSS {first:.2f} MB at the first progress line and {last:.2f} MB at the last, "
-              f"{per:+.3f} MB per 10^5 steps in between; {trimmed:.2f} MB after `malloc_trim(0)` at the end.", ""]
+              f"time {p99:.3f} ms. RSS {first:.2f} MB at the first progress line and {last:.2f} MB at the last "
+              f"({per:+.3f} MB per 10^5 steps in between); its anonymous part (the heap) {anon_first:.2f} -> "
+              f"{anon_last:.2f} MB ({anon_per:+.3f} MB per 10^5 steps), the rest being file-backed pages of the "
+              f"mapped libraries. After `malloc_trim(0)` at the end: RSS {trimmed:.2f} MB, anonymous "
+              f"{anon_trimmed:.2f} MB.", ""]
     lines += ["Output, verbatim:", "", "```", text, "```", ""]
     lines += _rss_probe_section()
     return lines
@@ -108,9 +115,11 @@ def _rss_probe_section() -> list[str]:
     if not probe.is_file():
         return [*lines, "No probe output: run `nice -n 19 python studies/robust/rss_probe.py --arena-max 2`.", ""]
     lines += ["`nice -n 19 python studies/robust/rss_probe.py --arena-max 2` runs each piece of the soak loop alone, "
-              "in a fresh process, and samples RSS every tenth of the run; `after trim` is RSS after glibc's "
-              "`malloc_trim(0)` at the end (memory freed but kept by the allocator is given back), `kept after "
-              "trim` what remains of the growth. `rig` is the soak's control step (inputs, kinematics, junction, "
+              "in a fresh process (default glibc, and with `MALLOC_ARENA_MAX=2`), trims the heap after a warm-up, "
+              "and samples RSS every tenth of the run, split into its anonymous part (the heap) and its "
+              "file-backed part (mapped code and data of Python and the libraries); `heap kept` is the anonymous "
+              "growth still there after glibc's `malloc_trim(0)` at the end (what the allocator kept but had "
+              "freed is given back). `rig` is the soak's control step (inputs, kinematics, junction, "
               "supervised QP step) without any timing bookkeeping; `rig_old_timing` adds the soak's former "
               "step-time bookkeeping (a lazily mapped `np.zeros` buffer of every step time written step by step, "
               "`np.percentile` of its growing slice every 50,000 steps); `rig_new_timing` the current one "

@@ -1,10 +1,14 @@
 """Where does the soak's resident set grow? RSS over steps of isolated pieces of the soak loop.
 
-Each piece runs in a fresh process (so pieces do not share heap state): a warm-up, then
-``--steps`` steps with the resident set size sampled every tenth of them, then glibc's
-``malloc_trim(0)`` and one more sample. Growth that ``malloc_trim`` gives back is memory
-freed but kept by the allocator (fragmentation, raised mmap threshold), not a leak; growth
-that survives it is held. With ``--arena-max 2`` the pieces also run under
+Each piece runs in a fresh process (so pieces do not share heap state): a warm-up, glibc's
+``malloc_trim(0)``, then ``--steps`` steps with the resident set sampled every tenth of
+them, then ``malloc_trim(0)`` and one more sample. The resident set is split into its
+anonymous part (the heap: Python objects, numpy buffers, the extensions' allocations) and
+its file-backed part (the mapped code and data of Python and the shared libraries, which
+grows as code paths are first run and which the kernel may reclaim and fault in again):
+a leak shows in the anonymous part. Anonymous growth that ``malloc_trim`` gives back is
+memory freed but kept by the allocator (fragmentation, a raised mmap threshold), not a
+leak; what survives it is held. With ``--arena-max 2`` the pieces also run under
 ``MALLOC_ARENA_MAX=2`` (fewer per-thread glibc arenas).
 
 Pieces:
@@ -194,21 +198,28 @@ def _old_timing(steps: int) -> Callable[[int, float], None]:
     return record
 
 
+def _sample() -> tuple[float, float, float]:
+    from qprate.safety.harness import rss_parts_mb
+
+    return (_rss_mb(), *rss_parts_mb())
+
+
 def run_piece(name: str, steps: int, warmup: int) -> dict:
-    """Run one piece in this process; RSS samples [MB] and their times."""
+    """Run one piece in this process; ``(RSS, anonymous, file-backed)`` samples [MB]."""
     step = _piece(name, steps + warmup)
     for k in range(warmup):
         step(k)
-    samples = [_rss_mb()]
+    _trim()  # the baseline without memory the allocator kept from the set-up
+    samples = [_sample()]
     t0 = time.perf_counter()
     tenth = max(steps // 10, 1)
     for k in range(warmup, warmup + steps):
         step(k)
         if (k - warmup + 1) % tenth == 0:
-            samples.append(_rss_mb())
+            samples.append(_sample())
     seconds = time.perf_counter() - t0
-    trimmed = _rss_mb() if _trim() else float("nan")
-    return {"piece": name, "steps": steps, "seconds": seconds, "rss": samples, "after_trim": trimmed}
+    trimmed = _sample() if _trim() else (float("nan"),) * 3
+    return {"piece": name, "steps": steps, "seconds": seconds, "samples": samples, "after_trim": trimmed}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -228,8 +239,10 @@ def main(argv: list[str] | None = None) -> int:
         envs.append((f"MALLOC_ARENA_MAX={args.arena_max}", {"MALLOC_ARENA_MAX": str(args.arena_max)}))
     lines = [f"rss_probe: {args.steps} steps per piece after {args.warmup} warm-up steps, started "
              f"{time.strftime('%Y-%m-%d %H:%M:%S')}",
-             f"{'piece':<16} {'allocator':<18} {'us/step':>8} {'RSS start':>9} {'RSS end':>8} "
-             f"{'growth/1e5 steps':>16} {'after trim':>10} {'kept after trim/1e5':>19}"]
+             "growth per 10^5 steps [MB]: RSS, its anonymous part (heap) and its file-backed part (mapped code "
+             "and data); 'heap kept' = anonymous growth still there after malloc_trim(0) at the end",
+             f"{'piece':<16} {'allocator':<18} {'us/step':>8} {'RSS start':>9} {'RSS end':>8} {'RSS':>7} "
+             f"{'anon':>7} {'file':>7} {'heap kept':>9}"]
     print("\n".join(lines), flush=True)
     for name in args.pieces.split(","):
         for label, extra in envs:
@@ -240,11 +253,11 @@ def main(argv: list[str] | None = None) -> int:
                 line = f"{name:<16} {label:<18} failed: {out.stderr.strip().splitlines()[-1:]}"
             else:
                 r = json.loads(out.stdout.strip().splitlines()[-1])
-                rss = r["rss"]
+                first, last, trim = r["samples"][0], r["samples"][-1], r["after_trim"]
                 per = 1e5 / r["steps"]
-                line = (f"{name:<16} {label:<18} {r['seconds'] / r['steps'] * 1e6:8.1f} {rss[0]:9.2f} "
-                        f"{rss[-1]:8.2f} {(rss[-1] - rss[0]) * per:+16.3f} {r['after_trim']:10.2f} "
-                        f"{(r['after_trim'] - rss[0]) * per:+19.3f}")
+                line = (f"{name:<16} {label:<18} {r['seconds'] / r['steps'] * 1e6:8.1f} {first[0]:9.2f} "
+                        f"{last[0]:8.2f} {(last[0] - first[0]) * per:+7.3f} {(last[1] - first[1]) * per:+7.3f} "
+                        f"{(last[2] - first[2]) * per:+7.3f} {(trim[1] - first[1]) * per:+9.3f}")
             print(line, flush=True)
             lines.append(line)
     args.out.write_text("\n".join(lines) + "\n")
