@@ -172,8 +172,12 @@ class Arm:
             arr.flags.writeable = False
 
         self._wrist_T_mrf = pin.SE3.Identity()
+        self._mrf_offset = np.zeros(3)
+        self._mrf_offset_view = self._mrf_offset.view()
+        self._mrf_offset_view.flags.writeable = False
         self._crf_fixed: pin.SE3 | None = pin.SE3.Identity()
         self._crf_frame_id: int | None = None
+        self._definition_version = 0
         self._q: np.ndarray | None = None
         self._world_T_crf = pin.SE3.Identity()
 
@@ -228,6 +232,13 @@ class Arm:
         else:
             new = as_se3(mrf, "MRF pose Wrist_T_MRF")
         self._wrist_T_mrf = new
+        np.copyto(self._mrf_offset, new.translation)
+        self._definition_version += 1
+
+    @property
+    def mrf_offset(self) -> np.ndarray:
+        """``(3,)`` Wrist-to-MRF origin in Wrist axes [m]: a read-only view kept current by :meth:`set_mrf`."""
+        return self._mrf_offset_view
 
     def set_crf(self, crf: pin.SE3 | str) -> None:
         """Redefine the CRF: a fixed pose ``World_T_CRF``, or a model frame (moving CRF).
@@ -239,8 +250,28 @@ class Arm:
             self._crf_frame_id, self._crf_fixed = fid, None
         else:
             self._crf_fixed, self._crf_frame_id = as_se3(crf, "CRF pose World_T_CRF"), None
+        self._definition_version += 1
         if self._q is not None:
             self._refresh_crf()
+
+    @property
+    def crf_frame(self) -> str | None:
+        """Name of the model frame the CRF is attached to, or None for a fixed CRF."""
+        return None if self._crf_frame_id is None else self.model.frames[self._crf_frame_id].name
+
+    @property
+    def crf_fixed_pose(self) -> pin.SE3 | None:
+        """``World_T_CRF`` of a fixed CRF (a copy), or None for a frame-attached CRF."""
+        return None if self._crf_fixed is None else self._crf_fixed.copy()
+
+    @property
+    def definition_version(self) -> int:
+        """A counter that every :meth:`set_mrf` and :meth:`set_crf` increments.
+
+        Controllers cache what derives from the MRF and CRF definitions and refresh it when
+        this changes.
+        """
+        return self._definition_version
 
     # ------------------------------------------------------------------ kinematics
     def check_configuration(self, q: np.ndarray, name: str = "q") -> np.ndarray:
@@ -274,6 +305,21 @@ class Arm:
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
         self._q = q
+        self._refresh_crf()
+
+    def update_trusted(self, q: np.ndarray) -> None:
+        """:meth:`update` without validating ``q``, for a controller's own commanded angles.
+
+        Args:
+            q: ``(nv,)`` float64 array, finite, already validated by the caller [rad]
+                (copied; the caller may overwrite it afterwards).
+        """
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        if self._q is None or self._q is q:
+            self._q = q.copy()
+        else:
+            np.copyto(self._q, q)
         self._refresh_crf()
 
     def _refresh_crf(self) -> None:
