@@ -3,9 +3,12 @@
 Times, in one run and interleaved round by round (so that machine load affects every
 method alike), one control step of:
 
-* ``qprate QP``: :class:`~qprate.fast.FastRateController` with
-  :class:`~qprate.resolvers.FastQPResolver` (one arm), or
-  :class:`~qprate.fast.StackedFastController` (a cell: one block-diagonal stacked QP);
+* ``qprate QP``: :class:`~qprate.fast.CompiledRateController` (one arm) or
+  :class:`~qprate.fast.CompiledCellController` (a cell: the block-diagonal stacked QP, one
+  block per arm): Pinocchio kinematics, then one call of the compiled kernel (task, box,
+  conditioning, assembly, DAQP, verification, integration);
+* ``qprate QP (Python fast path)``: :class:`~qprate.fast.FastRateController` with
+  :class:`~qprate.resolvers.FastQPResolver`, or :class:`~qprate.fast.StackedFastController`;
 * ``qprate reference``: the same controller with :class:`~qprate.resolvers.FastReferenceResolver`;
 * ``numpy pinv``: the same kinematics, ``numpy.linalg.pinv(J) @ X`` and velocity scaling;
 * ``qprate QP (general)``: :class:`~qprate.RateController` with :class:`~qprate.QPResolver`
@@ -55,7 +58,14 @@ import pinocchio as pin
 
 import qprate
 from qprate import Arm, QPResolver, RateController
-from qprate.fast import FastKinematics, FastRateController, StackedFastController
+from qprate.fast import (
+    CompiledCellController,
+    CompiledRateController,
+    FastKinematics,
+    FastRateController,
+    StackedFastController,
+    kernel_available,
+)
 from qprate.resolvers import FastQPResolver, FastReferenceResolver
 
 HERE = Path(__file__).resolve().parent
@@ -118,46 +128,60 @@ def arms_of(dof: int) -> list[Arm]:
 
 
 class QprateQP:
-    """Fast QP step; records each step's QP and configuration for the floor and accuracy."""
+    """qprate's QP step (compiled kernel); records each step's QP and configuration for the floor and accuracy."""
 
     def __init__(self, dof: int, record: bool = False) -> None:
         self.arms = arms_of(dof)
         q0 = ready(CELLS[dof][0])
         self.single = len(self.arms) == 1
         if self.single:
-            self.resolver = FastQPResolver()
-            self.ctl = FastRateController(self.arms[0], self.resolver, DT, q0)
+            self.ctl = CompiledRateController(self.arms[0], DT, q0)
         else:
-            self.resolver = FastQPResolver()
-            self.ctl_s = StackedFastController(self.arms, self.resolver, DT, [q0] * len(self.arms))
+            cell_model = pin.buildModelFromUrdf(str(qprate.model_path(CELLS[dof][0])))
+            self.cell = CompiledCellController(self.arms, DT, [q0] * len(self.arms), cell_model=cell_model)
         self.record = record
         self.problems: dict[int, tuple[np.ndarray, ...]] = {}
-
-    def q(self) -> np.ndarray:
-        """Commanded joint angles [rad]."""
-        return self.ctl.q_cmd if self.single else self.ctl_s.q_cmd
+        self._twists = [np.zeros(6) for _ in self.arms]
 
     def step(self, k: int) -> None:
         """One control step at step index ``k``."""
         if self.single:
-            q = self.ctl._q_cmd.copy() if self.record else None
+            q = self.ctl.q_cmd if self.record else None
             r = self.ctl.step(twist(k, 0))
             if self.record:
-                ws = self.resolver.workspace(self.arms[0])
-                self.problems[k] = (q, ws.H.copy(), ws.g.copy(), ws.lb.copy(), ws.ub.copy(), r.qdot.copy())
+                c = self.ctl
+                self.problems[k] = (q, c.H.copy(), c.g.copy(), c.lb.copy(), c.ub.copy(), r.qdot.copy())
         else:
-            q = self.ctl_s._q_cmd.copy() if self.record else None
-            _, sols = self.ctl_s.step([twist(k, i) for i in range(len(self.arms))])
+            q = self.cell.q_cmd if self.record else None
+            tw = self._twists
+            for i in range(len(tw)):
+                tw[i] = twist(k, i)
+            results = self.cell.step(tw)
             if self.record:
-                c = self.ctl_s
+                c = self.cell
                 self.problems[k] = (
-                    q,
-                    c.H.copy(),
-                    c.g.copy(),
-                    c.lb.copy(),
-                    c.ub.copy(),
-                    np.concatenate([s.qdot for s in sols]),
+                    q, c.H.copy(), c.g.copy(), c.lb.copy(), c.ub.copy(), np.concatenate([r.qdot for r in results])
                 )
+
+
+class QpratePythonFast:
+    """The pure-Python fast path: FastRateController (one arm) or StackedFastController (a cell)."""
+
+    def __init__(self, dof: int) -> None:
+        self.arms = arms_of(dof)
+        q0 = ready(CELLS[dof][0])
+        self.single = len(self.arms) == 1
+        if self.single:
+            self.ctl = FastRateController(self.arms[0], FastQPResolver(), DT, q0)
+        else:
+            self.ctl_s = StackedFastController(self.arms, FastQPResolver(), DT, [q0] * len(self.arms))
+
+    def step(self, k: int) -> None:
+        """One control step at step index ``k``."""
+        if self.single:
+            self.ctl.step(twist(k, 0))
+        else:
+            self.ctl_s.step([twist(k, i) for i in range(len(self.arms))])
 
 
 class QprateGeneral:
@@ -506,12 +530,12 @@ def rss_kib() -> int:
 
 
 def soak(n_steps: int) -> dict[str, object]:
-    """Step the 7-dof fast QP controller ``n_steps`` times; RSS and tracemalloc figures."""
+    """Step the 7-dof compiled QP controller ``n_steps`` times; RSS and tracemalloc figures."""
     import tracemalloc
 
     qp = QprateQP(7)
-    ws = qp.resolver.workspace(qp.arms[0])
-    ids = (id(ws), id(ws.solver), id(ws.H))
+    c = qp.ctl
+    ids = (id(c._kernel), id(c.result), id(c.H), id(c.lb))
     for k in range(2000):
         qp.step(k)
     samples = []
@@ -532,8 +556,7 @@ def soak(n_steps: int) -> dict[str, object]:
         qp.step(k)
     m2 = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
-    ws2 = qp.resolver.workspace(qp.arms[0])
-    same = ids == (id(ws2), id(ws2.solver), id(ws2.H))
+    same = ids == (id(c._kernel), id(c.result), id(c.H), id(c.lb))
     result = {
         "steps": n_steps,
         "rss_start_kib": rss0,
@@ -604,7 +627,7 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
     results: dict[int, dict[str, dict[str, float]]] = ctx["results"]  # type: ignore[assignment]
     acc: dict[int, dict[str, float]] = ctx["accuracy"]  # type: ignore[assignment]
     L: list[str] = []
-    L.append("# Per-step latency: qprate's fast QP step, Pink, mink and the floor\n")
+    L.append("# Per-step latency: qprate's QP step, Pink, mink and the floor\n")
     L.append(
         "Generated by `python studies/speed/run.py` — do not edit by hand "
         f"(run of {ctx['date']}, {ctx['steps']} timed steps per method and size after "
@@ -616,9 +639,17 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
         "0.4 rad/s per axis) from the ready pose; both arms' wrists in the dual cell, all four in the quad cell."
     )
     L.append(
-        "* qprate QP: `FastRateController` + `FastQPResolver` (one arm) or `StackedFastController` "
-        "(one block-diagonal stacked QP, one exact box-QP solve), default settings "
-        "(no objectives, `mu = 1e-2`, threshold 0.04, position and velocity bounds)."
+        "* qprate QP: `CompiledRateController` (one arm) or `CompiledCellController` (the cell's "
+        "block-diagonal stacked QP, one block per arm, one DAQP call; kinematics on the cell's URDF model, "
+        "as Pink and mink use it), default settings "
+        "(no objectives, `mu = 1e-2`, threshold 0.04, position and velocity bounds): Pinocchio's "
+        "`computeJointJacobians`, `updateFramePlacements` and `getFrameJacobian`, then one call of the "
+        "compiled kernel (`qprate/_native/kernel.c`: task axes, Eq. 1, box, Cholesky conditioning test or "
+        "SVD, assembly, DAQP's C solver, verification, integration)."
+    )
+    L.append(
+        "* qprate QP (Python fast path): `FastRateController` + `FastQPResolver` or `StackedFastController`, "
+        "the same QP on preallocated numpy buffers."
     )
     L.append(
         "* qprate reference: `FastRateController` + `FastReferenceResolver`; numpy pinv: same "
@@ -681,7 +712,7 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
             + "; ".join(f"{s}: median {v[0] * 1e6:.0f} µs, accuracy {v[1]:.1e}" for s, v in table.items())
         )
     L.append("")
-    L.append("## Where the time goes (7 dof, cProfile of the fast QP step, sorted by own time)\n")
+    L.append("## Where the time goes (7 dof, cProfile of the qprate QP step, sorted by own time)\n")
     L.append("cProfile adds per-call overhead, so absolute times are inflated; the distribution is what matters.\n")
     L.append("```\n" + str(ctx["profile"]) + "\n```\n")
     L.append("## Steady state\n")
@@ -699,10 +730,10 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
     else:
         L.append("No soak run recorded yet: run `python studies/speed/run.py --soak`.\n")
     L.append(
-        "Per step the fast path allocates only its results (the returned `RateSolution`, its arrays and "
-        "`BoundsReport`) and the small arrays LAPACK's wrappers return; the solver workspace, Hessian, "
-        "bounds and Jacobian buffers are allocated once per arm. No Python loop runs over joints (the "
-        "active-set loop iterates over bound changes, only when a bound is violated).\n"
+        "Per step the compiled path allocates only the Jacobian array Pinocchio returns: the kernel's "
+        "workspace (DAQP's included) is allocated once per arm, the Hessian, bounds and rates are "
+        "buffers the controller owns, and every step returns the same `CompiledStep` object, refreshed "
+        "in place. No Python loop runs over joints; the loops over joints are in C.\n"
     )
     L.append("## Environment\n")
     for k, v in ctx["env"].items():  # type: ignore[attr-defined]
@@ -718,8 +749,12 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=300)
     ap.add_argument("--soak", action="store_true", help="run the memory soak only")
     ap.add_argument("--soak-steps", type=int, default=1_000_000)
+    ap.add_argument("--dofs", type=int, nargs="+", default=[6, 7, 14, 28], choices=[6, 7, 14, 28],
+                    help="sizes to time (a quick look; the report needs all four)")
     args = ap.parse_args()
     warnings.filterwarnings("ignore")
+    if not kernel_available():
+        raise SystemExit("qprate's compiled kernel is not built: reinstall with `pip install -e .`")
     if args.soak:
         res = soak(args.soak_steps)
         (HERE / "soak.json").write_text(json.dumps(res, indent=1))
@@ -731,7 +766,7 @@ def main() -> None:
     accuracy: dict[int, dict[str, float]] = {}
     active: dict[int, float] = {}
     solver_tables = []
-    for dof in (6, 7, 14, 28):
+    for dof in args.dofs:
         print(f"== {dof} dof", flush=True)
         rec = QprateQP(dof, record=True)
         for k in range(total):
@@ -756,6 +791,7 @@ def main() -> None:
             Method(f"mink ({mink_name})", MinkIK(dof, mink_name).step),
         ]
         steps = args.steps
+        methods.append(Method("qprate QP (Python fast path)", QpratePythonFast(dof).step))
         if dof in (7, 14):
             methods.append(Method("qprate QP (general)", QprateGeneral(dof).step))
         run_interleaved(methods, args.warmup, steps, args.rounds)
@@ -775,6 +811,8 @@ def main() -> None:
         }
         for k, v in results[dof].items():
             print(f"  {k:22s} median {v['median']:8.1f}  p90 {v['p90']:8.1f}  p99 {v['p99']:8.1f} µs", flush=True)
+    if sorted(args.dofs) != [6, 7, 14, 28]:
+        return
     # reference accuracy: against the straightforward ReferenceResolver / exact pinv on the same task
     for dof in (7, 14):
         accuracy[dof]["qprate reference"] = reference_accuracy(dof)
