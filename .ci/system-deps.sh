@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
-# System packages the tests need: offscreen OpenGL for MuJoCo's cameras.
+# System packages the project needs: a C compiler for the compiled per-step kernel
+# (qprate/_native, built by `pip install`), and offscreen OpenGL for MuJoCo's cameras.
+#   compiler:                           gcc
 #   EGL (the default headless backend): libegl1 libegl-mesa0 libgl1-mesa-dri (Mesa's software rasteriser)
 #   OSMesa (the fallback backend):      libosmesa6
 # Idempotent and quiet: installs only the packages that are missing, after 'apt-get update'.
 set -euo pipefail
 
-PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6)
+PACKAGES=(gcc libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6)
 
 missing=()
 for pkg in "${PACKAGES[@]}"; do

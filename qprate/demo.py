@@ -178,8 +178,8 @@ def run_beam(out: Path, *, task: Path | None = None, resolver: str | None = None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if echo:
-        print(f"== beam insertion ({resolver or spec.resolver} mode): position + operator lift, vision on end A "
-              f"and end B, force insertion; FMA on both arms throughout ==", flush=True)
+        print(f"== {spec.name} ({resolver or spec.resolver} mode), {len(spec.phases)} phases: "
+              + ", ".join(p.name for p in spec.phases) + " ==", flush=True)
     runner = BeamInsertion(spec, resolver=resolver, seed=seed, perturbation=perturbation, video=video)
     report = runner.run()
     text = report.summary() + f"\nwall time {report.wall_time:.1f} s"
