@@ -529,31 +529,38 @@ def rss_kib() -> int:
         return next(int(ln.split()[1]) for ln in f if ln.startswith("VmRSS:"))
 
 
+_SOAK_PERIOD = 20000
+
+
 def soak(n_steps: int) -> dict[str, object]:
-    """Step the 7-dof compiled QP controller ``n_steps`` times; RSS and tracemalloc figures."""
+    """Step the 7-dof compiled QP controller ``n_steps`` times; RSS and tracemalloc figures.
+
+    The commanded twist repeats every :data:`_SOAK_PERIOD` steps, so that the benchmark's own
+    twist table stays the same size and only qprate's memory is measured.
+    """
     import tracemalloc
 
     qp = QprateQP(7)
     c = qp.ctl
     ids = (id(c._kernel), id(c.result), id(c.H), id(c.lb))
     for k in range(2000):
-        qp.step(k)
+        qp.step(k % _SOAK_PERIOD)
     samples = []
     rss0 = rss_kib()
     t0 = time.perf_counter()
     chunk = max(1, n_steps // 10)
     for k in range(2000, 2000 + n_steps):
-        qp.step(k)
+        qp.step(k % _SOAK_PERIOD)
         if (k - 2000 + 1) % chunk == 0:
             samples.append((k - 2000 + 1, rss_kib()))
             print(f"soak: {k - 2000 + 1:>8d} steps, RSS {samples[-1][1]} KiB", flush=True)
     elapsed = time.perf_counter() - t0
     tracemalloc.start()
     for k in range(20000):
-        qp.step(k)
+        qp.step(k % _SOAK_PERIOD)
     m1 = tracemalloc.get_traced_memory()[0]
     for k in range(20000, 120000):
-        qp.step(k)
+        qp.step(k % _SOAK_PERIOD)
     m2 = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
     same = ids == (id(c._kernel), id(c.result), id(c.H), id(c.lb))
@@ -640,8 +647,9 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
     )
     L.append(
         "* qprate QP: `CompiledRateController` (one arm) or `CompiledCellController` (the cell's "
-        "block-diagonal stacked QP, one block per arm, one DAQP call; kinematics on the cell's URDF model, "
-        "as Pink and mink use it), default settings "
+        "block-diagonal stacked QP, one block and one DAQP solve per arm inside one kernel call; kinematics on "
+        "the cell's URDF model, as Pink and mink use it), "
+        "default settings "
         "(no objectives, `mu = 1e-2`, threshold 0.04, position and velocity bounds): Pinocchio's "
         "`computeJointJacobians`, `updateFramePlacements` and `getFrameJacobian`, then one call of the "
         "compiled kernel (`qprate/_native/kernel.c`: task axes, Eq. 1, box, Cholesky conditioning test or "
@@ -681,9 +689,10 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
         base = results[dof]["qprate QP"]["median"]
         for name, s in results[dof].items():
             a = acc[dof].get(name, float("nan"))
+            a_txt = f"{a:.1e}" if np.isfinite(a) else "not measured"
             L.append(
                 f"| {name} | {s['median']:.1f} | {s['p90']:.1f} | {s['p99']:.1f} | {s['p99'] / s['median']:.2f} | "
-                f"{s['median'] / base:.2f} | {a:.1e} |"
+                f"{s['median'] / base:.2f} | {a_txt} |"
             )
         L.append("")
         L.append(f"Share of qprate QP steps with an active bound: {ctx['active'][dof]:.0%}.\n")  # type: ignore[index]
@@ -713,14 +722,19 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
         )
     L.append("")
     L.append("## Where the time goes (7 dof, cProfile of the qprate QP step, sorted by own time)\n")
-    L.append("cProfile adds per-call overhead, so absolute times are inflated; the distribution is what matters.\n")
+    L.append(
+        "cProfile adds per-call overhead, so absolute times are inflated; the distribution is what matters. "
+        "`RateKernel.step` is the one compiled call (task axes, Eq. 1, box, conditioning, assembly, DAQP, "
+        "verification, integration); the rest is Pinocchio (`computeJointJacobians`, `updateFramePlacements`, "
+        "`getFrameJacobian`) and the Python around them.\n"
+    )
     L.append("```\n" + str(ctx["profile"]) + "\n```\n")
     L.append("## Steady state\n")
     soak_path = HERE / "soak.json"
     if soak_path.is_file():
         sk = json.loads(soak_path.read_text())
         L.append(
-            f"From `python studies/speed/run.py --soak` ({sk['date']}): {sk['steps']:,} steps of the 7-dof fast QP "
+            f"From `python studies/speed/run.py --soak` ({sk['date']}): {sk['steps']:,} steps of the 7-dof compiled QP "
             f"controller, RSS {sk['rss_start_kib']} → {sk['rss_end_kib']} KiB "
             f"({sk['rss_end_kib'] - sk['rss_start_kib']:+d} KiB); tracemalloc growth over a further 100,000 steps: "
             f"{sk['tracemalloc_growth_bytes_100k_steps']} bytes; solver objects reused: {sk['same_solver_objects']}; "
@@ -884,8 +898,8 @@ def main() -> None:
         + ", ".join(f"{n} {a:.2f}" for n, a in exps.items())
         + f". qprate QP: {results[6]['qprate QP']['median']:.0f} / {results[7]['qprate QP']['median']:.0f} / "
         f"{results[14]['qprate QP']['median']:.0f} / {results[28]['qprate QP']['median']:.0f} µs at "
-        "6 / 7 / 14 / 28 dof (the kinematics and assembly are per arm, the stacked Cholesky grows as n^3 "
-        "but is still small at 28)."
+        "6 / 7 / 14 / 28 dof: one Pinocchio pass over the cell model, then the kernel works block by block "
+        "(one 7 x 7 block and one DAQP solve per arm), so the step grows about linearly with the number of arms."
     )
     print("profiling", flush=True)
     prof = profile_step(7)
