@@ -31,6 +31,11 @@ The step's :class:`SafetyState` is the most severe condition: ``HALTED`` > ``WAT
 > ``SINGULAR_HALT`` > ``DECELERATE`` > ``NORMAL``; :attr:`SafeStep.degraded` says that the
 resolver used a fallback (:class:`~qprate.resolvers.Path` ``FALLBACK_REFERENCE`` or ``ZERO``)
 because its QP answer was rejected.
+
+:class:`SafeCellController` applies the same layer to a multi-arm cell: heartbeat, halt and
+resume ramp for all arms together, the singularity filter and the speed cap on every arm
+(joint mode: on the one shared MRF twist and with one common factor, so the grasp is kept);
+see its docstring.
 """
 
 from __future__ import annotations

@@ -125,7 +125,34 @@ def _rss_probe_section() -> list[str]:
               "`np.percentile` of its growing slice every 50,000 steps); `rig_new_timing` the current one "
               "(`StepTimes`: buffers written at construction, percentiles by in-place partition of a preallocated "
               "copy). Output, verbatim:", "", "```", probe.read_text().rstrip(), "```", ""]
+    rows = _probe_rows(probe.read_text())
+    default = {name: v for (name, alloc), v in rows.items() if alloc == "default"}
+    if default:
+        growing = [f"`{n}` ({v['anon']:+.3f} MB, {v['kept']:+.3f} MB kept after the trim)"
+                   for n, v in default.items() if v["anon"] > 0.1]
+        flat = [f"`{n}` {v['anon']:+.3f}" for n, v in default.items() if v["anon"] <= 0.1]
+        lines += ["Heap (anonymous) growth per 10^5 steps with the default allocator: more than 0.1 MB in "
+                  + (", ".join(growing) if growing else "no piece") + "; within 0.1 MB in "
+                  + (", ".join(flat) if flat else "no piece") + ". For comparison, a float32 buffer written one "
+                  "entry per step and mapped lazily grows by 4 bytes per step, 0.381 MB per 10^5 steps. (Linux's RSS "
+                  "counters are updated in per-thread or per-CPU batches of pages, so differences of a few hundred "
+                  "kB between two readings are not resolved.)", ""]
     return lines
+
+
+def _probe_rows(text: str) -> dict[tuple[str, str], dict[str, float]]:
+    """The probe's table rows: ``(piece, allocator) -> {rss, anon, file, kept}`` growth per 10^5 steps [MB]."""
+    out = {}
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) != 9 or parts[0] == "piece":
+            continue
+        try:
+            rss, anon, file, kept = (float(x) for x in parts[5:9])
+        except ValueError:
+            continue
+        out[(parts[0], parts[1])] = {"rss": rss, "anon": anon, "file": file, "kept": kept}
+    return out
 
 
 def _long_fuzz_section() -> list[str]:
