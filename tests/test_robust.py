@@ -486,9 +486,11 @@ def test_configuration_validation_names_the_field(case: str) -> None:
 
 NOT_NUMBERS = ("x", "0.5", b"1", None, object(), {"k": 1.0}, True, 1.0 + 2.0j, ["0.1"] * 6,
                [0.1, "a", 0.1, 0.1, 0.1, 0.1], [1.0 + 0.0j] * 6, [[0.1, 0.1], [0.1]])
+# ids stable across processes (an object's repr holds its address, which pytest-xdist workers disagree on)
+NOT_NUMBER_IDS = [type(v).__name__ if type(v) is object else repr(v)[:24] for v in NOT_NUMBERS]
 
 
-@pytest.mark.parametrize("value", NOT_NUMBERS, ids=[repr(v)[:24] for v in NOT_NUMBERS])
+@pytest.mark.parametrize("value", NOT_NUMBERS, ids=NOT_NUMBER_IDS)
 def test_non_numeric_gains_raise_a_named_error_naming_the_field(value: object) -> None:
     """Strings, numeric strings, bytes, None, objects, dicts, bools, complex numbers and ragged lists as gains."""
     for src, field in ((JoystickSource(0.1), "K_HC"), (ForceSource(0.01), "K_F"), (VisionSource(0.5), "K_V"),
@@ -499,7 +501,7 @@ def test_non_numeric_gains_raise_a_named_error_naming_the_field(value: object) -
         assert np.array_equal(src.gains, before), "nothing changed"
 
 
-@pytest.mark.parametrize("value", NOT_NUMBERS, ids=[repr(v)[:24] for v in NOT_NUMBERS])
+@pytest.mark.parametrize("value", NOT_NUMBERS, ids=NOT_NUMBER_IDS)
 def test_non_numeric_inputs_raise_named_errors_before_any_state_change(value: object) -> None:
     """The same values as samples, wrenches, encoder readings, twists and times of a supervised step."""
     arm = _panda()
