@@ -1336,8 +1336,9 @@ class CellSpeedStats:
             of the rates after the cap, recomputed [m/s, rad/s] (NaN in separate mode).
         consistent: joint mode: commands whose rates *before* the cap had a residual <= 1e-9.
         max_mismatch_consistent: the largest residual after the cap over those commands.
-        worst_mismatch_growth: largest ``after - c s * before`` (the cap scales the residual by
-            ``s``; ``c`` is the command scale, below 1 when the command was resolved again).
+        worst_mismatch_growth: largest ``after - s * before`` with ``s`` the common factor of
+            the first answer: the residual never exceeds that of the first answer's rates scaled
+            by ``s`` (resolving the scaled command again is kept only when it does better).
         rescaled: joint mode, distributed: commands resolved a second time at the common
             factor because an arm could not follow the full one (``command_scale < 1``).
         consistent_after: joint mode: commands whose rates after the safety layer had a
@@ -1446,7 +1447,8 @@ def speed_cell(method: str, mode: str, commands: int, seed: int = 0, v_max: floa
             mm = max(float(np.max(np.abs(tw[i] - tw[0]))) for i in range(1, n))
             worst_mm = max(worst_mm, mm)
             before = st.twist_mismatch_before
-            growth = max(growth, mm - st.command_scale * st.speed_scales[0] * before)
+            plain = st.command_scale if st.command_scale < 1.0 else st.speed_scales[0]  # the first common factor
+            growth = max(growth, mm - plain * before)
             consistent_after += mm <= 1e-9
             if before <= 1e-9:
                 consistent += 1

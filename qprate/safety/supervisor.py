@@ -480,8 +480,8 @@ class SafeCellController:
        kept; :attr:`SafeCellStep.limiting_arm` names the arm that set ``s``. A distributed
        cell whose arms could not all follow the full command (a bound active on one arm, so
        their MRF twists differ by more than 1e-9) resolves the shared command scaled by ``s``
-       once more and keeps that answer when it is more consistent
-       (:attr:`SafeCellStep.command_scale`); its rates are then capped as above.
+       once more and, capped as above, keeps that answer when its arms' MRF twists differ
+       less than those of the scaled first answer (:attr:`SafeCellStep.command_scale`).
     6. The commanded angles are integrated from the scaled rates.
 
     Distributed cells are stepped through their public API: the arms' resolvers are wrapped
@@ -811,15 +811,18 @@ class SafeCellController:
         command_scale = 1.0
         if joint and 0.0 < applied[0] < 1.0 and before > _CONSISTENT:
             # An arm's resolver could not follow the full command (a bound was active), so the
-            # arms' MRF twists differ; scaling those rates would keep the difference. Scale the
-            # shared command instead and resolve again: the slower command usually fits.
+            # arms' MRF twists differ; scaling those rates by s keeps s times the difference.
+            # Scale the shared command by s instead and resolve again (the slower command
+            # usually fits); keep that answer only if, capped in turn, it leaves a smaller
+            # difference than the scaled rates would.
             x2 = x * applied[0]
             sols2, tasks2 = self._resolve_all(x2, coords, q_prev, q_eval)
             qdots2 = [np.asarray(s.qdot, dtype=float) for s in sols2]
-            if self._mismatch(qdots2) < before:
+            second = self._limits(qdots2, x2, q_prev, statuses, joint)
+            if self._mismatch(second[0]) < self._mismatch(rates):
                 command_scale = applied[0]
                 x, sols, tasks = x2, sols2, tasks2
-                rates, applied, _needed2, _lim2, top, replaced = self._limits(qdots2, x2, q_prev, statuses, joint)
+                rates, applied, _needed2, _lim2, top, replaced = second
         for i, rep in enumerate(self._replay):
             rep.prepare(q_prev[i], self._adjusted(sols[i], tasks[i], rates[i], applied[i], replaced[i], t0))
         try:
