@@ -1,8 +1,9 @@
 /*
  * qprate._native._kernel: the per-step rate QP of qprate.resolvers.FastQPResolver in one call.
  *
- * One RateKernel object per arm, or per cell of arms: the cell's QP is block-diagonal, one
- * (n_b, n_b) block per arm, and is solved as one QP. Each call of RateKernel.step
+ * One RateKernel object per arm, or per cell of arms: the cell's stacked QP is block-diagonal,
+ * one (n_b, n_b) block per arm, with a box, so its blocks are solved one by one inside the
+ * same call. Each call of RateKernel.step
  *
  *   1. validates every input (shapes, finiteness, dt > 0) and returns a negative code,
  *      writing nothing, when one is malformed;
@@ -91,13 +92,12 @@ typedef struct {
     /* scratch; block b's (6, n_b) pieces start at 6 off[b], its (n_b, n_b) pieces at poff[b] */
     double *jt;    /* task Jacobians, row-major (6, n_b) */
     double *jcol;  /* the same, column-major (6, n_b) */
-    double *y;     /* L^-1 J (J J^T = L L^T) on the Cholesky path; dgesdd's input otherwise */
+    double *y;     /* L^-1 J (J J^T = L L^T) on the Cholesky path */
     double *vt;    /* right singular vectors (k_b, n_b), column-major, ldvt = k_b */
     double *proj;  /* V_k^T V_k */
     double *hchol; /* positive-definiteness check */
     double *work;
     int lwork;
-    int *iwork;
     double *qs, *qdp, *zs, *x, *lam, *grad;
     double target[6 * MAX_BLOCKS];
     unsigned char *rec, *drop;
@@ -232,7 +232,7 @@ static int get_out(PyObject *obj, Py_ssize_t size, Py_ssize_t itemsize, const ch
 /* Singular values s (descending, k = min(6, m) of them) and right singular vectors (rows of vt,
  * k x m column-major, ldvt = k) of the 6 x m matrix jcol (column-major, not modified), by
  * LAPACK's one-sided Jacobi dgesvj (high relative accuracy for small singular values; its
- * few level-1 BLAS calls cost far less than dgesdd's dispatch at this size). Returns LAPACK's
+ * few level-1 BLAS calls cost far less than a bidiagonalising SVD's at this size). Returns LAPACK's
  * info (0 on success). */
 static int svd_rows(const double *jcol, int m, double *s, double *vt, double *work, int lwork) {
     const int k = m < 6 ? m : 6;
@@ -278,13 +278,13 @@ static int svd_rows(const double *jcol, int m, double *s, double *vt, double *wo
 
 static void kernel_free_memory(RateKernel *self) {
     void *ptrs[] = {self->q_min, self->q_max, self->v_max, self->a_max, self->jt, self->jcol, self->y, self->vt,
-                    self->proj, self->hchol, self->work, self->iwork, self->qs, self->qdp, self->zs, self->x,
+                    self->proj, self->hchol, self->work, self->qs, self->qdp, self->zs, self->x,
                     self->lam, self->grad, self->rec, self->drop, self->sense, self->cols};
     for (size_t i = 0; i < sizeof(ptrs) / sizeof(ptrs[0]); i++) free(ptrs[i]);
     self->q_min = self->q_max = self->v_max = self->a_max = NULL;
     self->jt = self->jcol = self->y = self->vt = self->proj = self->hchol = self->work = NULL;
     self->qs = self->qdp = self->zs = self->x = self->lam = self->grad = NULL;
-    self->iwork = self->sense = self->cols = NULL;
+    self->sense = self->cols = NULL;
     self->rec = self->drop = NULL;
     for (int b = 0; b < MAX_BLOCKS; b++)
         if (self->daqp[b] != NULL) {
@@ -411,7 +411,6 @@ static int kernel_init(RateKernel *self, PyObject *args, PyObject *kwds) {
     self->vt = malloc(sizeof(double) * n6);
     self->proj = malloc(sizeof(double) * pn);
     self->hchol = malloc(sizeof(double) * pn);
-    self->iwork = malloc(sizeof(int) * 8 * 6);
     self->qs = malloc(sizeof(double) * n);
     self->qdp = malloc(sizeof(double) * n);
     self->zs = malloc(sizeof(double) * n);
@@ -421,7 +420,7 @@ static int kernel_init(RateKernel *self, PyObject *args, PyObject *kwds) {
     self->rec = malloc(n);
     self->drop = malloc(n);
     self->sense = calloc(n, sizeof(int));
-    if (!self->jt || !self->jcol || !self->y || !self->vt || !self->proj || !self->hchol || !self->iwork ||
+    if (!self->jt || !self->jcol || !self->y || !self->vt || !self->proj || !self->hchol ||
         !self->qs || !self->qdp || !self->zs || !self->x || !self->lam || !self->grad || !self->rec ||
         !self->drop || !self->sense) {
         PyErr_NoMemory();

@@ -6,7 +6,7 @@ Same QP, verification and fallbacks as :class:`~qprate.resolvers.FastQPResolver`
 integration) is one call into ``qprate._native._kernel`` (C, built at install time; DAQP's C
 sources are compiled in). Python does only Pinocchio's kinematics calls and the frame
 rotation. A cell of arms is one kernel with one block per arm: its stacked QP is
-block-diagonal and is solved as one QP.
+block-diagonal with a box, so the kernel solves it block by block in the same call.
 
 A step whose answer the kernel rejects, or whose Hessian is not positive definite, is
 redone on the straightforward path (:meth:`FastQPResolver.resolve`, or
@@ -383,7 +383,8 @@ class CompiledCellController(_CompiledArms):
 
     The cell's stacked QP (as :class:`~qprate.fast.StackedFastController` builds it) is
     block-diagonal with one block per arm and a box; the kernel assembles every block,
-    solves the stacked QP with one DAQP call and verifies it block by block.
+    solves each block with its own DAQP workspace (the stacked optimum, since the blocks are
+    independent) and verifies it block by block, all in one call.
 
     Kinematics: with ``cell_model`` (the Pinocchio model all the arms were reduced from, e.g.
     the cell's URDF), one ``computeJointJacobians`` on the whole cell serves every arm (the
