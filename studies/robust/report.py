@@ -105,11 +105,11 @@ def _soak_section() -> list[str]:
               f"mapped libraries. After `malloc_trim(0)` at the end: RSS {trimmed:.2f} MB, anonymous "
               f"{anon_trimmed:.2f} MB.", ""]
     lines += ["Output, verbatim:", "", "```", text, "```", ""]
-    lines += _rss_probe_section()
+    lines += _rss_probe_section(_num(r"growth after the first interval [+-][\d.]+ MB over (\d+) steps", text))
     return lines
 
 
-def _rss_probe_section() -> list[str]:
+def _rss_probe_section(soak_span: float = float("nan")) -> list[str]:
     probe = HERE / "rss_probe_output.txt"
     lines = ["### Where the earlier RSS growth came from", ""]
     if not probe.is_file():
@@ -137,6 +137,16 @@ def _rss_probe_section() -> list[str]:
                   "entry per step and mapped lazily grows by 4 bytes per step, 0.381 MB per 10^5 steps. (Linux's RSS "
                   "counters are updated in per-thread or per-CPU batches of pages, so differences of a few hundred "
                   "kB between two readings are not resolved.)", ""]
+        old = default.get("old_timing")
+        if old is not None:
+            lines += [f"The former bookkeeping alone (`old_timing`) keeps {old['kept']:+.3f} MB of heap per 10^5 "
+                      "steps after the trim, the lazily mapped buffer's share; the rest of its growth, "
+                      f"{old['anon'] - old['kept']:+.3f} MB, is memory freed by the percentile copies that glibc "
+                      "kept and gives back on the trim. The file-backed part grows when code runs for the first "
+                      "time (here the percentile's), once. The probe's runs start 10^4 steps after the set-up, so "
+                      "what is allocated once when a code path is first met (the first halt, watchdog stop or "
+                      "singular configuration of the random operator) counts in `rig`; the soak above measures "
+                      f"the heap over the {soak_span:,.0f} steps after its first progress line.", ""]
     return lines
 
 
@@ -194,18 +204,24 @@ def _long_speed_section() -> list[str]:
     if not singles and not cells:
         return [*lines, "Not run yet: `nice -n 19 python studies/robust/long_runs.py speed` and "
                 "`... long_runs.py cell_speed`.", ""]
+    tops = [float(r["stats"]["max_speed"]) for r in singles] + [
+        float(v) for r in cells for v in (*r["stats"]["max_speed"], *r["stats"]["max_chord_speed"])]
+    tops += [float(r["stats"]["max_chord_speed"]) for r in singles]
+    excess = max(tops) - 0.25
     lines += ["Stored by `python studies/robust/long_runs.py speed <arm>` (seed 9) and `... cell_speed "
               "<method>-<mode>` (seed 15), the seeds of the slow tests `test_speed_cap_long` and "
               "`test_cell_speed_cap_long`. Speeds are recomputed from Pinocchio frame Jacobians (instantaneous) and "
               "from the forward kinematics of the integrated angles (chord), independently of the cap's own "
-              "arithmetic.", ""]
+              "arithmetic, and printed to 17 digits: the largest of them "
+              + (f"exceeds 0.25 m/s by {excess:.1e} m/s (rounding of the recomputation; the tests allow 1e-12)."
+                 if excess > 0 else f"is {excess + 0.25:.17g} m/s."), ""]
     if singles:
         lines += ["| arm | command | commands | capped | max instantaneous speed [m/s] | max chord speed [m/s] | "
                   "wall [s] | ok |", "|---|---|---|---|---|---|---|---|"]
         for r in singles:
             st = r["stats"]
             lines.append(f"| {r['target']} | `{r['command']}` | {st['commands']} | {st['capped']} | "
-                         f"{st['max_speed']:.15f} | {st['max_chord_speed']:.15f} | {r['seconds']:.0f} | "
+                         f"{st['max_speed']:.17g} | {st['max_chord_speed']:.17g} | {r['seconds']:.0f} | "
                          f"{'yes' if r['ok'] else 'NO'} |")
         lines.append("")
     if cells:
@@ -222,8 +238,8 @@ def _cell_speed_table(rows: list[dict]) -> list[str]:
     for r in rows:
         st = r["stats"]
         joint = st["mode"] == "joint"
-        sp = " / ".join(f"{v:.15f}" for v in st["max_speed"])
-        ch = " / ".join(f"{v:.15f}" for v in st["max_chord_speed"])
+        sp = " / ".join(f"{v:.17g}" for v in st["max_speed"])
+        ch = " / ".join(f"{v:.17g}" for v in st["max_chord_speed"])
         lim = " / ".join(str(v) for v in st["limited_by"]) if joint else "-"
         eq = f"{st['consistent_after']}/{st['commands']}" if joint else "-"
         mm = f"{float(st['max_mismatch']):.1e}" if joint else "-"
@@ -329,11 +345,11 @@ def main(argv: list[str] | None = None) -> int:
           f"| {st.state_changed} | {st.dropped_wrenches} | {st.limit_excess:.1e} | {max(st.rate_excess, 0.0):.1e} "
           f"| {max(st.speed_excess, 0.0):.1e} | {st.nonfinite_outputs} | {st.max_step_time * 1e3:.1f} |")
     w("")
-    out.extend(_long_fuzz_section())
     w("Values that are not numbers are refused at the root (`qprate/_checks.float_array`, used by every shared "
       "validator, the force source's wrench and the plant's vectors): a bare `np.array(x, dtype=float)` or "
       "`float(x)` reads `'0.1'`, `True`, `None` (as NaN) and, dropping the imaginary part, complex numbers.")
     w("")
+    out.extend(_long_fuzz_section())  # last in its section: --stored-only replaces it up to the next heading
 
     # ---------------------------------------------------------------- 2. recovery
     print("2. recovery", flush=True)
@@ -493,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
     with timed("speed"):
         for m in ("puma560", "panda"):
             s = H.speed(m, n_speed, seed=32)
-            w(f"| {m} | {s.commands} | {s.capped} | {s.max_speed:.15f} | {s.max_chord_speed:.15f} |")
+            w(f"| {m} | {s.commands} | {s.capped} | {s.max_speed:.17g} | {s.max_chord_speed:.17g} |")
     w("")
     n_cell = n_speed // 5
     w(f"Cells, {n_cell} random commands per cell controller and mode (`SafeCellController`, singularity filter off, "
@@ -513,7 +529,7 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append({"stats": dataclasses.asdict(c),
                              "ok": max(*c.max_speed, *c.max_chord_speed) <= c.v_max + H.SPEED_TOL})
         out.extend(_cell_speed_table(rows))
-    out.extend(_long_speed_section())
+    out.extend(_long_speed_section())  # last in its section: --stored-only replaces it up to the next heading
 
     # ---------------------------------------------------------------- 7. force
     print("7. force", flush=True)
