@@ -576,7 +576,8 @@ def main(argv: list[str] | None = None) -> int:
     w(f"{total} malformed constructions across Arm, JointBounds, QPResolver, ReferenceResolver, ScaledResolver, "
       "RateController, the joystick, force, vision and position sources, SummingJunction, Plant, LoadBalancer, "
       "Cell, SafeController, SingularityMonitor, SpeedCap and check_force_gain (negative or wrong-length gains, "
-      "masses, limits, dt <= 0, out-of-range values): "
+      "masses, limits, dt <= 0, out-of-range values, and values that are not numbers: strings, numeric strings, "
+      "None, objects, bools): "
       f"{total - len(failures)} raise a named QprateError whose message names the field"
       + (f"; not: {failures}." if failures else "."))
     w("")
