@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import tracemalloc
+import zlib
 
 import numpy as np
 import pinocchio as pin
@@ -93,7 +94,7 @@ def test_random_steps_match_fast_path_and_exact(name: str, config: str) -> None:
     slow, fast = QPResolver(**kw), FastQPResolver(**kw)
     ctl = CompiledRateController(arm, DT, arm.random_configuration(np.random.default_rng(0), margin=0.3),
                                  FastQPResolver(**kw))
-    rng = np.random.default_rng(abs(hash((name, config))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{name}/{config}".encode()))  # same seed in every process
     steps = 400
     count = {"active": 0, "free": 0, "chol": 0, "svd": 0, "singular": 0}
     for _ in range(steps):

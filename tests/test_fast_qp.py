@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import tracemalloc
+import zlib
 
 import numpy as np
 import pytest
@@ -80,7 +81,7 @@ def test_random_steps_match_qpresolver_and_exact(name: str, config: str) -> None
     arm = get_arm(name)
     slow, fast = make_pair(arm, config)
     kin = FastKinematics(arm)
-    rng = np.random.default_rng(abs(hash((name, config))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{name}/{config}".encode()))  # same seed in every process
     steps = 350
     n_active = n_free = n_singular = n_regular = 0
     for _ in range(steps):
@@ -106,8 +107,14 @@ def test_random_steps_match_qpresolver_and_exact(name: str, config: str) -> None
         span = max(1.0, float(np.max(np.abs(x_exact))))
         assert np.max(np.abs(sol.qdot - x_exact)) <= EXACT_TOL * span
         assert np.max(np.abs(sol.qdot - ref.qdot)) <= QP_TOL * span
-        np.testing.assert_array_equal(sol.active_lower, ref.active_lower)
-        np.testing.assert_array_equal(sol.active_upper, ref.active_upper)
+        # same active sets, except where ProxQP's answer (accurate to QP_TOL) lies within QP_TOL
+        # of a bound, so that its 1e-9 flag may go either way
+        clear = (np.abs(ref.qdot - problem.lb) > QP_TOL * span) & (np.abs(ref.qdot - problem.ub) > QP_TOL * span)
+        clear |= sol.active_lower == ref.active_lower
+        assert clear.all(), (sol.active_lower, ref.active_lower)
+        clear_u = (np.abs(ref.qdot - problem.lb) > QP_TOL * span) & (np.abs(ref.qdot - problem.ub) > QP_TOL * span)
+        clear_u |= sol.active_upper == ref.active_upper
+        assert clear_u.all(), (sol.active_upper, ref.active_upper)
         np.testing.assert_array_equal(sol.bounds.recovering, report.recovering)
         np.testing.assert_array_equal(sol.bounds.acceleration_dropped, report.acceleration_dropped)
         assert sol.sigma_min == pytest.approx(sigma_min, rel=1e-10, abs=1e-14)
