@@ -110,11 +110,8 @@ def test_random_steps_match_qpresolver_and_exact(name: str, config: str) -> None
         # same active sets, except where ProxQP's answer (accurate to QP_TOL) lies within QP_TOL
         # of a bound, so that its 1e-9 flag may go either way
         clear = (np.abs(ref.qdot - problem.lb) > QP_TOL * span) & (np.abs(ref.qdot - problem.ub) > QP_TOL * span)
-        clear |= sol.active_lower == ref.active_lower
-        assert clear.all(), (sol.active_lower, ref.active_lower)
-        clear_u = (np.abs(ref.qdot - problem.lb) > QP_TOL * span) & (np.abs(ref.qdot - problem.ub) > QP_TOL * span)
-        clear_u |= sol.active_upper == ref.active_upper
-        assert clear_u.all(), (sol.active_upper, ref.active_upper)
+        assert (clear | (sol.active_lower == ref.active_lower)).all(), (sol.active_lower, ref.active_lower)
+        assert (clear | (sol.active_upper == ref.active_upper)).all(), (sol.active_upper, ref.active_upper)
         np.testing.assert_array_equal(sol.bounds.recovering, report.recovering)
         np.testing.assert_array_equal(sol.bounds.acceleration_dropped, report.acceleration_dropped)
         assert sol.sigma_min == pytest.approx(sigma_min, rel=1e-10, abs=1e-14)

@@ -61,6 +61,31 @@ from .singularity import SingularityLevel, SingularityMonitor, SingularityStatus
 from .speed import SpeedCap
 
 
+def _safety_settings(singularity: object, speed_cap: object, heartbeat_timeout: float | None,
+                     resume_time: float, clock: object) -> tuple:
+    """Validate the settings both supervisors share; defaults for ``_DEFAULT``.
+
+    Returns:
+        ``(singularity monitor or None, speed cap or None, heartbeat timeout [s] or None, resume time [s])``.
+
+    Raises:
+        InvalidParameterError: a setting of the wrong type or range, naming it.
+    """
+    if singularity == _DEFAULT:
+        singularity = SingularityMonitor()
+    if speed_cap == _DEFAULT:
+        speed_cap = SpeedCap()
+    if singularity is not None and not isinstance(singularity, SingularityMonitor):
+        raise InvalidParameterError(f"singularity must be a SingularityMonitor or None; got {singularity!r}")
+    if speed_cap is not None and not isinstance(speed_cap, SpeedCap):
+        raise InvalidParameterError(f"speed_cap must be a SpeedCap or None; got {speed_cap!r}")
+    timeout = None if heartbeat_timeout is None else positive_scalar(heartbeat_timeout, "heartbeat_timeout")
+    resume = positive_scalar(resume_time, "resume_time", allow_zero=True)
+    if not callable(clock):
+        raise InvalidParameterError(f"clock must be a callable returning seconds; got {clock!r}")
+    return singularity, speed_cap, timeout, resume
+
+
 class SafetyState(enum.IntEnum):
     """What the safety layer did this step, from none to the most severe."""
 
@@ -217,18 +242,8 @@ class SafeController:
                  clock: Clock = time.monotonic) -> None:
         if not isinstance(controller, RateController):
             raise InvalidParameterError(f"controller must be a qprate.RateController; got {type(controller).__name__}")
-        if singularity == _DEFAULT:
-            singularity = SingularityMonitor()
-        if speed_cap == _DEFAULT:
-            speed_cap = SpeedCap()
-        if singularity is not None and not isinstance(singularity, SingularityMonitor):
-            raise InvalidParameterError(f"singularity must be a SingularityMonitor or None; got {singularity!r}")
-        if speed_cap is not None and not isinstance(speed_cap, SpeedCap):
-            raise InvalidParameterError(f"speed_cap must be a SpeedCap or None; got {speed_cap!r}")
-        timeout = None if heartbeat_timeout is None else positive_scalar(heartbeat_timeout, "heartbeat_timeout")
-        resume = positive_scalar(resume_time, "resume_time", allow_zero=True)
-        if not callable(clock):
-            raise InvalidParameterError(f"clock must be a callable returning seconds; got {clock!r}")
+        singularity, speed_cap, timeout, resume = _safety_settings(singularity, speed_cap, heartbeat_timeout,
+                                                                   resume_time, clock)
         if speed_cap is not None:
             speed_cap.points_for(controller.arm)  # an unknown explicit frame fails here, not mid-run
         inner = controller.resolver
@@ -515,18 +530,8 @@ class SafeCellController:
 
         if not callable(getattr(controller, "step", None)) or not hasattr(controller, "cell"):
             raise InvalidParameterError(f"controller must be a cell controller; got {type(controller).__name__}")
-        if singularity == _DEFAULT:
-            singularity = SingularityMonitor()
-        if speed_cap == _DEFAULT:
-            speed_cap = SpeedCap()
-        if singularity is not None and not isinstance(singularity, SingularityMonitor):
-            raise InvalidParameterError(f"singularity must be a SingularityMonitor or None; got {singularity!r}")
-        if speed_cap is not None and not isinstance(speed_cap, SpeedCap):
-            raise InvalidParameterError(f"speed_cap must be a SpeedCap or None; got {speed_cap!r}")
-        timeout = None if heartbeat_timeout is None else positive_scalar(heartbeat_timeout, "heartbeat_timeout")
-        resume = positive_scalar(resume_time, "resume_time", allow_zero=True)
-        if not callable(clock):
-            raise InvalidParameterError(f"clock must be a callable returning seconds; got {clock!r}")
+        singularity, speed_cap, timeout, resume = _safety_settings(singularity, speed_cap, heartbeat_timeout,
+                                                                   resume_time, clock)
         self._kind = ("distributed" if isinstance(controller, DistributedCellController)
                       else "stacked" if isinstance(controller, StackedCellController) else "other")
         if self._kind == "other" and (singularity is not None or speed_cap is not None):
