@@ -5,7 +5,7 @@ solves each control step as a convex QP with joint position and velocity bounds.
 """
 
 from .arm import Arm, TwistTask, load_model
-from .controller import RateController, StepResult
+from .control import RateController, StepResult
 from .errors import (
     FrameError,
     InfeasibleProblemError,

@@ -182,3 +182,7 @@ class UnstableGainError(InvalidParameterError):
 
 class StabilityWarning(UserWarning):
     """A configuration is stable in the first-order model but has little margin (not an error)."""
+
+
+class PhaseError(QprateError, RuntimeError):
+    """A controller phase was called out of order (``commit`` with no ``solve`` since the last commit)."""

@@ -1,4 +1,4 @@
-"""Multi-arm cells: shared MRF, distributed and stacked control, re-estimation, load balancing.
+"""Multi-arm cells: shared MRF, distributed and coupled control, re-estimation, load balancing.
 
 Kinematic closed-loop checks (no plant): commanded joint angles are taken as measured, so
 every divergence of the MRF seen through the arms comes from the controllers themselves.
@@ -26,7 +26,7 @@ from qprate.multiarm import (
     Cell,
     DistributedCellController,
     LoadBalancer,
-    StackedCellController,
+    CoupledCellController,
     grasp_map,
     payload_wrench,
 )
@@ -72,7 +72,7 @@ def smooth_twist(n_steps: int, seed: int, lin: float = 0.04, ang: float = 0.15) 
     return (amp * np.sin(2.0 * np.pi * freq[:, None, :] * t[None, :, None] + phase[:, None, :])).sum(axis=0)
 
 
-def run(ctl: DistributedCellController | StackedCellController, twist: np.ndarray) -> dict[str, np.ndarray]:
+def run(ctl: DistributedCellController | CoupledCellController, twist: np.ndarray) -> dict[str, np.ndarray]:
     """Step through ``twist``; per-step divergence, equality residual and methods."""
     n = twist.shape[0]
     pos, ang, mis = np.empty(n), np.empty(n), np.empty(n)
@@ -151,16 +151,16 @@ def test_distributed_joint_motion_keeps_grasp_consistent(resolver: str, n: int) 
     assert out["mismatch"].max() < 1e-9  # unbounded: every arm tracks the MRF twist exactly
 
 
-# ---------------------------------------------------------------------------- stacked
-def test_stacked_equality_holds_and_matches_distributed_when_no_bound_active() -> None:
+# ---------------------------------------------------------------------------- coupled
+def test_coupled_equality_holds_and_matches_distributed_when_no_bound_active() -> None:
     cell_d, cell_s = dual_cell(), dual_cell()
     dist = DistributedCellController(cell_d, "qp", DT, [Q_LEFT, Q_RIGHT])
-    stk = StackedCellController(cell_s, DT, [Q_LEFT, Q_RIGHT])
+    stk = CoupledCellController(cell_s, DT, [Q_LEFT, Q_RIGHT])
     twist = smooth_twist(1000, seed=2)
     worst_eq, worst_dq, worst_q = 0.0, 0.0, 0.0
     for k in range(twist.shape[0]):
         rd, rs = dist.step(twist[k]), stk.step(twist[k])
-        assert rs.method == "stacked", rs.failure
+        assert rs.method == "coupled", rs.failure
         problem = stk.last_problem
         assert problem is not None and problem.n_eq == 6
         x = np.concatenate(rs.qdot)
@@ -168,13 +168,13 @@ def test_stacked_equality_holds_and_matches_distributed_when_no_bound_active() -
         assert not any(s.active_bounds for s in rs.solutions)
         worst_dq = max(worst_dq, float(np.max(np.abs(x - np.concatenate(rd.qdot)))))
         worst_q = max(worst_q, float(np.max(np.abs(np.concatenate(rs.q_cmd) - np.concatenate(rd.q_cmd)))))
-    print(f"stacked: max equality residual {worst_eq:.1e}; max |qdot_stacked - qdot_distributed| {worst_dq:.1e} "
+    print(f"coupled: max equality residual {worst_eq:.1e}; max |qdot_coupled - qdot_distributed| {worst_dq:.1e} "
           f"rad/s; max |q| difference {worst_q:.1e} rad over 1000 steps")
     assert worst_eq < 1e-9
     assert worst_dq < 1e-8 and worst_q < 1e-8
 
 
-def test_joint_limit_stacked_keeps_chain_consistent_distributed_diverges() -> None:
+def test_joint_limit_coupled_keeps_chain_consistent_distributed_diverges() -> None:
     # The right arm's shoulder (2) and elbow (4) may move only 0.01 rad from the start.
     arm = qprate.load_arm("dual_panda", "right_")
     lo, hi = arm.q_min.copy(), arm.q_max.copy()
@@ -182,10 +182,10 @@ def test_joint_limit_stacked_keeps_chain_consistent_distributed_diverges() -> No
     twist = np.array([0.05, 0.0, -0.03, 0.0, 0.0, 0.0])  # reach out and down
     n = 1000
     out = {}
-    for mode in ("distributed", "stacked"):
+    for mode in ("distributed", "coupled"):
         cell = dual_cell((lo, hi))
         ctl = (DistributedCellController(cell, "qp", DT, [Q_LEFT, Q_RIGHT]) if mode == "distributed"
-               else StackedCellController(cell, DT, [Q_LEFT, Q_RIGHT]))
+               else CoupledCellController(cell, DT, [Q_LEFT, Q_RIGHT]))
         res = run(ctl, np.tile(twist, (n, 1)))
         active = any(s.active_bounds for s in ctl.step(twist).solutions)
         out[mode] = res
@@ -193,12 +193,12 @@ def test_joint_limit_stacked_keeps_chain_consistent_distributed_diverges() -> No
               f"max twist mismatch {res['mismatch'].max():.1e}; bound active at the end: {active}")
         assert active
     assert out["distributed"]["pos"][-1] > 10 * POS_TOL  # the chain is strained by > 1 cm
-    assert list(out["stacked"]["methods"]) == ["stacked"]
-    assert out["stacked"]["mismatch"].max() < 1e-9
-    assert out["stacked"]["pos"].max() < 1e-5 and out["stacked"]["ang"].max() < 1e-5
+    assert list(out["coupled"]["methods"]) == ["coupled"]
+    assert out["coupled"]["mismatch"].max() < 1e-9
+    assert out["coupled"]["pos"].max() < 1e-5 and out["coupled"]["ang"].max() < 1e-5
 
 
-def test_stacked_falls_back_to_common_scaled_distributed_when_answer_rejected() -> None:
+def test_coupled_falls_back_to_common_scaled_distributed_when_answer_rejected() -> None:
     class Broken(qprate.solvers.QPBackend):
         name = "broken"
 
@@ -206,7 +206,7 @@ def test_stacked_falls_back_to_common_scaled_distributed_when_answer_rejected() 
             return qprate.solvers.Solution.failure(problem.n, qprate.solvers.SolverStatus.MAX_ITER, "broken", "test")
 
     cell = dual_cell()
-    ctl = StackedCellController(cell, DT, [Q_LEFT, Q_RIGHT], backend=Broken())
+    ctl = CoupledCellController(cell, DT, [Q_LEFT, Q_RIGHT], resolver=qprate.QPResolver(backend=Broken()))
     r = ctl.step(np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.3]))
     print(f"fallback: method {r.method!r}, failure {r.failure!r}, scaling {r.solutions[0].scaling}")
     assert r.method == "fallback_distributed" and "max_iter" in r.failure
@@ -248,17 +248,17 @@ def test_reestimate_triggers_on_injected_error_and_logs(caplog: pytest.LogCaptur
 
 
 # ---------------------------------------------------------------------------- four arms
-@pytest.mark.parametrize("kind", ["distributed", "stacked"])
+@pytest.mark.parametrize("kind", ["distributed", "coupled"])
 def test_quad_panda_cell_both_controllers(kind: str) -> None:
     cell, q0 = quad_cell()
     ctl = (DistributedCellController(cell, "qp", DT, q0) if kind == "distributed"
-           else StackedCellController(cell, DT, q0))
+           else CoupledCellController(cell, DT, q0))
     res = run(ctl, smooth_twist(300, seed=4))
     print(f"[quad {kind}] max divergence {res['pos'].max():.2e} m / {res['ang'].max():.2e} rad, "
           f"max mismatch {res['mismatch'].max():.1e}")
     assert res["pos"].max() < 1e-4 and res["ang"].max() < 1e-4
     assert res["mismatch"].max() < 1e-9
-    if kind == "stacked":
+    if kind == "coupled":
         assert ctl.last_problem is not None and ctl.last_problem.n_eq == 18 and ctl.last_problem.n == 28
 
 
@@ -376,7 +376,7 @@ def test_bad_input_raises_named_errors_before_state_changes() -> None:
         cell.grasp(pin.SE3.Identity(), q=[Q_LEFT])
     assert all(np.allclose(a.wrist_T_mrf.homogeneous, b.homogeneous) for a, b in zip(cell.arms, before, strict=True))
     for ctl in (DistributedCellController(cell, "qp", DT, [Q_LEFT, Q_RIGHT]),
-                StackedCellController(cell, DT, [Q_LEFT, Q_RIGHT])):
+                CoupledCellController(cell, DT, [Q_LEFT, Q_RIGHT])):
         q_before = ctl.q_cmd
         with pytest.raises(InputShapeError):
             ctl.step(np.zeros(5))
@@ -388,7 +388,7 @@ def test_bad_input_raises_named_errors_before_state_changes() -> None:
     with pytest.raises(CellSizeError):
         DistributedCellController(cell, "qp", DT, [Q_LEFT])
     with pytest.raises(qprate.JointLimitError):
-        StackedCellController(cell, DT, [Q_LEFT, np.full(7, 10.0)])
+        CoupledCellController(cell, DT, [Q_LEFT, np.full(7, 10.0)])
 
     grasps = beam_grasps()
     with pytest.raises(CellSizeError):

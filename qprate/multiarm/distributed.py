@@ -1,38 +1,40 @@
-"""The paper's multi-arm method: one MRF twist, distributed to every arm independently.
+"""Cell controllers: the paper's distributed method, and the base both cell controllers share.
 
-In joint mode the same commanded twist ``Xdot_MRF`` (of the shared MRF relative to the CRF,
-in ``coords`` axes) goes to every arm; arm ``i`` turns it into its own wrist twist by Eq. 1
-with its own ``Wrist_i_T_MRF`` (:meth:`qprate.Arm.task`) and its own resolver solves it
-(:class:`~qprate.resolvers.QPResolver` or :class:`~qprate.resolvers.ReferenceResolver`).
-No arm knows the others' commands, so nothing couples the arms when one cannot follow
-(a bound active): the closed chain is then kept only by FMA and MRF re-estimation
-(:meth:`~qprate.multiarm.Cell.reestimate`). :class:`~qprate.multiarm.StackedCellController`
-couples them in one QP instead.
+In joint mode the same commanded twist ``Xdot_MRF`` (of the shared MRF relative to the CRF, in
+``coords`` axes) goes to every arm; arm ``i`` turns it into its own wrist twist by Eq. 1 with its
+own ``Wrist_i_T_MRF`` and solves it (``docs/equations.md``, multiple arms). In the distributed
+method nothing couples the arms when one cannot follow (a bound active): the closed chain is then
+kept only by FMA and MRF re-estimation (:meth:`~qprate.multiarm.Cell.reestimate`);
+:class:`~qprate.multiarm.CoupledCellController` couples them in one QP instead. In separate mode
+every arm takes its own twist (one row of an ``(n, 6)`` array) relative to its own MRF and CRF.
 
-In separate mode every arm takes its own twist (one row of an ``(n, 6)`` array) relative
-to its own MRF and CRF, exactly as a single arm.
+Both cell controllers implement the :class:`~qprate.control.CellController` protocol (update,
+solve, commit; ``step`` for all three) over one step engine for all arms (one compiled kernel
+with one block per arm), or one engine per arm when a sequence of resolvers is given.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from .._checks import as_array, as_vector, positive_scalar
-from ..arm import _COORDS, Coords
-from ..controller import RateController, Resolver
-from ..errors import CellSizeError, FrameError, InputShapeError
-from ..resolvers import QPResolver, ReferenceResolver
+from ..arm import Coords
+from ..control import checked_configuration, checked_coords, checked_twist
+from ..control.protocols import Resolver
+from ..errors import CellSizeError, InputShapeError, PhaseError
+from ..qp.step import RatePlan, StepResult
+from ..resolvers import Path, QPResolver, ReferenceResolver
 from .cell import Cell, mrf_jacobian
 from .result import CellStepResult
 
-ResolverSpec = Literal["qp", "reference"] | Sequence[Resolver]
+ResolverSpec = Literal["qp", "reference"] | Resolver | Sequence[Resolver]
 
 
-def make_resolvers(spec: ResolverSpec, n: int) -> list[Resolver]:
-    """One resolver per arm: ``"qp"``, ``"reference"`` (new ones) or a sequence of n.
+def make_resolvers(spec: Any, n: int) -> list[Any]:
+    """``[resolver]`` for one shared resolver (``"qp"``, ``"reference"`` or an object), or ``n`` of them.
 
     Raises:
         CellSizeError: a sequence of the wrong length.
@@ -40,17 +42,19 @@ def make_resolvers(spec: ResolverSpec, n: int) -> list[Resolver]:
     """
     if isinstance(spec, str):
         if spec == "qp":
-            return [QPResolver() for _ in range(n)]
+            return [QPResolver()]
         if spec == "reference":
-            return [ReferenceResolver() for _ in range(n)]
-        raise InputShapeError(f"resolver must be 'qp', 'reference' or one resolver per arm; got {spec!r}")
+            return [ReferenceResolver()]
+        raise InputShapeError(f"resolver must be 'qp', 'reference', a resolver or one resolver per arm; got {spec!r}")
+    if callable(getattr(spec, "engine", None)):
+        return [spec]
     out = list(spec)
     if len(out) != n:
         raise CellSizeError(f"need one resolver per arm ({n}); got {len(out)}")
     return out
 
 
-def check_twists(cell: Cell, xdot: np.ndarray) -> np.ndarray:
+def check_twists(cell: Cell, xdot: Any) -> np.ndarray:
     """``(n, 6)`` per-arm twists: the one ``(6,)`` twist repeated (joint mode), or ``(n, 6)`` (separate).
 
     Raises:
@@ -64,9 +68,7 @@ def check_twists(cell: Cell, xdot: np.ndarray) -> np.ndarray:
 
 def check_coords(coords: str) -> str:
     """Return ``coords`` if it names a frame of :meth:`qprate.Arm.rotation_to`."""
-    if coords not in _COORDS:
-        raise FrameError(f"coordinates {coords!r} unknown; allowed: {', '.join(_COORDS)}")
-    return coords
+    return checked_coords(coords)
 
 
 def twist_mismatch(cell: Cell, qdot: Sequence[np.ndarray], buffers: Sequence[np.ndarray]) -> float:
@@ -75,18 +77,204 @@ def twist_mismatch(cell: Cell, qdot: Sequence[np.ndarray], buffers: Sequence[np.
     return float(np.max(np.abs(tw[1:] - tw[0])))
 
 
-class DistributedCellController:
-    """One :class:`~qprate.RateController` per arm, all fed the same MRF twist.
+class CellPlan:
+    """Every arm's solved rates before they are committed (refreshed by ``solve``).
+
+    Attributes:
+        plans: one :class:`~qprate.qp.step.RatePlan` per arm.
+        qdot: per arm, the writable ``(nv_i,)`` solved rates (the plans' ``qdot``).
+        method: the controller's method, or ``"fallback_distributed"`` when a coupled step's
+            answer was rejected and the scaled reference rates serve it.
+    """
+
+    __slots__ = ("method", "plans", "qdot")
+
+    def __init__(self, plans: Sequence[RatePlan], method: str) -> None:
+        self.plans = tuple(plans)
+        self.qdot = tuple(p.qdot for p in self.plans)
+        self.method = method
+
+    @property
+    def failure(self) -> str:
+        """Why a QP answer was rejected this step (empty otherwise)."""
+        for p in self.plans:
+            f = p.solution().failure if p.path is not Path.QP else ""
+            if f:
+                return f
+        return ""
+
+
+class CellControllerBase:
+    """The phases of a cell controller over its step engines (see the module docstring)."""
+
+    method = "distributed"
+    _coupled = False
+
+    def __init__(self, cell: Cell, resolver: Any, dt: float, q0: Sequence[np.ndarray] | None,
+                 auto_reestimate: bool) -> None:
+        if q0 is None:
+            raise CellSizeError("q0 must give one start configuration per arm")
+        qs = cell.check_configurations(q0, "q0")
+        for arm, qi in zip(cell.arms, qs, strict=True):
+            arm.check_within_limits(qi, name="q0")
+        self.dt = positive_scalar(dt, "dt")
+        self.cell = cell
+        self.auto_reestimate = bool(auto_reestimate)
+        resolvers = make_resolvers(resolver, cell.n)
+        if len(resolvers) == 1:
+            self._engines = [resolvers[0].engine(cell.arms, self.dt, qs, coupled=self._coupled)]
+            self._blocks = [(0, b) for b in range(cell.n)]
+        else:
+            self._engines = [r.engine((a,), self.dt, (q,)) for r, a, q in zip(resolvers, cell.arms, qs, strict=True)]
+            self._blocks = [(i, 0) for i in range(cell.n)]
+        self.resolvers = tuple(resolvers[0] for _ in cell.arms) if len(resolvers) == 1 else tuple(resolvers)
+        self.plan = CellPlan([self._engines[e].plans[b] for e, b in self._blocks], self.method)
+        self._jac = [np.empty((6, a.nv)) for a in cell.arms]
+        self._t = 0.0
+
+    @property
+    def resolver(self) -> Any:
+        """The resolver of the first arm (all arms share it unless a sequence was given)."""
+        return self.resolvers[0]
+
+    @property
+    def q_cmd(self) -> list[np.ndarray]:
+        """Per arm, the commanded configuration (copies)."""
+        return [self._engines[e].q[b].copy() for e, b in self._blocks]
+
+    @property
+    def qdot(self) -> list[np.ndarray]:
+        """Per arm, the last committed rates (copies)."""
+        return [self._engines[e].qdot[self._engines[e].slices[b]].copy() for e, b in self._blocks]
+
+    def reset(self, q0: Sequence[np.ndarray]) -> None:
+        """Restart every arm from ``q0`` (inside the limits) with zero rate."""
+        qs = self.cell.check_configurations(q0, "q0")
+        for arm, qi in zip(self.cell.arms, qs, strict=True):
+            arm.check_within_limits(qi, name="q0")
+        if len(self._engines) == 1:
+            self._engines[0].reset(qs)
+        else:
+            for eng, qi in zip(self._engines, qs, strict=True):
+                eng.reset((qi,))
+        self._t = 0.0
+
+    def update(self, q_measured: Sequence[np.ndarray] | None = None) -> None:
+        """Kinematics of every arm at its readings (``(nq_i,)`` each), or at its commanded configuration."""
+        if q_measured is None:
+            for eng in self._engines:
+                eng.update(None)
+            return
+        if len(q_measured) != self.cell.n:
+            raise CellSizeError(f"q_measured must give one configuration per arm ({self.cell.n}); got "
+                                f"{len(q_measured)}")
+        qm = [checked_configuration(a, q) for a, q in zip(self.cell.arms, q_measured, strict=True)]
+        if len(self._engines) == 1:
+            self._engines[0].update(qm)
+        else:
+            for eng, q in zip(self._engines, qm, strict=True):
+                eng.update((q,))
+
+    def _twists(self, xdot_mrf: Any) -> tuple[np.ndarray, ...]:
+        if self.cell.mode == "joint":
+            x = checked_twist(xdot_mrf, "xdot_mrf (joint mode: one shared MRF twist)")
+            return (x,) * self.cell.n
+        xs = check_twists(self.cell, xdot_mrf)
+        return tuple(np.ascontiguousarray(r) for r in xs)
+
+    def solve(self, xdot_mrf: Any, coords: Coords = "crf") -> CellPlan:
+        """Every arm's rates for the command (joint mode ``(6,)``, separate mode ``(n, 6)``).
+
+        Raises:
+            InputShapeError / NonFiniteInputError / FrameError: before any state changes.
+        """
+        xs = self._twists(xdot_mrf)
+        coords = checked_coords(coords)
+        coupled = self._coupled and self.cell.mode == "joint"
+        if len(self._engines) == 1:
+            self._engines[0].solve(xs, coords, coupled)
+        else:
+            for eng, x in zip(self._engines, xs, strict=True):
+                eng.solve((x,), coords)
+        self.plan.method = self._method_of_step()
+        return self.plan
+
+    def _method_of_step(self) -> str:
+        if any(p.path is Path.FALLBACK_REFERENCE for p in self.plan.plans) and self._coupled:
+            return "fallback_distributed"
+        return self.method
+
+    def commit(self, qdot: Sequence[np.ndarray] | None = None) -> CellStepResult:
+        """Integrate every arm's solved rates, or ``qdot`` (one ``(nv_i,)`` per arm, clipped into its box).
+
+        Raises:
+            PhaseError: no solve since the last commit.
+            CellSizeError / InputShapeError / NonFiniteInputError: malformed ``qdot`` (nothing changed).
+        """
+        if not all(e.solved for e in self._engines):
+            raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
+        if qdot is not None:
+            if len(qdot) != self.cell.n:
+                raise CellSizeError(f"qdot must give one rate vector per arm ({self.cell.n}); got {len(qdot)}")
+            qdot = [as_vector(q, a.nv, f"qdot[{i}]") for i, (a, q) in enumerate(zip(self.cell.arms, qdot, strict=True))]
+        results: list[StepResult] = []
+        if len(self._engines) == 1:
+            results = self._engines[0].commit(qdot)
+        else:
+            for i, eng in enumerate(self._engines):
+                results += eng.commit(None if qdot is None else (qdot[i],))
+        return self._finish(results)
+
+    def step(self, xdot_mrf: Any, coords: Coords = "crf",
+             q_measured: Sequence[np.ndarray] | None = None) -> CellStepResult:
+        """``update``, ``solve`` and ``commit`` in a row (all inputs checked before any state changes)."""
+        xs = self._twists(xdot_mrf)
+        coords = checked_coords(coords)
+        if q_measured is not None and len(q_measured) != self.cell.n:
+            raise CellSizeError(f"q_measured must give one configuration per arm ({self.cell.n}); got "
+                                f"{len(q_measured)}")
+        qm = None if q_measured is None else [checked_configuration(a, q)
+                                              for a, q in zip(self.cell.arms, q_measured, strict=True)]
+        if len(self._engines) == 1:
+            eng = self._engines[0]
+            eng.update(qm)
+            coupled = self._coupled and self.cell.mode == "joint"
+            if hasattr(eng, "step"):
+                eng.step(xs, coords, coupled)
+            else:
+                eng.solve(xs, coords, coupled)
+                eng.integrate()
+            self.plan.method = self._method_of_step()
+            results = [eng.snapshot(b) for b in range(self.cell.n)]
+        else:
+            results = []
+            for i, (eng, x) in enumerate(zip(self._engines, xs, strict=True)):
+                eng.update(None if qm is None else (qm[i],))
+                eng.solve((x,), coords)
+                eng.integrate()
+                results.append(eng.snapshot(0))
+        return self._finish(results)
+
+    def _finish(self, results: Sequence[StepResult]) -> CellStepResult:
+        self._t += self.dt
+        qdot = tuple(r.qdot for r in results)
+        method = self.plan.method
+        failure = self.plan.failure if method != self.method else ""
+        return finish_step(self.cell, self._jac, results, qdot, method, failure, self.auto_reestimate, self._t)
+
+
+class DistributedCellController(CellControllerBase):
+    """The paper's method: every arm solves the same MRF twist through its own Eq. 1, independently.
 
     Args:
-        cell: the cell (its mode decides how twists are read, see :meth:`step`).
-        resolver: ``"qp"`` (a new :class:`~qprate.resolvers.QPResolver` per arm),
-            ``"reference"`` (a new :class:`~qprate.resolvers.ReferenceResolver` per arm) or a
-            sequence of one resolver per arm.
+        cell: the cell (its mode decides how twists are read, see :meth:`solve`).
+        resolver: ``"qp"`` (a :class:`~qprate.resolvers.QPResolver`, compiled), ``"reference"``
+            (a :class:`~qprate.resolvers.ReferenceResolver`, compiled), one resolver for every
+            arm, or a sequence of one resolver per arm.
         dt: control period [s], > 0.
-        q0: per arm, ``(nv_i,)`` start configuration inside its limits [rad].
-        auto_reestimate: after every joint-mode step, call :meth:`Cell.reestimate` (which
-            acts only above the cell's tolerances).
+        q0: per arm, ``(nq_i,)`` start configuration inside its limits.
+        auto_reestimate: after every joint-mode step, call :meth:`Cell.reestimate` (which acts
+            only above the cell's tolerances).
 
     Raises:
         CellSizeError / InvalidParameterError / JointLimitError: before anything is built.
@@ -96,59 +284,10 @@ class DistributedCellController:
 
     def __init__(self, cell: Cell, resolver: ResolverSpec = "qp", dt: float = 2e-3,
                  q0: Sequence[np.ndarray] | None = None, *, auto_reestimate: bool = False) -> None:
-        if q0 is None:
-            raise CellSizeError("q0 must give one start configuration per arm")
-        qs = cell.check_configurations(q0, "q0")
-        for arm, qi in zip(cell.arms, qs, strict=True):
-            arm.check_within_limits(qi, name="q0")
-        dt = positive_scalar(dt, "dt")
-        resolvers = make_resolvers(resolver, cell.n)
-        self.cell = cell
-        self.dt = dt
-        self.auto_reestimate = bool(auto_reestimate)
-        self.controllers = [RateController(a, r, dt, qi) for a, r, qi in zip(cell.arms, resolvers, qs, strict=True)]
-        self._jac = [np.empty((6, a.nv)) for a in cell.arms]
-        self._t = 0.0
-
-    @property
-    def q_cmd(self) -> list[np.ndarray]:
-        """Per arm, the commanded joint angles [rad] (copies)."""
-        return [c.q_cmd for c in self.controllers]
-
-    def reset(self, q0: Sequence[np.ndarray]) -> None:
-        """Restart every arm from ``q0`` (inside the limits) with zero rate."""
-        qs = self.cell.check_configurations(q0, "q0")
-        for arm, qi in zip(self.cell.arms, qs, strict=True):
-            arm.check_within_limits(qi, name="q0")
-        for c, qi in zip(self.controllers, qs, strict=True):
-            c.reset(qi)
-        self._t = 0.0
-
-    def step(self, xdot_mrf: np.ndarray, coords: Coords = "crf",
-             q_measured: Sequence[np.ndarray] | None = None) -> CellStepResult:
-        """Resolve one MRF twist on every arm and integrate.
-
-        Args:
-            xdot_mrf: joint mode: ``(6,)`` twist of the shared MRF relative to the CRF in
-                ``coords`` [m/s, rad/s]; separate mode: ``(n, 6)``, one per arm.
-            coords: axes of the twist(s) (``"crf"``: the shared CRF in joint mode).
-            q_measured: per arm, ``(nv_i,)`` encoder readings [rad], or None for the
-                commanded angles.
-
-        Raises:
-            InputShapeError / NonFiniteInputError / FrameError / CellSizeError: before any
-                arm's state changes.
-        """
-        x = check_twists(self.cell, xdot_mrf)
-        coords = check_coords(coords)  # type: ignore[assignment]
-        qm = [None] * self.cell.n if q_measured is None else self.cell.check_configurations(q_measured, "q_measured")
-        results = [c.step(xi, coords, qi) for c, xi, qi in zip(self.controllers, x, qm, strict=True)]
-        self._t += self.dt
-        qdot = tuple(r.qdot for r in results)
-        return finish_step(self.cell, self._jac, results, qdot, self.method, "", self.auto_reestimate, self._t)
+        super().__init__(cell, resolver, dt, q0, auto_reestimate)
 
 
-def finish_step(cell: Cell, jac: Sequence[np.ndarray], results: Sequence[object], qdot: tuple[np.ndarray, ...],
+def finish_step(cell: Cell, jac: Sequence[np.ndarray], results: Sequence[Any], qdot: tuple[np.ndarray, ...],
                 method: str, failure: str, auto_reestimate: bool, t: float) -> CellStepResult:
     """Divergence, equality residual and optional re-estimation after a step (both controllers)."""
     joint = cell.mode == "joint"
@@ -156,9 +295,9 @@ def finish_step(cell: Cell, jac: Sequence[np.ndarray], results: Sequence[object]
     mismatch = twist_mismatch(cell, qdot, jac) if joint else float("nan")
     rec = cell.reestimate(t) if joint and auto_reestimate else None
     return CellStepResult(
-        q_cmd=tuple(r.q_cmd for r in results),  # type: ignore[attr-defined]
+        q_cmd=tuple(r.q_cmd for r in results),
         qdot=qdot,
-        solutions=tuple(r.solution for r in results),  # type: ignore[attr-defined]
+        solutions=tuple(r.solution for r in results),
         method=method,
         divergence=div,
         twist_mismatch=mismatch,

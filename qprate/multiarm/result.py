@@ -18,7 +18,7 @@ class CellStepResult:
         q_cmd: per arm, ``(nv_i,)`` commanded joint angles after the step [rad].
         qdot: per arm, ``(nv_i,)`` commanded joint rates of the step [rad/s].
         solutions: per arm, the resolver's report (stacked mode: built from the one QP).
-        method: ``"distributed"``, ``"stacked"``, or ``"fallback_distributed"`` (the
+        method: ``"distributed"``, ``"coupled"``, or ``"fallback_distributed"`` (the
             stacked answer was rejected and the distributed rates, scaled by one common
             factor into every arm's box, were used instead).
         divergence: MRF divergence at the configurations the step's kinematics were

@@ -1,16 +1,15 @@
-"""Resolvers turn a commanded wrist twist into joint rates: the paper's inverse and the QP."""
+"""Resolvers turn a commanded MRF twist into joint rates: the paper's inverse and the QP.
 
-from .fast_qp import FastQPResolver
-from .fast_reference import FastReferenceResolver
+Both run the compiled step by default (:mod:`qprate.qp.compiled`); see ``docs/qp.md``.
+"""
+
+from ..qp.result import Path, RateSolution
+from ..qp.spec import TaskAnalysis, analyse
 from .qp import QPResolver
-from .redundancy import TaskAnalysis, analyse
 from .reference import ReferenceResolver
-from .result import Path, RateSolution
 from .scaled import ScaledResolver
 
 __all__ = [
-    "FastQPResolver",
-    "FastReferenceResolver",
     "Path",
     "QPResolver",
     "RateSolution",

@@ -44,13 +44,15 @@ from ..arm import Arm, TwistTask
 from ..errors import JointLimitError
 from ..limits import BoundsReport, JointBounds
 from .qp import QPResolver
-from .result import Path, RateSolution
+from ..qp.result import Path, RateSolution
 
 _EPS = float(np.finfo(float).eps)
 
 
 class ScaledResolver:
     """Largest ``s`` in [0, 1] with ``J qdot = s X`` inside the joint-rate box (see the module doc).
+
+    A general-path resolver: controllers run it through :class:`~qprate.qp.engine.StepEngine`.
 
     Args:
         acceleration_limits: ``(nv,)`` [rad/s^2] or None (as :class:`QPResolver`).
@@ -112,6 +114,14 @@ class ScaledResolver:
         if k == 1:
             return (*_one_null(p, null[:, 0], lb, ub, s_cap), sigma_min)
         return (*_general(p, null, lb, ub, s_cap), sigma_min)
+
+    mode = "qp"
+
+    def engine(self, arms: object, dt: float, q0: object, *, coupled: bool = False) -> object:
+        """The general step engine of a controller over ``arms``."""
+        from ..qp.engine import StepEngine
+
+        return StepEngine(arms, self, dt, q0)  # type: ignore[arg-type]
 
     def resolve(self, arm: Arm, task: TwistTask, q: np.ndarray, dt: float,
                 qdot_prev: np.ndarray | None = None) -> RateSolution:

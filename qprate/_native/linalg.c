@@ -1,0 +1,173 @@
+/*
+ * Small dense linear algebra of the compiled rate-QP step (see kernel.h). Written out where
+ * LAPACK's dispatch costs more than the arithmetic at this size; the SVD is LAPACK's
+ * one-sided Jacobi dgesvj (high relative accuracy for small singular values).
+ */
+#include "kernel.h"
+
+#include <float.h>
+#include <math.h>
+#include <string.h>
+
+dgesvj_t qprate_dgesvj = NULL;
+
+int all_finite(const double *v, int n) {
+    for (int i = 0; i < n; i++)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+/* Cholesky factorisation A = L L^T of a 6 x 6 symmetric matrix (column-major, lower part
+ * read; L overwrites it, the reciprocals of its diagonal go to `inv`). Returns 0, or -1 when
+ * a pivot is not positive and finite (A is not positive definite to working precision). */
+int chol6(double *a, double *inv) {
+    for (int j = 0; j < 6; j++) {
+        double d = a[j + 6 * j];
+        for (int p = 0; p < j; p++) d -= a[j + 6 * p] * a[j + 6 * p];
+        if (!(d > 0.0) || !isfinite(d)) return -1;
+        d = sqrt(d);
+        a[j + 6 * j] = d;
+        const double r = 1.0 / d;
+        inv[j] = r;
+        for (int i = j + 1; i < 6; i++) {
+            double v = a[i + 6 * j];
+            for (int p = 0; p < j; p++) v -= a[i + 6 * p] * a[j + 6 * p];
+            a[i + 6 * j] = v * r;
+        }
+    }
+    return 0;
+}
+
+/* Forward substitution L Y = B in place for B of 6 x nrhs (column-major, leading dimension 6). */
+void chol6_forward(const double *l, const double *inv, double *b, int nrhs) {
+    for (int c = 0; c < nrhs; c++) {
+        double *y = b + 6 * c;
+        for (int i = 0; i < 6; i++) {
+            double v = y[i];
+            for (int p = 0; p < i; p++) v -= l[i + 6 * p] * y[p];
+            y[i] = v * inv[i];
+        }
+    }
+}
+
+/* Whether the m x m diagonal block at h (row-major, leading dimension ld) is positive definite
+ * with every Cholesky pivot above rel * max_i h_ii: a Hessian closer to singular than rounding
+ * (zero task weights with no damping) makes the QP's minimiser non-unique, and is left to the
+ * general path. l: (m, m) scratch, the factor on return (row-major, lower). */
+int positive_definite(const double *h, int ld, double *l, int m, double rel) {
+    double dmax = 0.0;
+    for (int i = 0; i < m; i++) dmax = h[i * ld + i] > dmax ? h[i * ld + i] : dmax;
+    const double floor_ = rel * (dmax > 1e-300 ? dmax : 1e-300);
+    for (int j = 0; j < m; j++) {
+        double d = h[j * ld + j];
+        for (int p = 0; p < j; p++) d -= l[j * m + p] * l[j * m + p];
+        if (!(d > floor_) || !isfinite(d)) return 0;
+        d = sqrt(d);
+        l[j * m + j] = d;
+        const double r = 1.0 / d;
+        for (int i = j + 1; i < m; i++) {
+            double v = h[i * ld + j];
+            for (int p = 0; p < j; p++) v -= l[i * m + p] * l[j * m + p];
+            l[i * m + j] = v * r;
+        }
+    }
+    return 1;
+}
+
+/* Eq. 2 by Gaussian elimination with partial pivoting: solve A x = b for a 6 x 6 A (row-major).
+ * Returns 0, or -1 for a zero pivot. */
+int lu6_solve(const double *a_rowmajor, const double *b, double *x) {
+    double a[36], r[6];
+    memcpy(a, a_rowmajor, sizeof(a));
+    memcpy(r, b, sizeof(r));
+    for (int c = 0; c < 6; c++) {
+        int p = c;
+        double best = fabs(a[6 * c + c]);
+        for (int i = c + 1; i < 6; i++)
+            if (fabs(a[6 * i + c]) > best) { best = fabs(a[6 * i + c]); p = i; }
+        if (!(best > 0.0)) return -1;
+        if (p != c) {
+            for (int j = 0; j < 6; j++) { double t = a[6 * c + j]; a[6 * c + j] = a[6 * p + j]; a[6 * p + j] = t; }
+            double t = r[c]; r[c] = r[p]; r[p] = t;
+        }
+        for (int i = c + 1; i < 6; i++) {
+            const double f = a[6 * i + c] / a[6 * c + c];
+            if (f == 0.0) continue;
+            for (int j = c; j < 6; j++) a[6 * i + j] -= f * a[6 * c + j];
+            r[i] -= f * r[c];
+        }
+    }
+    for (int i = 5; i >= 0; i--) {
+        double v = r[i];
+        for (int j = i + 1; j < 6; j++) v -= a[6 * i + j] * x[j];
+        x[i] = v / a[6 * i + i];
+    }
+    return 0;
+}
+
+/* Singular values s (descending, k = min(6, m) of them), right singular vectors (rows of vt,
+ * k x m column-major, ldvt = k) and, when u is not NULL, left singular vectors (6 x k,
+ * column-major) of the 6 x m matrix jcol (column-major, not modified), by dgesvj. Returns
+ * LAPACK's info (0 on success). */
+int svd_rows(const double *jcol, int m, double *s, double *vt, double *u, double *work, int lwork) {
+    const int k = m < 6 ? m : 6;
+    char joba = 'G', jobu, jobv;
+    int info = 0, mv = 0, ldv, rows, cols, lda, lw;
+    double *a = work, *v, *w;
+    double sva[6];
+    if (m >= 6) { /* A = J^T (m x 6) = U' S V'^T: J's right singular vectors are U', its left V' */
+        rows = m, cols = 6, lda = m;
+        for (int i = 0; i < 6; i++)
+            for (int j = 0; j < m; j++) a[j + m * i] = jcol[i + 6 * j];
+        v = a + 6 * m;
+        jobu = 'U';
+        if (u != NULL) { jobv = 'V'; ldv = 6; w = v + 36; } else { jobv = 'N'; ldv = 1; w = v + 1; }
+    } else { /* A = J (6 x m) = U S V^T */
+        rows = 6, cols = m, lda = 6, ldv = m;
+        memcpy(a, jcol, sizeof(double) * 6 * m);
+        v = a + 6 * m;
+        w = v + m * m;
+        jobu = u != NULL ? 'U' : 'N', jobv = 'V';
+    }
+    lw = lwork - (int)(w - work);
+    qprate_dgesvj(&joba, &jobu, &jobv, &rows, &cols, a, &lda, sva, &mv, v, &ldv, w, &lw, &info);
+    if (info != 0) return info;
+    const double scale = w[0];
+    int order[6];
+    for (int i = 0; i < k; i++) order[i] = i;
+    for (int i = 1; i < k; i++) /* insertion sort, descending */
+        for (int j = i; j > 0 && sva[order[j]] > sva[order[j - 1]]; j--) {
+            int t = order[j];
+            order[j] = order[j - 1];
+            order[j - 1] = t;
+        }
+    for (int i = 0; i < k; i++) {
+        const int c = order[i];
+        s[i] = scale * sva[c];
+        for (int j = 0; j < m; j++) vt[i + k * j] = m >= 6 ? a[j + m * c] : v[j + m * c];
+        if (u != NULL)
+            for (int r = 0; r < 6; r++) u[r + 6 * i] = m >= 6 ? v[r + 6 * c] : a[r + 6 * c];
+    }
+    return 0;
+}
+
+/* Bind dgesvj from SciPy's LAPACK (scipy.linalg.cython_lapack exports its function pointers). */
+int bind_lapack(void) {
+    PyObject *mod = PyImport_ImportModule("scipy.linalg.cython_lapack");
+    if (mod == NULL) return -1;
+    PyObject *capi = PyObject_GetAttrString(mod, "__pyx_capi__");
+    Py_DECREF(mod);
+    if (capi == NULL) return -1;
+    PyObject *cap = PyDict_GetItemString(capi, "dgesvj"); /* borrowed */
+    if (cap == NULL) {
+        Py_DECREF(capi);
+        PyErr_SetString(PyExc_ImportError, "scipy.linalg.cython_lapack exports no dgesvj");
+        return -1;
+    }
+    void *ptr = PyCapsule_GetPointer(cap, PyCapsule_GetName(cap));
+    Py_DECREF(capi);
+    if (ptr == NULL) return -1;
+    qprate_dgesvj = (dgesvj_t)ptr;
+    return 0;
+}
+

@@ -1,0 +1,245 @@
+"""The compiled step: :class:`CompiledEngine`, the default implementation of every control step.
+
+Python does Pinocchio's kinematics (``computeJointJacobians``, ``updateFramePlacements``,
+``getFrameJacobian``), the frame rotation and the objectives' gradients; everything else of the
+specification in :mod:`qprate.qp.spec` (task axes, Eq. 1, box, conditioning, assembly, the DAQP
+solve, verification, integration; or the reference mode's Eq. 2 / Eq. 7 rates) is one call into
+``qprate._native._kernel`` (C, built at install time; DAQP's sources compiled in). A cell of
+arms is one kernel with one block per arm; a coupled cell in joint mode is one QP with the
+closed-chain equalities. A step the kernel rejects is solved again on the general path
+(:class:`~qprate.qp.engine.StepEngine`) with the resolver's fallback backend, so results never
+depend on the kernel alone. See ``docs/qp.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..arm import Arm, Coords
+from ..errors import QprateError
+from ..objectives import combined_gradient
+from .engine import StepEngine
+from .step import DEFERRED, SIGMA
+
+try:
+    from .._native import _kernel
+except ImportError as exc:  # pragma: no cover - only without a compiled build
+    _kernel = None
+    _IMPORT_ERROR: ImportError | None = exc
+else:
+    _IMPORT_ERROR = None
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class KernelUnavailableError(QprateError, ImportError):
+    """The compiled kernel is not built (reinstall qprate with a C compiler present)."""
+
+
+def kernel_available() -> bool:
+    """Whether ``qprate._native._kernel`` was built and imports."""
+    return _kernel is not None
+
+
+def kernel_module() -> Any:
+    """The compiled module ``qprate._native._kernel``.
+
+    Raises:
+        KernelUnavailableError: it is not built.
+    """
+    if _kernel is None:
+        raise KernelUnavailableError(f"qprate's compiled kernel is not built: {_IMPORT_ERROR}")
+    return _kernel
+
+
+def rotation_source(arm: Arm, coords: str) -> tuple:
+    """How to get ``k_R_World`` of ``coords`` each step from the arm's updated frame placements.
+
+    Returns ``(0, R)`` with ``R`` None (World axes), a live view into the arm's data or a
+    constant, or ``(1, World_R_Wrist live view, Wrist_R_MRF)`` for the MRF axes (a product per
+    step). Valid until the arm's MRF or CRF is redefined (:attr:`Arm.definition_version`).
+    """
+    data, model = arm.data, arm.model
+    if coords == "world":
+        return (0, None)
+    wrist = data.oMf[model.getFrameId(arm.wrist_frame)]
+    if coords == "wrist":
+        return (0, wrist.rotation.T)
+    if coords == "base":
+        return (0, data.oMf[model.getFrameId(arm.base_frame)].rotation.T)
+    if coords == "crf":
+        frame = arm.crf_frame
+        if frame is None:
+            fixed = arm.crf_fixed_pose
+            assert fixed is not None  # invariant of Arm: fixed or frame-attached
+            rot = fixed.rotation.T.copy()
+            rot.flags.writeable = False
+            return (0, rot)
+        return (0, data.oMf[model.getFrameId(frame)].rotation.T)
+    return (1, wrist.rotation, arm.wrist_T_mrf.rotation.copy())
+
+
+class CompiledEngine(StepEngine):
+    """The step engine whose solve (and, fused, integration) is one compiled call.
+
+    Args:
+        arms, resolver, dt, q0: as :class:`~qprate.qp.engine.StepEngine`; the resolver's
+            settings (mode, weights, ``rho``, ``mu``, threshold, acceleration limits,
+            verification tolerance) are fixed into the kernel here.
+        coupled: allow the coupled cell's closed-chain equalities (joint mode).
+
+    Raises:
+        KernelUnavailableError: the kernel is not built.
+    """
+
+    def __init__(self, arms: Sequence[Arm], resolver: Any, dt: float, q0: Sequence[np.ndarray], *,
+                 coupled: bool = False) -> None:
+        kernel = kernel_module()
+        super().__init__(arms, resolver, dt, q0)
+        self.H = np.zeros((self.n, self.n))
+        self.g = np.zeros(self.n)
+        qp = self.mode == "qp"
+        a_max = resolver.acceleration_limits if qp else None
+        weights = np.asarray(resolver.task_weights, dtype=float) if qp else np.ones(6)
+        max_iter = 10 * self.n + 20
+        self.kernel = kernel.RateKernel(
+            tuple(a.nv for a in self.arms), self.q_min, self.q_max, self.v_max,
+            None if a_max is None else np.tile(np.asarray(a_max, dtype=float), len(self.arms)),
+            weights, float(resolver.nullspace_weight) if qp else 1.0, float(resolver.rho) if qp else 0.0,
+            float(resolver.singular_threshold), float(resolver.verify_tol) if qp else 1e-7, int(max_iter),
+            self.plan_qdot, self.lb, self.ub, self.H, self.g, self.flags, self.info, None,
+            kernel.MODE_QP if qp else kernel.MODE_REFERENCE, bool(coupled))
+        self._accel = a_max is not None
+        self._wrist_rot = tuple(a.data.oMf[a.wrist_id].rotation for a in self.arms)
+        self._mrf_t = tuple(a.mrf_offset for a in self.arms)
+        self._kin = tuple((a.model, a.data, a.wrist_id) for a in self.arms)
+        self._rot_key: tuple | None = None
+        self._rot_src: tuple = ()
+        self._rot_fixed: tuple | None = None
+        self._objectives = tuple(resolver.objectives)
+        self._recorder = getattr(resolver, "recorder", None)
+        self.last_code = 0
+
+    def _rotations(self, coords: str) -> tuple:
+        """Each arm's ``k_R_World`` for this step (views and constants cached per definition)."""
+        key = (coords, tuple(a.definition_version for a in self.arms))
+        if key != self._rot_key:
+            srcs = tuple(rotation_source(a, coords) for a in self.arms)
+            self._rot_src, self._rot_key = srcs, key
+            self._rot_fixed = tuple(s[1] for s in srcs) if all(s[0] == 0 for s in srcs) else None
+        if self._rot_fixed is not None:
+            return self._rot_fixed
+        return tuple(s[1] if s[0] == 0 else (s[1] @ s[2]).T for s in self._rot_src)
+
+    def solve(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False,
+              q_out: np.ndarray | None = None) -> None:
+        """The kernel's solve; ``q_out`` (the stacked configuration) fuses the integration."""
+        jws = tuple(pin.getFrameJacobian(m, d, w, _LWA) for m, d, w in self._kin)
+        z = tuple(combined_gradient(self._objectives, a) for a in self.arms) if self._objectives else None
+        q = self.qstack if self.same_q else self.coordinates_into_stack()
+        code = self.kernel.step(jws, self._rotations(coords), self._wrist_rot, self._mrf_t, tuple(xdots), z, q,
+                                self.dt, self.qdot if self._accel else None, q_out, coupled)
+        self.last_code = code
+        if code == 0:
+            self.coupled = bool(coupled) and self.kernel.n_eq > 0
+            if self.base[0] is not None or len(self.base) > 1:
+                for b in range(len(self.base)):
+                    self.base[b] = None
+            self.solved = True
+            if self._recorder is not None:
+                self._record()
+            return
+        if code < 0:  # inputs are validated by the controllers; this is an internal error
+            raise QprateError(f"compiled step refused its inputs (code {code}, argument {self.kernel.bad_arg}, "
+                              f"arm {self.kernel.bad_block})")
+        self.solve_general(xdots, coords, coupled, backend=self.resolver.fallback_backend(code == 2))
+        if q_out is not None:
+            self.integrate()
+
+    def step(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False) -> bool:
+        """Solve and integrate in one call (nq == nv arms); returns whether the kernel integrated."""
+        if not self.same_q:
+            self.solve(xdots, coords, coupled)
+            self.integrate()
+            return False
+        self.solve(xdots, coords, coupled, q_out=self.qstack)
+        if self.last_code == 0:
+            np.copyto(self.qdot, self.plan_qdot)
+            self.solved = False
+        return True
+
+    def _record(self) -> None:
+        from ..solvers import QPProblem
+
+        for b, sl in enumerate(self.slices):
+            problem = QPProblem(P=self.H[sl, sl].copy(), q=self.g[sl].copy(), lb=self.lb[sl].copy(),
+                                ub=self.ub[sl].copy(), metadata={"robot": self.arms[b].name, "dt": self.dt})
+            self._recorder(problem, self.solution(b))
+
+    def last_problem(self) -> Any:
+        """The last kernel step's stacked QP (with the closed-chain rows of a coupled step), copies."""
+        from ..solvers import QPProblem
+
+        if self.coupled:
+            a = self.kernel.equalities()
+            return QPProblem(P=self.H.copy(), q=self.g.copy(), A=a, b=np.zeros(a.shape[0]), lb=self.lb.copy(),
+                             ub=self.ub.copy())
+        return QPProblem(P=self.H.copy(), q=self.g.copy(), lb=self.lb.copy(), ub=self.ub.copy())
+
+    def deferred_jacobian(self, b: int) -> np.ndarray | None:
+        """Block ``b``'s task Jacobian when the kernel proved ``sigma_min`` above threshold without an SVD."""
+        if self.base[b] is None and self.info[b, DEFERRED]:
+            return self.kernel.task_jacobian(b)
+        return None
+
+    def sigma_min(self, b: int) -> float:
+        """Block ``b``'s exact ``sigma_min`` (one SVD on request when it was only bounded)."""
+        if self.base[b] is None and self.info[b, DEFERRED]:
+            return float(self.kernel.exact_sigma_min(b))
+        return float(self.info[b, SIGMA])
+
+
+class OneShot:
+    """A one-arm kernel that solves a given :class:`~qprate.arm.TwistTask` (``resolve`` calls).
+
+    The task's Jacobian and wrist twist are used as they are (no Eq. 1, no rotation).
+
+    Args:
+        arm: the arm (its limits fill the kernel).
+        resolver: the resolver whose settings the kernel takes.
+    """
+
+    def __init__(self, arm: Arm, resolver: Any) -> None:
+        self.arm = arm
+        self.resolver = resolver
+        self.engine = CompiledEngine((arm,), resolver, 1.0, (arm.neutral() if hasattr(arm, "neutral")
+                                                              else np.zeros(arm.nv),))
+        self._none = (None,)
+
+    def solve(self, task: Any, q: np.ndarray | None, dt: float | None,
+              qdot_prev: np.ndarray | None) -> Any:
+        """The task's rates as a :class:`~qprate.qp.result.RateSolution`, or None when the kernel rejected it."""
+        e = self.engine
+        jac = np.ascontiguousarray(task.jacobian, dtype=float)
+        target = np.ascontiguousarray(task.target, dtype=float)
+        qc = np.zeros(self.arm.nv) if q is None else np.ascontiguousarray(q, dtype=float)
+        step = 1.0 if dt is None else float(dt)
+        if qdot_prev is not None and e._accel:
+            e.qdot[:] = qdot_prev
+        z = (combined_gradient(e._objectives, self.arm),) if e._objectives else None
+        code = e.kernel.step((jac,), self._none, self._none, self._none, (target,), z, qc, step,
+                             e.qdot if (e._accel and qdot_prev is not None) else None, None, False)
+        if code < 0:
+            raise QprateError(f"compiled step refused its inputs (code {code}, argument {e.kernel.bad_arg})")
+        if code != 0:
+            return None
+        e.base[0] = None
+        return e.solution(0)
+
+    def problem(self) -> Any:
+        """The last solved QP (copies)."""
+        return self.engine.last_problem()

@@ -1,0 +1,139 @@
+"""What one control step exposes between its phases: :class:`RatePlan`, :class:`StepResult`.
+
+Both are views of a step engine's buffers (:mod:`qprate.qp.engine`): a plan is refreshed in
+place by every ``solve``, and a result snapshots what it reports at ``commit``, so a control
+loop allocates only the result's few small copies. ``docs/architecture.md`` describes the
+three phases (update, solve, commit).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..limits import BoundsReport
+from .result import Path, RateSolution
+
+if TYPE_CHECKING:
+    from .engine import StepEngine
+
+#: kernel path codes -> :class:`Path` (the I_PATH column of the info array)
+PATHS = (Path.QP, Path.LU, Path.PINV, Path.SVD, Path.ZERO)
+# columns of the per-block info array (as the compiled kernel writes it)
+SIGMA, DAMPING, TASK_ERROR, KEPT, DEFERRED, STATUS, PATH, SCALING = range(8)
+N_INFO = 8
+
+
+class RatePlan:
+    """One arm's solved rates before they are committed (refreshed in place by ``solve``).
+
+    Attributes:
+        qdot: ``(nv,)`` writable view of the solved rates [rad/s or m/s]; a rate filter may
+            change it in place, keeping ``lb <= qdot <= ub``.
+        lb, ub: ``(nv,)`` read-only views of the step's joint-rate box.
+    """
+
+    __slots__ = ("_block", "_engine", "lb", "qdot", "ub")
+
+    def __init__(self, engine: StepEngine, block: int) -> None:
+        self._engine = engine
+        self._block = block
+        sl = engine.slices[block]
+        self.qdot = engine.plan_qdot[sl]
+        self.lb = engine.lb_view[sl]
+        self.ub = engine.ub_view[sl]
+
+    @property
+    def path(self) -> Path:
+        """The computation that produced the rates."""
+        return self._engine.path(self._block)
+
+    @property
+    def sigma_min(self) -> float:
+        """Smallest singular value of the task Jacobian (exact, computed on request)."""
+        return self._engine.sigma_min(self._block)
+
+    @property
+    def singular(self) -> bool:
+        """Whether ``sigma_min`` was below the singular threshold."""
+        return self._engine.singular(self._block)
+
+    @property
+    def damping(self) -> float:
+        """``lambda^2`` of the step (0 outside the singular neighbourhood)."""
+        return float(self._engine.info[self._block, DAMPING])
+
+    @property
+    def task_error(self) -> float:
+        """``|J qdot - X|`` of the solved rates [mixed m/s, rad/s]."""
+        return float(self._engine.info[self._block, TASK_ERROR])
+
+    @property
+    def active_bounds(self) -> list[int]:
+        """Joints whose solved rate is at a bound of the box."""
+        e, sl = self._engine, self._engine.slices[self._block]
+        return np.flatnonzero(e.flags[0, sl] | e.flags[1, sl]).tolist()
+
+    def solution(self) -> RateSolution:
+        """The solved step as a :class:`RateSolution` (new arrays)."""
+        return self._engine.solution(self._block)
+
+
+class StepResult:
+    """Outcome of one committed control step of one arm.
+
+    Attributes:
+        q_cmd: ``(nq,)`` commanded configuration after the step [rad or m] (a copy).
+        qdot: ``(nv,)`` committed joint rates [rad/s or m/s] (a copy).
+    """
+
+    __slots__ = ("_solution", "_snap", "q_cmd", "qdot")
+
+    def __init__(self, q_cmd: np.ndarray, qdot: np.ndarray, snap: tuple | None = None,
+                 solution: RateSolution | None = None) -> None:
+        self.q_cmd = q_cmd
+        self.qdot = qdot
+        self._snap = snap
+        self._solution = solution
+
+    @property
+    def solution(self) -> RateSolution:
+        """The resolver's report of the step (path, active bounds, conditioning, ...)."""
+        if self._solution is None:
+            self._solution = solution_from_snapshot(self.qdot, self._snap)
+        return self._solution
+
+    def __repr__(self) -> str:
+        return f"StepResult(q_cmd={self.q_cmd!r}, qdot={self.qdot!r}, path={self.solution.path.value!r})"
+
+
+def solution_from_snapshot(qdot: np.ndarray, snap: tuple | None) -> RateSolution:
+    """A :class:`RateSolution` from ``(info row bytes, flags (4, nv) bytes, task Jacobian, threshold, base, scale)``.
+
+    The task Jacobian copy is there only when the step proved ``sigma_min`` above the threshold
+    without an SVD; the exact value is then computed here.
+    """
+    if snap is None:
+        raise ValueError("no snapshot")
+    info_b, flags_b, jac, threshold, base, scale = snap
+    info = np.frombuffer(info_b, dtype=float)
+    flags = np.frombuffer(flags_b, dtype=bool).reshape(4, -1)
+    if jac is not None:
+        sv = np.linalg.svd(jac, compute_uv=False)
+        sigma_min = float(sv[-1]) if jac.shape[0] <= jac.shape[1] else 0.0
+    else:
+        sigma_min = float(info[SIGMA])
+    if base is not None:  # a step the general path served: its own report, with the committed rates
+        if scale is None and np.array_equal(base.qdot, qdot):
+            return base
+        return RateSolution(qdot=qdot.copy(), path=base.path, sigma_min=base.sigma_min, singular=base.singular,
+                            damping=base.damping, scaling=base.scaling * (1.0 if scale is None else scale),
+                            task_error=base.task_error, active_lower=flags[0].copy(), active_upper=flags[1].copy(),
+                            solve_time=base.solve_time, qp=base.qp, failure=base.failure, bounds=base.bounds)
+    return RateSolution(
+        qdot=qdot.copy(), path=PATHS[int(info[PATH])], sigma_min=sigma_min, singular=bool(sigma_min < threshold),
+        damping=float(info[DAMPING]), scaling=float(info[SCALING]) * (1.0 if scale is None else scale),
+        task_error=float(info[TASK_ERROR]), active_lower=flags[0].copy(), active_upper=flags[1].copy(),
+        bounds=BoundsReport(flags[2].copy(), flags[3].copy()),
+    )
