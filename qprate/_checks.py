@@ -7,12 +7,15 @@ callers can validate every input before they touch any state.
 
 from __future__ import annotations
 
+import math
 import numbers
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
-from .errors import InputShapeError, InvalidParameterError, NonFiniteInputError
+from .errors import InputShapeError, InvalidParameterError, ModelLoadError, NonFiniteInputError
 
 #: numpy dtype kinds read as numbers: signed and unsigned integers, floats.
 _NUMERIC_KINDS = frozenset("iuf")
@@ -134,3 +137,102 @@ def nonnegative_vector(value: Any, n: int, name: str) -> np.ndarray:
     if np.any(arr < 0.0):
         raise InvalidParameterError(f"{name} must be >= 0 on every axis; got {arr.tolist()}")
     return arr
+
+
+# ---------------------------------------------------------------------- models, configurations, poses
+
+#: Pinocchio joint models of continuous (unbounded revolute) joints: nq = 2 ``(cos, sin)``, nv = 1.
+CONTINUOUS_JOINTS: frozenset[str] = frozenset(
+    {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
+)
+#: Largest ``| |(cos, sin)| - 1 |`` accepted in a configuration of a continuous joint.
+UNIT_TOLERANCE = 1e-6
+#: Pairs closer to unit length than this differ by rounding only and are kept as given.
+_ROUNDING = 4.0 * float(np.finfo(np.float64).eps)
+
+
+def check_chain_joint(model: pin.Model, j: int) -> None:
+    """Raise :class:`~qprate.errors.ModelLoadError` unless joint ``j`` may lie on an arm's chain.
+
+    Allowed: 1-dof joints with one coordinate (revolute, prismatic; ``nq = nv = 1``) and
+    continuous joints (:data:`CONTINUOUS_JOINTS`; ``nq = 2``, ``nv = 1``).
+    """
+    kind = model.joints[j].shortname()
+    nq, nv = model.nqs[j], model.nvs[j]
+    if (nq == 1 and nv == 1) or (nq == 2 and nv == 1 and kind in CONTINUOUS_JOINTS):
+        return
+    raise ModelLoadError(
+        f"joint {model.names[j]!r} ({kind}) has nq={nq}, nv={nv}; supported on the arm chain: 1-dof joints "
+        "(revolute, prismatic; nq = nv = 1) and continuous joints (unbounded revolute, "
+        f"{', '.join(sorted(CONTINUOUS_JOINTS))}; nq = 2, nv = 1)"
+    )
+
+
+def normalise_unit_pairs(q: np.ndarray, cos_index: Sequence[int], joints: Sequence[str], name: str) -> np.ndarray:
+    """Check and normalise, in place, the ``(cos, sin)`` pairs ``q[c], q[c + 1]`` of continuous joints.
+
+    Every pair must have norm 1 within :data:`UNIT_TOLERANCE`; pairs off by more than
+    rounding are divided by their norm, the others are kept bit for bit. All pairs are
+    checked before any is changed.
+
+    Args:
+        q: the configuration (a float64 array owned by the caller), returned.
+        cos_index: index of each pair's cosine in ``q``.
+        joints: the joints' names, for the error message.
+        name: the configuration's name, for the error message.
+
+    Raises:
+        InvalidParameterError: a pair is not a unit vector.
+    """
+    for c, joint in zip(cos_index, joints, strict=True):
+        radius = math.hypot(q[c], q[c + 1])
+        if abs(radius - 1.0) > UNIT_TOLERANCE:
+            raise InvalidParameterError(
+                f"{name}[{c}:{c + 2}] = ({q[c]:.9g}, {q[c + 1]:.9g}) of continuous joint {joint!r} has norm "
+                f"{radius:.9g}; a continuous joint's configuration is (cos, sin) of its angle, of norm 1 within "
+                f"{UNIT_TOLERANCE:g} (Arm.configuration builds one from angles)"
+            )
+    for c in cos_index:
+        radius = math.hypot(q[c], q[c + 1])
+        if abs(radius - 1.0) > _ROUNDING:
+            q[c] /= radius
+            q[c + 1] /= radius
+    return q
+
+
+def as_se3(pose: object, name: str) -> pin.SE3:
+    """Validate a pose given as ``pinocchio.SE3`` or ``(4, 4)`` homogeneous matrix [m].
+
+    Raises:
+        InputShapeError / NonFiniteInputError: malformed, non-finite, or not a proper rigid
+            transform (``R^T R = I``, ``det R = +1``, bottom row ``(0, 0, 0, 1)``).
+    """
+    if isinstance(pose, pin.SE3):
+        hom = pose.homogeneous
+    elif isinstance(pose, (list, tuple, np.ndarray)):
+        hom = as_array(pose, (4, 4), name)
+    else:
+        raise InputShapeError(f"{name} must be a pinocchio.SE3 or a (4, 4) homogeneous matrix")
+    hom = as_array(hom, (4, 4), name)
+    if np.max(np.abs(hom[3] - (0.0, 0.0, 0.0, 1.0))) > 1e-12:
+        raise InputShapeError(f"{name} must be homogeneous, with bottom row (0, 0, 0, 1); got {hom[3].tolist()}")
+    rot = hom[:3, :3]
+    if np.linalg.norm(rot.T @ rot - np.eye(3)) > 1e-9 or np.linalg.det(rot) < 0:
+        raise InputShapeError(f"{name} must have a proper rotation (R^T R = I, det R = +1)")
+    return pin.SE3(rot.copy(), hom[:3, 3].copy())
+
+
+def is_ancestor_frame(model: pin.Model, ancestor: int, frame: int) -> bool:
+    """Whether frame ``ancestor`` lies on the path from ``frame`` up to the universe."""
+    while frame != 0:
+        frame = model.frames[frame].parentFrame
+        if frame == ancestor:
+            return True
+    return ancestor == 0
+
+
+def unknown_frame_message(model: pin.Model, role: str, name: str) -> str:
+    """The error message for a frame name ``model`` does not have (lists the known frames)."""
+    names = [f.name for f in model.frames]
+    shown = ", ".join(names[:40]) + (" ..." if len(names) > 40 else "")
+    return f"{role} {name!r} is not a frame of the model; known frames: {shown}"

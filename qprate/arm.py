@@ -1,6 +1,6 @@
 """One manipulator: a Pinocchio model of the chain from Base to Wrist, and the paper's frames.
 
-Frames (see DESIGN.md section 1):
+Frames (see ``docs/equations.md``, "Frames"):
 
 * ``World``: inertial frame of the model file.
 * ``Base``: the named base frame, before the first moving joint of the arm.
@@ -14,6 +14,11 @@ Twists are 6-vectors ``(v, w)`` [m/s, rad/s], linear part first, as Pinocchio's
 ``Motion``; poses are ``pinocchio.SE3``. A Jacobian "in coordinates k" maps joint rates
 to the twist of the Wrist origin relative to Base, with both halves expressed in the
 axes of frame k (the paper's ``k_J``).
+
+Configurations ``q`` are Pinocchio configurations ``(nq,)``; rates, Jacobian columns and
+limits are ``(nv,)``. A continuous joint stores ``(cos, sin)`` of its angle and has no
+position limit; :meth:`Arm.joint_coordinates` gives the ``(nv,)`` angles and lengths the
+limits refer to (``q`` itself when ``nq == nv``), :meth:`Arm.configuration` the inverse.
 """
 
 from __future__ import annotations
@@ -25,14 +30,18 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array, as_bound_vector, as_vector
-from .errors import (
-    FrameError,
-    InputShapeError,
-    JointLimitError,
-    KinematicsNotUpdatedError,
-    ModelLoadError,
+from ._checks import (
+    as_bound_vector,
+    as_se3,
+    as_vector,
+    check_chain_joint,
+    is_ancestor_frame,
+    normalise_unit_pairs,
+    unknown_frame_message,
 )
+from .errors import FrameError, InputShapeError, JointLimitError, KinematicsNotUpdatedError, ModelLoadError
+
+__all__ = ["Arm", "Coords", "TwistTask", "as_se3", "load_model"]
 
 Coords = Literal["world", "base", "wrist", "crf", "mrf"]
 _COORDS: tuple[str, ...] = ("world", "base", "wrist", "crf", "mrf")
@@ -80,8 +89,13 @@ class Arm:
     Joints of the model that are not on the path from the base frame to the wrist
     frame (other arms of a cell, grippers) are locked at ``locked_configuration`` by
     :func:`pinocchio.buildReducedModel`, so every array of this class has the arm's own
-    size ``nv`` and joint order. Only 1-dof joints with ``nq == nv`` (revolute, prismatic)
-    are supported on the chain.
+    sizes and joint order: configurations ``(nq,)``, rates and limits ``(nv,)``.
+
+    Supported joints on the chain: 1-dof joints with one coordinate (revolute, prismatic;
+    ``nq = nv = 1``) and continuous joints (unbounded revolute, Pinocchio
+    ``JointModelRUBX/Y/Z`` and ``JointModelRevoluteUnboundedUnaligned``; ``nq = 2``,
+    ``nv = 1``, the configuration holds ``(cos, sin)`` of the angle). A continuous joint has
+    no position limit (``q_min = -inf``, ``q_max = +inf``), only a velocity limit.
 
     Args:
         model: full Pinocchio model (not modified).
@@ -90,15 +104,24 @@ class Arm:
         name: label for logs and reports.
         velocity_limits: ``(nv,)`` symmetric joint-rate bounds [rad/s or m/s]; default
             from the model; must be > 0.
-        position_limits: ``(lower, upper)`` pair of ``(nv,)`` arrays [rad or m]; default
-            from the model.
-        locked_configuration: full-model configuration used for locked joints
-            (default ``pinocchio.neutral``).
+        position_limits: ``(lower, upper)`` pair of ``(nv,)`` arrays of joint-coordinate
+            limits [rad or m], ``-inf`` / ``+inf`` for none; default from the model. A
+            continuous joint takes only ``-inf`` / ``+inf``.
+        locked_configuration: full-model configuration (``(model.nq,)``) used for locked
+            joints (default ``pinocchio.neutral``).
+
+    Attributes:
+        nq: configuration size (``nv`` plus one per continuous joint).
+        nv: tangent size: the number of joints.
+        q_min, q_max: ``(nv,)`` read-only joint-coordinate limits [rad or m].
+        v_max: ``(nv,)`` read-only symmetric joint-rate limits [rad/s or m/s].
+        continuous: ``(nv,)`` read-only bool mask of the continuous joints.
 
     Raises:
         FrameError: unknown frame names or a wrist that is not below the base.
         ModelLoadError: unsupported joints on the chain.
-        JointLimitError: lower limit above upper, or non-positive velocity limits.
+        JointLimitError: lower limit above upper, a finite position limit for a continuous
+            joint, or non-positive velocity limits.
     """
 
     def __init__(
@@ -114,22 +137,18 @@ class Arm:
     ) -> None:
         for role, frame in (("base_frame", base_frame), ("wrist_frame", wrist_frame)):
             if not model.existFrame(frame):
-                raise FrameError(_unknown_frame_message(model, role, frame))
+                raise FrameError(unknown_frame_message(model, role, frame))
         fb, fw = model.getFrameId(base_frame), model.getFrameId(wrist_frame)
         jb, jw = model.frames[fb].parentJoint, model.frames[fw].parentJoint
         base_chain = set(model.supports[jb])
         chain = [j for j in model.supports[jw] if j not in base_chain]
-        if not chain or not _is_ancestor_frame(model, fb, fw):
+        if not chain or not is_ancestor_frame(model, fb, fw):
             raise FrameError(
                 f"wrist_frame {wrist_frame!r} is not moved by any joint after base_frame {base_frame!r}; "
                 "the wrist must lie below the base on the kinematic tree"
             )
         for j in chain:
-            if model.nqs[j] != 1 or model.nvs[j] != 1:
-                raise ModelLoadError(
-                    f"joint {model.names[j]!r} has nq={model.nqs[j]}, nv={model.nvs[j]}; "
-                    "only 1-dof joints (revolute, prismatic) are supported on the arm chain"
-                )
+            check_chain_joint(model, j)
         if locked_configuration is None:
             locked_configuration = pin.neutral(model)
         locked_configuration = as_vector(locked_configuration, model.nq, "locked_configuration")
@@ -139,18 +158,29 @@ class Arm:
         )
         self.data: pin.Data = self.model.createData()
         self.name = name
+        self.nq: int = self.model.nq
         self.nv: int = self.model.nv
         self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
+        self._setup_coordinates()
         self._base_id = self.model.getFrameId(base_frame)
         self._wrist_id = self.model.getFrameId(wrist_frame)
         self.base_frame = base_frame
         self.wrist_frame = wrist_frame
 
         if position_limits is None:
-            lower, upper = self.model.lowerPositionLimit.copy(), self.model.upperPositionLimit.copy()
+            lower, upper = np.full(self.nv, -np.inf), np.full(self.nv, np.inf)
+            lower[self._lin_v] = self.model.lowerPositionLimit[self._lin_q]
+            upper[self._lin_v] = self.model.upperPositionLimit[self._lin_q]
         else:
             lower = as_bound_vector(position_limits[0], self.nv, "position_limits[0]")
             upper = as_bound_vector(position_limits[1], self.nv, "position_limits[1]")
+            limited = self._continuous & (np.isfinite(lower) | np.isfinite(upper))
+            if np.any(limited):
+                bad = [self.joint_names[i] for i in np.flatnonzero(limited)]
+                raise JointLimitError(
+                    f"continuous joints {bad} cannot have finite position limits; give -inf and +inf "
+                    "for them (they have a velocity limit only)"
+                )
         if np.any(lower > upper):
             bad = np.flatnonzero(lower > upper).tolist()
             raise JointLimitError(
@@ -181,6 +211,24 @@ class Arm:
         self._q: np.ndarray | None = None
         self._world_T_crf = pin.SE3.Identity()
 
+    def _setup_coordinates(self) -> None:
+        """Index arrays mapping configuration entries to joint coordinates (once, at construction)."""
+        model = self.model
+        joints = range(1, model.njoints)
+        cont = [j for j in joints if model.nqs[j] == 2]
+        lin = [j for j in joints if model.nqs[j] == 1]
+        self._lin_q = np.array([model.idx_qs[j] for j in lin], dtype=np.intp)
+        self._lin_v = np.array([model.idx_vs[j] for j in lin], dtype=np.intp)
+        self._cos_q = np.array([model.idx_qs[j] for j in cont], dtype=np.intp)
+        self._sin_q = self._cos_q + 1
+        self._cos_list: tuple[int, ...] = tuple(int(c) for c in self._cos_q)
+        self._cont_v = np.array([model.idx_vs[j] for j in cont], dtype=np.intp)
+        self._cont_names = tuple(model.names[j] for j in cont)
+        self._continuous = np.zeros(self.nv, dtype=bool)
+        self._continuous[self._cont_v] = True
+        self._continuous.flags.writeable = False
+        self._plain = self.nq == self.nv
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_file(cls, path: str | Path, base_frame: str, wrist_frame: str, **kwargs: object) -> Arm:
@@ -195,7 +243,7 @@ class Arm:
     def frame_id(self, name: str) -> int:
         """Pinocchio id of frame ``name``; raises :class:`FrameError` when unknown."""
         if not self.model.existFrame(name):
-            raise FrameError(_unknown_frame_message(self.model, "frame", name))
+            raise FrameError(unknown_frame_message(self.model, "frame", name))
         return int(self.model.getFrameId(name))
 
     def is_rigid_with_wrist(self, name: str) -> bool:
@@ -273,31 +321,103 @@ class Arm:
         """
         return self._definition_version
 
-    # ------------------------------------------------------------------ kinematics
+    # ------------------------------------------------------------------ configurations
+    @property
+    def continuous(self) -> np.ndarray:
+        """``(nv,)`` read-only bool mask of the continuous (unbounded revolute) joints."""
+        return self._continuous
+
+    def joint_coordinates(self, q: np.ndarray) -> np.ndarray:
+        """``(nv,)`` joint coordinates (angles [rad], lengths [m]) of a validated ``(nq,)`` configuration.
+
+        What :attr:`q_min`, :attr:`q_max` and :class:`~qprate.limits.JointBounds` refer to.
+        With ``nq == nv`` this is ``q`` itself (same object, no copy, no validation: free in
+        the control loop); otherwise a new array, ``atan2(sin, cos)`` in ``(-pi, pi]`` for
+        continuous joints. Raises :class:`InputShapeError` for a ``q`` not of shape ``(nq,)``.
+        """
+        if self._plain:
+            return q
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (self.nq,):
+            raise InputShapeError(f"q must have shape ({self.nq},) (a configuration); got shape {q.shape}")
+        theta = np.empty(self.nv)
+        theta[self._lin_v] = q[self._lin_q]
+        theta[self._cont_v] = np.arctan2(q[self._sin_q], q[self._cos_q])
+        return theta
+
+    def configuration(self, theta: np.ndarray, name: str = "theta") -> np.ndarray:
+        """A new ``(nq,)`` configuration of finite ``(nv,)`` joint coordinates ``theta`` [rad or m].
+
+        The inverse of :meth:`joint_coordinates`; any angle for a continuous joint. Raises
+        :class:`InputShapeError` / :class:`NonFiniteInputError` (naming ``name``) for a bad ``theta``.
+        """
+        theta = as_vector(theta, self.nv, name)
+        return theta if self._plain else self._to_configuration(theta)
+
+    def _to_configuration(self, theta: np.ndarray) -> np.ndarray:
+        q = np.empty(self.nq)
+        q[self._lin_q] = theta[self._lin_v]
+        angles = theta[self._cont_v]
+        q[self._cos_q] = np.cos(angles)
+        q[self._sin_q] = np.sin(angles)
+        return q
+
+    def neutral(self) -> np.ndarray:
+        """``(nq,)`` Pinocchio's neutral configuration (all joint coordinates 0; may lie outside the limits)."""
+        return pin.neutral(self.model)
+
     def check_configuration(self, q: np.ndarray, name: str = "q") -> np.ndarray:
-        """Validate ``q`` (shape, finiteness) and return it as a float array."""
-        return as_vector(q, self.nv, name)
+        """Validate a configuration and return it as a new float array.
+
+        Args:
+            q: ``(nq,)`` configuration, finite; for a continuous joint ``(cos, sin)`` with
+                ``| |(cos, sin)| - 1 | <= 1e-6``.
+            name: the argument's name in error messages.
+
+        Returns:
+            ``q`` as a new float64 array, every continuous joint's pair normalised to unit length
+            (pairs already of unit norm up to rounding are returned unchanged).
+
+        Raises:
+            InputShapeError: not real numbers or not of shape ``(nq,)``.
+            NonFiniteInputError: NaN or inf.
+            InvalidParameterError: a continuous joint's ``(cos, sin)`` is not a unit vector.
+        """
+        q = as_vector(q, self.nq, name)
+        if self._plain:
+            return q
+        return normalise_unit_pairs(q, self._cos_list, self._cont_names, name)
 
     def check_within_limits(self, q: np.ndarray, tol: float = 0.0, name: str = "q") -> np.ndarray:
-        """Validate ``q`` and require ``q_min - tol <= q <= q_max + tol``; raises JointLimitError."""
+        """Validate ``q`` and require ``q_min - tol <= theta <= q_max + tol`` for its joint coordinates.
+
+        ``theta = joint_coordinates(q)``; continuous joints have no position limit and are
+        always inside. Returns the validated configuration (see :meth:`check_configuration`).
+
+        Raises:
+            JointLimitError: a joint outside its limits (the first one is named); or as
+                :meth:`check_configuration`.
+        """
         q = self.check_configuration(q, name)
-        out = (q < self.q_min - tol) | (q > self.q_max + tol)
+        theta = self.joint_coordinates(q)
+        out = (theta < self.q_min - tol) | (theta > self.q_max + tol)
         if np.any(out):
             i = int(np.flatnonzero(out)[0])
             raise JointLimitError(
                 f"{name} is outside the joint limits at joint {self.joint_names[i]!r}: "
-                f"{q[i]:.6g} not in [{self.q_min[i]:.6g}, {self.q_max[i]:.6g}] (all {int(out.sum())} joints "
+                f"{theta[i]:.6g} not in [{self.q_min[i]:.6g}, {self.q_max[i]:.6g}] (all {int(out.sum())} joints "
                 "outside are listed by qprate.Arm.limit_violation)"
             )
         return q
 
     def limit_violation(self, q: np.ndarray) -> np.ndarray:
-        """Per-joint distance outside the position limits (0 inside) [rad or m]."""
-        q = self.check_configuration(q)
-        return np.maximum(0.0, np.maximum(self.q_min - q, q - self.q_max))
+        """``(nv,)`` distance of each joint coordinate outside its position limits (0 inside) [rad or m]."""
+        theta = self.joint_coordinates(self.check_configuration(q))
+        return np.maximum(0.0, np.maximum(self.q_min - theta, theta - self.q_max))
 
+    # ------------------------------------------------------------------ kinematics
     def update(self, q: np.ndarray) -> None:
-        """Compute forward kinematics and joint Jacobians at ``q`` (shape ``(nv,)``).
+        """Compute forward kinematics and joint Jacobians at ``q`` (shape ``(nq,)``, see :meth:`check_configuration`).
 
         Every pose and Jacobian query refers to the last updated configuration.
         """
@@ -308,11 +428,11 @@ class Arm:
         self._refresh_crf()
 
     def update_trusted(self, q: np.ndarray) -> None:
-        """:meth:`update` without validating ``q``, for a controller's own commanded angles.
+        """:meth:`update` without validating ``q``, for a controller's own commanded configuration.
 
         Args:
-            q: ``(nv,)`` float64 array, finite, already validated by the caller [rad]
-                (copied; the caller may overwrite it afterwards).
+            q: ``(nq,)`` float64 configuration, finite, unit ``(cos, sin)`` pairs, already
+                validated by the caller (copied; the caller may overwrite it afterwards).
         """
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
@@ -336,7 +456,7 @@ class Arm:
 
     @property
     def q(self) -> np.ndarray:
-        """Configuration of the last :meth:`update` (a copy)."""
+        """``(nq,)`` configuration of the last :meth:`update` (a copy)."""
         self.require_updated()
         assert self._q is not None
         return self._q.copy()
@@ -439,51 +559,27 @@ class Arm:
         return TwistTask(self.jacobian(coords), target, coords)
 
     def integrate(self, q: np.ndarray, qdot: np.ndarray, dt: float) -> np.ndarray:
-        """Commanded joint angles after ``dt`` [s] at rates ``qdot``: ``pinocchio.integrate``."""
+        """``(nq,)`` configuration after ``dt`` [s] at ``(nv,)`` rates ``qdot``: ``pinocchio.integrate``."""
         return pin.integrate(self.model, q, qdot * dt)
 
+    def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """``(nv,)`` tangent vector ``v`` with ``integrate(q0, v, 1) = q1``: ``pinocchio.difference``.
+
+        For a continuous joint the shortest angle from ``q0`` to ``q1``, in ``[-pi, pi]`` [rad].
+        """
+        return pin.difference(self.model, q0, q1)
+
     def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
-        """A configuration uniform inside the limits shrunk by ``margin`` [rad] on each side."""
+        """``(nq,)`` configuration with joint coordinates uniform inside the limits shrunk by ``margin``.
+
+        Joints without a finite limit (continuous joints) draw their angle from
+        ``[-pi + margin, pi - margin]`` [rad].
+        """
         lo = np.where(np.isfinite(self.q_min), self.q_min, -np.pi) + margin
         hi = np.where(np.isfinite(self.q_max), self.q_max, np.pi) - margin
-        return rng.uniform(lo, hi)
+        theta = rng.uniform(lo, hi)
+        return theta if self._plain else self._to_configuration(theta)
 
     def __repr__(self) -> str:
-        return f"Arm(name={self.name!r}, nv={self.nv}, base={self.base_frame!r}, wrist={self.wrist_frame!r})"
-
-
-def _is_ancestor_frame(model: pin.Model, ancestor: int, frame: int) -> bool:
-    """Whether ``ancestor`` lies on the path from ``frame`` up to the universe."""
-    while frame != 0:
-        frame = model.frames[frame].parentFrame
-        if frame == ancestor:
-            return True
-    return ancestor == 0
-
-
-def as_se3(pose: object, name: str) -> pin.SE3:
-    """Validate a pose given as ``pinocchio.SE3`` or ``(4, 4)`` homogeneous matrix [m].
-
-    Raises:
-        InputShapeError / NonFiniteInputError: malformed, non-finite, or not a proper rigid
-            transform (``R^T R = I``, ``det R = +1``, bottom row ``(0, 0, 0, 1)``).
-    """
-    if isinstance(pose, pin.SE3):
-        hom = pose.homogeneous
-    elif isinstance(pose, (list, tuple, np.ndarray)):
-        hom = as_array(pose, (4, 4), name)
-    else:
-        raise InputShapeError(f"{name} must be a pinocchio.SE3 or a (4, 4) homogeneous matrix")
-    hom = as_array(hom, (4, 4), name)
-    if np.max(np.abs(hom[3] - (0.0, 0.0, 0.0, 1.0))) > 1e-12:
-        raise InputShapeError(f"{name} must be homogeneous, with bottom row (0, 0, 0, 1); got {hom[3].tolist()}")
-    rot = hom[:3, :3]
-    if np.linalg.norm(rot.T @ rot - np.eye(3)) > 1e-9 or np.linalg.det(rot) < 0:
-        raise InputShapeError(f"{name} must have a proper rotation (R^T R = I, det R = +1)")
-    return pin.SE3(rot.copy(), hom[:3, 3].copy())
-
-
-def _unknown_frame_message(model: pin.Model, role: str, name: str) -> str:
-    names = [f.name for f in model.frames]
-    shown = ", ".join(names[:40]) + (" ..." if len(names) > 40 else "")
-    return f"{role} {name!r} is not a frame of the model; known frames: {shown}"
+        sizes = f"nv={self.nv}" if self._plain else f"nq={self.nq}, nv={self.nv}"
+        return f"Arm(name={self.name!r}, {sizes}, base={self.base_frame!r}, wrist={self.wrist_frame!r})"

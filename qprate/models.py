@@ -1,8 +1,18 @@
-"""The robot models shipped in the repository's ``models/`` folder."""
+"""The robot models of :func:`load_arm`: those shipped in ``models/`` and those of example-robot-data.
+
+Shipped models (:data:`SHIPPED`) are URDF and MJCF files in the repository's ``models/``
+folder, with frames ``{prefix}base`` and ``{prefix}wrist`` per arm. External models
+(:data:`EXTERNAL`) are URDF files of an installed package (example-robot-data), loaded
+from their own Base and Wrist frames; they have no MJCF, so the simulated plant does not
+offer them.
+"""
 
 from __future__ import annotations
 
+import functools
+import importlib.metadata
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from .arm import Arm
@@ -17,6 +27,38 @@ SHIPPED: dict[str, tuple[str, ...]] = {
 }
 
 
+@dataclass(frozen=True)
+class ExternalModel:
+    """A single-arm URDF model shipped by an installed Python distribution.
+
+    Attributes:
+        distribution: name of the distribution holding the file (``"example-robot-data"``).
+        path: end of the file's path inside the distribution.
+        base_frame: the arm's Base frame (before its first joint).
+        wrist_frame: the arm's Wrist frame (rigid with the last link, at its joint).
+    """
+
+    distribution: str
+    path: str
+    base_frame: str
+    wrist_frame: str
+
+
+#: External models: name -> where the URDF is and which frames are Base and Wrist.
+EXTERNAL: dict[str, ExternalModel] = {
+    # Kinova Jaco j2s6s200: six joints, joints 1, 4 and 6 continuous (nq = 9, nv = 6).
+    # Base is the arm's own base link (the mounting block's ``base`` is rotated by pi/2 about z);
+    # Wrist is the last link, at joint 6; the tool frame is ``j2s6s200_end_effector``.
+    "kinova": ExternalModel(
+        "example-robot-data", "kinova_description/robots/kinova.urdf", "j2s6s200_link_base", "j2s6s200_link_6"
+    ),
+}
+
+
+def _known() -> str:
+    return f"shipped models: {', '.join(SHIPPED)}; external models: {', '.join(EXTERNAL)}"
+
+
 def models_dir() -> Path:
     """The models folder: ``$QPRATE_MODELS`` if set, else ``models/`` beside the package."""
     env = os.environ.get("QPRATE_MODELS")
@@ -29,25 +71,62 @@ def models_dir() -> Path:
     return path
 
 
+@functools.cache
+def _external_path(distribution: str, path: str) -> Path:
+    """The file of ``distribution`` whose path ends in ``path``."""
+    try:
+        dist = importlib.metadata.distribution(distribution)
+    except importlib.metadata.PackageNotFoundError as exc:
+        raise ModelLoadError(
+            f"model file {path!r} comes with the {distribution!r} package, which is not installed; "
+            f"install it with 'pip install {distribution}'"
+        ) from exc
+    for f in dist.files or ():
+        if str(f).replace("\\", "/").endswith(path):
+            return Path(str(dist.locate_file(f)))
+    raise ModelLoadError(f"the installed {distribution!r} package has no file ending in {path!r}")
+
+
 def model_path(name: str, kind: str = "urdf") -> Path:
-    """Path of shipped model ``name`` (see :data:`SHIPPED`) as ``kind`` ``"urdf"`` or ``"mjcf"``."""
-    if name not in SHIPPED:
-        raise ModelLoadError(f"unknown model {name!r}; shipped models: {', '.join(SHIPPED)}")
+    """Path of model ``name`` (see :data:`SHIPPED`, :data:`EXTERNAL`) as ``kind`` ``"urdf"`` or ``"mjcf"``.
+
+    Raises:
+        ModelLoadError: unknown model or kind, an external model asked as MJCF, or an
+            external model whose package is not installed.
+    """
     if kind not in ("urdf", "mjcf"):
         raise ModelLoadError(f"model kind {kind!r} unknown; allowed: 'urdf', 'mjcf'")
+    if name in EXTERNAL:
+        if kind != "urdf":
+            raise ModelLoadError(f"external model {name!r} exists as URDF only; use kind='urdf'")
+        ext = EXTERNAL[name]
+        return _external_path(ext.distribution, ext.path)
+    if name not in SHIPPED:
+        raise ModelLoadError(f"unknown model {name!r}; {_known()}")
     return models_dir() / f"{name}.{'urdf' if kind == 'urdf' else 'xml'}"
 
 
 def load_arm(name: str, arm: str = "", kind: str = "urdf") -> Arm:
-    """An :class:`~qprate.Arm` of a shipped model, from its ``base`` to its ``wrist`` frame.
+    """An :class:`~qprate.Arm` of a known model, from its Base to its Wrist frame.
+
+    Shipped models go from frame ``{arm}base`` to ``{arm}wrist``; external models from
+    the frames of their :data:`EXTERNAL` entry.
 
     Args:
-        name: model name, e.g. ``"panda"`` or ``"dual_panda"``.
+        name: model name, e.g. ``"panda"``, ``"dual_panda"`` or ``"kinova"``.
         arm: prefix of the arm in a cell (``"left_"``), empty for single-arm models.
-        kind: which file Pinocchio reads: ``"urdf"`` or ``"mjcf"``.
+        kind: which file Pinocchio reads: ``"urdf"`` or ``"mjcf"`` (shipped models only).
+
+    Raises:
+        ModelLoadError: unknown model, arm prefix or kind, or a missing file or package.
     """
+    if name in EXTERNAL:
+        if arm:
+            raise ModelLoadError(f"model {name!r} has one arm (prefix ''); got {arm!r}")
+        ext = EXTERNAL[name]
+        return Arm.from_file(model_path(name, kind), ext.base_frame, ext.wrist_frame, name=name)
     if name not in SHIPPED:
-        raise ModelLoadError(f"unknown model {name!r}; shipped models: {', '.join(SHIPPED)}")
+        raise ModelLoadError(f"unknown model {name!r}; {_known()}")
     if arm not in SHIPPED[name]:
         raise ModelLoadError(f"model {name!r} has arms {SHIPPED[name]!r}; got {arm!r}")
     label = f"{name}:{arm.rstrip('_')}" if arm else name

@@ -756,6 +756,65 @@ def test_update_copies_q(arm: Arm, rng: np.random.Generator) -> None:
     np.testing.assert_array_equal(arm.q, ref)
 
 
+def test_plain_arm_configuration_api(arm: Arm, rng: np.random.Generator) -> None:
+    """Without continuous joints the configuration is the joint coordinates: nq == nv, no conversion."""
+    assert arm.nq == arm.nv
+    assert arm.continuous.shape == (arm.nv,)
+    assert not np.any(arm.continuous)
+    with pytest.raises(ValueError, match="read-only"):
+        arm.continuous[0] = True
+    assert "nq=" not in repr(arm)
+    np.testing.assert_array_equal(arm.neutral(), np.zeros(arm.nv))
+    for q in samples(arm, rng, 10):
+        assert arm.joint_coordinates(q) is q  # the same object: free in the control loop
+        theta = arm.configuration(q)
+        assert theta is not q
+        np.testing.assert_array_equal(theta, q)
+        np.testing.assert_array_equal(arm.check_configuration(q), q)
+        qdot = rng.uniform(-1.0, 1.0, arm.nv)
+        q1 = arm.integrate(q, qdot, 0.01)
+        np.testing.assert_allclose(q1, q + 0.01 * qdot, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(arm.difference(q, q1), 0.01 * qdot, rtol=0, atol=1e-15)
+    with pytest.raises(InputShapeError, match="theta"):
+        arm.configuration(np.zeros(arm.nv + 1))
+    with pytest.raises(NonFiniteInputError, match="theta"):
+        arm.configuration(np.full(arm.nv, np.nan))
+
+
+def test_plain_arm_limits_unchanged(arm: Arm) -> None:
+    """The limits of a revolute-only arm are the model's own, one per configuration entry."""
+    np.testing.assert_array_equal(arm.q_min, arm.model.lowerPositionLimit)
+    np.testing.assert_array_equal(arm.q_max, arm.model.upperPositionLimit)
+
+
+def test_kinova_from_example_robot_data(
+    rng: np.random.Generator, record_property: Callable[[str, object], None]
+) -> None:
+    """The Kinova URDF built by hand from its file matches the registered one (continuous joints 1, 4, 6)."""
+    arm = Arm.from_file(erd_file("kinova_description/robots/kinova.urdf"), "j2s6s200_link_base", "j2s6s200_link_6")
+    ref = qprate.load_arm("kinova")
+    assert (arm.nq, arm.nv) == (9, 6)
+    np.testing.assert_array_equal(arm.continuous, [True, False, False, True, False, True])
+    np.testing.assert_array_equal(arm.q_min, ref.q_min)
+    worst = 0.0
+    for _ in range(10):
+        q = arm.random_configuration(rng)
+        arm.update(q)
+        ref.update(q)
+        assert pose_error(arm.world_T_wrist, ref.world_T_wrist) == 0.0
+        h = 1e-6
+        fk = Fk(arm)
+        cols = []
+        for e in np.eye(arm.nv):
+            tp = fk.pose(arm.integrate(q, e, h), arm.wrist_frame)
+            tm = fk.pose(arm.integrate(q, e, -h), arm.wrist_frame)
+            v = (tp.translation - tm.translation) / (2 * h)
+            cols.append(np.r_[v, pin.log3(tp.rotation @ tm.rotation.T) / (2 * h)])
+        worst = max(worst, float(np.abs(arm.jacobian("world") - np.column_stack(cols)).max()))
+    record_property("max_fd_error", worst)
+    assert worst < FD_TOL
+
+
 def test_twist_input_checked(arm: Arm, rng: np.random.Generator) -> None:
     arm.update(arm.random_configuration(rng))
     with pytest.raises(InputShapeError, match="xdot_mrf"):

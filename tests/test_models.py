@@ -688,3 +688,81 @@ def test_pinocchio_mjcf_parser(name: str) -> None:
         for n in frames:
             assert np.linalg.norm(ref[n].translation - got[n].translation) < POS_TOL, n
             assert np.linalg.norm(pin.log3(ref[n].rotation.T @ got[n].rotation)) < ROT_TOL, n
+
+
+# ---------------------------------------------------------------------------
+# The example-robot-data Kinova arm of qprate.load_arm.
+# ---------------------------------------------------------------------------
+
+KINOVA_BASE, KINOVA_WRIST = "j2s6s200_link_base", "j2s6s200_link_6"
+
+
+def _urdf_origin(elem: ET.Element | None) -> np.ndarray:
+    """4x4 transform of a URDF ``<origin>`` (xyz, then fixed-axis roll-pitch-yaw)."""
+    if elem is None:
+        return np.eye(4)
+    xyz = [float(v) for v in elem.get("xyz", "0 0 0").split()]
+    rpy = [float(v) for v in elem.get("rpy", "0 0 0").split()]
+    return homogeneous(pin.rpy.rpyToMatrix(*rpy), tuple(xyz))  # type: ignore[arg-type]
+
+
+def _urdf_chain_pose(path: Path, tip: str, angles: dict[str, float]) -> np.ndarray:
+    """``World_T_tip`` composed by hand from the URDF's joint origins and axes (revolute joints only)."""
+    root = ET.parse(path).getroot()
+    by_child = {j.find("child").get("link"): j for j in root.findall("joint")}  # type: ignore[union-attr]
+    chain = []
+    link = tip
+    while link in by_child:
+        chain.append(by_child[link])
+        link = by_child[link].find("parent").get("link")  # type: ignore[union-attr]
+    pose = np.eye(4)
+    for joint in reversed(chain):
+        pose = pose @ _urdf_origin(joint.find("origin"))
+        if joint.get("type") in ("revolute", "continuous"):
+            axis = np.array([float(v) for v in joint.find("axis").get("xyz").split()])  # type: ignore[union-attr]
+            pose = pose @ homogeneous(pin.exp3(axis * angles[joint.get("name")]), (0.0, 0.0, 0.0))
+    return pose
+
+
+def test_kinova_registered() -> None:
+    import qprate
+    from qprate.errors import ModelLoadError
+    from qprate.models import EXTERNAL, SHIPPED
+
+    assert "kinova" in EXTERNAL
+    assert "kinova" not in SHIPPED  # no MJCF: the simulated plant does not offer it
+    path = qprate.model_path("kinova")
+    assert path.is_file()
+    assert path.name == "kinova.urdf"
+    arm = qprate.load_arm("kinova")
+    assert (arm.name, arm.base_frame, arm.wrist_frame) == ("kinova", KINOVA_BASE, KINOVA_WRIST)
+    assert (arm.nq, arm.nv) == (9, 6)
+    with pytest.raises(ModelLoadError, match="URDF only"):
+        qprate.load_arm("kinova", kind="mjcf")
+    with pytest.raises(ModelLoadError, match="URDF only"):
+        qprate.model_path("kinova", "mjcf")
+    with pytest.raises(ModelLoadError, match="'left_'"):
+        qprate.load_arm("kinova", "left_")
+    with pytest.raises(ModelLoadError, match="kinova") as info:
+        qprate.load_arm("kuka")
+    assert "panda" in str(info.value)
+
+
+def test_kinova_matches_urdf_by_hand() -> None:
+    """Base, Wrist and tool poses against the URDF's origins composed by hand, over random angles."""
+    import qprate
+
+    arm = qprate.load_arm("kinova")
+    path = qprate.model_path("kinova")
+    rng = np.random.default_rng(11)
+    names = [arm.model.names[j] for j in range(1, arm.model.njoints)]
+    for _ in range(100):
+        theta = rng.uniform(-2.0 * math.pi, 2.0 * math.pi, arm.nv)
+        arm.update(arm.configuration(theta))
+        angles = dict(zip(names, theta, strict=True))
+        for frame in (KINOVA_BASE, KINOVA_WRIST, "j2s6s200_end_effector"):
+            expected = _urdf_chain_pose(path, frame, angles)
+            np.testing.assert_allclose(arm.frame_pose(frame).homogeneous, expected, rtol=0, atol=1e-12)
+    # Base is the arm's own base link: the mounting block's frame turned by pi/2 about z
+    np.testing.assert_allclose(arm.world_T_base.rotation, rot_z(math.pi / 2.0), atol=1e-11)
+    np.testing.assert_allclose(arm.world_T_base.translation, np.zeros(3), atol=1e-15)

@@ -422,3 +422,153 @@ def test_combined_gradient(arm: Arm, rng: np.random.Generator) -> None:
 @pytest.fixture
 def panda_model() -> pin.Model:
     return qprate.load_model(qprate.model_path("panda"))
+
+
+# ---------------------------------------------------------------------- an arm with continuous joints
+#
+# The Kinova j2s6s200 (example-robot-data): joints 1, 4 and 6 continuous, so nq = 9 and nv = 6.
+# Gradients are derivatives along the joint rates: finite differences step along
+# ``arm.integrate(q, e_i, h)``, not ``q + h e_i`` (which would leave the unit circle).
+
+KINOVA_POINTS = (
+    ArmPoint("j2s6s200_link_3", (0.02, -0.05, 0.03)),
+    ArmPoint("j2s6s200_link_5"),
+    ArmPoint("j2s6s200_link_6", (0.0, 0.04, 0.06)),
+    ArmPoint("j2s6s200_end_effector"),
+)
+
+
+@pytest.fixture
+def kinova() -> Arm:
+    return qprate.load_arm("kinova")
+
+
+def fd_gradient_along(arm: Arm, objective: qprate.objectives.ConfigurationObjective, q: np.ndarray,
+                      h: float = H) -> np.ndarray:
+    """Fourth-order central differences of ``H(integrate(q, e_i, t))`` in ``t`` at 0 (updates the arm)."""
+    value = value_at(arm, objective)
+    out = np.empty(arm.nv)
+    for i, e in enumerate(np.eye(arm.nv)):
+        f = [value(arm.integrate(q, e, k * h)) for k in (-2, -1, 1, 2)]
+        out[i] = (f[0] - 8.0 * f[1] + 8.0 * f[2] - f[3]) / (12.0 * h)
+    return out
+
+
+def gradient_error_along(arm: Arm, objective: qprate.objectives.ConfigurationObjective, q: np.ndarray) -> float:
+    """:func:`gradient_error` with differences along ``arm.integrate``; the arm is left updated at ``q``."""
+    g_fd = fd_gradient_along(arm, objective, q)
+    arm.update(q)
+    g = objective.gradient(arm)
+    assert g.shape == (arm.nv,)
+    scale = max(float(np.abs(g_fd).max()), GRAD_ATOL / GRAD_RTOL)
+    return float(np.abs(g - g_fd).max()) / scale
+
+
+def test_continuous_arm_manipulability_gradient(kinova: Arm, rng: np.random.Generator, record_property: Record) -> None:
+    obj = Manipulability()
+    worst, used = 0.0, 0
+    for q in samples(kinova, rng):
+        kinova.update(q)
+        if obj.value(kinova) < 1e-4:  # near a singularity H is not smooth enough for the stencil
+            continue
+        worst = max(worst, gradient_error_along(kinova, obj, q))
+        used += 1
+    record_property("max_rel_grad_error", worst)
+    assert used >= 30
+    assert worst < GRAD_RTOL
+
+
+def test_continuous_arm_spatial_jacobian_derivatives(kinova: Arm, rng: np.random.Generator) -> None:
+    worst = 0.0
+    for q in samples(kinova, rng, 10):
+        kinova.update(q)
+        djac = spatial_jacobian_derivatives(spatial_jacobian(kinova))
+        for i, e in enumerate(np.eye(kinova.nv)):
+            kinova.update(kinova.integrate(q, e, H_JAC))
+            jp = spatial_jacobian(kinova)
+            kinova.update(kinova.integrate(q, e, -H_JAC))
+            jm = spatial_jacobian(kinova)
+            worst = max(worst, float(np.abs(djac[i] - (jp - jm) / (2.0 * H_JAC)).max()))
+    assert worst < 1e-7
+
+
+def test_continuous_arm_joint_limit_distance(kinova: Arm, rng: np.random.Generator, record_property: Record) -> None:
+    obj = JointLimitDistance()
+    cont = kinova.continuous
+    lo, hi = np.where(cont, 0.0, kinova.q_min), np.where(cont, 1.0, kinova.q_max)
+    mid, span = 0.5 * (lo + hi), hi - lo
+    worst = 0.0
+    for q in samples(kinova, rng):
+        kinova.update(q)
+        theta = kinova.joint_coordinates(q)
+        r = np.where(cont, 0.0, (theta - mid) / span)
+        np.testing.assert_allclose(obj.value(kinova), -0.5 * np.sum(r * r) / kinova.nv, rtol=1e-13)
+        g = obj.gradient(kinova)
+        np.testing.assert_array_equal(g[cont], np.zeros(3))  # no limits: no pull
+        assert np.all(g[~cont] != 0.0)
+        worst = max(worst, gradient_error_along(kinova, obj, q))
+    record_property("max_rel_grad_error", worst)
+    assert worst < GRAD_RTOL
+    # any angle of the continuous joints gives the same value
+    theta = kinova.joint_coordinates(kinova.random_configuration(rng))
+    kinova.update(kinova.configuration(theta))
+    ref = obj.value(kinova)
+    for angle in (-3.0, 0.0, 2.0, 9.0):
+        t = theta.copy()
+        t[cont] = angle
+        kinova.update(kinova.configuration(t))
+        assert obj.value(kinova) == ref
+
+
+def test_continuous_arm_obstacle_gradient(kinova: Arm, rng: np.random.Generator, record_property: Record) -> None:
+    worst = 0.0
+    for q in samples(kinova, rng, 30):
+        kinova.update(q)
+        positions = np.array([kinova.frame_pose(p.frame).act(np.array(p.offset)) for p in KINOVA_POINTS])
+        while True:
+            spheres = []
+            for k in (1, 3):
+                direction = rng.normal(size=3)
+                direction /= np.linalg.norm(direction)
+                radius, gap = float(rng.uniform(0.03, 0.1)), float(rng.uniform(0.01, 0.09))
+                spheres.append(Sphere(tuple(positions[k] + (radius + gap) * direction), radius))  # type: ignore[arg-type]
+            centres = np.array([s.center for s in spheres])
+            radii = np.array([s.radius for s in spheres])
+            clearance = np.linalg.norm(positions[:, None] - centres[None], axis=2) - radii
+            if np.all(np.abs(clearance - 0.15) > 1e-3):
+                break
+        obj = ObstacleDistance(KINOVA_POINTS, spheres, influence=0.15)
+        assert obj.value(kinova) < -1e-4
+        by_hand = _obstacle_value_by_hand(kinova, list(KINOVA_POINTS), spheres, 0.15)
+        np.testing.assert_allclose(obj.value(kinova), by_hand, rtol=1e-12)
+        worst = max(worst, gradient_error_along(kinova, obj, q))
+    record_property("max_rel_grad_error", worst)
+    assert worst < GRAD_RTOL
+
+
+def test_continuous_arm_joint_rate_energy(kinova: Arm, rng: np.random.Generator) -> None:
+    inertia = JointRateEnergy("inertia")
+    ref = kinova.model.createData()
+    for q in samples(kinova, rng, 10):
+        kinova.update(q)
+        m = inertia.metric(kinova)
+        assert m.shape == (kinova.nv, kinova.nv)
+        np.testing.assert_array_equal(m, m.T)
+        assert np.linalg.eigvalsh(m).min() > 0.0
+        qdot = rng.uniform(-0.6, 0.6, kinova.nv)
+        kinetic = pin.computeKineticEnergy(kinova.model, ref, q, qdot)
+        np.testing.assert_allclose(inertia.value(kinova, qdot), kinetic, rtol=1e-12)
+        np.testing.assert_allclose(inertia.gradient(kinova, qdot), m @ qdot, rtol=1e-14)
+        np.testing.assert_array_equal(kinova.q, q)
+    w = rng.uniform(0.5, 2.0, kinova.nv)
+    np.testing.assert_array_equal(JointRateEnergy(w).metric(kinova), np.diag(w))
+    with pytest.raises(InputShapeError, match=re.escape("JointRateEnergy.weights")):
+        JointRateEnergy(np.ones(kinova.nq)).metric(kinova)
+
+
+def test_continuous_arm_combined_gradient(kinova: Arm, rng: np.random.Generator) -> None:
+    kinova.update(kinova.random_configuration(rng, margin=1e-2))
+    a, b = Manipulability(gain=2.0), JointLimitDistance(gain=0.3)
+    z = combined_gradient([a, b], kinova)
+    assert z.shape == (kinova.nv,)
+    np.testing.assert_allclose(z, 2.0 * a.gradient(kinova) + 0.3 * b.gradient(kinova), rtol=1e-14, atol=1e-16)

@@ -1,18 +1,24 @@
-"""Box bounds on the joint rates of one control step.
+"""Box bounds on the joint rates of one control step (``docs/qp.md``, "Box").
 
-For commanded angles ``q`` integrated over ``dt`` by ``q+ = q + qdot dt``, the rates that
-keep ``q+`` inside the position limits, obey the velocity limits and, optionally, the
-acceleration limits relative to the previous rate, form the box
+Everything here works on joint coordinates ``q`` of shape ``(nv,)`` (angles [rad],
+lengths [m]): callers pass ``arm.joint_coordinates(q_config)``, not the ``(nq,)``
+configuration of an arm with continuous joints. For commanded joint coordinates ``q``
+integrated over ``dt`` by ``q+ = q + qdot dt`` (what ``pinocchio.integrate`` does to each
+joint coordinate), the rates that keep ``q+`` inside the position limits, obey the
+velocity limits and, optionally, the acceleration limits relative to the previous rate,
+form the box
 
     max(-v_max, (q_min - q)/dt, qdot_prev - a_max dt)
         <= qdot <=
     min(v_max, (q_max - q)/dt, qdot_prev + a_max dt).
 
 When these sets do not intersect the bounds are relaxed in a fixed priority, so the box
-is never empty: velocity limits are never relaxed; a position bound that the velocity
-limit cannot reach in one step (a start outside the limits) is replaced by the fastest
-recovery the velocity limit allows; acceleration bounds that conflict with either are
-dropped for that joint. What was relaxed is reported.
+is never empty: velocity limits are never relaxed; a joint without position limits
+(``q_min = -inf``, ``q_max = +inf``: continuous joints) gets the velocity (and
+acceleration) bounds only; a position bound that the velocity limit cannot reach in one
+step (a start outside the limits) is replaced by the fastest recovery the velocity limit
+allows; acceleration bounds that conflict with either are dropped for that joint. What
+was relaxed is reported.
 """
 
 from __future__ import annotations
@@ -42,7 +48,7 @@ class JointBounds:
     """Position, velocity and (optional) acceleration limits of ``nv`` joints.
 
     Args:
-        q_min, q_max: ``(nv,)`` position limits [rad or m]; +-inf for none.
+        q_min, q_max: ``(nv,)`` joint-coordinate position limits [rad or m]; +-inf for none.
         v_max: ``(nv,)`` symmetric velocity limits [rad/s or m/s], > 0.
         a_max: ``(nv,)`` acceleration limits [rad/s^2], > 0, or None for none.
 
@@ -82,7 +88,12 @@ class JointBounds:
     def box(
         self, q: np.ndarray, dt: float, qdot_prev: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, BoundsReport]:
-        """Rate bounds ``(lb, ub)`` for one step from ``q`` over ``dt`` [s].
+        """Rate bounds ``(lb, ub)`` for one step from joint coordinates ``q`` over ``dt`` [s].
+
+        Args:
+            q: ``(nv,)`` joint coordinates (``arm.joint_coordinates(q_config)``) [rad or m].
+            dt: control period [s], > 0.
+            qdot_prev: ``(nv,)`` previous rates [rad/s or m/s], for the acceleration bounds.
 
         Returns:
             New arrays ``lb <= ub`` of shape ``(nv,)`` and a :class:`BoundsReport`.

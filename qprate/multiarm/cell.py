@@ -1,6 +1,6 @@
 """A cell of n >= 2 arms holding one payload: one shared MRF, one CRF (paper section 3).
 
-Frames (DESIGN.md section 1): every arm ``i`` has its own ``Base_i`` and ``Wrist_i``; the
+Frames (``docs/equations.md``, "Frames"): every arm ``i`` has its own ``Base_i`` and ``Wrist_i``; the
 cell has one ``World``, one ``CRF`` (a fixed pose ``World_T_CRF``) and, in joint mode, one
 ``MRF`` rigid with the grasped payload. Each arm reaches the MRF through its own
 ``Wrist_i_T_MRF`` (set by :meth:`Cell.grasp` from the arm's forward kinematics and the MRF
@@ -185,7 +185,7 @@ class Cell:
         return self.arms[self._index(i)].wrist_T_mrf
 
     def update(self, q: Sequence[np.ndarray]) -> None:
-        """Forward kinematics of every arm at ``q[i]`` (``(nv_i,)`` each) [rad].
+        """Forward kinematics of every arm at ``q[i]`` (configurations ``(nq_i,)`` each, :meth:`qprate.Arm.update`).
 
         Raises:
             CellSizeError / InputShapeError / NonFiniteInputError: before any arm is updated.
@@ -195,7 +195,16 @@ class Cell:
             arm.update(qi)
 
     def check_configurations(self, q: Sequence[np.ndarray], name: str = "q") -> list[np.ndarray]:
-        """Validate one configuration per arm; returns them as float arrays."""
+        """Validate one ``(nq_i,)`` configuration per arm (:meth:`qprate.Arm.check_configuration`).
+
+        Returns:
+            The validated configurations as new float arrays (continuous joints' ``(cos, sin)``
+            normalised).
+
+        Raises:
+            CellSizeError: not one configuration per arm.
+            InputShapeError / NonFiniteInputError / InvalidParameterError: a malformed configuration.
+        """
         if isinstance(q, np.ndarray) and q.ndim == 1:
             raise CellSizeError(f"{name} must hold one configuration per arm ({self.n}); got one flat array")
         q = list(q)

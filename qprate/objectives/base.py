@@ -1,4 +1,7 @@
-"""Interface of a configuration objective H(q) for Eq. 7 and the QP's secondary terms."""
+"""Interface of a configuration objective H(q) for Eq. 7 and the QP's secondary terms.
+
+See ``docs/equations.md``, "Eq. 7: redundancy", and ``docs/qp.md``, "The problem".
+"""
 
 from __future__ import annotations
 
@@ -20,6 +23,10 @@ class ConfigurationObjective(abc.ABC):
     Eq. 7 uses ``z = c grad H(q)``; each objective carries its gain ``c`` (``gain``,
     >= 0). Objectives are written so that larger is better (a distance, a margin).
     Both methods read the configuration of the arm's last :meth:`~qprate.Arm.update`.
+    Gradients are ``(nv,)`` covectors on the joint rates: entry ``i`` is
+    ``d/dh H(arm.integrate(q, e_i, h))`` at ``h = 0`` (the plain partial derivative for
+    revolute and prismatic joints; along the angle for a continuous joint), so that
+    ``grad H . qdot`` is the rate of change of ``H``.
 
     Args:
         gain: the gain ``c`` of Eq. 7 (units of H's inverse times rad/s).
@@ -36,7 +43,7 @@ class ConfigurationObjective(abc.ABC):
 
     @abc.abstractmethod
     def gradient(self, arm: Arm) -> np.ndarray:
-        """``(nv,)`` analytic gradient ``dH/dq``."""
+        """``(nv,)`` analytic gradient ``dH/dq`` along the joint rates (see the class docstring)."""
 
 
 def combined_gradient(objectives: Sequence[ConfigurationObjective], arm: Arm) -> np.ndarray:

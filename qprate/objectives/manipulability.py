@@ -16,9 +16,10 @@ if TYPE_CHECKING:
 def spatial_jacobian_derivatives(jac: np.ndarray) -> np.ndarray:
     """``(nv, 6, nv)`` derivatives ``dJ/dq_i`` of a serial chain's spatial (WORLD) Jacobian.
 
-    Column ``j`` of the spatial Jacobian is joint j's screw in World; for a serial chain
-    ``d J_j / d q_i = [J_i, J_j]`` (the motion cross product, ``Motion.cross``) for
-    ``i < j`` and 0 otherwise.
+    Column ``j`` of the spatial Jacobian is joint j's screw in World; for a serial chain of
+    1-dof joints (revolute, prismatic or continuous) ``d J_j / d q_i = [J_i, J_j]`` (the
+    motion cross product, ``Motion.cross``) for ``i < j`` and 0 otherwise, with ``d/dq_i``
+    the derivative along joint ``i``'s rate (:meth:`qprate.Arm.integrate` direction ``e_i``).
     """
     n = jac.shape[1]
     v, w = jac[:3].T, jac[3:].T  # (n, 3)
