@@ -1,5 +1,9 @@
 """PNG figures of a closed-loop run log (:mod:`qprate.sim.log`).
 
+The figures only read the log (its arrays and its ``pose_error`` / ``fk_mismatch``
+methods), so this module imports nothing of :mod:`qprate.sim` at run time: the simulation
+may import it, it never imports the simulation.
+
 Figures are drawn on matplotlib's Agg canvas directly (no pyplot, no global backend
 change), so they work headless and inside other applications:
 
@@ -14,12 +18,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .sim.log import RunLog
+if TYPE_CHECKING:
+    from .sim.log import RunLog
 
 _AXES = ("x", "y", "z")
 

@@ -1,4 +1,4 @@
-"""Load distribution among the arms holding one payload (DESIGN.md "Multiple arms").
+"""Load distribution among the arms holding one payload (docs/equations.md, "Load distribution").
 
 Frames and conventions:
 
@@ -49,8 +49,8 @@ from ..errors import (
     NotPositiveDefiniteError,
 )
 from ..solvers import QPBackend, QPProblem, Solution, make_backend, verify
+from ..solvers.polish import polish_active_set
 from .cell import as_se3
-from .polish import polish_active_set
 
 #: Standard gravity in World [m/s^2].
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -122,7 +122,7 @@ class WrenchDistribution:
 
 
 class LoadBalancer:
-    """The weighted wrench distribution of DESIGN.md, solved as a QP (or in closed form).
+    """The weighted wrench distribution of docs/equations.md, "Load distribution", solved as a QP (or in closed form).
 
     Args:
         payload_T_grasps: per arm, ``P_T_Grasp_i`` [SE3, m]; n >= 2.

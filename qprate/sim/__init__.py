@@ -1,21 +1,51 @@
 """The MuJoCo plant: simulated arms with joint servos, F/T sensors, cameras, scenes and the closed loop.
 
 Importing this package before ``mujoco`` lets it choose a headless OpenGL backend for the
-cameras (see :mod:`qprate.sim._gl`).
+cameras (see :mod:`qprate.sim._gl`). The run log (:mod:`.log`) needs no MuJoCo and is
+imported with the package; every other name is imported on first use (PEP 562), so
+reading and plotting a saved log does not load ``mujoco``.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 from ._gl import configure_before_import
 
 configure_before_import()
 
-from .camera import Camera, CameraIntrinsics  # noqa: E402
 from .log import RunLog, load, save  # noqa: E402
-from .loop import StepLoop  # noqa: E402
-from .plant import DEFAULT_GAINS, PIDGains, Plant, PlantArm  # noqa: E402
-from .runner import ClosedLoopRunner, RunState, converged  # noqa: E402
-from .scenario import Scenario, build, load_scenario  # noqa: E402
-from .scene import SceneItem, compose  # noqa: E402
-from .sensors import ForceTorqueSensor, ToolLoad  # noqa: E402
+
+if TYPE_CHECKING:
+    from .camera import Camera, CameraIntrinsics
+    from .loop import StepLoop
+    from .plant import DEFAULT_GAINS, PIDGains, Plant, PlantArm
+    from .runner import ClosedLoopRunner, RunState, converged
+    from .scenario import Scenario, build, load_scenario
+    from .scene import SceneItem, compose
+    from .sensors import ForceTorqueSensor, ToolLoad
+
+#: Names that need MuJoCo, resolved on first access (:func:`__getattr__`), by the module that defines them.
+_LAZY = {
+    "Camera": ".camera",
+    "CameraIntrinsics": ".camera",
+    "StepLoop": ".loop",
+    "DEFAULT_GAINS": ".plant",
+    "PIDGains": ".plant",
+    "Plant": ".plant",
+    "PlantArm": ".plant",
+    "ClosedLoopRunner": ".runner",
+    "RunState": ".runner",
+    "converged": ".runner",
+    "Scenario": ".scenario",
+    "build": ".scenario",
+    "load_scenario": ".scenario",
+    "SceneItem": ".scene",
+    "compose": ".scene",
+    "ForceTorqueSensor": ".sensors",
+    "ToolLoad": ".sensors",
+}
 
 __all__ = [
     "DEFAULT_GAINS",
@@ -39,3 +69,17 @@ __all__ = [
     "load_scenario",
     "save",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a MuJoCo-dependent name on first access (PEP 562)."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,8 +1,9 @@
 """The closed-loop run log and its ``.npz`` file format.
 
 One row per control step ``k`` (``N`` steps, ``nv`` joints of the controlled arm). Frames:
-World (inertial), CRF, MRF as in DESIGN.md; poses are ``(4, 4)`` homogeneous matrices
-``a_T_b`` [m]; twists ``(v, w)`` [m/s, rad/s]; wrenches ``(f, m)`` [N, N m].
+World (inertial), CRF, MRF as in docs/equations.md, "Frames"; poses are ``(4, 4)``
+homogeneous matrices ``a_T_b`` [m]; twists ``(v, w)`` [m/s, rad/s]; wrenches ``(f, m)``
+[N, N m].
 
 File keys (``numpy.savez_compressed``; load with ``numpy.load`` without pickles):
 

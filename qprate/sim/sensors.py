@@ -21,7 +21,7 @@ is its negative, so :class:`ForceTorqueSensor` returns ``-(force, torque)`` of M
 plus an optional constant bias and seeded Gaussian noise.
 
 The tool's mass and centre of mass (:class:`ToolLoad`) are exposed so that the controller
-can subtract the weight (DESIGN.md, Eq. 5): ``F_contact = F_S - weight_wrench(S_R_World)``.
+can subtract the weight (docs/equations.md, Eq. 5): ``F_contact = F_S - weight_wrench(S_R_World)``.
 """
 
 from __future__ import annotations

@@ -4,19 +4,37 @@ Every source (:class:`~qprate.sources.base.RateSource`) has a name, a per-axis g
 on/off switch and ``contribution(arm, t) -> SourceOutput``: the MRF twist ``(v, w)``
 relative to the CRF [m/s, rad/s] it contributes, in the coordinates it names. The
 :class:`~qprate.sources.junction.SummingJunction` adds the contributions of the enabled
-sources in one set of coordinates (DESIGN.md, "Summing junction"). Older sources that
-only offer ``rate(arm)`` in CRF coordinates join through :func:`as_source`.
+sources in one set of coordinates (docs/equations.md, "Summing junction"). Older sources
+that only offer ``rate(arm)`` in CRF coordinates join through :func:`as_source`.
+
+The vision names (:class:`VisionSource`, :class:`MarkerDetector`, :class:`MarkerPose`)
+need OpenCV; they are imported on first use, so ``import qprate.sources`` does not load
+``cv2``.
 """
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from .base import CrfRateSource, RateSource, SourceOutput, WrappedSource, as_source
 from .force import ForceSource
+from .ground_truth import GroundTruthTargetPose
 from .joystick import JoystickSource, TraceInput, apply_deadband, trace_from_segments
 from .junction import JunctionLog, JunctionRecord, SummingJunction
 from .position import PositionSource
 from .reflection import ForceReflection, load_hand_controller
-from .vision import GroundTruthTargetPose, MarkerDetector, MarkerPose, VisionSource
+
+if TYPE_CHECKING:
+    from .marker import MarkerDetector, MarkerPose
+    from .vision import VisionSource
+
+#: Names resolved on first access (:func:`__getattr__`), by the module that defines them.
+_LAZY = {
+    "MarkerDetector": ".marker",
+    "MarkerPose": ".marker",
+    "VisionSource": ".vision",
+}
 
 #: What the closed-loop runner needs of a source: ``rate(arm) -> (6,)`` in CRF coordinates.
 Source = CrfRateSource
@@ -44,3 +62,17 @@ __all__ = [
     "load_hand_controller",
     "trace_from_segments",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a vision name on first access (PEP 562); it needs OpenCV."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

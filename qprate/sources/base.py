@@ -10,7 +10,7 @@ contribution is expressed in the axes of one of the arm's coordinate frames
 (:data:`COORDS`: ``"world"``, ``"base"``, ``"wrist"``, ``"crf"``, ``"mrf"``); the summing
 junction rotates every contribution into its common coordinates before adding them
 (:func:`change_coords`). Because the twist is always that of the MRF origin, a change of
-coordinates only rotates both halves: no lever-arm term appears (DESIGN.md, Eq. 1).
+coordinates only rotates both halves: no lever-arm term appears (docs/equations.md, Eq. 1).
 
 Every source has its own on/off switch (:attr:`RateSource.enabled`). A disabled or
 invalid source contributes exactly zero, with a status saying why

@@ -1,4 +1,4 @@
-"""The force controller (paper section 2.5; DESIGN.md Eq. 5): damping-only impedance and FMA.
+"""The force controller (paper section 2.5; docs/equations.md, Eq. 5): damping-only impedance and FMA.
 
 Sign convention of the sensor (the plant's, :mod:`qprate.sim.sensors`): a reading
 ``F_S = (f_S, m_S)`` [N, N m] is **the wrench the environment exerts on the tool**, in S

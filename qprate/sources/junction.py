@@ -1,4 +1,4 @@
-"""The summing junction (DESIGN.md, "Summing junction"; paper section 2.6).
+"""The summing junction (docs/equations.md, "Summing junction"; paper section 2.6).
 
 ::
 

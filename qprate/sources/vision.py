@@ -1,4 +1,4 @@
-"""The vision controller (paper section 2.4; DESIGN.md "Vision"): servo the lens to a stored view.
+"""The vision controller (paper section 2.4; docs/equations.md, "Vision"): servo the lens to a stored view.
 
 Frames:
 
@@ -14,9 +14,11 @@ Frames:
   ``cv2.aruco`` reports them and :data:`cv2.SOLVEPNP_IPPE_SQUARE` expects them).
 * ``V``, the lens pose the stored (reference) image was taken from.
 
-Measurement: :class:`MarkerDetector` finds the marker in an RGB image
-(``cv2.aruco.ArucoDetector``, sub-pixel corner refinement) and solves
-``cv2.solvePnP(..., flags=SOLVEPNP_IPPE_SQUARE)`` for ``L_T_T``. The reference image gives
+Measurement: :class:`~qprate.sources.marker.MarkerDetector` finds the marker in an RGB
+image (``cv2.aruco.ArucoDetector``, sub-pixel corner refinement) and solves
+``cv2.solvePnP(..., flags=SOLVEPNP_IPPE_SQUARE)`` for ``L_T_T``; in simulation,
+:class:`~qprate.sources.ground_truth.GroundTruthTargetPose` gives the true ``L_T_T``
+instead. The reference image gives
 ``V_T_T`` the same way (:meth:`VisionSource.set_reference`), hence ``T_T_V = inv(V_T_T)``.
 
 Error (exactly :class:`~qprate.sources.position.PositionSource`'s log-map error with Lens
@@ -55,174 +57,45 @@ image (wrong shape or dtype, NaN) raises a named error instead and changes nothi
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Any, Protocol
 
-import cv2
 import numpy as np
 import pinocchio as pin
 
 from .._checks import as_array, positive_scalar
 from ..arm import Arm
-from ..errors import (
-    FrameError,
-    InputShapeError,
-    InvalidParameterError,
-    NonFiniteInputError,
-    TargetNotFoundError,
-)
+from ..errors import FrameError, InvalidParameterError, TargetNotFoundError
 from .base import STATUS_NO_INPUT, STATUS_NO_TARGET, STATUS_OK, STATUS_STALE, Clock, RateSource
+from .ground_truth import GroundTruthTargetPose
+from .marker import (
+    DEFAULT_DICTIONARY,
+    DEFAULT_MARKER_ID,
+    DEFAULT_MARKER_LENGTH,
+    Intrinsics,
+    MarkerDetector,
+    MarkerPose,
+    camera_matrix,
+    check_image,
+)
+from .poses import checked_pose, lens_spec, pose_error
+
+__all__ = [
+    "DEFAULT_DICTIONARY",
+    "DEFAULT_MARKER_ID",
+    "DEFAULT_MARKER_LENGTH",
+    "STATUS_NO_REFERENCE",
+    "GroundTruthTargetPose",
+    "Intrinsics",
+    "MarkerDetector",
+    "MarkerPose",
+    "TargetNotFoundError",
+    "VisionSource",
+    "camera_matrix",
+    "check_image",
+    "pose_error",
+]
 
 #: Status before :meth:`VisionSource.set_reference` (or :meth:`~VisionSource.set_reference_pose`).
 STATUS_NO_REFERENCE = "no_reference"
-
-#: Default marker: ``cv2.aruco.DICT_4X4_50`` id 0, 0.08 m (``models/scenes/fiducial.xml``).
-DEFAULT_DICTIONARY = cv2.aruco.DICT_4X4_50
-DEFAULT_MARKER_ID = 0
-DEFAULT_MARKER_LENGTH = 0.08
-
-_IDENTITY = pin.SE3.Identity()
-
-
-class Intrinsics(Protocol):
-    """Pinhole intrinsics (e.g. :class:`qprate.sim.CameraIntrinsics`): focal lengths and principal point [px]."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-
-
-@dataclass(frozen=True)
-class MarkerPose:
-    """One detection of the marker in an image.
-
-    Attributes:
-        lens_T_target: ``L_T_T``, the marker frame in the lens frame [m].
-        corners: ``(4, 2)`` refined pixel corners ``(u, v)`` [px], top-left, top-right,
-            bottom-right, bottom-left of the marker.
-        reprojection_error: RMS distance between the corners and the projection of the
-            model corners at ``lens_T_target`` [px].
-    """
-
-    lens_T_target: pin.SE3
-    corners: np.ndarray
-    reprojection_error: float
-
-
-class MarkerDetector:
-    """Finds one ArUco marker in RGB images and estimates its pose ``L_T_T`` by PnP.
-
-    Args:
-        marker_length: side of the marker's black square [m], > 0.
-        dictionary: a ``cv2.aruco`` predefined dictionary id (e.g. ``cv2.aruco.DICT_4X4_50``).
-        marker_id: id of the marker to look for, >= 0.
-        parameters: ``cv2.aruco.DetectorParameters``; default: the defaults with sub-pixel
-            corner refinement (``CORNER_REFINE_SUBPIX``).
-
-    Raises:
-        InvalidParameterError / NonFiniteInputError: a malformed length or id, or an
-            unknown dictionary.
-    """
-
-    def __init__(
-        self,
-        marker_length: float = DEFAULT_MARKER_LENGTH,
-        *,
-        dictionary: int = DEFAULT_DICTIONARY,
-        marker_id: int = DEFAULT_MARKER_ID,
-        parameters: Any | None = None,
-    ) -> None:
-        self.marker_length = positive_scalar(marker_length, "marker_length")
-        if isinstance(marker_id, bool) or not isinstance(marker_id, (int, np.integer)) or marker_id < 0:
-            raise InvalidParameterError(f"marker_id must be an integer >= 0; got {marker_id!r}")
-        try:
-            self._dictionary = cv2.aruco.getPredefinedDictionary(int(dictionary))
-        except (cv2.error, TypeError, ValueError) as exc:
-            raise InvalidParameterError(
-                f"dictionary must be a cv2.aruco predefined dictionary id (e.g. cv2.aruco.DICT_4X4_50); "
-                f"got {dictionary!r}"
-            ) from exc
-        n_markers = int(self._dictionary.bytesList.shape[0])
-        if marker_id >= n_markers:
-            raise InvalidParameterError(f"marker_id {marker_id} is not in the dictionary (ids 0..{n_markers - 1})")
-        self.marker_id = int(marker_id)
-        if parameters is None:
-            parameters = cv2.aruco.DetectorParameters()
-            parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-        self._detector = cv2.aruco.ArucoDetector(self._dictionary, parameters)
-        h = 0.5 * self.marker_length
-        #: ``(4, 3)`` marker corners in T [m], in the order of :attr:`MarkerPose.corners`.
-        self.object_points = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-        self.object_points.flags.writeable = False
-
-    def detect(self, image: np.ndarray) -> np.ndarray | None:
-        """``(4, 2)`` pixel corners [px] of the marker in ``image``, or None when not found.
-
-        Args:
-            image: ``(H, W, 3)`` uint8 RGB image.
-
-        Raises:
-            InputShapeError / NonFiniteInputError: as :func:`check_image`.
-        """
-        gray = cv2.cvtColor(np.ascontiguousarray(check_image(image)), cv2.COLOR_RGB2GRAY)
-        corners, ids, _ = self._detector.detectMarkers(gray)
-        if ids is None:
-            return None
-        found = [
-            np.asarray(c, dtype=float).reshape(4, 2)
-            for c, i in zip(corners, ids.ravel(), strict=True)
-            if i == self.marker_id
-        ]
-        if not found:
-            return None
-        # Several copies of the id: take the one that looks largest (perimeter in pixels).
-        return max(found, key=lambda c: float(np.linalg.norm(np.roll(c, 1, axis=0) - c, axis=1).sum()))
-
-    def estimate(self, image: np.ndarray, intrinsics: Intrinsics | np.ndarray) -> MarkerPose | None:
-        """Detect the marker and solve PnP (``SOLVEPNP_IPPE_SQUARE``) for ``L_T_T``.
-
-        Args:
-            image: ``(H, W, 3)`` uint8 RGB image.
-            intrinsics: the camera's pinhole intrinsics (an object with ``fx, fy, cx, cy``
-                and ``width, height`` [px], such as :class:`qprate.sim.CameraIntrinsics`) or
-                a ``(3, 3)`` camera matrix; no lens distortion.
-
-        Returns:
-            The detection, or None when the marker is not found, PnP fails, or the pose is
-            not finite or puts the marker behind the lens.
-
-        Raises:
-            InputShapeError / NonFiniteInputError: a malformed image or intrinsics, or an
-                image whose size differs from the intrinsics' ``width`` x ``height``.
-        """
-        k = camera_matrix(intrinsics)
-        image = check_image(image)
-        size = _intrinsics_size(intrinsics)
-        if size is not None and image.shape[:2] != (size[1], size[0]):
-            raise InputShapeError(
-                f"image is {image.shape[1]} x {image.shape[0]} px but the intrinsics are for "
-                f"{size[0]} x {size[1]} px (width x height)"
-            )
-        corners = self.detect(image)
-        if corners is None:
-            return None
-        try:
-            ok, rvec, tvec = cv2.solvePnP(self.object_points, corners, k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-        except cv2.error:
-            return None
-        if not ok:
-            return None
-        rvec, tvec = np.asarray(rvec, dtype=float).ravel(), np.asarray(tvec, dtype=float).ravel()
-        if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))) or tvec[2] <= 0.0:
-            return None
-        rot = cv2.Rodrigues(rvec)[0]
-        projected, _ = cv2.projectPoints(self.object_points, rvec, tvec, k, None)
-        rms = float(np.sqrt(np.mean(np.sum((projected.reshape(4, 2) - corners) ** 2, axis=1))))
-        corners.flags.writeable = False
-        return MarkerPose(pin.SE3(rot, tvec), corners, rms)
 
 
 class VisionSource(RateSource):
@@ -268,7 +141,7 @@ class VisionSource(RateSource):
         enabled: bool = True,
         clock: Clock = time.monotonic,
     ) -> None:
-        lens_spec = _lens_spec(lens)
+        lens_checked = lens_spec(lens)
         if detector is not None and not isinstance(detector, MarkerDetector):
             raise InvalidParameterError(f"detector must be a MarkerDetector; got {type(detector).__name__}")
         if intrinsics is not None:
@@ -277,7 +150,7 @@ class VisionSource(RateSource):
         ang = None if max_angular is None else positive_scalar(max_angular, "max_angular")
         tmo = None if timeout is None else positive_scalar(timeout, "timeout")
         super().__init__(name, gains, coords="mrf", enabled=enabled, clock=clock)
-        self._lens = lens_spec
+        self._lens = lens_checked
         self.detector = detector if detector is not None else MarkerDetector()
         self.intrinsics = intrinsics
         self.max_linear = lin
@@ -321,7 +194,7 @@ class VisionSource(RateSource):
 
     def set_reference_pose(self, view_T_target: pin.SE3 | np.ndarray) -> None:
         """Store the desired view as a pose ``V_T_T`` [m] (e.g. a ground-truth pose)."""
-        self._target_T_view = _checked_pose(view_T_target, "reference pose V_T_T").inverse()
+        self._target_T_view = checked_pose(view_T_target, "reference pose V_T_T").inverse()
 
     @property
     def reference(self) -> pin.SE3 | None:
@@ -377,7 +250,7 @@ class VisionSource(RateSource):
         Raises:
             InputShapeError / NonFiniteInputError: a malformed pose or time (state unchanged).
         """
-        pose = None if lens_T_target is None else _checked_pose(lens_T_target, "measured pose L_T_T")
+        pose = None if lens_T_target is None else checked_pose(lens_T_target, "measured pose L_T_T")
         t = self.now(t)
         if pose is None:
             self._lost = True
@@ -423,7 +296,7 @@ class VisionSource(RateSource):
                 raise InvalidParameterError(f"source {self.name!r} has no measurement; call set_image first")
             lens_T_target = self._lens_T_target
         else:
-            lens_T_target = _checked_pose(lens_T_target, "lens_T_target")
+            lens_T_target = checked_pose(lens_T_target, "lens_T_target")
         return pose_error(lens_T_target.inverse(), self._target_T_view)
 
     def wrist_T_lens(self, arm: Arm) -> pin.SE3:
@@ -459,7 +332,7 @@ class VisionSource(RateSource):
             (6,) twist of the MRF origin in MRF axes [m/s, rad/s].
         """
         x = as_array(xdot_lens_T, (6,), "xdot_lens_T")
-        pose = self._lens_T_target if lens_T_target is None else _checked_pose(lens_T_target, "lens_T_target")
+        pose = self._lens_T_target if lens_T_target is None else checked_pose(lens_T_target, "lens_T_target")
         if pose is None:
             raise InvalidParameterError(f"source {self.name!r} has no measurement; call set_image first")
         return (self.mrf_T_lens(arm) * pin.SE3(pose.rotation, np.zeros(3))).act(pin.Motion(x)).vector
@@ -495,125 +368,3 @@ class VisionSource(RateSource):
                 f"source {self.name!r} has no camera intrinsics; pass intrinsics= here or to the constructor"
             )
         return k
-
-
-class GroundTruthTargetPose:
-    """Ground truth ``L_T_T`` from a simulated plant's site poses (for tests; no image involved).
-
-    This reads the simulator's true poses of the lens site and of the marker site, which a
-    real camera does not have; use it to check the image path or to test the control law
-    without rendering.
-
-    Args:
-        plant: an object with ``site_pose(name) -> (4, 4)`` World poses, e.g.
-            :class:`qprate.sim.Plant`.
-        lens_site: the lens site (OpenCV convention), e.g. ``"camera"``.
-        target_site: the marker site (the T frame), e.g. ``"fiducial/marker"``.
-    """
-
-    def __init__(self, plant: Any, lens_site: str = "camera", target_site: str = "fiducial/marker") -> None:
-        if not callable(getattr(plant, "site_pose", None)):
-            raise InvalidParameterError(f"{plant!r} has no method site_pose(name); cannot give ground truth")
-        self.plant = plant
-        self.lens_site = lens_site
-        self.target_site = target_site
-        self.world_T_lens()
-        self.world_T_target()
-
-    def world_T_lens(self) -> pin.SE3:
-        """True ``World_T_L`` [m]."""
-        return _checked_pose(self.plant.site_pose(self.lens_site), f"site {self.lens_site!r} pose")
-
-    def world_T_target(self) -> pin.SE3:
-        """True ``World_T_T`` [m]."""
-        return _checked_pose(self.plant.site_pose(self.target_site), f"site {self.target_site!r} pose")
-
-    def read(self) -> pin.SE3:
-        """True ``L_T_T = inv(World_T_L) World_T_T`` [m] at the plant's current state."""
-        return self.world_T_lens().actInv(self.world_T_target())
-
-
-# ---------------------------------------------------------------------- helpers
-def pose_error(crf_T_mrf: pin.SE3, crf_T_des: pin.SE3) -> np.ndarray:
-    """(6,) log-map pose error in CRF axes, as :class:`~qprate.sources.position.PositionSource`.
-
-    ``e_p = p_DES - p_MRF`` [m], ``e_o = CRF_R_MRF log3(inv(CRF_R_MRF) CRF_R_DES)`` [rad].
-    """
-    rot = crf_T_mrf.rotation
-    out = np.empty(6)
-    out[:3] = crf_T_des.translation - crf_T_mrf.translation
-    out[3:] = rot @ pin.log3(rot.T @ crf_T_des.rotation)
-    return out
-
-
-def check_image(image: object, name: str = "image") -> np.ndarray:
-    """Return ``image`` if it is an ``(H, W, 3)`` uint8 RGB array (H, W >= 1).
-
-    Raises:
-        NonFiniteInputError: a float array containing NaN or inf.
-        InputShapeError: not an array, another shape, or another dtype.
-    """
-    if not isinstance(image, np.ndarray):
-        raise InputShapeError(f"{name} must be a numpy array of shape (H, W, 3) and dtype uint8; "
-                              f"got {type(image).__name__}")
-    if image.dtype.kind in "fc" and not np.all(np.isfinite(image)):
-        raise NonFiniteInputError(f"{name} contains NaN or inf; an RGB image must be (H, W, 3) uint8")
-    if image.ndim != 3 or image.shape[2] != 3 or image.shape[0] < 1 or image.shape[1] < 1:
-        raise InputShapeError(f"{name} must have shape (H, W, 3) (RGB); got shape {image.shape}")
-    if image.dtype != np.uint8:
-        raise InputShapeError(f"{name} must have dtype uint8 (0..255 per channel); got {image.dtype}")
-    return image
-
-
-def camera_matrix(intrinsics: Intrinsics | np.ndarray) -> np.ndarray:
-    """``(3, 3)`` camera matrix ``K`` [px] of intrinsics or of a matrix (validated).
-
-    Raises:
-        InputShapeError / NonFiniteInputError / InvalidParameterError: not intrinsics, not a
-            finite upper-triangular ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` with ``fx, fy > 0``.
-    """
-    if isinstance(intrinsics, np.ndarray):
-        k = as_array(intrinsics, (3, 3), "camera matrix")
-    else:
-        try:
-            fx, fy, cx, cy = (float(getattr(intrinsics, a)) for a in ("fx", "fy", "cx", "cy"))
-        except (AttributeError, TypeError, ValueError) as exc:
-            raise InvalidParameterError(
-                f"intrinsics must have fx, fy, cx, cy (e.g. qprate.sim.CameraIntrinsics) or be a (3, 3) matrix; "
-                f"got {type(intrinsics).__name__}"
-            ) from exc
-        k = as_array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], (3, 3), "camera matrix")
-    if k[0, 0] <= 0.0 or k[1, 1] <= 0.0 or np.any(k[[1, 2, 2], [0, 0, 1]] != 0.0) or k[2, 2] != 1.0:
-        raise InvalidParameterError(
-            f"camera matrix must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0; got {k.tolist()}"
-        )
-    return k
-
-
-def _intrinsics_size(intrinsics: Intrinsics | np.ndarray) -> tuple[int, int] | None:
-    if isinstance(intrinsics, np.ndarray):
-        return None
-    w, h = getattr(intrinsics, "width", None), getattr(intrinsics, "height", None)
-    return None if w is None or h is None else (int(w), int(h))
-
-
-def _checked_pose(pose: object, name: str) -> pin.SE3:
-    hom = pose.homogeneous if isinstance(pose, pin.SE3) else pose
-    hom = as_array(hom, (4, 4), name)
-    rot = hom[:3, :3]
-    if np.max(np.abs(hom[3] - (0.0, 0.0, 0.0, 1.0))) > 1e-9:
-        raise InputShapeError(f"{name} must have last row (0, 0, 0, 1)")
-    if np.linalg.norm(rot.T @ rot - np.eye(3)) > 1e-6 or np.linalg.det(rot) < 0:
-        raise InputShapeError(f"{name} must have a proper rotation (R^T R = I, det R = +1)")
-    u, _, vt = np.linalg.svd(rot)  # re-orthonormalise (site matrices are float rounded)
-    return pin.SE3(u @ vt, hom[:3, 3].copy())
-
-
-def _lens_spec(lens: str | pin.SE3) -> str | pin.SE3:
-    if isinstance(lens, str):
-        if not lens:
-            raise InvalidParameterError("lens must be a non-empty frame name or a pinocchio.SE3 (Wrist_T_L)")
-        return lens
-    if isinstance(lens, pin.SE3):
-        return _checked_pose(lens, "lens pose Wrist_T_L")
-    raise InputShapeError(f"lens must be a frame name or a pinocchio.SE3 (Wrist_T_L); got {lens!r}")
