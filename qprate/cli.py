@@ -10,7 +10,7 @@ from collections.abc import Sequence
 #: Sub-commands: name -> module providing ``add_arguments(parser)`` and ``main(args) -> int``.
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("qprate.demo", "run the richest working demo headless and print its summary"),
-    "run": ("qprate.sim.cli_run", "run a scenario file from problems/ against the MuJoCo plant"),
+    "run": ("qprate.cli_run", "run a scenario file from problems/ against the MuJoCo plant"),
 }
 
 

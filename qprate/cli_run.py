@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..errors import QprateError, ScenarioError, ViewerUnavailableError
-from ._gl import has_display
-from .log import RunLog, save
-from .runner import RunState
-from .scenario import ScenarioSetup, build, load_scenario
+from .errors import QprateError, ScenarioError, ViewerUnavailableError
+from .sim._gl import has_display
+from .sim.log import RunLog, save
+from .sim.runner import RunState
+from .sim.scenario import ScenarioSetup, build, load_scenario
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,8 +41,8 @@ def _recorder(args: argparse.Namespace, controller: object, name: str, out: Path
     """Attach a :class:`~qprate.solvers.problemset.StepRecorder` when ``--record-qps`` is given."""
     if not args.record_qps:
         return None
-    from ..resolvers import QPResolver
-    from ..solvers.problemset import ProblemSetWriter, StepRecorder
+    from .resolvers import QPResolver
+    from .solvers.problemset import ProblemSetWriter, StepRecorder
 
     resolver = getattr(controller, "resolver", None)
     if not isinstance(resolver, QPResolver):
@@ -68,7 +68,7 @@ def _check_viewer() -> None:
 
 def main(args: argparse.Namespace) -> int:
     """``qprate run``; returns the exit code (a file with ``[[phase]]`` tables runs as a task script)."""
-    from ..tasks.script import is_task_script, read_toml
+    from .tasks.script import is_task_script, read_toml
 
     try:
         if is_task_script(read_toml(args.scenario)):
@@ -103,7 +103,7 @@ def main(args: argparse.Namespace) -> int:
         bar.total = bar.n
         bar.refresh()
     bar.close()
-    from ..plotting import save_figures
+    from .plotting import save_figures
 
     log_path = save(log, out / "log.npz")
     figures = save_figures(log, out)
@@ -143,7 +143,7 @@ def _run_with_viewer(setup: ScenarioSetup, bar: tqdm) -> RunLog:
 
 def _main_task(args: argparse.Namespace) -> int:
     """Run a task script phase by phase; print each phase's outcome and write one log per phase."""
-    from ..tasks import build_task, load_task_script, run_task
+    from .tasks import build_task, load_task_script, run_task
 
     try:
         if args.view or args.duration is not None:

@@ -1,8 +1,10 @@
 """Demo: the main job, a dual-arm beam insertion (paper section 4), and the single-arm comparison.
 
 ``qprate demo`` (default): two Pandas insert a grasped beam into two receptacle nodes at once
-in MuJoCo, headless, with the task script ``problems/tasks/beam_insertion.toml``
-(:mod:`qprate.multiarm.beam_insertion`): the position controller brings the beam near its
+in MuJoCo, headless, with the cell task script ``problems/tasks/beam_insertion.toml``
+(read by :func:`qprate.tasks.load_beam_task`, run by :class:`qprate.tasks.BeamInsertion`
+through the task system's phase machine on the beam cell of
+:mod:`qprate.multiarm.beam_insertion`): the position controller brings the beam near its
 assembly pose while a scripted operator joystick lifts it on the way, the MRF alternates
 between the beam ends while each arm's vision controller servos its wrist camera to the
 stored view of its node's ArUco target, then the force controller drives the beam in until
@@ -16,7 +18,7 @@ joint-limit margin, success) and writes to ``--out`` (default ``out/demo``):
 * ``beam_forces.png``: contact force, insertion force with its threshold, internal force;
 * ``beam_margins.png``: smallest joint-limit margin of the two arms;
 * ``beam_insertion.gif``: the scene camera's video of the run (Pillow);
-* ``beam_log.npz``: the per-step signals (:class:`~qprate.multiarm.beam_insertion.InsertionLog`).
+* ``beam_log.npz``: the per-step signals (:class:`~qprate.tasks.cell_report.InsertionLog`).
 
 The exit code is 0 when the insertion succeeds, 1 when a phase fails (the summary says which
 and why).
@@ -49,7 +51,7 @@ from .resolvers import QPResolver, ReferenceResolver
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .multiarm.beam_insertion import InsertionReport
+    from .tasks.cell_report import InsertionReport
 
 _Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
 
@@ -172,9 +174,10 @@ def run_beam(out: Path, *, task: Path | None = None, resolver: str | None = None
     Returns:
         The run's report.
     """
-    from .multiarm.beam_insertion import BeamInsertion, load_task
+    from .tasks.cell import BeamInsertion
+    from .tasks.cell_script import load_beam_task
 
-    spec = load_task(task)
+    spec = load_beam_task(task)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if echo:

@@ -3,7 +3,9 @@
 The task script ``problems/tasks/beam_insertion.toml`` runs: (a) position controller with
 a scripted operator lift, (b) vision on end A, (c) vision on end B, (d) vision on end A
 again, (e) force insertion until the insertion force passes its threshold; FMA on both
-arms throughout (:mod:`qprate.multiarm.beam_insertion`).
+arms throughout. The task is a cell task of :mod:`qprate.tasks` (read by
+:func:`~qprate.tasks.load_beam_task`, run by :class:`~qprate.tasks.BeamInsertion` through the
+phase machine) on the beam cell of :mod:`qprate.multiarm.beam_insertion`.
 
 Perturbation: the beam's start pose (and the grasp with it) is moved by a translation
 uniform in +-3 cm per World axis and roll, pitch, yaw uniform in +-5 deg about the beam
@@ -20,6 +22,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+import qprate.multiarm
+from qprate import tasks
 from qprate.cli import main as cli_main
 from qprate.errors import TaskScriptError
 from qprate.multiarm import beam_insertion as bi
@@ -36,11 +40,11 @@ def _seeds(n: int, default: tuple[int, ...]) -> list[object]:
 
 
 @pytest.fixture(scope="module")
-def task() -> bi.BeamTask:
-    return bi.load_task()
+def task() -> tasks.BeamTask:
+    return tasks.load_beam_task()
 
 
-def _check_success(report: bi.InsertionReport, task: bi.BeamTask) -> None:
+def _check_success(report: tasks.InsertionReport, task: tasks.BeamTask) -> None:
     print("\n" + report.summary() + f"\nwall {report.wall_time:.1f} s")
     assert report.success, report.reason
     assert [p.name for p in report.phases] == [p.name for p in task.phases]
@@ -58,21 +62,21 @@ def _check_success(report: bi.InsertionReport, task: bi.BeamTask) -> None:
 
 
 @pytest.mark.parametrize("seed", _seeds(10, DEFAULT_QP_SEEDS))
-def test_insertion_succeeds_from_perturbed_starts_qp(task: bi.BeamTask, seed: int) -> None:
-    report = bi.BeamInsertion(task, resolver="qp", seed=seed, perturbation=PERTURBATION).run()
+def test_insertion_succeeds_from_perturbed_starts_qp(task: tasks.BeamTask, seed: int) -> None:
+    report = tasks.BeamInsertion(task, resolver="qp", seed=seed, perturbation=PERTURBATION).run()
     _check_success(report, task)
 
 
 @pytest.mark.parametrize("seed", _seeds(3, DEFAULT_REFERENCE_SEEDS))
-def test_insertion_succeeds_from_perturbed_starts_reference(task: bi.BeamTask, seed: int) -> None:
-    report = bi.BeamInsertion(task, resolver="reference", seed=seed, perturbation=PERTURBATION).run()
+def test_insertion_succeeds_from_perturbed_starts_reference(task: tasks.BeamTask, seed: int) -> None:
+    report = tasks.BeamInsertion(task, resolver="reference", seed=seed, perturbation=PERTURBATION).run()
     _check_success(report, task)
 
 
 # ---------------------------------------------------------------------------- failures
-def test_occluded_marker_fails_the_vision_phase_with_a_clear_reason(task: bi.BeamTask) -> None:
+def test_occluded_marker_fails_the_vision_phase_with_a_clear_reason(task: tasks.BeamTask) -> None:
     short = task.with_phase("vision_a", timeout=1.0)
-    report = bi.BeamInsertion(short, seed=0, occlude=("a",)).run()
+    report = tasks.BeamInsertion(short, seed=0, occlude=("a",)).run()
     print("\n" + report.summary())
     failed = report.failed_phase
     assert not report.success and failed is not None
@@ -83,10 +87,10 @@ def test_occluded_marker_fails_the_vision_phase_with_a_clear_reason(task: bi.Bea
     assert failed.duration == pytest.approx(1.0, abs=0.01)
 
 
-def test_unreachable_force_threshold_fails_the_force_phase_within_its_timeout(task: bi.BeamTask) -> None:
+def test_unreachable_force_threshold_fails_the_force_phase_within_its_timeout(task: tasks.BeamTask) -> None:
     quick = task.with_phase("insert", threshold=1000.0, timeout=1.0)
-    quick = bi.BeamTask(**{**quick.__dict__, "phases": tuple(p for p in quick.phases if p.kind != "vision")})
-    report = bi.BeamInsertion(quick, seed=0).run()
+    quick = tasks.BeamTask(**{**quick.__dict__, "phases": tuple(p for p in quick.phases if p.kind != "vision")})
+    report = tasks.BeamInsertion(quick, seed=0).run()
     print("\n" + report.summary())
     failed = report.failed_phase
     assert not report.success and failed is not None and failed.name == "insert"
@@ -112,13 +116,29 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
         path = tmp_path / "bad.toml"
         path.write_text(body)
         with pytest.raises(TaskScriptError) as info:
-            bi.load_task(path)
+            tasks.load_beam_task(path)
         print(f"{fld}: {info.value}")
-        assert info.value.field == fld
+        assert info.value.field == fld and fld in str(info.value)
+    path.write_text(text.replace("[camera]", "[camera", 1))  # not TOML: the file and the line are named
+    with pytest.raises(TaskScriptError) as info:
+        tasks.load_beam_task(path)
+    assert info.value.field == "" and str(path) in str(info.value) and "line 22" in str(info.value)
+
+
+def test_beam_task_names_stay_reachable_from_the_cell_package() -> None:
+    """The task's names of the cell package are those of the task system (one implementation)."""
+    pairs = {"BeamInsertion": "BeamInsertion", "BeamTask": "BeamTask", "ArmGoal": "ArmGoal",
+             "InsertionReport": "InsertionReport", "PhaseReport": "PhaseReport", "load_task": "load_beam_task",
+             "run_task": "run_beam_task"}
+    for old, new in pairs.items():
+        assert getattr(bi, old) is getattr(tasks, new), old
+        assert getattr(qprate.multiarm, old) is getattr(tasks, new), old
+    # Every phase kind of the cell task type has a handler of the one phase machine.
+    assert set(tasks.CELL_PHASE_KINDS) == {"position", "separate", "vision", "force", "release", "grasp"}
 
 
 # ---------------------------------------------------------------------------- assets
-def test_stored_reference_images_match_a_fresh_render(task: bi.BeamTask) -> None:
+def test_stored_reference_images_match_a_fresh_render(task: tasks.BeamTask) -> None:
     """The stored views are what the generator renders (PnP poses agree; backends may differ in pixels)."""
     fresh = bi.render_references(*task.camera_size)
     intr = CameraIntrinsics.from_fovy(60.0, *task.camera_size)

@@ -4,10 +4,11 @@ The task script ``problems/tasks/regrasp_beam.toml`` starts with the beam welded
 tools (joint mode, one shared MRF) above the receptacle nodes, lowers it into them, hands its
 weight to them and opens the welds (separate mode: each arm's MRF is its own tool tip), moves
 each arm to its own goal and back, re-grasps (welds closed, shared MRF re-defined from the
-measured joints) and lifts the beam out jointly (:mod:`qprate.multiarm.beam_insertion`,
-:class:`qprate.multiarm.plant_loop.BeamCellLoop`). Frames: World = CRF; lengths [m] (printed in
-mm), angles [rad] (printed in deg), forces [N], joint rates [rad/s]. Figures are printed (run
-with ``-s``).
+measured joints) and lifts the beam out jointly (a cell task of :mod:`qprate.tasks`, phase
+kinds ``position``, ``release``, ``separate``, ``grasp``, on the beam cell of
+:mod:`qprate.multiarm.beam_insertion` and :class:`qprate.multiarm.plant_loop.BeamCellLoop`).
+Frames: World = CRF; lengths [m] (printed in mm), angles [rad] (printed in deg), forces [N],
+joint rates [rad/s]. Figures are printed (run with ``-s``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from qprate import tasks
 from qprate.errors import CellModeError, InputShapeError, InvalidParameterError, QprateError, TaskScriptError
 from qprate.multiarm import GraspError, SeparateMotion
 from qprate.multiarm import beam_insertion as bi
@@ -36,9 +38,9 @@ RATE_JUMP_BOUND = 0.02
 
 @dataclasses.dataclass
 class Run:
-    runner: bi.BeamInsertion
-    report: bi.InsertionReport
-    task: bi.BeamTask
+    runner: tasks.BeamInsertion
+    report: tasks.InsertionReport
+    task: tasks.BeamTask
 
     def rows(self, name: str) -> np.ndarray:
         """Log rows of phase ``name``."""
@@ -48,8 +50,8 @@ class Run:
 
 @pytest.fixture(scope="module", params=["qp", "reference"])
 def run(request: pytest.FixtureRequest) -> Run:
-    task = bi.load_task(TASK)
-    runner = bi.BeamInsertion(task, resolver=request.param)
+    task = tasks.load_beam_task(TASK)
+    runner = tasks.BeamInsertion(task, resolver=request.param)
     report = runner.run()
     print("\n" + report.summary() + f"\nwall {report.wall_time:.1f} s")
     return Run(runner, report, task)
@@ -63,7 +65,7 @@ def test_script_runs_release_separate_grasp_joint(run: Run) -> None:
     assert [p.motion for p in run.task.phases if p.kind == "position"] == ["joint", "separate", "separate", "joint"]
     want = QPResolver if rep.resolver == "qp" else ReferenceResolver
     assert runner.loop.controller is not None
-    assert all(type(c.resolver) is want for c in runner.loop.controller.controllers)
+    assert all(type(r) is want for r in runner.loop.controller.resolvers)
     lg = runner.log
     joint, welded = lg.view("joint"), lg.view("welded")
     # joint -> separate -> joint, once each way, and the welds follow the mode.
@@ -236,7 +238,7 @@ timeout = 2.0
 def test_grasp_too_far_from_the_grasp_point_fails_naming_the_arm(tmp_path: Path, resolver: str) -> None:
     path = tmp_path / "too_far.toml"
     path.write_text(SHORT.format(resolver=resolver))
-    runner = bi.BeamInsertion(bi.load_task(path))
+    runner = tasks.BeamInsertion(tasks.load_beam_task(path))
     report = runner.run()
     print("\n" + report.summary() + f"\nwall {report.wall_time:.1f} s")
     failed = report.failed_phase
@@ -283,12 +285,12 @@ def test_loop_mode_errors_and_grasp_check_change_nothing(loop: BeamCellLoop) -> 
     with pytest.raises(CellModeError):
         loop.move_mrf(pin.SE3.Identity())
     # A shared (6,) twist is no separate-mode command: refused before anything is commanded.
-    count, q_cmd = loop.log.count, [c.q_cmd for c in loop.controller.controllers]  # type: ignore[union-attr]
+    count, q_cmd = loop.log.count, loop.controller.q_cmd  # type: ignore[union-attr]
     with pytest.raises(InputShapeError):
         loop.step(lambda t, c: np.zeros(6))
     assert loop.log.count == count
-    for c, q in zip(loop.controller.controllers, q_cmd, strict=True):  # type: ignore[union-attr]
-        np.testing.assert_array_equal(c.q_cmd, q)
+    for now, q in zip(loop.controller.q_cmd, q_cmd, strict=True):  # type: ignore[union-attr]
+        np.testing.assert_array_equal(now, q)
     # The beam (free, not stepped) moved 5 mm along World x: both tools are off their grasp points.
     beam = loop.scene.beam_pose()
     loop.scene.place_beam(pin.SE3(beam.rotation, beam.translation + np.array([0.005, 0.0, 0.0])))
@@ -355,7 +357,7 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
     ]
     for fld, phases in cases:
         with pytest.raises(TaskScriptError) as info:
-            bi.load_task(_script(tmp_path, *phases))
+            tasks.load_beam_task(_script(tmp_path, *phases))
         print(f"{fld}: {info.value}")
         assert isinstance(info.value, QprateError)
         assert info.value.field == fld
@@ -363,14 +365,14 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
 
 
 def test_shipped_script_loads_with_the_documented_goals() -> None:
-    task = bi.load_task(TASK)
+    task = tasks.load_beam_task(TASK)
     back = next(p for p in task.phases if p.name == "back_off")
     left, right = back.goals
     assert left is not None and right is not None and left.frame == right.frame == "grasp"
     assert left.position != right.position and left.rpy != right.rpy
     # A grasp-frame goal equals the World goal of the README's example for the right arm's grasp pose.
     grasp = pin.SE3(np.diag([1.0, -1.0, -1.0]), np.array([0.45, -0.40, 0.275]))
-    world = bi.ArmGoal((0.47, -0.40, 0.335), tuple(np.deg2rad([180.0, 0.0, 0.0])), "world").pose(grasp)
+    world = tasks.ArmGoal((0.47, -0.40, 0.335), tuple(np.deg2rad([180.0, 0.0, 0.0])), "world").pose(grasp)
     relative = dataclasses.replace(right, rpy=(0.0, 0.0, 0.0)).pose(grasp)
     assert relative.isApprox(world, 1e-12)
     release = next(p for p in task.phases if p.kind == "release")

@@ -1,12 +1,19 @@
-"""Task scripts: load-time validation and the shipped shared-control and hybrid scripts in MuJoCo.
+"""Task scripts: the TOML loader, the phase machine, the layering, validation, the shipped scripts.
+
+The one TOML loader and phase machine of :mod:`qprate.tasks`, the package layering (nothing
+below the task layer imports it), load-time validation, and the shipped shared-control and
+hybrid scripts in MuJoCo.
 
 Frames: World = CRF; MRF = the tool tip; S = the F/T sensor frame. Units: [m], [rad], [N], [s].
 """
 
 from __future__ import annotations
 
+import ast
 import copy
 import dataclasses
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +23,18 @@ import pytest
 
 from qprate.errors import QprateError, ScenarioError, TaskScriptError
 from qprate.resolvers import QPResolver, ReferenceResolver
-from qprate.tasks import build_task, load_task_script, parse_task_script, run_task
-from qprate.tasks.script import TaskScript, read_toml
+from qprate.sim.scenario import load_scenario
+from qprate.tasks import (
+    Hold,
+    PhaseMachine,
+    build_task,
+    load_beam_task,
+    load_task_script,
+    parse_task_script,
+    run_task,
+)
+from qprate.tasks.script import TaskScript
+from qprate.toml_loader import read_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ROOT / "problems" / "tasks"
@@ -37,6 +54,130 @@ def _error(data: dict[str, Any]) -> TaskScriptError:
     return info.value
 
 
+# ---------------------------------------------------------------------------- the one TOML loader
+def test_one_toml_loader_names_the_file_and_line_for_every_format(tmp_path: Path) -> None:
+    """Single-arm task scripts, cell task scripts and scenario files are read by the same function."""
+    bad = tmp_path / "broken.toml"
+    bad.write_text('name = "broken"\n[robot\nmodel = "panda"\n')
+    loaders = ((load_task_script, TaskScriptError, "file"), (load_beam_task, TaskScriptError, "task script"),
+               (load_scenario, ScenarioError, "scenario file"))
+    for load, cls, what in loaders:
+        with pytest.raises(ScenarioError) as info:
+            load(bad)
+        err = info.value
+        print(f"{load.__name__}: {err}")
+        assert type(err) is cls and err.field == ""
+        assert str(err).startswith(f"{what} {str(bad)!r} is not valid TOML") and "line 2" in str(err)
+        with pytest.raises(ScenarioError) as info:
+            load(tmp_path / "missing.toml")
+        assert type(info.value) is cls and "cannot be read" in str(info.value)
+    assert read_toml(HYBRID) == read_toml(HYBRID, TaskScriptError, "task script")
+    assert read_toml(HYBRID)["phase"][0]["name"] == "approach"
+
+
+# ---------------------------------------------------------------------------- the phase machine
+@dataclasses.dataclass(frozen=True)
+class _Step:
+    name: str
+    kind: str
+
+
+def test_phase_machine_runs_each_kind_in_order_and_stops_at_the_first_failure() -> None:
+    ran: list[tuple[int, str]] = []
+
+    def handler(k: int, phase: _Step) -> bool:
+        ran.append((k, phase.name))
+        return phase.name != "bad"
+
+    phases = [_Step("one", "a"), _Step("two", "b"), _Step("bad", "a"), _Step("four", "b")]
+    seen: list[bool] = []
+    done = PhaseMachine({"a": handler, "b": handler}, failed=lambda ok: not ok).run(phases, on_phase=seen.append)
+    assert ran == [(0, "one"), (1, "two"), (2, "bad")] and seen == [True, True, False]
+    assert done.results == [True, True, False] and done.failed == 2 and done.not_run == ["four"]
+    assert not done.success
+    # Without a failure test every phase runs; an unknown kind is refused before any phase runs.
+    ran.clear()
+    assert PhaseMachine({"a": handler, "b": handler}).run(phases).results == [True, True, False, True]
+    ran.clear()
+    with pytest.raises(TaskScriptError) as info:
+        PhaseMachine({"a": handler}).run(phases)
+    assert info.value.field == "phase[1].kind" and "'b'" in str(info.value) and ran == []
+
+
+def test_hold_counts_consecutive_samples() -> None:
+    hold = Hold(3)
+    assert [hold.update(ok) for ok in (True, True, False, True, True, True, True)] == [
+        False, False, False, False, False, True, True]
+    hold.reset()
+    assert not hold.update(True)
+    assert Hold(0).need == 1 and Hold(0).update(True)
+
+
+# ---------------------------------------------------------------------------- layering
+QPRATE = ROOT / "qprate"
+
+
+def _module_level_imports(path: Path) -> set[str]:
+    """Absolute names of the modules ``path`` imports at module level (not in functions or TYPE_CHECKING)."""
+    package = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    if path.name != "__init__.py":
+        package = package.rsplit(".", 1)[0]
+    else:
+        package = package.removesuffix(".__init__")
+    names: set[str] = set()
+
+    def visit(body: list[ast.stmt]) -> None:
+        for node in body:
+            if isinstance(node, ast.If):
+                if "TYPE_CHECKING" not in ast.unparse(node.test):
+                    visit(node.body)
+                visit(node.orelse)
+            elif isinstance(node, ast.Try):
+                visit(node.body)
+                for h in node.handlers:
+                    visit(h.body)
+            elif isinstance(node, ast.Import):
+                names.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1] if node.level else []
+                mod = ".".join([*base, node.module] if node.module else base)
+                names.add(mod)
+                names.update(f"{mod}.{a.name}" for a in node.names)
+
+    visit(ast.parse(path.read_text()).body)
+    return names
+
+
+def test_no_module_below_the_task_layer_imports_it_at_module_level() -> None:
+    """``qprate.tasks`` imports the simulator and the cell; they (and the rest of the library) never import it."""
+    offenders = []
+    for path in sorted(QPRATE.rglob("*.py")):
+        rel = path.relative_to(QPRATE)
+        if rel.parts[0] == "tasks" or rel.name in ("cli.py", "demo.py"):
+            continue
+        hits = sorted(n for n in _module_level_imports(path) if n == "qprate.tasks" or n.startswith("qprate.tasks."))
+        if hits:
+            offenders.append(f"{rel}: {hits}")
+    assert offenders == []
+    # The loader is a leaf: the standard library and the errors only.
+    loader = _module_level_imports(QPRATE / "toml_loader.py")
+    assert {n for n in loader if n.startswith("qprate")} <= {"qprate.errors", "qprate.errors.ScenarioError",
+                                                              "qprate.errors.TaskScriptError"}
+    code = ("import sys, qprate.toml_loader, qprate.tasks.phases; "
+            "print(sorted(m for m in sys.modules if m.startswith(('qprate.sim', 'qprate.tasks.', 'mujoco'))))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "['qprate.tasks.phases']"
+
+
+def test_task_system_modules_stay_small() -> None:
+    sizes = {p.name: len(p.read_text().splitlines()) for p in (QPRATE / "tasks").glob("*.py")}
+    sizes["beam_insertion.py"] = len((QPRATE / "multiarm" / "beam_insertion.py").read_text().splitlines())
+    print(sizes)
+    assert max(sizes.values()) <= 600
+
+
+# ---------------------------------------------------------------------------- single-arm scripts
 def test_shipped_scripts_load() -> None:
     for path in (SHARED, HYBRID):
         script = load_task_script(path)

@@ -26,13 +26,14 @@ sys.path.insert(0, str(HERE.parents[1]))  # this checkout's qprate, before any i
 def main() -> None:
     """Write the textures, then render and write the reference images."""
     from qprate.multiarm import beam_insertion as bi
+    from qprate.tasks import load_beam_task
 
     for marker_id in bi.MARKER_IDS:
         path = bi.texture_path(marker_id)
         path.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(path), bi.marker_texture(marker_id))
         print(f"wrote {path}")
-    task = bi.load_task(HERE / "beam_insertion.toml")
+    task = load_beam_task(HERE / "beam_insertion.toml")
     images = bi.render_references(*task.camera_size)
     for label, image in zip(bi.NODE_LABELS, images, strict=True):
         path = HERE / f"beam_node_{label}_ref.png"

@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,7 +64,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..controller import RateController
+from ..control import RateController
 from ..errors import QprateError, ScenarioError
 from ..models import SHIPPED, load_arm
 from ..resolvers import QPResolver, ReferenceResolver
@@ -74,11 +73,6 @@ from .plant import Plant
 from .runner import ClosedLoopRunner, RunState, converged
 from .scene import SceneItem, scene_path
 from .sensors import ForceTorqueSensor
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 _MISSING = object()
 
@@ -257,15 +251,10 @@ def load_scenario(path: str | Path) -> Scenario:
     Raises:
         ScenarioError: unreadable file or TOML, or any invalid field (named in the error).
     """
+    from ..toml_loader import read_toml  # the one TOML loader (a leaf module)
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"scenario file {str(p)!r} cannot be read: {exc}") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from exc
+    data = read_toml(p, ScenarioError, "scenario file")
     scenario = parse_scenario(data, default_name=p.stem, base_dir=p.parent)
     return dataclasses.replace(scenario, source_file=str(p))
 

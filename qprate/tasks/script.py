@@ -35,7 +35,12 @@ Per phase (times relative to the phase start):
   MRF or S coordinates, above a threshold) or at its ``timeout``.
 
 Every problem found at load time raises :class:`~qprate.errors.TaskScriptError` whose
-``field`` names the offending field.
+``field`` names the offending field. This module reads and validates a single-arm task
+script (the file through :func:`qprate.toml_loader.read_toml`, the one TOML loader);
+:mod:`qprate.tasks.single` builds and runs it through the phase machine
+(:mod:`qprate.tasks.phases`, phase kind ``"sources"``). Frames and the summing junction of
+the sources are described in ``docs/architecture.md``, the source laws in
+``docs/equations.md``.
 """
 
 from __future__ import annotations
@@ -43,9 +48,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
-import sys
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,25 +56,16 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..controller import RateController
-from ..errors import QprateError, ScenarioError, TaskScriptError
+from ..errors import QprateError, TaskScriptError
 from ..models import load_arm
-from ..resolvers import QPResolver, ReferenceResolver
-from ..sim.camera import Camera
-from ..sim.log import RunLog
-from ..sim.plant import Plant
-from ..sim.runner import ClosedLoopRunner, RunState
 from ..sim.scenario import _MISSING, Scenario, _Table, parse_scenario
-from ..sim.sensors import ForceTorqueSensor
-from ..sources import ForceSource, JoystickSource, PositionSource, SummingJunction, TraceInput
-from ..sources.base import COORDS, RateSource
+from ..sources import TraceInput
+from ..sources.base import COORDS
 from ..sources.joystick import trace_from_segments
 from ..sources.position import ORIENTATIONS
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from ..toml_loader import as_task_error as _as_task_error
+from ..toml_loader import field_error as _error
+from ..toml_loader import is_task_script, read_toml
 
 #: Source names a task script may use; ``vision`` only where ``qprate.sources.vision`` imports.
 SOURCE_KINDS: tuple[str, ...] = ("position", "joystick", "force", "vision")
@@ -82,22 +76,6 @@ FORCE_FRAMES: tuple[str, ...] = ("mrf", "s")
 END_KINDS: tuple[str, ...] = ("time", "pose", "force")
 
 _SCENARIO_CONTROLLER_ONLY = ("gains", "target", "max_linear", "max_angular")
-_TIME_EPS = 1e-9
-
-
-@contextmanager
-def _as_task_error() -> Iterator[None]:
-    """Re-raise a :class:`ScenarioError` of the shared field readers as a :class:`TaskScriptError`."""
-    try:
-        yield
-    except TaskScriptError:
-        raise
-    except ScenarioError as exc:
-        raise TaskScriptError(str(exc).replace("scenario field", "task script field"), exc.field) from exc
-
-
-def _error(name: str, message: str) -> TaskScriptError:
-    return TaskScriptError(f"task script field {name!r} {message}", name)
 
 
 # ---------------------------------------------------------------------- validated pieces
@@ -189,6 +167,7 @@ class Phase:
     force_desired: np.ndarray | None
     joystick: JoystickTrace | None
     end: tuple[EndCondition, ...]
+    kind: str = "sources"
 
 
 @dataclass(frozen=True)
@@ -227,24 +206,6 @@ class TaskScript:
         return float(sum(p.timeout for p in self.phases))
 
 
-def is_task_script(data: Mapping[str, Any]) -> bool:
-    """Whether a parsed TOML document is a task script (it has ``[[phase]]`` tables)."""
-    return "phase" in data
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; raise :class:`ScenarioError` when unreadable."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"file {str(p)!r} cannot be read: {exc}") from exc
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"file {str(p)!r} is not valid TOML: {exc}") from exc
-
-
 def load_task_script(path: str | Path) -> TaskScript:
     """Read and validate a task script file.
 
@@ -252,8 +213,7 @@ def load_task_script(path: str | Path) -> TaskScript:
         TaskScriptError: unreadable file or TOML, or any invalid field (named in the error).
     """
     p = Path(path)
-    with _as_task_error():
-        data = read_toml(p)
+    data = read_toml(p, TaskScriptError)
     script = parse_task_script(data, default_name=p.stem, base_dir=p.parent)
     return dataclasses.replace(script, source_file=str(p))
 
@@ -582,287 +542,6 @@ def _parse_end(value: Any, name: str, sources: dict[str, SourceConfig], has_targ
     return cond
 
 
-# ---------------------------------------------------------------------- execution
-@dataclass
-class PhaseOutcome:
-    """What one phase did.
-
-    Attributes:
-        name: the phase's name.
-        start: plant time at its start [s].
-        duration: simulated time it ran [s].
-        ended_by: label of the end condition that held (``"phase[i].end[j]:kind"``) or
-            ``"timeout"``.
-        position_error: final ``|p_DES - p_MRF|`` [m] (NaN without a target).
-        orientation_error: final rotation angle to the target [rad] (NaN without a target).
-        peak_force: largest norm of the tool's force on the environment over the phase,
-            weight compensated [N] (NaN without an F/T sensor).
-        wrench_mrf: (N, 6) the tool's wrench on the environment per step, MRF axes about
-            the MRF origin, weight compensated [N, N m] (NaN without an F/T sensor).
-        log: the phase's run log (:mod:`qprate.sim.log`).
-    """
-
-    name: str
-    start: float
-    duration: float
-    ended_by: str
-    position_error: float
-    orientation_error: float
-    peak_force: float
-    wrench_mrf: np.ndarray
-    log: RunLog
-
-    def summary(self) -> str:
-        """One line: duration, how it ended, final pose error, peak force."""
-        pos = "n/a" if math.isnan(self.position_error) else f"{self.position_error * 1e3:.3f} mm"
-        ang = "n/a" if math.isnan(self.orientation_error) else f"{math.degrees(self.orientation_error):.3f} deg"
-        force = "n/a" if math.isnan(self.peak_force) else f"{self.peak_force:.2f} N"
-        return (f"phase {self.name!r}: {self.duration:.3f} s, ended by {self.ended_by}; "
-                f"final pose error {pos}, {ang}; peak force {force}")
-
-
-@dataclass
-class TaskSetup:
-    """Everything a task run needs, built and reset at the start configuration."""
-
-    script: TaskScript
-    plant: Plant
-    controller: RateController
-    junction: SummingJunction
-    runner: ClosedLoopRunner
-    sensor: ForceTorqueSensor | None
-    sensor_name: str | None
-    meter: ForceSource | None
-    q0: np.ndarray
-
-    @property
-    def steps(self) -> int:
-        """Upper bound of the control steps (all phases to their timeouts)."""
-        return sum(max(1, round(p.timeout / self.plant.control_period)) for p in self.script.phases)
-
-
-def build_task(script: TaskScript) -> TaskSetup:
-    """Build plant, arm, controller, sources, junction and runner of ``script``, reset at its start.
-
-    Raises:
-        TaskScriptError: a field whose value the plant or library rejects (named).
-    """
-    s = script.scenario
-    prefix = s.arm
-    arm = load_arm(s.model, prefix)
-    with _as_task_error():
-        try:
-            arm.set_mrf(f"{prefix}{s.mrf}")
-        except QprateError as exc:
-            raise TaskScriptError(f"task script field 'robot.mrf': {exc}", "robot.mrf") from exc
-    outside = (s.start < arm.q_min) | (s.start > arm.q_max)
-    if np.any(outside):
-        j = int(np.flatnonzero(outside)[0])
-        raise _error("robot.start", f"puts joint {arm.joint_names[j]!r} at {s.start[j]:.6g} rad, outside its limits")
-    rng = np.random.default_rng(s.seed)
-    q0 = s.start + rng.uniform(-s.start_spread, s.start_spread, arm.nv)
-    q0 = np.clip(q0, np.minimum(s.start, arm.q_min + 1e-3), np.maximum(s.start, arm.q_max - 1e-3))
-    try:
-        plant = Plant.from_shipped(s.model, s.scene, control_rate=s.rate, encoder_resolution=s.encoder_resolution,
-                                   interpolate=s.interpolate, gains=s.servo_gains or None)
-    except QprateError as exc:
-        raise _error("scene", f"cannot be built into a plant: {exc}") from exc
-    resolver = (QPResolver(rho=s.rho, singular_threshold=s.singular_threshold) if s.mode == "qp"
-                else ReferenceResolver(s.singular_threshold))
-    controller = RateController(arm, resolver, plant.control_period, q0)
-    sensor = sensor_name = None
-    if arm.has_frame(f"{prefix}ft_sensor") and f"{prefix}ft_sensor" in _site_names(plant):
-        sensor = ForceTorqueSensor(plant, prefix, bias=s.ft_bias, noise_std=s.ft_noise, seed=s.seed)
-        sensor_name = f"{prefix}ft"
-    built: list[RateSource] = []
-    cameras: dict[str, tuple[Camera, int]] = {}
-    meter = None
-    for cfg in script.sources.values():
-        src = _build_source(cfg, plant, sensor)
-        built.append(src)
-        if cfg.name == "vision":
-            cameras[src.name] = _vision_camera(src, cfg, plant, prefix)
-        if isinstance(src, ForceSource):
-            meter = _build_source(cfg, plant, sensor)  # type: ignore[assignment]
-            meter.name = "force.meter"
-    if meter is None and sensor is not None:
-        meter = ForceSource.from_tool_load(sensor.tool, 0.0, sensor=f"{prefix}ft_sensor", timeout=None,
-                                           name="force.meter")
-    junction = SummingJunction(built)
-    sensors = {sensor_name: sensor} if sensor is not None and sensor_name is not None else {}
-    runner = ClosedLoopRunner(plant, controller, junction, sensors=sensors, mrf_site=None,
-                              force_sensor=sensor_name if "force" in script.sources else None, cameras=cameras,
-                              meta={**s.meta(), "task_script": script.name, "source_file": script.source_file})
-    runner.start(q0)
-    return TaskSetup(script, plant, controller, junction, runner, sensor, sensor_name, meter, q0)
-
-
-def _vision_camera(src: RateSource, cfg: SourceConfig, plant: Plant, prefix: str) -> tuple[Camera, int]:
-    """The arm's camera for a vision source, and its reference view from the stored image."""
-    import cv2
-
-    cam_cfg = cfg.settings["camera"]
-    try:
-        camera = Camera(plant, prefix, width=cam_cfg["width"], height=cam_cfg["height"])
-    except QprateError as exc:
-        raise _error("sources.vision", f"cannot render the arm's camera: {exc}") from exc
-    bgr = cv2.imread(str(cam_cfg["reference_image"]), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise _error("sources.vision.reference_image", "is not a readable image file")
-    rgb = np.ascontiguousarray(bgr[:, :, ::-1])
-    if rgb.shape[:2] != (camera.intrinsics.height, camera.intrinsics.width):
-        raise _error("sources.vision.reference_image",
-                     f"is {rgb.shape[1]}x{rgb.shape[0]} px; the camera renders {cam_cfg['width']}x{cam_cfg['height']}")
-    try:
-        src.set_reference(rgb, camera.intrinsics)  # type: ignore[attr-defined]
-    except QprateError as exc:
-        raise _error("sources.vision.reference_image", f"shows no usable target: {exc}") from exc
-    return camera, cam_cfg["every"]
-
-
-def _site_names(plant: Plant) -> set[str]:
-    return {plant.model.site(i).name for i in range(plant.model.nsite)}
-
-
-def _build_source(cfg: SourceConfig, plant: Plant, sensor: ForceTorqueSensor | None) -> RateSource:
-    st = cfg.settings
-    if cfg.name == "position":
-        return PositionSource(pin.SE3.Identity(), cfg.gains, max_linear=st["max_linear"],
-                              max_angular=st["max_angular"], orientation=st["orientation"], enabled=False)
-    if cfg.name == "joystick":
-        return JoystickSource(cfg.gains, coords=st["coords"], mode=st["mode"], pose_mode=st["pose_mode"],
-                              pose_scale=st["pose_scale"], deadband=st["deadband"], timeout=st["timeout"],
-                              max_rate_change=st.get("max_rate_change"), enabled=False)
-    if cfg.name == "force":
-        if st["tool"] is None:
-            if sensor is None:
-                raise _error("sources.force.tool", "cannot be taken from the plant: it has no F/T sensor")
-            mass, com = sensor.tool.mass, sensor.tool.com
-        else:
-            mass, com = st["tool"]
-        return ForceSource(cfg.gains, sensor=st["sensor"], tool_mass=mass, tool_com=com, timeout=st["timeout"],
-                           enabled=False)
-    module = importlib.import_module("qprate.sources.vision")
-    factory = getattr(module, "VisionSource", None)
-    if factory is None:
-        raise _error("sources.vision", "qprate.sources.vision has no VisionSource class")
-    try:
-        src = factory(gains=cfg.gains, **{k: v for k, v in st.items() if k != "camera"})
-    except (TypeError, QprateError) as exc:
-        raise _error("sources.vision", f"cannot build a VisionSource from these settings: {exc}") from exc
-    src.enabled = False
-    return src
-
-
-def run_task(setup: TaskSetup, *, progress: Callable[[int], None] | None = None,
-             on_phase: Callable[[PhaseOutcome], None] | None = None) -> list[PhaseOutcome]:
-    """Execute every phase of the task against the plant, in order.
-
-    Args:
-        setup: from :func:`build_task` (at its start configuration).
-        progress: called with 1 after each control step.
-        on_phase: called with each phase's outcome as it ends.
-
-    Returns:
-        One :class:`PhaseOutcome` per phase.
-    """
-    script, runner, junction, arm, plant = setup.script, setup.runner, setup.junction, setup.runner.arm, setup.plant
-    outcomes: list[PhaseOutcome] = []
-    period = plant.control_period
-    for phase in script.phases:
-        arm.update(plant.read_joints(arm))
-        if phase.mrf is not None:
-            arm.set_mrf(phase.mrf)
-        if phase.crf is not None:
-            arm.set_crf(phase.crf)
-        arm.update(plant.read_joints(arm))
-        t0 = plant.time
-        junction.only(*phase.sources)
-        if "position" in junction and phase.target is not None:
-            pos = junction["position"]
-            assert isinstance(pos, PositionSource)
-            pos.set_target(arm.crf_T_mrf() if phase.target == "current" else phase.target)
-        if "force" in junction and phase.force_desired is not None:
-            force = junction["force"]
-            assert isinstance(force, ForceSource)
-            force.set_desired(phase.force_desired)
-            if setup.meter is not None:
-                setup.meter.set_desired(phase.force_desired)
-        if "joystick" in junction:
-            js = junction["joystick"]
-            assert isinstance(js, JoystickSource)
-            js.reset()
-            js.provider = phase.joystick.shifted(t0) if phase.joystick is not None else None
-        schedules: list[tuple[RateSource, GainSchedule, np.ndarray]] = []
-        for src in junction:
-            sched = phase.gains.get(src.name)
-            if sched is None:
-                src.set_gains(script.sources[src.name].gains)
-            else:
-                buf = np.zeros(6)
-                src.set_gains(sched.at(0.0, buf))
-                if not sched.constant:
-                    schedules.append((src, sched, buf))
-
-        def pre_step(k: int, t: float, schedules: list = schedules, t0: float = t0) -> None:
-            for src, sched, buf in schedules:
-                src.set_gains(sched.at(t - t0, buf))
-
-        n = max(1, round(phase.timeout / period))
-        wrench = np.full((n, 6), np.nan)
-        ended = ["timeout"]
-        until = _phase_until(phase, setup, t0, wrench, ended)
-        log = runner.run(phase.timeout, until, progress=progress, pre_step=pre_step if schedules else None)
-        wrench = wrench[: log.steps]
-        err = log.pose_error()[-1] if "position" in junction and log.has_target else np.full(2, np.nan)
-        peak = float(np.nanmax(np.linalg.norm(wrench[:, :3], axis=1))) if np.isfinite(wrench).any() else math.nan
-        out = PhaseOutcome(phase.name, t0, log.steps * period, ended[0], float(err[0]), float(err[1]), peak,
-                           wrench, log)
-        outcomes.append(out)
-        if on_phase is not None:
-            on_phase(out)
-    return outcomes
-
-
-def _phase_until(phase: Phase, setup: TaskSetup, t0: float, wrench: np.ndarray,
-                 ended: list[str]) -> Callable[[RunState], bool]:
-    """The stop condition of a phase: records the wrench per step and which condition held."""
-    period = setup.plant.control_period
-    meter, label = setup.meter, setup.sensor_name
-    pos = setup.junction["position"] if "position" in setup.junction else None
-    holds = {c.label: 0 for c in phase.end}
-    need = {c.label: max(1, round(c.hold / period) + 1) if c.kind == "pose" else 1 for c in phase.end}
-    s_wrench = np.zeros(6)
-
-    def until(state: RunState) -> bool:
-        k = state.step
-        arm = state.arm
-        if meter is not None and label is not None:
-            meter.set_wrench(state.wrenches[label], state.time)
-            wrench[k] = meter.applied_wrench(arm)
-            np.negative(meter.compensated(arm), out=s_wrench)
-        for c in phase.end:
-            if c.kind == "time":
-                hit = state.time + period - t0 >= c.after - _TIME_EPS
-            elif c.kind == "pose":
-                assert isinstance(pos, PositionSource)
-                des = pos.target
-                cur = arm.crf_T_mrf()
-                inside = (np.linalg.norm(des.translation - cur.translation) <= c.position_tolerance
-                          and np.linalg.norm(pin.log3(cur.rotation.T @ des.rotation)) <= c.orientation_tolerance)
-                holds[c.label] = holds[c.label] + 1 if inside else 0
-                hit = holds[c.label] >= need[c.label]
-            else:
-                value = wrench[k, c.axis] if c.frame == "mrf" else s_wrench[c.axis]
-                hit = bool(value > c.above)
-            if hit:
-                ended[0] = c.label
-                return True
-        return False
-
-    return until
-
-
 __all__ = [
     "AXES",
     "END_KINDS",
@@ -872,14 +551,10 @@ __all__ = [
     "GainSchedule",
     "JoystickTrace",
     "Phase",
-    "PhaseOutcome",
     "SourceConfig",
     "TaskScript",
-    "TaskSetup",
-    "build_task",
     "is_task_script",
     "load_task_script",
     "parse_task_script",
     "read_toml",
-    "run_task",
 ]

@@ -1,0 +1,393 @@
+"""The phase kinds of the beam cell task: joint and separate motion, vision, force, release, grasp.
+
+Each kind is a handler ``(run, k, spec, rep)`` that steps the cell's closed loop
+(:meth:`BeamInsertion.step <qprate.tasks.cell.BeamInsertion.step>`, one control period of the
+:class:`~qprate.multiarm.plant_loop.BeamCellLoop` per call) until its end condition holds for
+``hold`` seconds (:class:`~qprate.tasks.phases.Hold`) or its timeout passes, and fills in the
+phase's :class:`~qprate.tasks.cell_report.PhaseReport` (success and a reason naming the
+quantity and its value). :data:`CELL_PHASE_KINDS` maps the phase-machine kind
+(:func:`~qprate.tasks.cell_script.cell_kind`) to its handler.
+
+* ``position`` -- a :class:`~qprate.multiarm.plant_loop.SharedMotion` (minimum-jerk path plus
+  pose feedback, gains ``K_P`` [1/s]) takes the MRF at ``"mid"`` to ``World_T_MRF`` = the goal.
+  An optional scripted :class:`~qprate.sources.JoystickSource` (rate mode, CRF axes) adds the
+  operator's motion; the goal is not changed, so once the stick is released the position
+  controller still reaches it (shared control). Done when the MRF is within the tolerances
+  of the goal for ``hold`` after the path has ended.
+* ``separate`` -- every arm's grasp frame to its own goal (its own path, pose feedback and
+  stick, :class:`~qprate.multiarm.plant_loop.SeparateMotion`), resolved by its own resolver.
+* ``vision`` -- the MRF is moved to the beam end of the named arm; that arm's
+  :class:`~qprate.sources.VisionSource` (marker PnP on rendered wrist-camera images, every
+  ``camera.every`` control steps) gives the shared MRF twist (its contribution, in that arm's
+  MRF axes, is rotated to CRF axes). Done when the image error ``|e_p|`` [m], ``|e_o|`` [rad]
+  is within the tolerances for ``hold``; on timeout "target never found" (no image showed
+  the marker), "target lost" or "not converged".
+* ``force`` -- the MRF back at ``"mid"``, no shared motion: the arms' force sources get
+  ``F_DES,i`` from the load balancer for ``F_p = (carry the beam) + force * direction``
+  (``direction`` in MRF axes), so the damping-only force controller drives the beam in and
+  FMA aligns it. Done when the insertion force ``P`` [N] (below) exceeds ``threshold`` for
+  ``hold``; success also needs both ends inserted to depth (plant truth, ``depth_tolerance``).
+* ``release`` -- the shared MRF held while the loop's load scale ramps 1 -> 0 (minimum jerk,
+  ``unload`` [s]), so FMA hands the beam's weight to its supports; once both F/T readings are
+  within ``force_tolerance`` [N] of the tool's weight the welds open, the cell switches to
+  separate mode (each arm's MRF its grasp frame ``{p}tool_tip``) and every arm holds its grasp
+  pose for ``settle`` [s]; "beam not supported" when the beam moved more than ``drift_tolerance``.
+* ``grasp`` -- every tool tip checked against its grasp point (``max_distance`` [m],
+  ``max_angle`` [rad]), the welds closed, the shared MRF re-defined from the measured forward
+  kinematics, and the load scale ramped 0 -> 1 over ``load`` [s], then ``settle``.
+
+Insertion-direction force (controller side, from the two F/T sensors): with ``f_i`` the force
+tool i applies to the beam (``F_MRF,i``, MRF axes) and ``m g`` the beam's weight in MRF axes,
+the beam presses on the nodes with ``sum_i f_i + m g`` (quasi-static); its component along
+``direction`` is ``P``. The source laws are in ``docs/equations.md``, the per-step QP in
+``docs/qp.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import TargetNotFoundError, TaskScriptError
+from ..multiarm.beam_insertion import ARM_NAMES, MARKER_LENGTH, load_image
+from ..multiarm.beam_scene import PREFIXES, GraspError
+from ..multiarm.plant_loop import SeparateMotion, SharedMotion, hold, minimum_jerk
+from ..sim.camera import Camera
+from ..sources.base import change_coords
+from ..sources.joystick import JoystickSource, trace_from_segments
+from ..sources.vision import MarkerDetector, VisionSource
+from .cell_report import PhaseReport
+from .cell_script import JoystickScript, PhaseSpec
+from .phases import Hold
+
+if TYPE_CHECKING:
+    from .cell import BeamInsertion
+
+#: A cell phase kind's handler: ``(run, index of the phase, its spec, its report to fill in)``.
+CellPhaseHandler = Callable[["BeamInsertion", int, PhaseSpec, PhaseReport], None]
+
+
+def position_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+    """The shared MRF (at ``"mid"``) to ``spec.goal`` along a minimum-jerk path, plus the operator's stick."""
+    run.move_mrf("mid")
+    cell = run.loop.cell
+    t0 = run.plant.time
+    assert spec.goal is not None
+    motion = SharedMotion(cell.world_T_mrf(), spec.goal, t0, spec.duration, np.array(spec.gains))
+    joy = None if spec.joystick is None else joystick_source(spec.joystick, t0, "operator")
+    arm0 = run.arms[0]
+    joy_rate = np.zeros(6)
+    shared_buf = run.shared_buffer
+
+    def shared(t: float, c: Any) -> np.ndarray:
+        np.copyto(shared_buf, motion(t, c))
+        if joy is not None:
+            out = joy.contribution(arm0, t)
+            joy_rate[:] = change_coords(arm0, out.rate, out.coords, "crf") if out.valid else 0.0
+            np.add(shared_buf, joy_rate, out=shared_buf)
+        return shared_buf
+
+    held = Hold(run.hold_steps(spec))
+    for _ in range(round(spec.timeout / run.dt)):
+        run.step(shared, k, spec, joystick=joy_rate)
+        e = motion.error
+        pe, ae = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+        rep.control_error = (pe, ae)
+        path_done = run.plant.time >= t0 + spec.duration
+        ok = path_done and pe < spec.position_tolerance and ae < spec.angle_tolerance
+        if held.update(ok):
+            rep.success = True
+            lift = run.log.view("joystick")[-round((run.plant.time - t0) / run.dt):, 2]
+            rep.reason = (f"MRF at the goal within {spec.position_tolerance * 1e3:.1f} mm / "
+                          f"{np.rad2deg(spec.angle_tolerance):.2f} deg"
+                          + (f" (operator lift up to {lift.max():.3f} m/s)" if joy is not None else ""))
+            return
+    rep.reason = (f"timeout after {spec.timeout:.2f} s: MRF still {rep.control_error[0] * 1e3:.2f} mm / "
+                  f"{np.rad2deg(rep.control_error[1]):.2f} deg from the goal (tolerance "
+                  f"{spec.position_tolerance * 1e3:.1f} mm / {np.rad2deg(spec.angle_tolerance):.2f} deg)")
+
+
+def separate_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+    """Every arm to its own goal (its own path, pose feedback and stick), no shared MRF."""
+    loop = run.loop
+    cell = loop.cell
+    t0 = run.plant.time
+    starts = [a.world_T_mrf for a in run.arms]
+    grasps = loop.grasp_poses
+    goals = [s if g is None else g.pose(w) for s, g, w in zip(starts, spec.goals, grasps, strict=True)]
+    joys = [None if g is None or g.joystick is None else
+            joystick_source(g.joystick, t0, f"operator_{ARM_NAMES[i]}") for i, g in enumerate(spec.goals)]
+    motion = SeparateMotion(starts, goals, t0, spec.duration, np.array(spec.gains), joys)
+    errors = np.full((2, 2), np.nan)
+    held = Hold(run.hold_steps(spec))
+    for _ in range(round(spec.timeout / run.dt)):
+        run.step(motion, k, spec, joystick=motion.joystick_rates[0])
+        errors[:] = motion.goal_errors(cell)  # at this step's measured joints
+        run.log.arm_error[run.log.count - 1] = errors
+        rep.arm_errors = errors.copy()
+        rep.control_error = (float(errors[:, 0].max()), float(errors[:, 1].max()))
+        path_done = run.plant.time >= t0 + spec.duration
+        ok = path_done and bool(np.all(errors[:, 0] < spec.position_tolerance)
+                                and np.all(errors[:, 1] < spec.angle_tolerance))
+        if held.update(ok):
+            rep.success = True
+            rep.reason = ("every arm at its own goal: " + ", ".join(
+                f"{ARM_NAMES[i]} {errors[i, 0] * 1e3:.2f} mm / {np.rad2deg(errors[i, 1]):.2f} deg"
+                for i in range(2)) + f" (tolerance {spec.position_tolerance * 1e3:.1f} mm / "
+                f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
+            return
+    worst = [i for i in range(2) if errors[i, 0] >= spec.position_tolerance
+             or errors[i, 1] >= spec.angle_tolerance]
+    rep.reason = (f"timeout after {spec.timeout:.2f} s: " + ", ".join(
+        f"{ARM_NAMES[i]} arm still {errors[i, 0] * 1e3:.2f} mm / {np.rad2deg(errors[i, 1]):.2f} deg from its "
+        "goal" for i in worst) + f" (tolerance {spec.position_tolerance * 1e3:.1f} mm / "
+        f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
+
+
+def ramp_load(run: BeamInsertion, k: int, spec: PhaseSpec, motion: Callable[[float, Any], np.ndarray], duration: float,
+               start: float, end: float) -> None:
+    """Ramp the loop's load scale from ``start`` to ``end`` (minimum jerk) over ``duration`` [s]."""
+    n = round(duration / run.dt)
+    for j in range(n):
+        s, _ = minimum_jerk((j + 1) / n)
+        run.loop.set_load_scale(start + (end - start) * s)
+        run.step(motion, k, spec)
+    run.loop.set_load_scale(end)
+
+
+def release_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+    """Unload onto the supports with the MRF held, open the welds, hold every arm at its grasp pose.
+
+    With ``unload > 0`` the welds open only once both arms' F/T readings are within
+    ``force_tolerance`` of the tool's weight (by ``timeout`` from the phase start, else the
+    phase fails with the welds closed): a gripper does not let go of a beam it still
+    carries. With ``unload = 0`` (FMA off) they open at once.
+    """
+    loop = run.loop
+    k0 = run.log.count
+    before = run.log.load[k0 - 1].copy() if k0 else np.full(2, np.nan)  # F/T at the phase start
+    motion = hold(loop.cell.world_T_mrf(), np.array(spec.gains))
+    ramp_load(run, k, spec, motion, spec.unload, 1.0, 0.0)
+    wait = round((spec.timeout - spec.settle - spec.unload) / run.dt) if spec.unload > 0.0 else 0
+    loads = run.log.load[run.log.count - 1].copy() if run.log.count > k0 else before
+    for _ in range(wait):
+        if np.all(loads < spec.force_tolerance):
+            break
+        run.step(motion, k, spec)
+        loads = run.log.load[run.log.count - 1].copy()
+    if spec.unload > 0.0:
+        carried = (f"unloaded over {spec.unload:.2f} s (arms carried {before[0]:.2f} N / {before[1]:.2f} N, "
+                   f"{loads[0]:.2f} N / {loads[1]:.2f} N at the end")
+    else:
+        carried = "opened at once (no unloading"
+        if np.all(np.isfinite(loads)):
+            carried += f"; arms carried {loads[0]:.2f} N / {loads[1]:.2f} N"
+    if spec.unload > 0.0 and np.any(loads >= spec.force_tolerance):
+        rep.arm_loads = loads
+        rep.reason = (f"still loaded: {carried} of {spec.timeout - spec.settle:.2f} s, tolerance "
+                      f"{spec.force_tolerance:.2f} N); welds kept closed")
+        return
+    opened = run.scene.beam_pose()
+    poses = loop.release()
+    motion = SeparateMotion(poses, poses, run.plant.time, 1.0, np.array(spec.gains))
+    for _ in range(max(1, round(spec.settle / run.dt))):
+        run.step(motion, k, spec)
+    loads = run.log.load[run.log.count - 1].copy()
+    beam = run.scene.beam_pose()
+    drift = float(np.linalg.norm(beam.translation - opened.translation))
+    rep.arm_loads = loads
+    text = (f"{carried}), welds open at t = {run.plant.time - spec.settle:.3f} s; F/T minus tool weight "
+            f"{loads[0]:.2f} N (left) / {loads[1]:.2f} N (right) after {spec.settle:.2f} s (tolerance "
+            f"{spec.force_tolerance:.2f} N); beam moved {drift * 1e3:.2f} mm (tolerance "
+            f"{spec.drift_tolerance * 1e3:.2f} mm)")
+    if drift >= spec.drift_tolerance:
+        rep.reason = "beam not supported: " + text
+    elif np.any(loads >= spec.force_tolerance):
+        rep.reason = "still loaded after opening: " + text
+    else:
+        rep.success = True
+        rep.reason = "released: " + text
+
+
+def grasp_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+    """Check the tools at the grasp points, weld, re-define the MRF, take the load back."""
+    loop = run.loop
+    try:
+        mrf = loop.grasp(spec.max_distance, spec.max_angle)
+    except GraspError as exc:
+        rep.arm_errors = exc.errors.copy()
+        rep.control_error = (float(exc.errors[:, 0].max()), float(exc.errors[:, 1].max()))
+        rep.reason = str(exc)
+        return
+    errors = run.scene.grasp_errors()
+    rep.arm_errors = errors
+    rep.control_error = (float(errors[:, 0].max()), float(errors[:, 1].max()))
+    motion = hold(mrf, np.array(spec.gains))
+    ramp_load(run, k, spec, motion, spec.load, 0.0, 1.0)
+    for _ in range(round(spec.settle / run.dt)):
+        run.step(motion, k, spec)
+    if run.log.count:
+        rep.arm_loads = run.log.load[run.log.count - 1].copy()
+    div = loop.cell.divergence()
+    rep.success = True
+    rep.reason = ("grasped: " + ", ".join(
+        f"{ARM_NAMES[i]} tool {errors[i, 0] * 1e3:.2f} mm / {np.rad2deg(errors[i, 1]):.2f} deg from its grasp point"
+        for i in range(2)) + f" (allowed {spec.max_distance * 1e3:.2f} mm / {np.rad2deg(spec.max_angle):.2f} deg); "
+        f"MRF re-defined from the measured joints, divergence {div.position * 1e3:.3f} mm / {div.angle:.2e} rad; "
+        f"arms carry {rep.arm_loads[0]:.2f} N / {rep.arm_loads[1]:.2f} N")
+
+
+def reference_image(run: BeamInsertion, spec: PhaseSpec, camera: Camera) -> np.ndarray:
+    """The stored ``(H, W, 3)`` uint8 RGB view of a vision phase (read once per arm and file).
+
+    Raises:
+        TaskScriptError: the image is missing, or its size is not the camera's.
+    """
+    assert spec.reference is not None
+    key = (spec.arm, spec.reference)
+    if key not in run.references:
+        image = load_image(spec.reference)
+        if image.shape[:2] != (camera.intrinsics.height, camera.intrinsics.width):
+            raise TaskScriptError(f"reference image {str(spec.reference)!r} is {image.shape[1]} x "
+                                  f"{image.shape[0]} px but camera.width x height is "
+                                  f"{camera.intrinsics.width} x {camera.intrinsics.height}", "camera")
+        run.references[key] = image
+    return run.references[key]
+
+
+def vision_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+    """The MRF at the arm's beam end; its wrist camera servoed to the stored view of its node's marker."""
+    i = spec.arm
+    run.move_mrf(("end_a", "end_b")[i])
+    camera = run.camera(i)
+    every = run.task.camera_every
+    period = every * run.dt
+    source = VisionSource(np.array(spec.gains), lens=f"{PREFIXES[i]}camera",
+                          detector=MarkerDetector(MARKER_LENGTH, marker_id=spec.marker_id),
+                          intrinsics=camera.intrinsics, max_linear=spec.max_linear,
+                          max_angular=spec.max_angular, timeout=2.5 * period, name=f"vision_{ARM_NAMES[i]}")
+    try:
+        source.set_reference(reference_image(run, spec, camera))
+    except TargetNotFoundError as exc:
+        raise TaskScriptError(f"reference image {str(spec.reference)!r} shows no marker id {spec.marker_id}",
+                              f"phase.{spec.name}.reference") from exc
+    arm = run.arms[i]
+    shared_buf = run.shared_buffer
+    err = [np.nan, np.nan]
+
+    def shared(t: float, c: Any) -> np.ndarray:
+        out = source.contribution(arm, t)
+        if out.valid:
+            shared_buf[:] = change_coords(arm, out.rate, out.coords, "crf")
+        else:
+            shared_buf[:] = 0.0
+        return shared_buf
+
+    held_images = Hold(round(spec.hold / period))
+    for n in range(round(spec.timeout / run.dt)):
+        if n % every == 0:
+            found = source.set_image(camera.render(), t=run.plant.time)
+            rep.images += 1
+            if found:
+                rep.detections += 1
+                e = source.error()
+                err[0], err[1] = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+                rep.control_error = (err[0], err[1])
+                ok = err[0] < spec.position_tolerance and err[1] < spec.angle_tolerance
+                done = held_images.update(ok)
+            else:
+                done = held_images.update(False)
+            if done:
+                rep.success = True
+                rep.reason = (f"lens at the stored view within {spec.position_tolerance * 1e3:.1f} mm / "
+                              f"{np.rad2deg(spec.angle_tolerance):.2f} deg "
+                              f"({rep.detections}/{rep.images} images with marker id {spec.marker_id})")
+                return
+        run.step(shared, k, spec, vision_err=(err[0], err[1]))
+    cam = f"{PREFIXES[i]}camera"
+    if rep.detections == 0:
+        rep.reason = (f"target never found: none of the {rep.images} images of {cam} in {spec.timeout:.2f} s "
+                      f"showed marker id {spec.marker_id}")
+    elif source.target_lost:
+        rep.reason = (f"target lost: the last image of {cam} showed no marker id {spec.marker_id} "
+                      f"({rep.detections}/{rep.images} images with it)")
+    else:
+        rep.reason = (f"not converged in {spec.timeout:.2f} s: image error {err[0] * 1e3:.2f} mm / "
+                      f"{np.rad2deg(err[1]):.2f} deg (tolerance {spec.position_tolerance * 1e3:.1f} mm / "
+                      f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
+
+
+def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+    """The MRF at ``"mid"``; the commanded insertion force drives the beam in until ``P > threshold``."""
+    run.move_mrf("mid")
+    loop = run.loop
+    saved = [fs.gains.copy() for fs in loop.forces]
+    for fs in loop.forces:
+        fs.set_gains(np.array(spec.gains))
+    loop.task_wrench[:3] = spec.force * np.asarray(spec.direction)
+    loop.task_wrench[3:] = 0.0
+    zero = run.zero_twist
+    k0 = run.log.count
+    held = Hold(run.hold_steps(spec))
+    reached = False
+    try:
+        for _ in range(round(spec.timeout / run.dt)):
+            run.step(lambda t, c: zero, k, spec)
+            p = run.log.insertion[run.log.count - 1]
+            if held.update(bool(p > spec.threshold)):
+                reached = True
+                break
+    finally:
+        loop.task_wrench[:] = 0.0
+        for fs, g in zip(loop.forces, saved, strict=True):
+            fs.set_gains(g)
+    h = run.log.end_height[run.log.count - 1]
+    rep.control_error = (float(np.max(h)), np.nan)
+    depth = f"ends {h[0] * 1e3:.2f} mm and {h[1] * 1e3:.2f} mm above their seats"
+    if not reached:
+        pk = float(run.log.insertion[k0:run.log.count].max())
+        rep.reason = (f"force threshold never reached: insertion force peaked at {pk:.2f} N < threshold "
+                      f"{spec.threshold:.2f} N in {spec.timeout:.2f} s ({depth})")
+        return
+    if np.max(h) > spec.depth_tolerance:
+        rep.reason = (f"seated force {spec.threshold:.1f} N reached but not inserted to depth: {depth} "
+                      f"(tolerance {spec.depth_tolerance * 1e3:.1f} mm): jammed")
+        return
+    rep.success = True
+    rep.reason = f"seated: insertion force > {spec.threshold:.1f} N, {depth}"
+
+
+
+def joystick_source(js: JoystickScript, t0: float, name: str) -> JoystickSource:
+    """The scripted stick ``js`` as a rate-mode joystick in CRF axes, its trace starting at ``t0`` [s]."""
+    trace = trace_from_segments([(d, np.array(v)) for d, v in js.segments], js.dt)
+    trace = type(trace)(trace.times + t0, trace.samples, interpolation="hold")
+    return JoystickSource(np.array(js.gains), coords="crf", provider=trace, timeout=max(0.1, 2 * js.dt),
+                          max_rate_change=js.max_rate_change, name=name)
+
+
+#: Phase-machine kind -> handler (:func:`~qprate.tasks.cell_script.cell_kind` gives a phase's kind).
+CELL_PHASE_KINDS: dict[str, CellPhaseHandler] = {
+    "position": position_phase,
+    "separate": separate_phase,
+    "vision": vision_phase,
+    "force": force_phase,
+    "release": release_phase,
+    "grasp": grasp_phase,
+}
+
+__all__ = [
+    "CELL_PHASE_KINDS",
+    "CellPhaseHandler",
+    "force_phase",
+    "grasp_phase",
+    "joystick_source",
+    "position_phase",
+    "ramp_load",
+    "reference_image",
+    "release_phase",
+    "separate_phase",
+    "vision_phase",
+]

@@ -1,0 +1,179 @@
+"""What a beam cell task did: per-phase reports, the run's report and its per-step signals.
+
+:class:`PhaseReport` is the result the cell phase kinds (:mod:`qprate.tasks.cell_phases`)
+return to the phase machine (:mod:`qprate.tasks.phases`); :class:`InsertionReport` collects
+them with the overall verdict; :class:`InsertionLog` holds the per-step signals (plant side
+and controller side) the figures of ``qprate demo`` are drawn from. Frames: World = CRF, the
+beam frame B and the MRF points of :mod:`qprate.multiarm.beam_insertion`. Units: [m], [rad],
+[N], [s] (the summary prints mm, deg, N).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+
+@dataclass
+class PhaseReport:
+    """What one phase did.
+
+    Attributes:
+        name / kind: of the phase.
+        success: whether its end condition was met (force phases: and both ends at depth).
+        reason: why it ended (a sentence naming the quantity and its value).
+        t_start: plant time at its start [s].
+        duration: simulated time it took [s].
+        wall_time: wall-clock time it took [s].
+        control_error: final error of the quantity the phase controls: position phase, the
+            MRF to its goal; vision, the image error of the lens to the stored view (``nan``
+            before any detection); force, the larger end height above its seat
+            (``(position [m], angle [rad])``).
+        beam_error: final plant-side beam pose error to the phase's target pose (joint position,
+            vision: the pre-insertion pose; force: the assembled pose; separate position,
+            release, grasp: the beam's pose at the phase start, i.e. how far it moved)
+            ``(position [m], angle [rad])``.
+        peak_contact: largest total contact force between beam and nodes (plant) [N].
+        peak_internal: largest internal force ``|(f_1 - f_2) / 2|`` on the beam (plant) [N].
+        peak_insertion: largest insertion-direction force (controller side, filtered) [N].
+        min_margin: smallest joint-limit margin over both arms [rad].
+        images: wrist-camera images processed (vision phases).
+        detections: of which showed the marker.
+        arm_errors: ``(2, 2)`` per arm ``(position [m], angle [rad])``: separate position
+            phases, the final error of its grasp frame to its goal; grasp phases, the grasp
+            check's distance and angle of its tool tip to its grasp point (plant); nan otherwise.
+        arm_loads: ``(2,)`` release and grasp phases: each arm's gravity-compensated F/T force
+            at the phase end (its reading minus the tool's weight, controller side) [N]; nan
+            otherwise.
+    """
+
+    name: str
+    kind: str
+    success: bool = False
+    reason: str = ""
+    t_start: float = 0.0
+    duration: float = 0.0
+    wall_time: float = 0.0
+    control_error: tuple[float, float] = (np.nan, np.nan)
+    beam_error: tuple[float, float] = (np.nan, np.nan)
+    peak_contact: float = 0.0
+    peak_internal: float = 0.0
+    peak_insertion: float = 0.0
+    min_margin: float = np.inf
+    images: int = 0
+    detections: int = 0
+    arm_errors: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
+    arm_loads: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+
+
+@dataclass
+class InsertionReport:
+    """The outcome of a run: per-phase reports, overall success and the logged signals.
+
+    Attributes:
+        task: the task's name.
+        resolver: ``"qp"`` or ``"reference"``.
+        seed: seed of the start perturbation.
+        start: the perturbed start ``World_T_B`` [SE3, m].
+        phases: the phases that ran, in order (the last one failed if ``success`` is False).
+        not_run: names of the phases that did not run.
+        success: every phase succeeded and both ends are inserted to depth.
+        reason: one sentence: ``"success: ..."`` or which phase failed and why.
+        end_heights: final heights of the beam ends' bottoms above their seats (plant) ``(2,)`` [m].
+        wall_time: [s].
+        log: the per-step signals (:class:`InsertionLog`).
+    """
+
+    task: str
+    resolver: str
+    seed: int
+    start: pin.SE3
+    phases: list[PhaseReport] = field(default_factory=list)
+    not_run: list[str] = field(default_factory=list)
+    success: bool = False
+    reason: str = ""
+    end_heights: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    wall_time: float = 0.0
+    log: InsertionLog | None = None
+
+    @property
+    def failed_phase(self) -> PhaseReport | None:
+        """The phase that failed, or None."""
+        return next((p for p in self.phases if not p.success), None)
+
+    def summary(self) -> str:
+        """A per-phase table (mm, deg, N, deg) and the overall verdict."""
+        head = (f"{'phase':<16} {'kind':<8} {'t [s]':>6} {'ctrl err':>16} {'beam err':>16} {'contact':>8} "
+                f"{'internal':>8} {'insert':>7} {'margin':>7}  result")
+        lines = [f"beam insertion '{self.task}' ({self.resolver}, seed {self.seed}): ", head, "-" * len(head)]
+        for p in self.phases:
+            ctrl = f"{_num(p.control_error[0] * 1e3, '6.2f')} mm {_num(np.rad2deg(p.control_error[1]), '5.2f')}d"
+            beam = f"{p.beam_error[0] * 1e3:6.2f} mm {np.rad2deg(p.beam_error[1]):5.2f}d"
+            margin = _num(np.rad2deg(p.min_margin), "6.1f")
+            lines.append(f"{p.name:<16} {p.kind:<8} {p.duration:6.2f} {ctrl:>16} {beam:>16} {p.peak_contact:7.2f}N "
+                         f"{p.peak_internal:7.2f}N {_num(p.peak_insertion, '6.2f')}N {margin}d  "
+                         f"{'ok' if p.success else 'FAILED'}: {p.reason}")
+        for name in self.not_run:
+            lines.append(f"{name:<16} (not run)")
+        lines.append(self.reason)
+        return "\n".join(lines)
+
+
+def _num(value: float, fmt: str) -> str:
+    """``value`` formatted, or a dash of the same width when it is nan."""
+    text = format(value, fmt)
+    return text if np.isfinite(value) else "-".rjust(len(text))
+
+
+class InsertionLog:
+    """Preallocated per-step signals of a run (rows ``0..count-1``).
+
+    Attributes (N rows):
+        time: (N,) plant time [s].
+        phase: (N,) index of the phase.
+        beam_pos_err: (N, 3) plant beam centre minus the assembled one, World axes [m].
+        beam_ang_err: (N,) rotation angle of the beam to the assembled orientation [rad].
+        end_height: (N, 2) heights of the ends' bottom edges above their seats [m].
+        contact: (N,) total contact force between beam and nodes (plant) [N].
+        insertion: (N,) insertion-direction force (controller side, filtered) [N].
+        internal: (N,) ``|(f_1 - f_2) / 2|`` (plant) [N].
+        margin: (N,) smallest joint-limit margin of both arms [rad].
+        vision_err: (N, 2) image error ``(|e_p| [m], |e_o| [rad])`` (nan outside vision phases).
+        joystick: (N, 3) linear part of the joystick contribution, World axes [m/s] (separate
+            phases: the left arm's).
+        arm_error: (N, 2, 2) separate phases: each arm's ``(|e_p| [m], |e_o| [rad])`` to its goal
+            (nan otherwise).
+        load: (N, 2) each arm's gravity-compensated F/T force (reading minus tool weight) [N].
+        welded: (N,) both welds active (plant).
+        joint: (N,) the cell in joint mode (one shared MRF).
+        tool_tips: (N, 2, 3) both arms' tool tips (sites ``{p}tool_tip``) in World, plant side [m].
+    """
+
+    def __init__(self, steps: int) -> None:
+        n = int(steps)
+        self.time = np.zeros(n)
+        self.phase = np.zeros(n, dtype=int)
+        self.beam_pos_err = np.zeros((n, 3))
+        self.beam_ang_err = np.zeros(n)
+        self.end_height = np.zeros((n, 2))
+        self.contact = np.zeros(n)
+        self.insertion = np.zeros(n)
+        self.internal = np.zeros(n)
+        self.margin = np.zeros(n)
+        self.vision_err = np.full((n, 2), np.nan)
+        self.joystick = np.zeros((n, 3))
+        self.arm_error = np.full((n, 2, 2), np.nan)
+        self.load = np.zeros((n, 2))
+        self.welded = np.zeros(n, dtype=bool)
+        self.joint = np.zeros(n, dtype=bool)
+        self.tool_tips = np.zeros((n, 2, 3))
+        self.count = 0
+
+    def view(self, name: str) -> np.ndarray:
+        """The filled rows of field ``name``."""
+        return getattr(self, name)[: self.count]
+
+
+__all__ = ["InsertionLog", "InsertionReport", "PhaseReport"]
