@@ -3,17 +3,27 @@
 ``arm_spec`` names one arm as ``"model"`` or ``"model:prefix"``; ``arm`` is a fresh
 :class:`qprate.Arm` of it for each test. ``arm_loader`` builds more arms of any spec
 (session-scoped, so it is usable in ``hypothesis`` tests). ``rng`` is seeded.
+
+The repository root is put on ``sys.path`` so that the tests import the measurement rigs
+of the studies (``studies.robust.harness``) without installing them.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import qprate
 import qprate.sim
+
+#: The repository root (holds ``qprate/``, ``tests/`` and ``studies/``).
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 #: The arms every model-parametrized test runs on.
 ARM_SPECS: tuple[str, ...] = ("puma560", "panda", "dual_panda:left_", "dual_panda:right_")

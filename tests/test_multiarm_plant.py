@@ -17,6 +17,8 @@ import pinocchio as pin
 import pytest
 
 import qprate
+from qprate.errors import InvalidParameterError
+from qprate.multiarm import Cell, CoupledCellController
 from qprate.multiarm.beam_scene import BEAM_MASS, PREFIXES, BeamScene, tool_ik
 from qprate.multiarm.load_balance import payload_wrench
 from qprate.multiarm.plant_loop import (
@@ -183,3 +185,41 @@ def test_injected_mrf_error_triggers_a_logged_reestimation(scene: BeamScene,
     assert any("re-estimated" in m for m in caplog.messages)
     div = loop.log.view("divergence")
     assert div[-1, 0] < POS_TOL
+
+
+# ---------------------------------------------------------------------------- (e) any cell controller
+def test_loop_refuses_unknown_controller_settings_before_building_anything() -> None:
+    q0 = (np.zeros(7), np.zeros(7))
+    for kwargs, match in (({"method": "stacked"}, "method"), ({"fma_combine": "sum"}, "fma_combine"),
+                          ({"controller_factory": 3}, "controller_factory"),
+                          ({"method": "coupled", "resolver": "reference"}, "QPResolver")):
+        with pytest.raises(InvalidParameterError, match=match):
+            BeamCellLoop(None, q0, **kwargs)  # type: ignore[arg-type]
+
+
+def test_loop_drives_the_coupled_controller_with_the_mean_fma_correction(scene: BeamScene) -> None:
+    """method="coupled": one QP over both arms; its equalities keep the arms' MRF twists equal."""
+    loop = make_loop(scene, 100, method="coupled")
+    assert loop.controller.method == "coupled"
+    log = loop.run(hold(loop.cell.world_T_mrf()), 100)
+    assert np.nanmax(log.view("twist_mismatch")) <= 1e-9
+    assert scene.weld_violation().position.max() < 1e-4
+
+
+def test_loop_takes_a_controller_factory(scene: BeamScene) -> None:
+    built = []
+
+    def factory(cell: Cell, dt: float, q0: list[np.ndarray]) -> CoupledCellController:
+        built.append((dt, [q.copy() for q in q0]))
+        return CoupledCellController(cell, dt, q0)
+
+    loop = make_loop(scene, 20, controller_factory=factory, fma_combine="mean")
+    assert len(built) == 1 and built[0][0] == loop.dt and loop.controller.cell is loop.cell
+    loop.run(hold(loop.cell.world_T_mrf()), 20)
+    assert loop.log.count == 20
+
+    def wrong(cell: Cell, dt: float, q0: list[np.ndarray]) -> object:
+        return object()
+
+    with pytest.raises(InvalidParameterError, match="CellController"):
+        make_loop(scene, 5, controller_factory=wrong)

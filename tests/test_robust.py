@@ -1,6 +1,6 @@
 """Reliability: bad input, out-of-limit starts, solver trouble, singularities, watchdog, halt, speed, validation.
 
-The measurements live in :mod:`qprate.safety.harness` (shared with ``studies/robust``);
+The measurements live in :mod:`studies.robust.harness` (the rigs of ``studies/robust``);
 these tests assert on them. The default run uses short versions; the ``slow`` tests run
 the long ones (10^5 fuzz steps per model, 10^5 speed-cap commands, every closed-loop
 singularity approach).
@@ -32,11 +32,11 @@ from qprate.safety import (
     monotone_bound,
     stability_bound,
 )
-from qprate.safety import harness as H
 from qprate.sim import Plant
 from qprate.sources import ForceSource, JoystickSource, PositionSource, SummingJunction, VisionSource
+from studies.robust import harness as H
 
-FUZZ_MODELS = ("puma560", "panda", "dual_distributed", "dual_stacked")
+FUZZ_MODELS = ("puma560", "panda", "dual_distributed", "dual_coupled")
 SPEED_TOL = 1e-12  # [m/s] round-off on the capped speed
 
 

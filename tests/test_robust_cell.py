@@ -1,6 +1,6 @@
 """The safety layer on multi-arm cells: speed cap and singularity filter per arm, one factor in joint mode.
 
-The measurements live in :mod:`qprate.safety.harness` (``speed_cell``,
+The measurements live in :mod:`studies.robust.harness` (``speed_cell``,
 ``cell_singularity_approach``); the ``slow`` test runs the speed cap over 10^5 commands
 per controller and mode.
 """
@@ -13,13 +13,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qprate import Arm, QprateError, QPResolver, RateSolution, TwistTask
+from qprate import Arm, QprateError
 from qprate.errors import CellSizeError, FrameError, InvalidParameterError
-from qprate.multiarm import Cell, DistributedCellController, StackedCellController, mrf_jacobian
+from qprate.multiarm import Cell, CoupledCellController, DistributedCellController, mrf_jacobian
 from qprate.safety import SafeCellController, SafetyState, SingularityLevel, SpeedCap, ToolPoint
-from qprate.safety import harness as H
+from studies.robust import harness as H
 
-METHODS = ("distributed", "stacked")
+METHODS = ("distributed", "coupled")
 MODES = ("separate", "joint")
 CONSISTENT = 1e-9  # [m/s, rad/s] closed-chain residual counted as equal MRF twists
 
@@ -29,7 +29,7 @@ def _controller(method: str, q0: list[np.ndarray] | None = None) -> tuple[Cell, 
     q0 = [H.Q0["panda"].copy(), H.Q0["panda"].copy()] if q0 is None else q0
     if method == "distributed":
         return cell, DistributedCellController(cell, "qp", H.DT, q0)
-    return cell, StackedCellController(cell, H.DT, q0)
+    return cell, CoupledCellController(cell, H.DT, q0)
 
 
 def _assert_cell_speed(st: H.CellSpeedStats) -> None:
@@ -43,8 +43,8 @@ def _assert_cell_speed(st: H.CellSpeedStats) -> None:
         assert st.worst_mismatch_growth <= 1e-12, "capping never adds to the closed-chain residual"
         assert st.consistent > 0.3 * st.commands
         assert st.max_mismatch_consistent <= CONSISTENT, "equal MRF twists stay equal after the cap"
-        if st.method == "stacked":
-            assert st.max_mismatch <= CONSISTENT, "the stacked QP's equal twists stay equal after the cap"
+        if st.method == "coupled":
+            assert st.max_mismatch <= CONSISTENT, "the coupled QP's equal twists stay equal after the cap"
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -78,7 +78,7 @@ def test_joint_mode_common_factor_is_the_smallest_and_names_its_arm() -> None:
         assert needed[0] != needed[1] and min(needed) < 1.0
         assert st.limiting_arm == int(np.argmin(needed))
         assert st.speed_scales[0] == st.speed_scales[1], "one common factor"
-        if method == "stacked":
+        if method == "coupled":
             assert st.command_scale == 1.0
             assert st.speed_scales[0] == pytest.approx(min(needed), rel=1e-6)
         else:  # the right arm's QP hits a bound on the full command, so the distributed arms disagree
@@ -125,21 +125,22 @@ def test_cell_singularity_level_per_arm(method: str, mode: str) -> None:
     assert res.states_match, "every arm's SafetyState is its own level"
     assert res.away_passed, "commands leading away pass unchanged"
     assert res.max_rate_ratio <= 1.0 + 1e-9
-    if mode == "joint" and method == "stacked":
+    if mode == "joint" and method == "coupled":
         assert res.max_mismatch <= CONSISTENT, "the filtered command is still one shared MRF twist"
 
 
 class _Recording:
-    """A QPResolver that records the wrist twist each arm is asked for."""
+    """An extra rate filter (it acts after the built-in ones) that records the command each step solves."""
 
     def __init__(self) -> None:
-        self.inner = QPResolver()
-        self.targets: list[np.ndarray] = []
+        self.commands: list[np.ndarray] = []
 
-    def resolve(self, arm: Arm, task: TwistTask, q: np.ndarray, dt: float,
-                qdot_prev: np.ndarray | None = None) -> RateSolution:
-        self.targets.append(task.target.copy())
-        return self.inner.resolve(arm, task, q, dt, qdot_prev)
+    def filter_twist(self, controller: Any, xdot_mrf: np.ndarray, coords: str) -> np.ndarray:
+        self.commands.append(np.array(xdot_mrf, dtype=float))
+        return xdot_mrf
+
+    def filter_rates(self, controller: Any, plan: Any) -> None:
+        return None
 
 
 def _mrf_twist(arm: Arm, wrist_twist: np.ndarray) -> np.ndarray:
@@ -154,11 +155,11 @@ def test_joint_filter_hands_every_arm_the_same_filtered_twist() -> None:
     q_left = qs.copy()
     q_left[j] = centre + 0.08 if centre + 0.08 <= -0.0698 else centre - 0.08  # inside the decelerate band
     cell = H.dual_cell()
-    rec = [_Recording(), _Recording()]
+    rec = _Recording()
     q0 = [q_left, H.Q0["panda"].copy()]
-    ctrl = DistributedCellController(cell, rec, H.DT, q0)
+    ctrl = DistributedCellController(cell, "qp", H.DT, q0)
     H.grasp_midway(cell, q0)
-    safe = SafeCellController(ctrl, speed_cap=None)
+    safe = SafeCellController(ctrl, speed_cap=None, filters=[rec])
     left = cell.arms[0]
     left.update(q_left)
     direction = np.zeros(left.nv)
@@ -167,13 +168,16 @@ def test_joint_filter_hands_every_arm_the_same_filtered_twist() -> None:
     st = safe.step(x, "world", t=0.0)
     assert st.singularity[0].level is not SingularityLevel.NORMAL and st.singularity[0].reducing, st.singularity
     assert st.states[1] is SafetyState.NORMAL
+    solved = rec.commands[-1]
+    assert solved.shape == (6,), "joint mode: one shared MRF twist is solved"
     handed = []
     for i, arm in enumerate(cell.arms):
         arm.update(q0[i])
-        handed.append(_mrf_twist(arm, rec[i].targets[-1]))
+        handed.append(_mrf_twist(arm, arm.task(solved, "world").target))
     assert np.max(np.abs(handed[0] - handed[1])) <= 1e-12, "one shared MRF twist"
+    assert np.max(np.abs(handed[0] - solved)) <= 1e-12
     left.update(q_left)
-    removed = float(np.linalg.norm(rec[0].targets[-1] - left.task(x, "world").target))
+    removed = float(np.linalg.norm(left.task(solved, "world").target - left.task(x, "world").target))
     assert removed > 0.0
     assert removed == pytest.approx(st.singularity[0].removed, rel=1e-9), "exactly what the left arm's filter removed"
 
@@ -201,7 +205,7 @@ def test_cell_halt_and_heartbeat_stop_hold_every_arm() -> None:
 
 
 def test_cell_supervisor_validates_before_any_state_change() -> None:
-    _cell, ctrl = _controller("stacked")
+    _cell, ctrl = _controller("coupled")
     safe = SafeCellController(ctrl)
     before = safe.snapshot()
     for bad in ("not arms", object(), 3.0, b"ab", [np.zeros(7)], {"left": np.zeros(7)}):
@@ -226,16 +230,16 @@ def test_cell_supervisor_configuration_errors_name_the_field() -> None:
     with pytest.raises(InvalidParameterError, match="resume_time"):
         SafeCellController(ctrl, resume_time="0.1")  # type: ignore[arg-type]
 
-    class _Other:
+    class _Other:  # a step-only object: no phases for the rate filters to act between
         cell = ctrl.cell
         dt = H.DT
 
         def step(self, *args: object) -> None:
             return None
 
-    with pytest.raises(InvalidParameterError, match="speed_cap=None"):
-        SafeCellController(_Other())
-    SafeCellController(_Other(), speed_cap=None, singularity=None)  # heartbeat and halt only: accepted
+    for kwargs in ({}, {"speed_cap": None, "singularity": None}):
+        with pytest.raises(InvalidParameterError, match="CellController"):
+            SafeCellController(_Other(), **kwargs)  # type: ignore[arg-type]
 
 
 def test_default_tool_points_are_found_under_the_arm_prefix() -> None:
@@ -246,21 +250,23 @@ def test_default_tool_points_are_found_under_the_arm_prefix() -> None:
         assert names == [f"{prefix}tool_tip", f"{prefix}flange"]
 
 
-def test_stepping_a_wrapped_distributed_cell_directly_still_caps_each_arm() -> None:
-    """Without the supervisor's step (a direct controller.step), each arm's resolver caps its own rates."""
-    cell, ctrl = _controller("distributed")
-    SafeCellController(ctrl, singularity=None)
-    q_prev = ctrl.q_cmd
-    res = ctrl.step(np.array([[0.8, 0.0, 0.0, 0.0, 0.0, 0.0]] * 2), "world")
-    cap = SpeedCap()
-    for i, arm in enumerate(cell.arms):
-        arm.update(q_prev[i])
-        assert float(np.max(cap.speeds(arm, res.qdot[i]))) <= 0.25 + H.SPEED_TOL
+@pytest.mark.parametrize("method", METHODS)
+def test_wrapping_leaves_the_cell_controller_untouched(method: str) -> None:
+    """The safety layer acts through the public phases only: wrapping changes nothing of the controller."""
+    _cell_a, wrapped = _controller(method)
+    _cell_b, plain = _controller(method)
+    before = dict(vars(wrapped))
+    SafeCellController(wrapped, singularity=None)
+    assert vars(wrapped).keys() == before.keys() and all(vars(wrapped)[k] is v for k, v in before.items())
+    x = np.array([[0.8, 0.0, 0.0, 0.0, 0.0, 0.0]] * 2)
+    got, want = wrapped.step(x, "world"), plain.step(x, "world")
+    for a, b in zip(got.qdot, want.qdot, strict=True):
+        assert np.array_equal(a, b), "a direct step is the unwrapped controller's step"
 
 
 def test_cell_fuzz_covers_joint_mode() -> None:
     """The cell fuzz grasps half way: joint-mode twists of the wrong shape raise too."""
-    st = H.fuzz("dual_stacked", 400, seed=3)
+    st = H.fuzz("dual_coupled", 400, seed=3)
     assert st.ok, st.unnamed[:3]
     assert st.speed_excess <= H.SPEED_TOL
     assert st.bad_inputs["twist"] > 0 and st.good_steps > 200

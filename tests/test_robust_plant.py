@@ -1,7 +1,7 @@
 """Force control robustness in MuJoCo: FMA against contact stiffnesses from 1e3 to 1e5 N/m.
 
 The Panda presses its tool tip with 10 N on a plate carried by a vertical spring of
-stiffness k (:func:`qprate.safety.harness.force_contact`), through a noisy F/T sensor
+stiffness k (:func:`studies.robust.harness.force_contact`), through a noisy F/T sensor
 (0.2 N / N m Gaussian noise) of which 10 % of the samples are NaN. Gains are chosen by
 the a-priori check (:func:`qprate.safety.check_force_gain`, default delay 3 periods): the
 loop gain ``K_F k dt`` is at most 0.1, below the no-overshoot bound 0.105. Gains the check
@@ -16,7 +16,7 @@ import pytest
 
 from qprate.errors import UnstableGainError
 from qprate.safety import check_force_gain
-from qprate.safety import harness as H
+from studies.robust import harness as H
 
 DT = 2e-3
 F_DES = 10.0

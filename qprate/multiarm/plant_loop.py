@@ -24,16 +24,26 @@ Per control step at plant time ``t`` [s] (:meth:`BeamCellLoop.step`):
    is what absorbs the calibration error of that arm's model), and the arms are therefore
    no longer commanded identically. Their difference is logged as ``twist_mismatch``
    (:class:`~qprate.multiarm.CellStepResult`);
-5. each arm's :class:`~qprate.RateController` (those of a
-   :class:`DistributedCellController`) resolves its twist at the measured ``q_i`` and
-   integrates its commanded angles; the plant gets ``q_cmd,i - delta_i``; with
-   ``auto_reestimate`` the cell re-estimates the MRF (:meth:`Cell.reestimate`) whenever the
-   divergence exceeds its tolerances, and the grasp maps of the load balancer follow;
+5. the cell controller (any :class:`~qprate.control.protocols.CellController`, by default a
+   :class:`DistributedCellController`) resolves the twists at the measured ``q_i`` and
+   integrates its commanded angles (its ``step``); the plant gets ``q_cmd,i - delta_i``;
+   with ``auto_reestimate`` the cell re-estimates the MRF (:meth:`Cell.reestimate`) whenever
+   the divergence exceeds its tolerances, and the grasp maps of the load balancer follow;
 6. the plant advances one control period; the row is logged.
 
-A :class:`~qprate.multiarm.StackedCellController` is not used here: its closed-chain
-equalities force the arms' MRF twists to be equal, i.e. they would remove exactly the
-per-arm FMA corrections that absorb the calibration error.
+**Controllers.** The loop drives any cell controller, built at :meth:`BeamCellLoop.start`
+from the cell, the period and the measured angles: ``method="distributed"`` (default, the
+paper's method, one resolver per arm, ``resolver`` as for
+:class:`DistributedCellController`), ``method="coupled"`` (one QP over all arms,
+:class:`~qprate.multiarm.CoupledCellController`, ``resolver`` ``"qp"`` or a
+:class:`~qprate.resolvers.QPResolver`), or a ``controller_factory(cell, dt, q0)``. How the
+per-arm FMA corrections reach it in joint mode is ``fma_combine``: ``"per_arm"`` hands the
+controller one twist per arm, ``(2, 6)``, the shared twist plus that arm's own correction
+(default for the distributed controller); ``"mean"`` hands it one ``(6,)`` twist, the shared
+twist plus the mean of the corrections (default for any other controller: the coupled QP's
+closed-chain equalities make the arms' MRF twists equal, i.e. they would remove exactly the
+per-arm corrections that absorb the calibration error, so their common part is all of FMA
+it can pass on; see ``docs/architecture.md``).
 
 Logged per step (:class:`BeamLog`, preallocated): raw wrenches, the wrenches the tools apply
 to the beam as the controller sees them (``F_MRF,i``) and as commanded (``F_DES,i``), the
@@ -78,23 +88,53 @@ servos and the F/T readings change gradually instead of in one step.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_array, positive_scalar
+from .._checks import positive_scalar
 from ..arm import Arm
-from ..errors import CellModeError, CellSizeError, InputShapeError, InvalidParameterError
-from ..models import load_arm, model_path
+from ..control.protocols import CellController
+from ..errors import CellModeError, CellSizeError, InvalidParameterError
+from ..models import load_arm
 from ..sources.base import change_coords
 from ..sources.force import ForceSource
-from ..sources.joystick import JoystickSource
+from .beam_log import BeamLog
 from .beam_scene import BEAM_GRASPS, BEAM_MASS, PREFIXES, BeamScene
+from .calibration import (
+    CalibrationError,
+    beam_weights,
+    miscalibrated_arm,
+    vertical_shares,
+    weights_for_vertical_share,
+)
 from .cell import Cell, Divergence, se3_mean
-from .distributed import DistributedCellController, check_twists, finish_step
+from .distributed import DistributedCellController, check_twists
 from .load_balance import LoadBalancer, payload_wrench
+from .motion import ScriptedTwist, SeparateMotion, SharedCommand, SharedMotion, hold, minimum_jerk
 from .result import CellStepResult
+
+__all__ = [
+    "DEFAULT_FMA_GAINS",
+    "FMA_COMBINE",
+    "GRASP_FRAMES",
+    "METHODS",
+    "BeamCellLoop",
+    "BeamLog",
+    "CalibrationError",
+    "ControllerFactory",
+    "ScriptedTwist",
+    "SeparateMotion",
+    "SharedCommand",
+    "SharedMotion",
+    "beam_weights",
+    "hold",
+    "minimum_jerk",
+    "miscalibrated_arm",
+    "vertical_shares",
+    "weights_for_vertical_share",
+]
 
 #: Default FMA gains ``K_F``: forces [m/(N s)], moments [1/(N m s)].
 DEFAULT_FMA_GAINS = np.array([0.002, 0.002, 0.002, 0.01, 0.01, 0.01])
@@ -102,326 +142,19 @@ DEFAULT_FMA_GAINS = np.array([0.002, 0.002, 0.002, 0.01, 0.01, 0.01])
 #: Each arm's grasp frame (its MRF in separate mode), in the order of ``PREFIXES``.
 GRASP_FRAMES = tuple(f"{p}tool_tip" for p in PREFIXES)
 
-#: ``command(t, cell)``: the MRF twist(s) of a step, CRF axes [m/s, rad/s]: ``(6,)`` shared
-#: in joint mode, ``(2, 6)`` one per arm in separate mode.
-SharedCommand = Callable[[float, Cell], np.ndarray]
+#: ``factory(cell, dt, q0)``: the cell controller of a loop, built at :meth:`BeamCellLoop.start`
+#: from the cell, the control period [s] and per arm the ``(nq_i,)`` start angles [rad].
+ControllerFactory = Callable[[Cell, float, list[np.ndarray]], Any]
 
-
-# ---------------------------------------------------------------------------- calibration
-@dataclass(frozen=True)
-class CalibrationError:
-    """Differences between the controller's model of the cell and the plant.
-
-    Attributes:
-        base_offsets: ``(2, 3)`` per arm, where the controller believes the base is minus
-            where it is, in World axes [m] (applied to the Pinocchio model copy).
-        joint_offsets: ``(2, 7)`` per arm, joint-zero errors [rad]: the controller's angle
-            is the encoder reading plus this.
-    """
-
-    base_offsets: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
-    joint_offsets: np.ndarray = field(default_factory=lambda: np.zeros((2, 7)))
-
-
-def miscalibrated_arm(prefix: str, base_offset: Sequence[float] = (0.0, 0.0, 0.0), *,
-                      name: str | None = None) -> Arm:
-    """A dual_panda arm whose base is displaced by ``base_offset`` (World axes) [m].
-
-    The full URDF model is loaded, then the placement of the arm's first joint and of its
-    ``{prefix}base`` frame (both children of the fixed World) are translated by the offset,
-    so the whole arm model is shifted rigidly, as a base calibration error would.
-    """
-    model = pin.buildModelFromUrdf(str(model_path("dual_panda", "urdf")))
-    d = np.asarray(base_offset, dtype=float)
-    jid = model.getJointId(f"{prefix}joint1")
-    if model.parents[jid] != 0:
-        raise CellSizeError(f"joint {prefix}joint1 must hang from the fixed World")
-    model.jointPlacements[jid] = pin.SE3(np.eye(3), d) * model.jointPlacements[jid]
-    fid = model.getFrameId(f"{prefix}base")
-    frame = model.frames[fid]
-    frame.placement = pin.SE3(np.eye(3), d) * frame.placement
-    model.frames[fid] = frame
-    label = name if name is not None else f"dual_panda:{prefix.rstrip('_')}"
-    return Arm(model, f"{prefix}base", f"{prefix}wrist", name=label)
-
-
-# ---------------------------------------------------------------------------- load shares
-def beam_weights(shares: Sequence[float], length: float = 0.4) -> list[np.ndarray]:
-    """``W_i = diag(1, 1, 1, 1/l^2, 1/l^2, 1/l^2) / s_i`` for relative shares ``s_i`` > 0.
-
-    Forces [1/N^2] and moments [1/(N m)^2] are weighted alike over the length scale
-    ``l`` [m] (the grasp lever arm), and arm ``i``'s weight falls with its share.
-    """
-    scale = np.array([1.0, 1.0, 1.0, 1.0 / length**2, 1.0 / length**2, 1.0 / length**2])
-    return [np.diag(scale / positive_scalar(s, "share")) for s in shares]
-
-
-def vertical_shares(balancer: LoadBalancer, f_p: np.ndarray, world_R_payload: np.ndarray) -> np.ndarray:
-    """``(n,)`` fraction of the total vertical force each arm supplies (unbounded optimum)."""
-    dist = balancer.solve_closed_form(f_p)
-    fz = (world_R_payload @ dist.payload_wrenches[:, :3].T)[2]
-    return fz / fz.sum()
-
-
-def weights_for_vertical_share(payload_T_grasps: Sequence[pin.SE3], share: float, mass: float,
-                               com: np.ndarray, length: float = 0.4) -> tuple[list[np.ndarray], float]:
-    """Weights :func:`beam_weights` ``(s, 1 - s)`` whose optimum gives arm 1 exactly ``share`` of the weight.
-
-    With grasps that can transmit moments, any split of the vertical load between two
-    grasps is statically admissible (the difference is carried by grasp moments), but the
-    weighted optimum's split is not ``s : 1 - s`` itself, because the moments it needs are
-    also weighted. The relative weight ``s`` is found by bisection (the split is monotonic
-    in ``s``) for the level payload (``World_R_P = I``).
-
-    Returns:
-        The two weights and ``s``.
-    """
-    f_p = payload_wrench(mass, com)
-    lo, hi = 1e-3, 1.0 - 1e-3
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        got = vertical_shares(LoadBalancer(payload_T_grasps, beam_weights((mid, 1.0 - mid), length)), f_p,
-                              np.eye(3))[0]
-        lo, hi = (mid, hi) if got < share else (lo, mid)
-    s = 0.5 * (lo + hi)
-    return beam_weights((s, 1.0 - s), length), s
-
-
-# ---------------------------------------------------------------------------- shared command
-def minimum_jerk(tau: float) -> tuple[float, float]:
-    """Minimum-jerk profile ``s(tau)`` and ``ds/dtau`` on ``tau`` in [0, 1] (clipped)."""
-    x = min(max(tau, 0.0), 1.0)
-    return 10 * x**3 - 15 * x**4 + 6 * x**5, 30 * x**2 - 60 * x**3 + 30 * x**4
-
-
-class SharedMotion:
-    """The shared MRF twist: a minimum-jerk path from a start pose to a goal, plus pose feedback.
-
-    ``Xdot_MRF = Xdot_path(t) + K_P * e``, with ``e = (p_des - p, R log3(R^T R_des))`` the
-    pose error of the cell's MRF estimate (:meth:`Cell.world_T_mrf`, the mean over the arms)
-    to the path pose, in CRF = World axes (the ``"log"`` mode of
-    :class:`~qprate.sources.PositionSource`).
-
-    Args:
-        start: ``World_T_MRF`` at ``t0`` [SE3, m].
-        goal: ``World_T_MRF`` at ``t0 + duration`` [SE3, m].
-        t0: start time of the motion [s].
-        duration: [s], > 0.
-        gains: ``K_P`` (6,) [1/s].
-
-    The path interpolates position linearly and orientation along the World-axes
-    rotation ``R_goal R_start^T`` (geodesic), both with the minimum-jerk profile.
-    """
-
-    def __init__(self, start: pin.SE3, goal: pin.SE3, t0: float, duration: float,
-                 gains: float | np.ndarray = 2.0) -> None:
-        self.start, self.goal = start.copy(), goal.copy()
-        self.t0 = float(t0)
-        self.duration = positive_scalar(duration, "duration")
-        self.gains = np.broadcast_to(np.asarray(gains, dtype=float), (6,)).copy()
-        self._dp = goal.translation - start.translation
-        self._w = pin.log3(goal.rotation @ start.rotation.T)
-        self.error = np.zeros(6)
-        self._out = np.zeros(6)
-
-    def pose(self, t: float) -> tuple[pin.SE3, np.ndarray]:
-        """Path pose ``World_T_DES(t)`` and its twist (World axes, of the MRF origin) [m, m/s, rad/s]."""
-        s, ds = minimum_jerk((t - self.t0) / self.duration)
-        rot = pin.exp3(s * self._w) @ self.start.rotation
-        pose = pin.SE3(rot, self.start.translation + s * self._dp)
-        rate = ds / self.duration
-        return pose, np.concatenate([rate * self._dp, rate * self._w])
-
-    def twist(self, t: float, current: pin.SE3) -> np.ndarray:
-        """The twist at ``t`` for an MRF at ``current`` (``World_T_MRF``) [m/s, rad/s].
-
-        Also sets :attr:`error`, ``(6,)``: the pose error to the path pose (World axes) [m, rad].
-        The returned array is reused by the next call.
-        """
-        des, ff = self.pose(t)
-        e = self.error
-        e[:3] = des.translation - current.translation
-        e[3:] = current.rotation @ pin.log3(current.rotation.T @ des.rotation)
-        np.multiply(self.gains, e, out=self._out)
-        self._out += ff
-        return self._out
-
-    def __call__(self, t: float, cell: Cell) -> np.ndarray:
-        """The shared twist at ``t`` for the cell's current MRF estimate [m/s, rad/s]."""
-        return self.twist(t, cell.world_T_mrf())
-
-
-def hold(pose: pin.SE3, gains: float | np.ndarray = 2.0) -> SharedMotion:
-    """A :class:`SharedMotion` that keeps the MRF at ``pose``."""
-    return SharedMotion(pose, pose, 0.0, 1.0, gains)
-
-
-class SeparateMotion:
-    """Separate-mode command: one pose controller (and optional joystick) per arm, on its own MRF.
-
-    Arm ``i``'s twist is ``Xdot_i = Xdot_path,i(t) + K_P e_i (+ K_HC u_i)``: the law of
-    :class:`SharedMotion` from ``starts[i]`` to ``goals[i]`` applied to the arm's own MRF
-    ``World_T_MRF,i`` (its grasp frame after a release), plus, when ``joysticks[i]`` is
-    given, that joystick's contribution rotated into CRF axes. Nothing couples the arms.
-
-    Args:
-        starts: per arm, ``World_T_MRF,i`` at ``t0`` [SE3, m].
-        goals: per arm, the goal ``World_T_MRF,i`` at ``t0 + duration`` [SE3, m].
-        t0: start time [s].
-        duration: path duration [s], > 0 (the same for every arm).
-        gains: ``K_P`` (6,) [1/s], or one (6,) per arm as ``(n, 6)``.
-        joysticks: per arm, a :class:`~qprate.sources.JoystickSource` or None (default none).
-
-    Raises:
-        CellSizeError: per-arm sequences of different lengths.
-        InputShapeError / InvalidParameterError: bad gains or duration.
-    """
-
-    def __init__(self, starts: Sequence[pin.SE3], goals: Sequence[pin.SE3], t0: float, duration: float,
-                 gains: float | np.ndarray = 2.0,
-                 joysticks: Sequence[JoystickSource | None] | None = None) -> None:
-        starts, goals = list(starts), list(goals)
-        n = len(starts)
-        joys = [None] * n if joysticks is None else list(joysticks)
-        if len(goals) != n or len(joys) != n or n == 0:
-            raise CellSizeError(f"starts, goals and joysticks need one entry per arm; got {n}, {len(goals)}, "
-                                f"{len(joys)}")
-        g = np.asarray(gains, dtype=float)
-        g = as_array(np.broadcast_to(g, (n, 6)) if g.ndim < 2 else g, (n, 6), "gains")
-        if np.any(g < 0.0):
-            raise InvalidParameterError("gains K_P must be >= 0")
-        for k, js in enumerate(joys):
-            if js is not None and not isinstance(js, JoystickSource):
-                raise InputShapeError(f"joysticks[{k}] must be a JoystickSource or None")
-        self.n = n
-        self.motions = [SharedMotion(a, b, t0, duration, gi) for a, b, gi in zip(starts, goals, g, strict=True)]
-        self.joysticks = joys
-        #: ``(n, 6)`` per arm, the pose error of its MRF to its path pose (World axes) [m, rad].
-        self.errors = np.zeros((n, 6))
-        #: ``(n, 6)`` per arm, the joystick contribution of the last call (CRF axes) [m/s, rad/s].
-        self.joystick_rates = np.zeros((n, 6))
-        self._out = np.zeros((n, 6))
-
-    @property
-    def goals(self) -> list[pin.SE3]:
-        """Per arm, the goal ``World_T_MRF,i`` [SE3, m] (copies)."""
-        return [m.goal.copy() for m in self.motions]
-
-    def goal_errors(self, cell: Cell) -> np.ndarray:
-        """``(n, 2)`` per arm, distance [m] and rotation angle [rad] of its MRF to its goal (last update)."""
-        out = np.empty((self.n, 2))
-        for i, (arm, m) in enumerate(zip(cell.arms, self.motions, strict=True)):
-            cur = arm.world_T_mrf
-            out[i, 0] = float(np.linalg.norm(m.goal.translation - cur.translation))
-            out[i, 1] = float(np.linalg.norm(pin.log3(cur.rotation.T @ m.goal.rotation)))
-        return out
-
-    def __call__(self, t: float, cell: Cell) -> np.ndarray:
-        """``(n, 6)`` the arms' twists at ``t`` [m/s, rad/s], CRF axes (reused by the next call).
-
-        Raises:
-            CellModeError: the cell is in joint mode (its arms share one MRF).
-        """
-        if cell.mode != "separate":
-            raise CellModeError("SeparateMotion needs separate mode (one MRF per arm); release first")
-        for i, (arm, m, js) in enumerate(zip(cell.arms, self.motions, self.joysticks, strict=True)):
-            self._out[i] = m.twist(t, arm.world_T_mrf)
-            self.errors[i] = m.error
-            if js is not None:
-                out = js.contribution(arm, t)
-                self.joystick_rates[i] = change_coords(arm, out.rate, out.coords, "crf") if out.valid else 0.0
-                self._out[i] += self.joystick_rates[i]
-        return self._out
-
-
-class ScriptedTwist:
-    """An open-loop shared MRF twist: per axis ``A_j (2 pi / P_j) sin(2 pi t / P_j)`` (World axes).
-
-    Integrated alone, axis ``j`` moves by ``A_j (1 - cos(2 pi t / P_j))`` (linear axes [m],
-    angular axes [rad], rotations about World axes through the MRF origin), i.e. it starts
-    at rest from the grasp pose and returns to it every period.
-
-    Args:
-        amplitudes: ``(6,)`` ``A`` [m, rad].
-        periods: ``(6,)`` ``P`` [s], > 0.
-        t0: time the motion starts [s] (zero twist before).
-    """
-
-    def __init__(self, amplitudes: np.ndarray, periods: np.ndarray, t0: float = 0.0) -> None:
-        self.amplitudes = np.asarray(amplitudes, dtype=float).reshape(6)
-        self.periods = np.asarray(periods, dtype=float).reshape(6)
-        if np.any(~(self.periods > 0.0)):
-            raise CellSizeError("periods must be > 0")
-        self.t0 = float(t0)
-        self._w = 2.0 * np.pi / self.periods
-        self._out = np.zeros(6)
-
-    def __call__(self, t: float, cell: Cell) -> np.ndarray:
-        """The twist at ``t`` [m/s, rad/s] (the cell is not used: open loop)."""
-        tau = max(t - self.t0, 0.0)
-        np.multiply(self._w, tau, out=self._out)
-        np.sin(self._out, out=self._out)
-        self._out *= self.amplitudes * self._w
-        return self._out
-
-
-# ---------------------------------------------------------------------------- log
-class BeamLog:
-    """Preallocated per-step records of a :class:`BeamCellLoop` (rows ``0..count-1`` filled).
-
-    Attributes (N rows, 2 arms):
-        time: (N,) plant time of the measurement [s].
-        wrench_S: (N, 2, 6) raw F/T readings (S axes, about S; environment on tool) [N, N m].
-        f_mrf: (N, 2, 6) ``F_MRF,i``: wrench tool i applies to the beam, MRF axes about the MRF
-            origin, gravity-compensated, controller side [N, N m].
-        f_des: (N, 2, 6) ``F_DES,i`` commanded, same frame [N, N m].
-        force_world: (N, 2, 3) force tool i applies to the beam, World axes, plant side [N].
-        squeeze: (N,) squeeze force (module doc) [N].
-        internal: (N, 3) ``(f_1 - f_2) / 2`` in beam axes, plant side [N].
-        divergence: (N, 2) position [m] and angle [rad] of :meth:`Cell.divergence`.
-        mrf_error: (N, 6) shared-command pose error (CRF axes) [m, rad] (zeros for a
-            callable that is no :class:`SharedMotion`).
-        beam_pos: (N, 3) plant beam centre in World [m].
-        twist_mismatch: (N,) difference of the arms' commanded MRF twists [m/s, rad/s]
-            (NaN in separate mode).
-        reestimated: (N,) whether the MRF was re-estimated after the step.
-        qdot: (N, 2, 7) commanded joint rates of the step [rad/s].
-        joint: (N,) whether the cell was in joint mode (shared MRF) during the step.
-        welded: (N,) whether both welds were active during the step (plant).
-        load_scale: (N,) :attr:`BeamCellLoop.load_scale` of the step.
-        arm_error: (N, 2, 6) separate mode: each arm's pose error to its own path pose
-            (World axes) [m, rad] (zeros for a command that is no :class:`SeparateMotion`).
-    """
-
-    def __init__(self, steps: int) -> None:
-        n = int(steps)
-        self.time = np.zeros(n)
-        self.wrench_S = np.zeros((n, 2, 6))
-        self.f_mrf = np.zeros((n, 2, 6))
-        self.f_des = np.zeros((n, 2, 6))
-        self.force_world = np.zeros((n, 2, 3))
-        self.squeeze = np.zeros(n)
-        self.internal = np.zeros((n, 3))
-        self.divergence = np.zeros((n, 2))
-        self.mrf_error = np.zeros((n, 6))
-        self.beam_pos = np.zeros((n, 3))
-        self.twist_mismatch = np.zeros(n)
-        self.reestimated = np.zeros(n, dtype=bool)
-        self.qdot = np.zeros((n, 2, 7))
-        self.joint = np.zeros(n, dtype=bool)
-        self.welded = np.zeros(n, dtype=bool)
-        self.load_scale = np.zeros(n)
-        self.arm_error = np.zeros((n, 2, 6))
-        self.count = 0
-
-    def view(self, name: str) -> np.ndarray:
-        """The filled rows of field ``name``."""
-        return getattr(self, name)[: self.count]
+#: The cell controllers :class:`BeamCellLoop` builds by name.
+METHODS = ("distributed", "coupled")
+#: How the per-arm FMA corrections reach the controller in joint mode (module doc).
+FMA_COMBINE = ("per_arm", "mean")
 
 
 # ---------------------------------------------------------------------------- loop
 class BeamCellLoop:
-    """dual_panda + welded beam in MuJoCo, controlled by the cell's distributed controller with FMA.
+    """dual_panda + welded beam in MuJoCo, controlled by a cell controller with FMA.
 
     Joint mode after :meth:`start` and :meth:`grasp` (one shared MRF on the beam), separate
     mode after :meth:`release` (one MRF per arm, its grasp frame); see the module doc.
@@ -436,22 +169,53 @@ class BeamCellLoop:
         fma: run FMA on both arms (force sources enabled).
         k_f: FMA gains ``K_F`` (6,) [m/(N s), 1/(N m s)].
         weights: per arm ``W_i`` of the load balancer (default equal shares).
-        resolver: ``"qp"`` or ``"reference"`` (per arm, see :class:`DistributedCellController`).
-        auto_reestimate: re-estimate the MRF when the divergence exceeds the tolerances.
+        resolver: ``method="distributed"``: ``"qp"``, ``"reference"`` or one resolver per arm
+            (see :class:`DistributedCellController`); ``method="coupled"``: ``"qp"`` or a
+            :class:`~qprate.resolvers.QPResolver` (the settings of every arm's cost and box).
+            Not used with a ``controller_factory``.
+        auto_reestimate: re-estimate the MRF when the divergence exceeds the tolerances
+            (handed to the controllers built by name).
         position_tolerance / angle_tolerance: the cell's divergence tolerances [m, rad].
         steps: rows of the log.
+        method: the cell controller built at :meth:`start`, ``"distributed"`` or ``"coupled"``
+            (:data:`METHODS`); ignored when ``controller_factory`` is given.
+        controller_factory: ``factory(cell, dt, q0)`` returning any
+            :class:`~qprate.control.protocols.CellController` of this loop's cell (then
+            ``method``, ``resolver`` and ``auto_reestimate`` are the factory's business).
+        fma_combine: ``"per_arm"``, ``"mean"`` (:data:`FMA_COMBINE`; module doc) or None: per
+            arm for a distributed controller, the mean for any other.
+
+    Raises:
+        CellSizeError: not two arms.
+        InvalidParameterError: an unknown ``method`` or ``fma_combine``, a ``controller_factory``
+            that is not callable, or a ``resolver`` the coupled controller cannot use (nothing
+            is built).
     """
 
     def __init__(self, scene: BeamScene, q0: Sequence[np.ndarray], *, arms: Sequence[Arm] | None = None,
                  calibration: CalibrationError | None = None, fma: bool = True,
                  k_f: np.ndarray = DEFAULT_FMA_GAINS, weights: Sequence[np.ndarray] | None = None,
-                 resolver: str = "qp", auto_reestimate: bool = True, position_tolerance: float = 1e-3,
-                 angle_tolerance: float = 1e-2, steps: int = 10_000) -> None:
+                 resolver: Any = "qp", auto_reestimate: bool = True, position_tolerance: float = 1e-3,
+                 angle_tolerance: float = 1e-2, steps: int = 10_000, method: str = "distributed",
+                 controller_factory: ControllerFactory | None = None, fma_combine: str | None = None) -> None:
+        if controller_factory is None:
+            if method not in METHODS:
+                raise InvalidParameterError(f"method {method!r} unknown; allowed: {', '.join(map(repr, METHODS))}")
+            _check_resolver(method, resolver)
+        elif not callable(controller_factory):
+            raise InvalidParameterError("controller_factory must be a callable factory(cell, dt, q0) returning a "
+                                        f"cell controller; got {controller_factory!r}")
+        if fma_combine is not None and fma_combine not in FMA_COMBINE:
+            raise InvalidParameterError(f"fma_combine {fma_combine!r} unknown; allowed: "
+                                        f"{', '.join(map(repr, FMA_COMBINE))} or None")
         self.scene = scene
         self.plant = scene.plant
         self.arms = tuple(arms) if arms is not None else tuple(load_arm("dual_panda", p) for p in PREFIXES)
         if len(self.arms) != 2:
             raise CellSizeError("the beam cell has two arms")
+        self.method = method
+        self.controller_factory = controller_factory
+        self.fma_combine = fma_combine
         self.calibration = calibration if calibration is not None else CalibrationError()
         self._delta = np.asarray(self.calibration.joint_offsets, dtype=float)
         self.q0 = [np.asarray(q, dtype=float).copy() for q in q0]
@@ -472,8 +236,8 @@ class BeamCellLoop:
         self.dt = self.plant.control_period
         self.log = BeamLog(steps)
         self._idx = [self.plant.joint_index(a) for a in self.arms]
-        self._jac = [np.empty((6, a.nv)) for a in self.arms]
         self._twists = np.zeros((2, 6))
+        self._corrections = np.zeros((2, 6))
         self._f_p = np.zeros(6)
         self._fdes = np.zeros((2, 6))
         #: ``(6,)`` extra wrench the arms are to apply to the beam on top of carrying it (MRF
@@ -483,7 +247,9 @@ class BeamCellLoop:
         self.balancer: LoadBalancer | None = None
         self._share_map = np.zeros((2, 6, 6))
         self.mrf_com = np.zeros(3)
-        self.controller: DistributedCellController | None = None
+        #: The cell controller (built by :meth:`start`; any ``CellController``).
+        self.controller: Any = None
+        self._per_arm = True
         self.last: CellStepResult | None = None
 
     # ------------------------------------------------------------------ set-up
@@ -498,7 +264,11 @@ class BeamCellLoop:
         midpoint of the two ``{p}tool_tip`` frames, x from the right tip to the left one, z
         World-up made orthogonal to x. The beam's centre of mass is then 0.025 m below the MRF
         along its z (:data:`~qprate.multiarm.beam_scene.BEAM_GRASPS`), and the grasp frames
-        ``MRF_T_Grasp_i`` are the tool tips seen from the MRF.
+        ``MRF_T_Grasp_i`` are the tool tips seen from the MRF. The cell controller is then built
+        at the controller's angles (class doc).
+
+        Raises:
+            InvalidParameterError: a ``controller_factory`` that returned no controller of this cell.
         """
         plant = self.plant
         full = plant.home()
@@ -522,8 +292,7 @@ class BeamCellLoop:
         self._rebalance()
         self.load_scale = 1.0
         self._grasp_poses = []
-        self.controller = DistributedCellController(self.cell, self.resolver, self.dt, qs,
-                                                    auto_reestimate=self.auto_reestimate)
+        self.controller = self._build_controller(qs)
         self.log.count = 0
 
     def _rebalance(self) -> None:
@@ -531,6 +300,33 @@ class BeamCellLoop:
         self.balancer = LoadBalancer(self._payload_T_grasps, self.weights)
         cols = np.array([self.balancer.solve_closed_form(e).payload_wrenches for e in np.eye(6)])  # (6, n, 6)
         self._share_map[:] = cols.transpose(1, 2, 0)
+
+    def _build_controller(self, qs: list[np.ndarray]) -> Any:
+        """The cell controller at the controller angles ``qs`` [rad] (class doc), and how FMA reaches it.
+
+        Raises:
+            InvalidParameterError: the factory's object lacks a phase of the cell-controller
+                protocol, or is the controller of another cell (raised by :meth:`start`).
+        """
+        if self.controller_factory is not None:
+            ctl = self.controller_factory(self.cell, self.dt, qs)
+        elif self.method == "coupled":
+            from .coupled import CoupledCellController
+
+            resolver = None if self.resolver == "qp" else self.resolver
+            ctl = CoupledCellController(self.cell, self.dt, qs, resolver=resolver, auto_reestimate=self.auto_reestimate)
+        else:
+            ctl = DistributedCellController(self.cell, self.resolver, self.dt, qs,
+                                            auto_reestimate=self.auto_reestimate)
+        if not isinstance(ctl, CellController):
+            raise InvalidParameterError(
+                f"controller_factory returned {type(ctl).__name__}, which is no cell controller: it needs cell, dt, "
+                "method, q_cmd, qdot, reset, update, solve, commit and step (qprate.control.protocols.CellController)")
+        if ctl.cell is not self.cell:
+            raise InvalidParameterError("controller_factory must build the controller of the cell it is given")
+        combine = self.fma_combine or ("per_arm" if ctl.method == "distributed" else "mean")
+        self._per_arm = combine == "per_arm"
+        return ctl
 
     def set_weights(self, weights: Sequence[np.ndarray] | None) -> None:
         """Replace the load balancer's ``W_i`` (None: identity) and recompute the shares."""
@@ -676,6 +472,9 @@ class BeamCellLoop:
     def step(self, shared: SharedCommand) -> CellStepResult:
         """One control period (module doc); appends a row to :attr:`log`.
 
+        With ``fma_combine="per_arm"`` in joint mode the controller is handed ``(2, 6)``, one
+        twist of the shared MRF per arm (CRF axes); its ``solve`` must take that.
+
         Args:
             shared: ``command(t, cell)``: joint mode, the shared MRF twist ``(6,)``;
                 separate mode, one twist per arm ``(2, 6)`` (CRF axes) [m/s, rad/s].
@@ -704,17 +503,20 @@ class BeamCellLoop:
             np.einsum("nij,j->ni", self._share_map, self._f_p, out=self._fdes)
         else:
             self._fdes[:] = 0.0  # nothing to carry: FMA only yields to contact
+        corr = self._corrections
+        corr[:] = 0.0
         for i, (arm, fs) in enumerate(zip(self.arms, self.forces, strict=True)):
             fs.set_desired(self._fdes[i])
             log.f_mrf[k, i] = fs.applied_wrench(arm)
-            self._twists[i] = xs[i]
             if self.fma:
                 out = fs.contribution(arm, t)
-                self._twists[i] += change_coords(arm, out.rate, out.coords, "crf")
-        ctl = self.controller
-        results = [c.step(self._twists[i], "crf", qs[i]) for i, c in enumerate(ctl.controllers)]
-        res = finish_step(cell, self._jac, results, tuple(r.qdot for r in results), "distributed", "",
-                          self.auto_reestimate, t + self.dt)
+                corr[i] = change_coords(arm, out.rate, out.coords, "crf")
+        np.add(xs, corr, out=self._twists)
+        if cell.mode == "joint" and not self._per_arm:
+            command = xs[0] + corr.mean(axis=0)  # the common part of the corrections (module doc)
+        else:
+            command = self._twists
+        res = self.controller.step(command, "crf", qs)
         if res.reestimated:
             self._payload_T_grasps = self._grasps_after_reestimate()
             self._rebalance()
@@ -763,3 +565,13 @@ class BeamCellLoop:
         for _ in range(int(steps)):
             self.step(shared)
         return self.log
+
+
+def _check_resolver(method: str, resolver: Any) -> None:
+    """Raise before anything is built when the named controller cannot use ``resolver``."""
+    if method != "coupled" or resolver == "qp":
+        return
+    if isinstance(resolver, str) or not callable(getattr(resolver, "build", None)):
+        raise InvalidParameterError(
+            f"method 'coupled' builds one QP from every arm's cost and box: resolver must be 'qp' or a "
+            f"QPResolver; got {resolver!r}")

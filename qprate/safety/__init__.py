@@ -1,37 +1,61 @@
-"""Safety layer: supervisor (heartbeat, halt latch, status), singularity filter, speed cap, force-loop check.
+"""Safety layer: supervisors of any controller, built from rate filters (see ``docs/architecture.md``).
 
-* :class:`SafeController` (:mod:`.supervisor`) wraps a :class:`~qprate.RateController`;
-  :class:`SafeCellController` wraps a multi-arm cell controller (distributed or stacked):
-  heartbeat, halt, the singularity filter and the speed cap on every arm, with one common
-  factor for all arms in joint mode (:class:`SafeCellStep` reports each arm).
+Each safety function is a rate filter (:class:`~qprate.control.protocols.RateFilter`): it
+may change the command before a controller's ``solve`` and the solved rates, inside the
+step's joint-rate box, before its ``commit``, through public methods only.
+
+* :class:`SafeController` (:mod:`.supervisor`) wraps any one-arm controller and
+  :class:`SafeCellController` (:mod:`.cell_supervisor`) any cell controller (distributed or
+  coupled): validation, halt latch, heartbeat watchdog, resume ramp, singularity filter and
+  speed cap, with one common factor for all arms in joint mode (:class:`SafeCellStep` reports
+  each arm); results :class:`SafeStep`, :class:`SafeCellStep`, :class:`SafetyState` (:mod:`.state`).
+* The filters: :class:`Watchdog`, :class:`HaltLatch`, :class:`ResumeRamp` (:mod:`.watchdog`),
+  :class:`ZeroCommandHold`, :class:`FiniteGuard` (:mod:`.filters`), :class:`SingularityFilter`
+  (:mod:`.singularity_filter`), :class:`SpeedCapFilter` (:mod:`.speed_filter`) and
+  :class:`ForceGainCheck` (:mod:`.stability`, a construction-time check).
 * :class:`SingularityMonitor` (:mod:`.singularity`): NORMAL / DECELERATE / HALT on
   ``sigma_min`` or the condition number, blocking only motion into the singularity.
 * :class:`SpeedCap` (:mod:`.speed`): a Cartesian speed limit on tool points (250 mm/s default).
 * :func:`check_force_gain` (:mod:`.stability`): the force loop gain against a contact stiffness.
 """
 
+from .cell_supervisor import SafeCellController
+from .filters import FiniteGuard, ZeroCommandHold
 from .singularity import SingularityLevel, SingularityMonitor, SingularityStatus
+from .singularity_filter import SingularityFilter, wrist_to_mrf_twist
 from .speed import DEFAULT_POINTS, ISO_REDUCED_SPEED, SpeedCap, ToolPoint
-from .stability import ForceLoopCheck, check_force_gain, loop_gain, monotone_bound, stability_bound
-from .supervisor import SafeCellController, SafeCellStep, SafeController, SafeStep, SafetyResolver, SafetyState
+from .speed_filter import SpeedCapFilter, SpeedReport
+from .stability import ForceGainCheck, ForceLoopCheck, check_force_gain, loop_gain, monotone_bound, stability_bound
+from .state import SafeCellStep, SafeStep, SafetyState
+from .supervisor import SafeController
+from .watchdog import HaltLatch, ResumeRamp, Watchdog
 
 __all__ = [
     "DEFAULT_POINTS",
     "ISO_REDUCED_SPEED",
+    "FiniteGuard",
+    "ForceGainCheck",
     "ForceLoopCheck",
+    "HaltLatch",
+    "ResumeRamp",
     "SafeCellController",
     "SafeCellStep",
     "SafeController",
     "SafeStep",
-    "SafetyResolver",
     "SafetyState",
+    "SingularityFilter",
     "SingularityLevel",
     "SingularityMonitor",
     "SingularityStatus",
     "SpeedCap",
+    "SpeedCapFilter",
+    "SpeedReport",
     "ToolPoint",
+    "Watchdog",
+    "ZeroCommandHold",
     "check_force_gain",
     "loop_gain",
     "monotone_bound",
     "stability_bound",
+    "wrist_to_mrf_twist",
 ]

@@ -23,6 +23,10 @@ in series with the contact (the effective stiffness is below ``k``), so the chec
 conservative there. :func:`check_force_gain` raises
 :class:`~qprate.errors.UnstableGainError` when ``L >= margin * L_stab`` on any axis and warns
 (:class:`~qprate.errors.StabilityWarning`) when ``L > L_mono`` (stable, but it rings).
+
+:class:`ForceGainCheck` is the same check as a rate filter of the safety layer: it checks
+at construction (so an unstable gain is refused before anything runs) and then passes
+every command and rate unchanged (``docs/architecture.md``).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -145,3 +150,39 @@ def _delay(delay: int) -> int:
     if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
         raise InvalidParameterError(f"delay must be an integer number of periods >= 0; got {delay!r}")
     return int(delay)
+
+
+class ForceGainCheck:
+    """:func:`check_force_gain` as a rate filter: validated at construction, then transparent.
+
+    Args:
+        gains: ``K_F``, scalar or ``(6,)`` [m/(N s)] x3, [1/(N m s)] x3.
+        stiffness: scalar or ``(6,)`` contact stiffness per axis [N/m] x3, [N m/rad] x3, >= 0.
+        dt: control period [s], > 0.
+        delay: measurement delay in periods (as :func:`check_force_gain`).
+        margin: fraction of ``L_stab`` allowed, in (0, 1].
+        action: ``"raise"``, ``"warn"`` or ``"none"`` (as :func:`check_force_gain`).
+
+    Attributes:
+        result: the :class:`ForceLoopCheck`.
+
+    Raises:
+        UnstableGainError: ``action="raise"`` and an unstable gain on some axis.
+        InvalidParameterError: malformed arguments.
+    """
+
+    def __init__(self, gains: float | np.ndarray, stiffness: float | np.ndarray, dt: float, *, delay: int = 3,
+                 margin: float = 1.0, action: str = "raise") -> None:
+        self.result = check_force_gain(gains, stiffness, dt, delay=delay, margin=margin, action=action)
+
+    @classmethod
+    def for_source(cls, source: Any, stiffness: float | np.ndarray, dt: float, **kwargs: Any) -> ForceGainCheck:
+        """The check of a force source's gains (its ``gains``, ``(6,)``) against ``stiffness`` [N/m, N m/rad]."""
+        return cls(source.gains, stiffness, dt, **kwargs)
+
+    def filter_twist(self, controller: Any, xdot_mrf: np.ndarray, coords: str) -> np.ndarray:
+        """The command unchanged."""
+        return xdot_mrf
+
+    def filter_rates(self, controller: Any, plan: Any) -> None:
+        """Nothing: the check acted at construction."""

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..controller import RateController, StepResult
+from ..control import RateController, StepResult
 from ..errors import PlantError
 from ..sources.force import ForceSource
 from ..sources.junction import JunctionRecord, SummingJunction

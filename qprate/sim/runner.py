@@ -33,7 +33,7 @@ import numpy as np
 
 from .._checks import positive_scalar
 from ..arm import Arm
-from ..controller import RateController
+from ..control import RateController
 from ..errors import PlantError
 from ..sources import ForceSource, PositionSource, Source
 from ..sources.base import RateSource, rotation_between

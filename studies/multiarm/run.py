@@ -21,7 +21,7 @@ Every scenario runs once per mode with the same seeded inputs:
 
 Modes of the kinematic scenarios: :class:`~qprate.multiarm.DistributedCellController` with
 ``QPResolver`` and with ``ReferenceResolver`` per arm, and
-:class:`~qprate.multiarm.StackedCellController`. In the plant the distributed controller
+:class:`~qprate.multiarm.CoupledCellController`. In the plant the distributed controller
 runs inside :class:`~qprate.multiarm.BeamCellLoop` (each arm: shared twist + its own FMA
 correction); the stacked controller cannot take per-arm twists (its equalities make the
 arms' MRF twists equal), so it is run with the shared twist plus the *mean* of the two FMA
@@ -58,16 +58,14 @@ from qprate.multiarm import (
     CalibrationError,
     Cell,
     CellStepResult,
+    CoupledCellController,
     DistributedCellController,
     SharedMotion,
-    StackedCellController,
     miscalibrated_arm,
-    payload_wrench,
     tool_ik,
 )
 from qprate.multiarm.beam_scene import BEAM_MASS, PREFIXES
 from qprate.resolvers import Path as SolvePath
-from qprate.sources.base import change_coords
 
 RATE = 500.0  # control rate of every scenario [Hz]
 DT = 1.0 / RATE
@@ -256,10 +254,10 @@ def quad_cell() -> tuple[Cell, list[np.ndarray]]:
     return cell, q0
 
 
-def make_controller(mode: str, cell: Cell, q0: list[np.ndarray]) -> DistributedCellController | StackedCellController:
+def make_controller(mode: str, cell: Cell, q0: list[np.ndarray]) -> DistributedCellController | CoupledCellController:
     """The cell controller of a kinematic mode (no automatic re-estimation)."""
     if mode == "stacked":
-        return StackedCellController(cell, DT, q0)
+        return CoupledCellController(cell, DT, q0)
     return DistributedCellController(cell, mode.removeprefix("distributed_"), DT, q0)
 
 
@@ -289,58 +287,6 @@ def run_kinematic(scenario: str, mode: str, make_cell: Callable[[], tuple[Cell, 
 
 
 # ---------------------------------------------------------------------- plant scenario
-class StackedBeamLoop(BeamCellLoop):
-    """:class:`BeamCellLoop` with the stacked controller: shared twist + the mean FMA correction.
-
-    The stacked QP's equalities make both arms' MRF twists equal, so per-arm corrections
-    cannot be passed; the mean of the two (CRF axes) is the common part it can carry. The
-    sensing, load balancing, re-estimation and logging are those of :class:`BeamCellLoop`
-    (this reuses its internals, step by step as in :meth:`BeamCellLoop.step`).
-    """
-
-    stacked: StackedCellController | None = None
-
-    def start(self) -> None:
-        """As :meth:`BeamCellLoop.start`, then the stacked controller at the same angles."""
-        super().start()
-        qs = [self.controller_angles(i) for i in range(2)]
-        self.stacked = StackedCellController(self.cell, self.dt, qs, auto_reestimate=self.auto_reestimate)
-
-    def step(self, shared: Callable[[float, Cell], np.ndarray]) -> CellStepResult:
-        """One control period with the stacked controller."""
-        assert self.stacked is not None, "call start() first"
-        plant, cell, log = self.plant, self.cell, self.log
-        t = plant.time
-        qs = [plant.read_joints(a) + d for a, d in zip(self.arms, self._delta, strict=True)]
-        cell.update(qs)
-        k = log.count
-        wrench = log.wrench_S[k]
-        for i, (s, fs) in enumerate(zip(self.scene.sensors, self.forces, strict=True)):
-            wrench[i] = s.read()
-            fs.set_wrench(wrench[i], t)
-        self._f_p[:] = payload_wrench(BEAM_MASS, self.mrf_com, cell.arms[0].world_T_mrf.rotation)
-        np.einsum("nij,j->ni", self._share_map, self._f_p, out=self._fdes)
-        twist = np.array(shared(t, cell), dtype=float)
-        corrections = np.zeros((2, 6))
-        for i, (arm, fs) in enumerate(zip(self.arms, self.forces, strict=True)):
-            fs.set_desired(self._fdes[i])
-            log.f_mrf[k, i] = fs.applied_wrench(arm)
-            if self.fma:
-                out = fs.contribution(arm, t)
-                corrections[i] = change_coords(arm, out.rate, out.coords, "crf")
-        twist += corrections.mean(axis=0)
-        res = self.stacked.step(twist, "crf", qs)
-        if res.reestimated:
-            self._payload_T_grasps = self._grasps_after_reestimate()
-            self._rebalance()
-        for i, arm in enumerate(self.arms):
-            plant.command(res.q_cmd[i] - self._delta[i], arm)
-        self._record(k, t, res, shared)
-        plant.step()
-        self.last = res
-        return res
-
-
 def beam_grasp_configurations() -> tuple[np.ndarray, np.ndarray]:
     """Joint angles putting each tool tip on its grasp site, tool axis down (plant = nominal model)."""
     out = []
@@ -357,10 +303,11 @@ def run_plant(mode: str, duration: float, q_grasp: tuple[np.ndarray, np.ndarray]
     scene = BeamScene(pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, np.pi / 2), BEAM_CENTRE))
     cal = CalibrationError(base_offsets=CAL_BASE.copy(), joint_offsets=CAL_JOINTS.copy())
     arms = [qprate.load_arm("dual_panda", "left_"), miscalibrated_arm("right_", CAL_BASE[1])]
-    cls = StackedBeamLoop if mode == "stacked_mean_fma" else BeamCellLoop
-    loop = cls(scene, q_grasp, steps=steps, arms=arms, calibration=cal, fma=mode != "distributed_qp_no_fma",
-               resolver="reference" if mode == "distributed_reference" else "qp", position_tolerance=POS_TOL,
-               angle_tolerance=ANG_TOL)
+    coupled = mode == "stacked_mean_fma"  # the coupled QP, fed the shared twist plus the mean FMA correction
+    loop = BeamCellLoop(scene, q_grasp, steps=steps, arms=arms, calibration=cal, fma=mode != "distributed_qp_no_fma",
+                        resolver="reference" if mode == "distributed_reference" else "qp", position_tolerance=POS_TOL,
+                        angle_tolerance=ANG_TOL, method="coupled" if coupled else "distributed",
+                        fma_combine="mean" if coupled else None)
     loop.start()
     start = loop.cell.world_T_mrf()
     goal = pin.SE3(pin.rpy.rpyToMatrix(0.0, -BEAM_TILT, 0.0) @ start.rotation,
@@ -530,7 +477,7 @@ def write_report(out: Path, results: dict[str, dict[str, dict]], agree: dict[str
         "## Method", "",
         "Modes: *distributed_qp* and *distributed_reference* are `DistributedCellController` (the paper's method: "
         "the same MRF twist to every arm, each through its own `Wrist_i_T_MRF`, one `QPResolver` / "
-        "`ReferenceResolver` per arm, defaults); *stacked* is `StackedCellController` (one QP over all arms, "
+        "`ReferenceResolver` per arm, defaults); *stacked* is `CoupledCellController` (one QP over all arms, "
         "ProxQP dense, with `J_MRF,i qdot_i = J_MRF,1 qdot_1` as equalities, polished on its active set). "
         "The QP modes bound the joint rates by the velocity and position limits; the reference mode scales "
         "by the velocity limits only and ignores position limits. Automatic MRF re-estimation is off in the "

@@ -7,17 +7,20 @@ those files; the runs use the seeds of the ``slow`` tests of ``tests/test_robust
 
 Runs:
 
-* ``fuzz <model>``: :func:`qprate.safety.harness.fuzz`, 10^5 steps, seed 12, for
-  ``puma560``, ``panda``, ``dual_distributed``, ``dual_stacked``.
-* ``speed <model>``: :func:`qprate.safety.harness.speed`, 10^5 commands, seed 9, for
+* ``fuzz <model>``: :func:`studies.robust.harness.fuzz`, 10^5 steps, seed 12, for
+  ``puma560``, ``panda``, ``dual_distributed``, ``dual_coupled``.
+* ``speed <model>``: :func:`studies.robust.harness.speed`, 10^5 commands, seed 9, for
   ``puma560``, ``panda``.
-* ``cell_speed <method>-<mode>``: :func:`qprate.safety.harness.speed_cell`, 10^5 commands,
-  seed 15, for ``distributed`` / ``stacked`` and ``separate`` / ``joint``.
+* ``cell_speed <method>-<mode>``: :func:`studies.robust.harness.speed_cell`, 10^5 commands,
+  seed 15, for ``distributed`` / ``coupled`` and ``separate`` / ``joint``.
+
+Records stored before the stacked cell controller was renamed coupled are read under
+their old names (``dual_stacked``, ``stacked-<mode>``) until the runs are repeated.
 
 Usage::
 
     python studies/robust/long_runs.py fuzz puma560
-    python studies/robust/long_runs.py cell_speed stacked-joint
+    python studies/robust/long_runs.py cell_speed coupled-joint
     python studies/robust/long_runs.py all            # every run, one after the other
 """
 
@@ -36,17 +39,20 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # this checkout's qprate, not another install
 
-from qprate.safety import harness as H
+from studies.robust import harness as H
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "long"
 N = 100_000
 RUNS: dict[str, tuple[str, ...]] = {
-    "fuzz": ("puma560", "panda", "dual_distributed", "dual_stacked"),
+    "fuzz": ("puma560", "panda", "dual_distributed", "dual_coupled"),
     "speed": ("puma560", "panda"),
-    "cell_speed": ("distributed-separate", "distributed-joint", "stacked-separate", "stacked-joint"),
+    "cell_speed": ("distributed-separate", "distributed-joint", "coupled-separate", "coupled-joint"),
 }
 SEEDS = {"fuzz": 12, "speed": 9, "cell_speed": 15}  #: the seeds of the slow tests
+#: Names of the coupled runs stored before the stacked cell controller was renamed coupled.
+LEGACY_TARGETS = {"dual_coupled": "dual_stacked", "coupled-separate": "stacked-separate",
+                  "coupled-joint": "stacked-joint"}
 
 
 def _plain(value: Any) -> Any:
@@ -104,6 +110,8 @@ def load() -> dict[tuple[str, str], dict[str, Any]]:
     for kind, targets in RUNS.items():
         for target in targets:
             p = path_of(kind, target)
+            if not p.is_file() and target in LEGACY_TARGETS:
+                p = path_of(kind, LEGACY_TARGETS[target])
             if p.is_file():
                 out[(kind, target)] = json.loads(p.read_text())
     return out

@@ -13,18 +13,18 @@ leak; what survives it is held. With ``--arena-max 2`` the pieces also run under
 
 Pieces:
 
-* ``rig``: the soak's control step (:class:`qprate.safety.harness.SoakRig`: inputs,
+* ``rig``: the soak's control step (:class:`studies.robust.harness.SoakRig`: inputs,
   kinematics, junction, supervised step) with no timing buffers.
 * ``rig_old_timing``: the same with the soak's former step-time bookkeeping (a lazily mapped
   ``np.zeros`` buffer of all step times written step by step, and ``np.percentile`` of the
   growing slice every interval).
-* ``rig_new_timing``: the same with :class:`qprate.safety.harness.StepTimes`.
+* ``rig_new_timing``: the same with :class:`studies.robust.harness.StepTimes`.
 * ``old_timing``: the former bookkeeping alone (no control), ``new_timing``: StepTimes alone.
 * ``qp``: ``QPResolver.resolve`` alone (Panda, random configurations and twists, warm starts).
 * ``qp_recreate``: the same with the ProxQP solver object dropped and re-created every step.
 * ``junction``: the joystick, force and vision sources and the summing junction alone.
 * ``vision``: the vision source alone (poses, losses, its contribution).
-* ``supervisor``: ``SafeController.step`` with a resolver that returns zero rates (the safety
+* ``supervisor``: ``SafeController.step`` over a controller whose rates are always zero (the safety
   layer's own work: singularity filter, speed cap, box).
 * ``numpy``: the numpy temporaries of a step (SVD of a 6 x 7 matrix, products, concatenations).
 
@@ -74,10 +74,10 @@ def _piece(name: str, steps: int) -> Callable[[int], None]:
     """The per-step function of a piece (called with the step index)."""
     import pinocchio as pin
 
-    from qprate import QPResolver, RateController, load_arm
+    from qprate import QPResolver, load_arm
     from qprate.safety import SafeController
-    from qprate.safety import harness as H
     from qprate.sources import ForceSource, JoystickSource, SummingJunction, VisionSource
+    from studies.robust import harness as H
 
     if name.startswith("rig"):
         rig = H.SoakRig(0)
@@ -160,16 +160,59 @@ def _piece(name: str, steps: int) -> Callable[[int], None]:
             junction.step(arm, t)
         return step
     if name == "supervisor":
-        class _Zero:
-            def resolve(self, arm: Any, task: Any, q: np.ndarray, dt: float,
-                        qdot_prev: np.ndarray | None = None) -> Any:
-                from qprate.resolvers import Path, RateSolution
+        from qprate.control import StepResult
+        from qprate.limits import JointBounds
+        from qprate.resolvers import Path, RateSolution
 
-                z = np.zeros(arm.nv)
-                return RateSolution(qdot=z, path=Path.QP, sigma_min=1.0, singular=False, scaling=1.0,
-                                    active_lower=np.zeros(arm.nv, bool), active_upper=np.zeros(arm.nv, bool))
+        class _Plan:
+            """The zero rates of a step, with the step's position/velocity box."""
 
-        safe = SafeController(RateController(arm, _Zero(), H.DT, q0))
+            def __init__(self, lb: np.ndarray, ub: np.ndarray) -> None:
+                self.qdot, self.lb, self.ub = np.zeros(lb.size), lb, ub
+
+        class _ZeroController:
+            """A one-arm controller whose solve always gives zero rate: the safety layer's own cost."""
+
+            def __init__(self) -> None:
+                self.arm, self.dt = arm, H.DT
+                self._q, self._qdot = q0.copy(), np.zeros(arm.nv)
+                self._bounds = JointBounds.from_arm(arm)
+                self._plan: _Plan | None = None
+
+            @property
+            def q_cmd(self) -> np.ndarray:
+                return self._q.copy()
+
+            @property
+            def qdot(self) -> np.ndarray:
+                return self._qdot.copy()
+
+            def reset(self, q: np.ndarray, qdot0: np.ndarray | None = None) -> None:
+                self._q, self._qdot = np.array(q, dtype=float), np.zeros(arm.nv)
+
+            def update(self, q_measured: np.ndarray | None = None) -> None:
+                arm.update(self._q if q_measured is None else q_measured)
+
+            def solve(self, xdot_mrf: np.ndarray, coords: str = "crf") -> _Plan:
+                lb, ub, _report = self._bounds.box(self._q, self.dt)
+                self._plan = _Plan(lb.copy(), ub.copy())
+                return self._plan
+
+            def commit(self, qdot: np.ndarray | None = None) -> Any:
+                assert self._plan is not None
+                qd = self._plan.qdot if qdot is None else np.clip(qdot, self._plan.lb, self._plan.ub)
+                self._q = arm.integrate(self._q, qd, self.dt)
+                self._qdot = qd.copy()
+                sol = RateSolution(qdot=qd.copy(), path=Path.QP, sigma_min=1.0, singular=False, scaling=1.0,
+                                   active_lower=np.zeros(arm.nv, bool), active_upper=np.zeros(arm.nv, bool))
+                return StepResult(self._q.copy(), qd.copy(), solution=sol)
+
+            def step(self, xdot_mrf: np.ndarray, coords: str = "crf", q_measured: np.ndarray | None = None) -> Any:
+                self.update(q_measured)
+                self.solve(xdot_mrf, coords)
+                return self.commit()
+
+        safe = SafeController(_ZeroController())
 
         def step(k: int) -> None:
             safe.step(rng.normal(0.0, 0.1, 6), "world", q0 + rng.normal(0.0, 1e-5, arm.nv), t=k * H.DT)
@@ -199,7 +242,7 @@ def _old_timing(steps: int) -> Callable[[int, float], None]:
 
 
 def _sample() -> tuple[float, float, float]:
-    from qprate.safety.harness import rss_parts_mb
+    from studies.robust.harness import rss_parts_mb
 
     return (_rss_mb(), *rss_parts_mb())
 

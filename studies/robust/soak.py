@@ -1,6 +1,6 @@
 """Soak run: 10^6 control steps of random teleoperation with every source switching on and off.
 
-Kinematic (no MuJoCo): :func:`qprate.safety.harness.soak` drives a Panda through a
+Kinematic (no MuJoCo): :func:`studies.robust.harness.soak` drives a Panda through a
 :class:`~qprate.safety.SafeController` (heartbeat watchdog, halt latch, singularity filter,
 speed cap) fed by a summing junction of a joystick (with sample dropouts), a force source
 (random wrenches, 1 % NaN samples) and a vision source (poses, with losses), all switched
@@ -12,7 +12,7 @@ libraries), and both after glibc's ``malloc_trim(0)`` at the end.
 
 Usage::
 
-    python studies/robust/soak.py [--steps 1000000] [--minutes 15] [--resolver qp|fast] [--trace]
+    python studies/robust/soak.py [--steps 1000000] [--minutes 15] [--resolver qp|general] [--trace]
         [--out studies/robust/soak_output.txt]
 """
 
@@ -27,8 +27,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # this checkout's qprate, not another install
 
-from qprate.resolvers import FastQPResolver, QPResolver
-from qprate.safety.harness import rss_mb, rss_parts_mb, soak
+from qprate.resolvers import QPResolver
+from studies.robust.harness import rss_mb, rss_parts_mb, soak
 
 
 def _rss_after_trim() -> tuple[float, float]:
@@ -47,13 +47,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--minutes", type=float, default=float("inf"), help="wall-time budget (stops early)")
     parser.add_argument("--interval", type=int, default=50_000)
-    parser.add_argument("--resolver", choices=("qp", "fast"), default="qp")
+    parser.add_argument("--resolver", choices=("qp", "general"), default="qp",
+                        help="qp: QPResolver() (the compiled step); general: QPResolver('proxqp_dense')")
     parser.add_argument("--model", choices=("panda", "puma560"), default="panda")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--trace", action="store_true", help="trace allocations with tracemalloc (slower)")
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("soak_output.txt"))
     args = parser.parse_args(argv)
-    resolver = QPResolver() if args.resolver == "qp" else FastQPResolver()
+    resolver = QPResolver() if args.resolver == "qp" else QPResolver("proxqp_dense")
     lines: list[str] = []
 
     def emit(line: str) -> None:

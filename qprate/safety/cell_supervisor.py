@@ -1,0 +1,268 @@
+"""The safety supervisor of a multi-arm cell: any cell controller behind the safety layer's rate filters.
+
+:class:`SafeCellController` wraps any :class:`~qprate.control.protocols.CellController`
+(distributed or coupled) and acts only through its public phases ``update``, ``solve``
+(called a second time when a scaled command is re-solved), ``commit`` and ``reset``; the
+controller's resolvers are left as they are (``docs/architecture.md``). Per step, in this
+order:
+
+1. **Validation** of every argument before any state changes (named errors).
+2. **Halt latch** and **heartbeat watchdog**: every arm's commanded angles are held (a halt
+   first sets them to the measured ones, clipped into the limits; a stop to the commanded
+   ones) at zero rate through the controller's ``reset``; nothing is solved while holding.
+3. **Resume ramp**, shared by all arms (the closed chain is kept).
+4. **Singularity filter** (:class:`~qprate.safety.singularity_filter.SingularityFilter`) on
+   each arm's task, applied to the commanded twist *before* the cell controller solves it.
+   Separate mode: each arm's twist is filtered for that arm. Joint mode: the one shared MRF
+   twist is filtered for every arm in turn (arm ``i``'s correction ``-(1 - k) c u`` of its
+   wrist twist, mapped back through Eq. 1 to the MRF twist, is applied to the shared
+   command), so every arm still receives the same MRF twist.
+5. The cell controller solves the twist(s); then, per arm, non-finite rates become the zero
+   hold, a zero commanded twist gives exactly zero rate, a rate that still lowers the health
+   of an arm in the singularity HALT band to first order is held (joint mode: every arm),
+   and the **Cartesian speed cap** (:class:`~qprate.safety.speed_filter.SpeedCapFilter`,
+   default 250 mm/s on every arm's tool tip and flange) scales the rates: separate mode by
+   each arm's own factor ``s_i``, joint mode by one common factor ``s = min_i s_i`` for every
+   arm, which keeps the arms' MRF twists ``J_MRF,i qdot_i`` in the ratio they had (equal
+   rates stay equal, the grasp is kept); :attr:`~qprate.safety.SafeCellStep.limiting_arm`
+   names the arm that set ``s``. When the arms could not all follow the full shared command
+   (a bound active on one arm of a distributed cell, so their MRF twists differ by more than
+   1e-9), the shared command scaled by ``s`` is solved once more and, filtered as above,
+   kept when its arms' MRF twists differ less than those of the scaled first answer
+   (:attr:`~qprate.safety.SafeCellStep.command_scale`). Extra ``filters`` act last.
+6. ``commit`` integrates the commanded angles from the resulting rates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .._checks import as_array, as_vector, positive_scalar
+from ..arm import _COORDS
+from ..errors import CellSizeError, FrameError
+from ..sources.base import Clock
+from .checks import DEFAULT, check_cell_controller, safety_settings, step_time
+from .filters import FiniteGuard, ZeroCommandHold, check_filters, twist_rows
+from .singularity import SingularityMonitor, SingularityStatus
+from .singularity_filter import SingularityFilter
+from .speed import SpeedCap
+from .speed_filter import SpeedCapFilter, SpeedReport
+from .state import CONSISTENT, SafeCellStep, SafetyState, singularity_state
+from .watchdog import HaltLatch, ResumeRamp, Watchdog, clip_configuration
+
+
+class SafeCellController:
+    """The safety layer around a multi-arm cell controller (see the module docstring).
+
+    Args:
+        controller: any cell controller (:class:`~qprate.control.protocols.CellController`).
+        singularity: a :class:`SingularityMonitor`, ``"default"`` or None (as
+            :class:`~qprate.safety.SafeController`).
+        speed_cap: a :class:`SpeedCap`, ``"default"`` or None. Its default points are found on
+            each arm under the arm's prefix (``left_tool_tip`` for the default ``tool_tip``).
+        heartbeat_timeout: as :class:`~qprate.safety.SafeController`.
+        resume_time: as :class:`~qprate.safety.SafeController`.
+        zero_command_holds: a zero commanded twist gives exactly zero rate on that arm (joint
+            mode: on every arm).
+        clock: as :class:`~qprate.safety.SafeController`.
+        filters: extra rate filters, applied after the built-in ones.
+
+    Raises:
+        InvalidParameterError / FrameError: a malformed parameter (named), an object that is
+            no cell controller, or an explicit tool-point frame an arm does not have.
+    """
+
+    def __init__(self, controller: Any, *, singularity: SingularityMonitor | None = DEFAULT,
+                 speed_cap: SpeedCap | None = DEFAULT, heartbeat_timeout: float | None = None,
+                 resume_time: float = 0.2, zero_command_holds: bool = True,
+                 clock: Clock = time.monotonic, filters: Sequence[Any] = ()) -> None:
+        check_cell_controller(controller)
+        monitor, cap, timeout, resume = safety_settings(singularity, speed_cap, heartbeat_timeout,
+                                                        resume_time, clock)
+        extra = check_filters(filters)
+        dt = positive_scalar(controller.dt, "controller.dt")
+        cell = controller.cell
+        if cap is not None:
+            for arm in cell.arms:
+                cap.points_for(arm)  # an unknown explicit frame fails here, not mid-run
+        self.controller = controller
+        self.cell = cell
+        self.dt = dt
+        self.singularity = monitor
+        self.speed_cap = cap
+        self.zero_command_holds = bool(zero_command_holds)
+        self.heartbeat_timeout = timeout
+        self.resume_time = resume
+        self.clock = clock
+        self.watchdog = Watchdog(timeout, clock)
+        self.latch = HaltLatch()
+        self.ramp = ResumeRamp(resume, dt)
+        self.guard = FiniteGuard()
+        self.zero_hold = ZeroCommandHold(self.zero_command_holds)
+        self.singularity_filter = None if monitor is None else SingularityFilter(monitor)
+        self.speed_filter = None if cap is None else SpeedCapFilter(cap)
+        self.filters = extra
+        self._jac = [np.empty((6, a.nv)) for a in cell.arms]
+        self._t_last = -math.inf
+        self._stopped = False
+
+    # ------------------------------------------------------------------ commands
+    def heartbeat(self, t: float | None = None) -> None:
+        """Operator heartbeat at ``t`` [s] on the monotonic clock (default ``clock()``)."""
+        self.watchdog.heartbeat(t)
+
+    def halt(self) -> None:
+        """Set the halt latch (the next step holds the measured angles)."""
+        self.latch.halt()
+
+    def reset_halt(self) -> None:
+        """Release the halt latch (resume through the ramp)."""
+        self.latch.release()
+        self.ramp.restart()
+
+    @property
+    def halted(self) -> bool:
+        """Whether the halt latch is set."""
+        return self.latch.halted
+
+    def snapshot(self) -> tuple[Any, ...]:
+        """Copies of the state a step may change."""
+        return (self.controller.q_cmd, self.controller.qdot, self.ramp.factor, self.latch.halted,
+                self.latch.hold_set, self._stopped, self.watchdog.last_heartbeat, self._t_last)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, xdot_mrf: np.ndarray, coords: str = "crf", q_measured: Sequence[np.ndarray] | None = None,
+             t: float | None = None) -> SafeCellStep:
+        """One supervised cell step (see the module docstring).
+
+        Args:
+            xdot_mrf: joint mode: ``(6,)`` twist of the shared MRF relative to the CRF in
+                ``coords`` [m/s, rad/s]; separate mode: ``(n, 6)``, one per arm.
+            coords: axes of the twist(s).
+            q_measured: per arm, ``(nq_i,)`` encoder readings [rad], or None for the commanded angles.
+            t: the step's time on the monotonic clock [s] (default ``clock()``); must not decrease.
+
+        Raises:
+            InputShapeError / NonFiniteInputError / FrameError / CellSizeError / InvalidParameterError:
+                before any state changes.
+        """
+        cell, ctl = self.cell, self.controller
+        joint = cell.mode == "joint"
+        if joint:
+            x = as_vector(xdot_mrf, 6, "xdot_mrf (joint mode: one shared MRF twist)")
+        else:
+            x = as_array(xdot_mrf, (cell.n, 6), f"xdot_mrf (separate mode: one twist per arm, ({cell.n}, 6))")
+        if coords not in _COORDS:
+            raise FrameError(f"coordinates {coords!r} unknown; allowed: {', '.join(_COORDS)}")
+        qm = None if q_measured is None else self._check_measured(q_measured)
+        t = step_time(t, self.clock, self._t_last)
+        self._t_last = t
+        if self.latch.halted:
+            if not self.latch.hold_set:
+                self.latch.hold(ctl, ctl.q_cmd if qm is None else qm)
+            return self._holding(SafetyState.HALTED, t)
+        if self.watchdog.check(t):
+            if not self._stopped:
+                ctl.reset([clip_configuration(a, q) for a, q in zip(cell.arms, ctl.q_cmd, strict=True)])
+                self._stopped = True
+            self.ramp.stop()
+            return self._holding(SafetyState.WATCHDOG_STOP, t)
+        self._stopped = False
+        self.ramp.advance()
+        ctl.update(qm)
+        command = self.zero_hold.filter_twist(ctl, self.ramp.filter_twist(ctl, x, coords), coords)
+        sf = self.singularity_filter
+        if sf is not None:
+            command = sf.filter_twist(ctl, command, coords)
+        for f in self.filters:
+            command = f.filter_twist(ctl, command, coords)
+        plan = ctl.solve(command, coords)
+        before = self._mismatch(plan.qdot) if joint else float("nan")
+        report, replaced, blocked = self._filter_rates(plan)
+        command_scale = 1.0
+        s = report.applied[0]
+        if joint and 0.0 < s < 1.0 and before > CONSISTENT:
+            # An arm could not follow the full command (a bound was active), so the arms' MRF
+            # twists differ; scaling those rates by s keeps s times the difference. Solve the
+            # shared command scaled by s instead (the slower command usually fits) and keep that
+            # answer only if, filtered in turn, it leaves a smaller difference.
+            first = [np.array(q, dtype=float) for q in plan.qdot]
+            command2 = command * s
+            plan = ctl.solve(command2, coords)
+            report2, replaced2, blocked2 = self._filter_rates(plan)
+            if self._mismatch(plan.qdot) < self._mismatch(first):
+                command_scale, command = s, command2
+                report = SpeedReport(report.needed, report2.applied, report.limiting, report2.top)
+                replaced, blocked = replaced2, blocked2
+                res = ctl.commit()
+            else:
+                res = ctl.commit(first)
+        else:
+            res = ctl.commit()
+        statuses = sf.statuses if sf is not None else (None,) * cell.n
+        return self._report(res, command, coords, statuses, report, replaced, blocked, before, t, command_scale)
+
+    def _check_measured(self, q_measured: Any) -> list[np.ndarray]:
+        if isinstance(q_measured, (str, bytes)) or not hasattr(q_measured, "__len__") \
+                or not hasattr(q_measured, "__iter__"):
+            raise CellSizeError(f"q_measured must hold one configuration per arm ({self.cell.n}); "
+                                f"got {type(q_measured).__name__}")
+        return self.cell.check_configurations(q_measured, "q_measured")
+
+    def _filter_rates(self, plan: Any) -> tuple[SpeedReport, tuple[bool, ...], tuple[bool, ...]]:
+        """The rate filters on a cell plan; ``(speed report, per arm replaced by a hold, per arm blocked)``."""
+        ctl, n = self.controller, self.cell.n
+        self.guard.filter_rates(ctl, plan)
+        self.zero_hold.filter_rates(ctl, plan)
+        blocked = (False,) * n
+        if self.singularity_filter is not None:
+            self.singularity_filter.filter_rates(ctl, plan)
+            blocked = self.singularity_filter.blocked
+        if self.speed_filter is not None:
+            self.speed_filter.filter_rates(ctl, plan)
+            report = self.speed_filter.last
+        else:
+            report = SpeedReport((1.0,) * n, (1.0,) * n, None, (float("nan"),) * n)
+        for f in self.filters:
+            f.filter_rates(ctl, plan)
+        replaced = tuple(g or z for g, z in zip(self.guard.replaced, self.zero_hold.held, strict=True))
+        return report, replaced, blocked
+
+    def _mismatch(self, qdots: Sequence[np.ndarray]) -> float:
+        """``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` at the arms' last update [m/s, rad/s] (inf if non-finite)."""
+        from ..multiarm.cell import mrf_jacobian
+
+        if not all(np.all(np.isfinite(q)) for q in qdots):
+            return float("inf")
+        tw = [mrf_jacobian(a, b) @ q for a, b, q in zip(self.cell.arms, self._jac, qdots, strict=True)]
+        return max(float(np.max(np.abs(w - tw[0]))) for w in tw[1:]) if len(tw) > 1 else 0.0
+
+    def _holding(self, state: SafetyState, t: float) -> SafeCellStep:
+        n = self.cell.n
+        return SafeCellStep(None, state, (state,) * n, (None,) * n, (0.0,) * n, (1.0,) * n, None,
+                            (float("nan"),) * n, float("nan"), 0.0, t)
+
+    def _report(self, res: Any, command: np.ndarray, coords: str, statuses: Sequence[SingularityStatus | None],
+                report: SpeedReport, replaced: Sequence[bool], blocked: Sequence[bool], before: float, t: float,
+                command_scale: float) -> SafeCellStep:
+        """The step's record: each arm's solution after the safety layer (scaling, task error), states, factors."""
+        applied = tuple(0.0 if b else s for b, s in zip(blocked, report.applied, strict=True))
+        rows = twist_rows(command, self.cell.n)
+        sols = []
+        for arm, sol, qd, row, f, rep in zip(self.cell.arms, res.solutions, res.qdot, rows, applied, replaced,
+                                             strict=True):
+            task = arm.task(row, coords)  # type: ignore[arg-type]
+            scaling = 0.0 if rep and not np.any(qd) else sol.scaling * f
+            sols.append(dataclasses.replace(sol, qdot=qd, scaling=scaling,
+                                            task_error=float(np.linalg.norm(task.jacobian @ qd - task.target))))
+        res = dataclasses.replace(res, solutions=tuple(sols))
+        states = tuple(singularity_state(st) for st in statuses)
+        top = report.top if self.speed_filter is not None else (float("nan"),) * self.cell.n
+        return SafeCellStep(res, max(states), states, tuple(statuses), applied, report.needed, report.limiting,
+                            tuple(top), before, self.ramp.factor, t, command_scale)

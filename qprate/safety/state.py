@@ -1,0 +1,120 @@
+"""What the safety layer reports per step: the :class:`SafetyState` and the step records.
+
+:class:`SafeStep` is one supervised step of one arm (:class:`~qprate.safety.SafeController`),
+:class:`SafeCellStep` one supervised step of a multi-arm cell
+(:class:`~qprate.safety.SafeCellController`). Joint angles [rad], rates [rad/s], speeds
+[m/s], times [s] on the supervisor's monotonic clock; see ``docs/architecture.md``.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..resolvers import Path, RateSolution
+from .singularity import SingularityLevel, SingularityStatus
+
+
+class SafetyState(enum.IntEnum):
+    """What the safety layer did this step, from none to the most severe."""
+
+    NORMAL = 0  #: no intervention (the speed cap may still have scaled the rate)
+    DECELERATE = 1  #: inside the singularity decelerate band
+    SINGULAR_HALT = 2  #: inside the singularity halt band: motion that reduces the measure is blocked
+    WATCHDOG_STOP = 3  #: operator heartbeat stale: zero rate
+    HALTED = 4  #: halt latch set: holding the measured angles at zero rate
+
+
+#: Resolver paths that mean its QP answer was rejected (a step that took one is degraded).
+FALLBACK_PATHS = (Path.FALLBACK_REFERENCE, Path.ZERO)
+
+#: Closed-chain residual [m/s, rad/s] below which the arms' MRF twists count as equal.
+CONSISTENT = 1e-9
+
+
+def singularity_state(status: SingularityStatus | None) -> SafetyState:
+    """The :class:`SafetyState` of one arm's singularity status (NORMAL without one)."""
+    if status is not None and status.level is SingularityLevel.HALT:
+        return SafetyState.SINGULAR_HALT
+    if status is not None and status.level is SingularityLevel.DECELERATE:
+        return SafetyState.DECELERATE
+    return SafetyState.NORMAL
+
+
+@dataclass(frozen=True)
+class SafeStep:
+    """Outcome of one supervised step.
+
+    Attributes:
+        q_cmd: ``(nq,)`` commanded joint configuration after the step [rad].
+        qdot: ``(nv,)`` commanded joint rates [rad/s].
+        solution: the resolver's report (after the safety layer: path ``ZERO`` and scaling 0
+            for a held step, the scaling times the speed cap's factor otherwise).
+        state: the step's :class:`SafetyState`.
+        singularity: the singularity status (None when the monitor is off, the command was
+            zero or the step stopped).
+        speed_scale: factor the speed cap applied (1 when none).
+        tool_speed: largest tool-point speed of ``qdot`` [m/s] (NaN when the cap is off).
+        ramp: resume-ramp factor applied to the commanded twist, in [0, 1].
+        degraded: the resolver fell back (its QP answer was rejected).
+        time: the step's time on the monotonic clock [s].
+    """
+
+    q_cmd: np.ndarray
+    qdot: np.ndarray
+    solution: RateSolution
+    state: SafetyState
+    singularity: SingularityStatus | None
+    speed_scale: float
+    tool_speed: float
+    ramp: float
+    degraded: bool
+    time: float
+
+
+@dataclass(frozen=True)
+class SafeCellStep:
+    """Outcome of one supervised cell step.
+
+    Attributes:
+        result: the cell controller's :class:`~qprate.multiarm.CellStepResult` after the safety
+            layer (rates scaled, angles integrated from them), or None when the cell holds
+            (halt latch, heartbeat stop).
+        state: the most severe :class:`SafetyState` over the arms.
+        states: per arm, its :class:`SafetyState` (``HALTED`` and ``WATCHDOG_STOP`` hold every arm).
+        singularity: per arm, its :class:`SingularityStatus` (None when the monitor is off,
+            the arm's command was zero or the cell holds).
+        speed_scales: per arm, the factor its joint rates were multiplied by (speed cap and
+            singularity halt); in joint mode one common factor for every arm.
+        needed_scales: per arm, the factor its own tool points needed (1 when within the cap).
+        limiting_arm: joint mode: index of the arm whose tool points set the common factor
+            (None when no arm needed scaling); separate mode: None.
+        tool_speed: per arm, the largest instantaneous tool-point speed of its rates after
+            the cap [m/s] (NaN when the cap is off or the cell holds).
+        twist_mismatch_before: joint mode: the closed-chain residual
+            ``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` of the controller's rates before the
+            safety layer scaled them [m/s, rad/s] (``result.twist_mismatch`` is after); NaN in
+            separate mode or when holding.
+        ramp: resume-ramp factor applied to the commanded twist(s), in [0, 1].
+        time: the step's time on the monotonic clock [s].
+        command_scale: joint mode: the factor the shared MRF twist was multiplied by before it
+            was solved a second time (1 when it was not; see
+            :class:`~qprate.safety.SafeCellController`); the rates were then scaled by
+            ``speed_scales``.
+    """
+
+    result: Any
+    state: SafetyState
+    states: tuple[SafetyState, ...]
+    singularity: tuple[SingularityStatus | None, ...]
+    speed_scales: tuple[float, ...]
+    needed_scales: tuple[float, ...]
+    limiting_arm: int | None
+    tool_speed: tuple[float, ...]
+    twist_mismatch_before: float
+    ramp: float
+    time: float
+    command_scale: float = 1.0
