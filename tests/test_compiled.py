@@ -1,21 +1,22 @@
-"""The compiled rate-QP step gives the straightforward path's solutions.
+"""The compiled step (:class:`~qprate.qp.compiled.CompiledEngine`) against its Python oracle.
 
-:class:`~qprate.fast.CompiledRateController` (kinematics in Pinocchio, then one call into the
-C kernel: task axes, Eq. 1, box, conditioning, assembly, DAQP, verification, integration) is
-compared step by step against :class:`~qprate.resolvers.FastQPResolver` /
-:class:`~qprate.QPResolver` on the same configuration and twist, and against an exact
-active-set solve (quadprog) of :meth:`QPResolver.build`'s problem: bounds active and
-inactive, inside and outside the singular neighbourhood (both the kernel's Cholesky path and
-its SVD path), exact singularities, every coordinate choice, MRF offsets, objectives,
-task weights and acceleration limits. Fallbacks, bad input and the limits after integration
-are checked too. No timing is asserted here (see ``studies/speed``).
+The oracle is :mod:`qprate.qp.spec` (``docs/qp.md``): :meth:`QPResolver.build` gives the QP of
+a step and an exact active-set solve of it (quadprog, then the KKT system of its active set
+solved with ``numpy.linalg.solve`` and checked) gives the rates. The compiled kernel must
+assemble the same QP (1e-10 relative) and return its exact solution (1e-8 relative to
+``max(1, |x|_inf)``), with bounds active and inactive, inside and outside the singular
+neighbourhood, in every task axis choice, with MRF offsets, objectives, non-unit task weights,
+``rho`` and acceleration limits. The reference mode, the coupled and the distributed cell, the
+general path taken for rejected answers and Hessians that are not positive definite, bad
+inputs, and the joint limits after integration are checked too.
 """
 
 from __future__ import annotations
 
 import functools
-import tracemalloc
+import importlib.metadata
 import zlib
+from pathlib import Path as FilePath
 
 import numpy as np
 import pinocchio as pin
@@ -27,408 +28,687 @@ from hypothesis import strategies as st
 import qprate
 from qprate import Arm, Path, QPResolver, RateController
 from qprate.errors import FrameError, InputShapeError, InvalidParameterError, JointLimitError, NonFiniteInputError
-from qprate.fast import CompiledCellController, CompiledRateController, FastRateController, StackedFastController
-from qprate.objectives import JointLimitDistance, JointRateEnergy, Manipulability
-from qprate.resolvers import FastQPResolver
+from qprate.multiarm import Cell, CoupledCellController, DistributedCellController
+from qprate.objectives import JointLimitDistance, Manipulability, combined_gradient
+from qprate.qp import spec
+from qprate.qp.compiled import CompiledEngine, kernel_module
+from qprate.resolvers import ReferenceResolver
 from qprate.solvers import QPProblem
 
-ARMS = ("puma560", "panda", "dual_panda:left")
-DT = 0.01
-EXACT_TOL = 1e-8  # relative to max(1, |x|_inf)
+ARMS = ("panda", "puma560", "dual_panda:left_", "ur5")
+COORDS = ("world", "base", "wrist", "crf", "mrf")
+#: a frame after the first joint of each arm, for a CRF that moves
+CRF_FRAME = {"panda": "link2", "puma560": "link2", "dual_panda:left_": "left_link2", "ur5": "upper_arm_link"}
+PROBLEM_TOL = 1e-10  # assembled QP, relative
+EXACT_TOL = 1e-8  # rates, relative to max(1, |x|_inf)
+REFERENCE_TOL = 1e-10
+THRESHOLD = 0.04
+
+
+# ---------------------------------------------------------------------------- arms and oracle
+def erd_file(relative: str) -> FilePath:
+    """A file shipped by the example-robot-data package, by the end of its path."""
+    dist = importlib.metadata.distribution("example-robot-data")
+    for f in dist.files or ():
+        if str(f).replace("\\", "/").endswith(relative):
+            return FilePath(str(dist.locate_file(f)))
+    raise FileNotFoundError(relative)
+
+
+def new_arm(name: str) -> Arm:
+    """A fresh arm: a shipped model (``"model"`` or ``"model:prefix"``) or the example-robot-data UR5."""
+    if name == "ur5":
+        return Arm.from_file(erd_file("ur_description/urdf/ur5_robot.urdf"), "base_link", "wrist_3_link", name="ur5")
+    model, _, prefix = name.partition(":")
+    return qprate.load_arm(model, prefix)
 
 
 @functools.cache
-def get_arm(name: str) -> Arm:
-    model, _, prefix = name.partition(":")
-    return qprate.load_arm(model, f"{prefix}_" if prefix else "")
+def arm_pair(name: str) -> tuple[Arm, Arm]:
+    """Two arms of ``name``: one for the controller, one for the oracle (per process)."""
+    return new_arm(name), new_arm(name)
 
 
-def fresh_arm(name: str) -> Arm:
-    model, _, prefix = name.partition(":")
-    return qprate.load_arm(model, f"{prefix}_" if prefix else "")
+def seeded(*parts: object) -> np.random.Generator:
+    """A generator whose seed depends on ``parts`` only (stable across processes)."""
+    return np.random.default_rng(zlib.crc32("/".join(map(str, parts)).encode()))
 
 
-def exact(problem: QPProblem) -> np.ndarray:
-    x = qpsolvers.solve_qp(problem.P, problem.q, lb=problem.lb, ub=problem.ub, solver="quadprog")
-    assert x is not None
-    return x
+def kkt_violation(problem: QPProblem, x: np.ndarray, y: np.ndarray | None = None) -> float:
+    """Largest violation of the box, the equalities and the KKT sign conditions at ``x``.
 
-
-CONFIGS = {
-    "plain": {},
-    "objectives_accel": {"objectives": (Manipulability(0.5), JointLimitDistance(2.0)), "acceleration_limits": "a"},
-    "weights_rho": {"task_weights": np.array([1.0, 2.0, 0.5, 0.3, 0.3, 1.5]), "rho": 1e-3,
-                    "nullspace_weight": 0.1, "objectives": (JointLimitDistance(1.0),)},
-}
-
-
-def settings_for(arm: Arm, config: str) -> dict:
-    kw = dict(CONFIGS[config])
-    if kw.get("acceleration_limits") == "a":
-        kw["acceleration_limits"] = np.full(arm.nv, 50.0)
-    return kw
-
-
-def random_step(arm: Arm, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Configuration (sometimes at a limit, sometimes near a singularity), twist, previous rates."""
-    q = arm.random_configuration(rng, margin=0.02)
-    if rng.random() < 0.3:  # a joint within one step's reach of a limit
-        i = rng.integers(arm.nv)
-        q[i] = arm.q_max[i] - rng.uniform(0.0, 0.02) if rng.random() < 0.5 else arm.q_min[i] + rng.uniform(0.0, 0.02)
-    if rng.random() < 0.25:  # close to a wrist or elbow singularity
-        j = 4 if arm.nv == 6 else 3
-        if arm.nv == 6:
-            q[j] = rng.uniform(-0.03, 0.03)
-        else:
-            q[5] = rng.uniform(-0.0175, 0.03) if arm.q_min[5] <= 0.0 else arm.q_min[5] + rng.uniform(0, 0.03)
-    xdot = rng.normal(size=6) * rng.choice([0.02, 0.3, 3.0])
-    qdot_prev = rng.uniform(-1.0, 1.0, arm.nv) * arm.v_max * rng.choice([0.0, 0.02, 1.0])
-    return q, xdot, qdot_prev
-
-
-@pytest.mark.parametrize("config", list(CONFIGS))
-@pytest.mark.parametrize("name", ARMS)
-def test_random_steps_match_fast_path_and_exact(name: str, config: str) -> None:
-    arm, ref_arm = fresh_arm(name), fresh_arm(name)
-    kw = settings_for(arm, config)
-    slow, fast = QPResolver(**kw), FastQPResolver(**kw)
-    ctl = CompiledRateController(arm, DT, arm.random_configuration(np.random.default_rng(0), margin=0.3),
-                                 FastQPResolver(**kw))
-    rng = np.random.default_rng(zlib.crc32(f"{name}/{config}".encode()))  # same seed in every process
-    steps = 400
-    count = {"active": 0, "free": 0, "chol": 0, "svd": 0, "singular": 0}
-    for _ in range(steps):
-        q, xdot, prev = random_step(arm, rng)
-        ref_arm.update(q)
-        task = ref_arm.task(xdot)
-        problem, report, sigma_min, damping = slow.build(ref_arm, task, q, DT, prev)
-        x_exact = exact(problem)
-        ref = fast.resolve(ref_arm, task, q, DT, prev)
-        ctl.reset(q, prev)
-        res = ctl.step(xdot)
-        assert res.path is Path.QP and ref.path is Path.QP, ref.failure
-        span = max(1.0, float(np.max(np.abs(x_exact))))
-        assert np.max(np.abs(res.qdot - x_exact)) <= EXACT_TOL * span
-        assert np.max(np.abs(res.qdot - ref.qdot)) <= EXACT_TOL * span
-        np.testing.assert_allclose(res.q_cmd, q + res.qdot * DT, rtol=0, atol=1e-15)
-        np.testing.assert_array_equal(res.active_lower, ref.active_lower)
-        np.testing.assert_array_equal(res.active_upper, ref.active_upper)
-        sol = res.solution()
-        np.testing.assert_array_equal(sol.bounds.recovering, report.recovering)
-        np.testing.assert_array_equal(sol.bounds.acceleration_dropped, report.acceleration_dropped)
-        # the step's QP, as stored for replay, is the straightforward path's QP
-        stored = ctl.last_problem()
-        scale = max(1.0, float(np.max(np.abs(problem.P)))) * max(1.0, float(np.linalg.cond(task.jacobian)))
-        np.testing.assert_allclose(stored.P, problem.P, rtol=0, atol=1e-12 * scale)
-        np.testing.assert_allclose(stored.q, problem.q, rtol=0, atol=1e-11 * max(1.0, float(np.max(np.abs(problem.q)))))
-        np.testing.assert_array_equal(stored.lb, problem.lb)
-        np.testing.assert_array_equal(stored.ub, problem.ub)
-        assert res.sigma_min == pytest.approx(sigma_min, rel=1e-9, abs=1e-13)
-        assert res.damping == pytest.approx(damping, rel=1e-8, abs=1e-13)
-        assert res.singular == ref.singular
-        assert res.task_error == pytest.approx(ref.task_error, rel=1e-6, abs=1e-9)
-        active = bool(res.active_lower.any() or res.active_upper.any())
-        count["active" if active else "free"] += 1
-        count["chol" if res.conditioning == "cholesky" else "svd"] += 1
-        count["singular"] += res.singular
-    # coverage, so that no branch passes vacuously
-    assert min(count["active"], count["free"]) >= steps // 10, count
-    assert min(count["chol"], count["svd"]) >= steps // 20, count
-    assert count["singular"] >= steps // 20, count
-
-
-@pytest.mark.parametrize("name", ARMS[:2])
-def test_exact_singularity_matches_rank_rule(name: str) -> None:
-    """Rank-deficient Jacobians (a wrist exactly singular): the kernel drops the same directions."""
-    arm, ref_arm = fresh_arm(name), fresh_arm(name)
-    rng = np.random.default_rng(5)
-    fast = FastQPResolver()
-    ctl = CompiledRateController(arm, DT, arm.random_configuration(rng, margin=0.3))
-    n_deficient = 0
-    for _ in range(60):
-        q = arm.random_configuration(rng, margin=0.3)
-        if arm.nv == 6:
-            q[4] = 0.0  # PUMA wrist: axes 4 and 6 aligned
-        else:
-            q[1], q[3], q[5] = 0.0, -0.0698, 0.0  # Panda stretched with aligned axes (close to rank 5)
-            q[3] = max(q[3], arm.q_min[3] + 1e-6)
-        ref_arm.update(q)
-        xdot = rng.normal(size=6) * 0.3
-        ref = fast.resolve(ref_arm, ref_arm.task(xdot), q, DT)
-        ctl.reset(q)
-        res = ctl.step(xdot)
-        n_deficient += res.kept_rank < 6
-        np.testing.assert_allclose(res.qdot, ref.qdot, rtol=0, atol=1e-9)
-        assert res.sigma_min == pytest.approx(ref.sigma_min, abs=1e-12)
-    if arm.nv == 6:
-        assert n_deficient > 0
-
-
-COORDS = ("world", "base", "wrist", "crf", "mrf")
-
-
-@pytest.mark.parametrize("coords", COORDS)
-@pytest.mark.parametrize("name", ARMS[:2])
-def test_trajectories_match_fast_controller(name: str, coords: str) -> None:
-    """Closed loop, every task axis choice, an MRF offset from the wrist and a moving CRF."""
-    a, b = fresh_arm(name), fresh_arm(name)
-    mrf = pin.SE3(pin.rpy.rpyToMatrix(0.1, -0.2, 0.3), np.array([0.02, -0.01, 0.12]))
-    for arm in (a, b):
-        arm.set_mrf(mrf)
-        arm.set_crf("link2" if coords == "crf" else "base")
-    kw = {"acceleration_limits": np.full(a.nv, 20.0), "objectives": (Manipulability(0.2),)}
-    q0 = a.random_configuration(np.random.default_rng(7), margin=0.3)
-    ref = FastRateController(a, FastQPResolver(**kw), DT, q0)
-    ctl = CompiledRateController(b, DT, q0, FastQPResolver(**kw))
-    n_active = 0
-    rng = np.random.default_rng(8)
-    for k in range(400):
-        xdot = np.sin(0.01 * k + np.arange(6)) * 0.8
-        q_meas = None if k % 3 else ctl.q_cmd + rng.normal(scale=1e-4, size=a.nv)
-        r1 = ref.step(xdot, coords, q_meas)
-        r2 = ctl.step(xdot, coords, q_meas)
-        assert r2.path is r1.solution.path
-        np.testing.assert_array_equal(r2.active_upper, r1.solution.active_upper)
-        np.testing.assert_allclose(r2.q_cmd, r1.q_cmd, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(r2.qdot, r1.qdot, rtol=0, atol=1e-9)
-        n_active += bool(r1.solution.active_bounds)
-    assert n_active > 10
-    # the arm was left updated at the step's kinematic configuration, as by Arm.update
-    np.testing.assert_allclose(b.crf_T_mrf().homogeneous, a.crf_T_mrf().homogeneous, atol=1e-12)
-
-
-@pytest.mark.parametrize("kinematics", ["per_arm", "cell_model"])
-def test_cell_equals_stacked_qp(kinematics: str) -> None:
-    """Dual arm: the cell kernel (one block per arm) gives the stacked block-diagonal QP's solution."""
-    arms = [get_arm("dual_panda:left"), get_arm("dual_panda:right")]
-    arms2 = [fresh_arm("dual_panda:left"), fresh_arm("dual_panda:right")]
-    rng = np.random.default_rng(3)
-    q0 = [a.random_configuration(rng, margin=0.3) for a in arms]
-    kw = {"acceleration_limits": np.full(7, 20.0)}
-    cell_model = pin.buildModelFromUrdf(str(qprate.model_path("dual_panda"))) if kinematics == "cell_model" else None
-    stacked = StackedFastController(arms, FastQPResolver(**kw), DT, q0)
-    cell = CompiledCellController(arms2, DT, q0, FastQPResolver(**kw), cell_model=cell_model)
-    n_active = 0
-    for k in range(300):
-        xd = [np.cos(0.02 * k + np.arange(6)) * 0.6, np.sin(0.03 * k + np.arange(6)) * 0.6]
-        q_stacked, sols = stacked.step(xd)
-        results = cell.step(xd)
-        for i, r in enumerate(results):
-            assert r.path is sols[i].path
-            np.testing.assert_array_equal(r.active_upper, sols[i].active_upper)
-            np.testing.assert_allclose(r.qdot, sols[i].qdot, rtol=0, atol=1e-9)
-            n_active += bool(r.active_upper.any() or r.active_lower.any())
-        np.testing.assert_allclose(cell.q_cmd, q_stacked, rtol=0, atol=1e-9)
-    assert n_active > 10
-    with pytest.raises(InputShapeError, match="one twist per arm"):
-        cell.step([np.zeros(6)])
-    before = cell.q_cmd
-    with pytest.raises(NonFiniteInputError):
-        cell.step([np.zeros(6), np.full(6, np.nan)])
-    np.testing.assert_array_equal(cell.q_cmd, before)
-
-
-@pytest.mark.parametrize("coords", COORDS)
-def test_cell_model_kinematics_match_per_arm_kinematics(coords: str) -> None:
-    """One computeJointJacobians on the cell model = each arm's own model, in every axis choice."""
-    names = ("dual_panda:left", "dual_panda:right")
-    a1, a2 = [fresh_arm(n) for n in names], [fresh_arm(n) for n in names]
-    mrf = pin.SE3(pin.rpy.rpyToMatrix(0.1, -0.2, 0.3), np.array([0.02, -0.01, 0.12]))
-    for arms in (a1, a2):
-        for a, prefix in zip(arms, ("left_", "right_"), strict=True):
-            a.set_mrf(mrf)
-            a.set_crf(f"{prefix}link2" if coords == "crf" else f"{prefix}base")
-    rng = np.random.default_rng(11)
-    q0 = [a.random_configuration(rng, margin=0.3) for a in a1]
-    kw = {"objectives": (Manipulability(0.2),)}
-    per_arm = CompiledCellController(a1, DT, q0, FastQPResolver(**kw))
-    cell = CompiledCellController(a2, DT, q0, FastQPResolver(**kw),
-                                  cell_model=pin.buildModelFromUrdf(str(qprate.model_path("dual_panda"))))
-    for k in range(200):
-        xd = [np.cos(0.02 * k + np.arange(6)) * 0.6, np.sin(0.03 * k + np.arange(6)) * 0.6]
-        r1, r2 = per_arm.step(xd, coords), cell.step(xd, coords)
-        for x, y in zip(r1, r2, strict=True):
-            assert x.path is y.path
-            np.testing.assert_allclose(y.qdot, x.qdot, rtol=0, atol=1e-10)
-    # a redefinition of the MRF is picked up at the next step
-    for arms in (a1, a2):
-        arms[0].set_mrf(pin.SE3(np.eye(3), np.array([0.0, 0.05, 0.2])))
-    xd = [np.full(6, 0.1), np.full(6, -0.1)]
-    np.testing.assert_allclose(cell.step(xd, coords)[0].qdot, per_arm.step(xd, coords)[0].qdot, rtol=0, atol=1e-10)
-
-
-def test_cell_model_must_match_the_arms() -> None:
-    arms = [fresh_arm("dual_panda:left"), fresh_arm("dual_panda:right")]
-    q0 = [a.random_configuration(np.random.default_rng(0), margin=0.3) for a in arms]
-    with pytest.raises(InvalidParameterError, match="no joint"):
-        CompiledCellController(arms, DT, q0, cell_model=pin.buildModelFromUrdf(str(qprate.model_path("panda"))))
-    other = pin.buildModelFromUrdf(str(qprate.model_path("dual_panda")))
-    other.jointPlacements[1] = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.01])) * other.jointPlacements[1]
-    with pytest.raises(InvalidParameterError, match="differs"):
-        CompiledCellController(arms, DT, q0, cell_model=other)
-
-
-def _active_steps(arm: Arm, rng: np.random.Generator, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    out = []
-    probe = QPResolver()
-    while len(out) < n:
-        q = arm.random_configuration(rng, margin=0.05)
-        xdot = rng.normal(size=6) * 3.0
-        arm.update(q)
-        problem = probe.build(arm, arm.task(xdot), q, DT)[0]
-        x = np.linalg.solve(problem.P, -problem.q)
-        if np.any(x < problem.lb) or np.any(x > problem.ub):
-            out.append((q, xdot))
-    return out
-
-
-@pytest.mark.parametrize("name", ARMS[:2])
-def test_rejected_answers_take_the_straightforward_path(name: str) -> None:
-    """An iteration cap of zero rejects every constrained answer: same fallback as FastQPResolver."""
-    arm, ref_arm = fresh_arm(name), fresh_arm(name)
-    rng = np.random.default_rng(13)
-    fast = FastQPResolver(max_iter=0)
-    ctl = CompiledRateController(arm, DT, arm.random_configuration(rng, margin=0.3), FastQPResolver(max_iter=0))
-    for q, xdot in _active_steps(ref_arm, rng, 30):
-        ref_arm.update(q)
-        ref = fast.resolve(ref_arm, ref_arm.task(xdot), q, DT)
-        ctl.reset(q)
-        res = ctl.step(xdot)
-        assert res.path is ref.path is Path.FALLBACK_REFERENCE
-        assert res.fallback is not None and res.fallback.failure.startswith("status max_iter")
-        np.testing.assert_allclose(res.qdot, ref.qdot, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(res.q_cmd, q + ref.qdot * DT, rtol=0, atol=1e-15)
-    # after the trouble, a free step is the kernel's again
-    ctl.reset(arm.random_configuration(rng, margin=0.3))
-    assert ctl.step(np.full(6, 1e-3)).path is Path.QP
-
-
-def test_hessian_not_positive_definite_takes_the_straightforward_path() -> None:
-    """A Hessian that is not positive definite never reaches DAQP.
-
-    Zero rotation weights and no damping: H is singular (the minimiser is not unique) outside
-    the singular neighbourhood; the kernel leaves those steps to QPResolver and its backend.
+    ``y`` are the equality multipliers (least squares from the free joints when None).
     """
-    arm, ref_arm = fresh_arm("panda"), fresh_arm("panda")
-    kw = {"task_weights": np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]), "nullspace_weight": 1e-2}
-    rng = np.random.default_rng(2)
-    general = QPResolver(**kw)
-    ctl = CompiledRateController(arm, DT, arm.random_configuration(rng, margin=0.3), FastQPResolver(**kw))
-    n_singular_h = 0
+    lb, ub = problem.lb, problem.ub
+    assert lb is not None and ub is not None
+    r = problem.P @ x + problem.q
+    if problem.A is not None and problem.A.shape[0]:
+        free = (x > lb + 1e-9 * np.maximum(1, np.abs(lb))) & (x < ub - 1e-9 * np.maximum(1, np.abs(ub)))
+        if y is None:
+            y = np.linalg.lstsq(problem.A[:, free].T, -r[free], rcond=None)[0]
+        r = r + problem.A.T @ y
+    at_lb = x <= lb + 1e-12 * np.maximum(1, np.abs(lb))
+    at_ub = x >= ub - 1e-12 * np.maximum(1, np.abs(ub))
+    stat = np.where(at_lb & at_ub, 0.0, np.where(at_lb, np.maximum(-r, 0), np.where(at_ub, np.maximum(r, 0),
+                                                                                    np.abs(r))))
+    box = np.maximum(np.maximum(lb - x, x - ub), 0.0)
+    eq = np.abs(problem.A @ x - problem.b) if problem.A is not None and problem.A.shape[0] else np.zeros(1)
+    return float(max(np.max(stat), np.max(box), np.max(eq)))
+
+
+def exact_solve(problem: QPProblem) -> np.ndarray:
+    """The exact minimiser of a strictly convex box (and equality) QP.
+
+    quadprog's active set, then the KKT system of that active set solved directly and checked
+    (feasible, multipliers of the right sign); the checked point is returned.
+    """
+    lb, ub = problem.lb, problem.ub
+    assert lb is not None and ub is not None
+    A = problem.A if problem.A is not None and problem.A.shape[0] else None
+    x0 = qpsolvers.solve_qp(problem.P, problem.q, A=A, b=None if A is None else np.zeros(A.shape[0]), lb=lb, ub=ub,
+                            solver="quadprog")
+    assert x0 is not None, "quadprog found no solution"
+    n = problem.n
+    scale = max(1.0, float(np.max(np.abs(problem.q))))
+    best, best_v = x0, kkt_violation(problem, x0)
+    for act_tol in (1e-12, 1e-10, 1e-8):
+        lo = x0 <= lb + act_tol * np.maximum(1, np.abs(lb))
+        hi = (x0 >= ub - act_tol * np.maximum(1, np.abs(ub))) & ~lo
+        fixed = lo | hi
+        free = ~fixed
+        x = np.where(lo, lb, np.where(hi, ub, 0.0))
+        m = 0 if A is None else A.shape[0]
+        nf = int(free.sum())
+        kkt = np.zeros((nf + m, nf + m))
+        kkt[:nf, :nf] = problem.P[np.ix_(free, free)]
+        rhs = np.zeros(nf + m)
+        rhs[:nf] = -problem.q[free] - problem.P[np.ix_(free, fixed)] @ x[fixed]
+        if A is not None:
+            kkt[:nf, nf:] = A[:, free].T
+            kkt[nf:, :nf] = A[:, free]
+            rhs[nf:] = -A[:, fixed] @ x[fixed]
+        sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0] if A is not None else np.linalg.solve(kkt, rhs)
+        x[free] = sol[:nf]
+        v = kkt_violation(problem, x, None if A is None else sol[nf:])
+        if v < best_v:
+            best, best_v = x, v
+    assert best.shape == (n,)
+    assert best_v <= 1e-9 * scale, f"oracle not optimal: KKT violation {best_v:.2e}"
+    return best
+
+
+def rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    """``|a - b|_inf / max(1, |b|_inf)``."""
+    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+def assert_same_problem(got: QPProblem, want: QPProblem) -> float:
+    """The compiled step's QP equals the spec's (1e-10 relative); returns the largest relative difference."""
+    errs = [rel_err(got.P, want.P), rel_err(got.q, want.q), rel_err(got.lb, want.lb), rel_err(got.ub, want.ub)]
+    assert max(errs) <= PROBLEM_TOL, errs
+    return max(errs)
+
+
+def has_active_bound(problem: QPProblem, x: np.ndarray) -> bool:
+    assert problem.lb is not None and problem.ub is not None
+    tol = 1e-9 * np.maximum(1.0, np.abs(problem.lb))
+    return bool(np.any(x <= problem.lb + tol) or np.any(x >= problem.ub - tol))
+
+
+def sigma_min_of(arm: Arm, q: np.ndarray) -> float:
+    arm.update(q)
+    return float(np.linalg.svd(arm.jacobian("world"), compute_uv=False)[-1])
+
+
+def singular_configuration(arm: Arm, rng: np.random.Generator, inside: bool,
+                           at_limit: tuple[bool, float] | None = None) -> tuple[np.ndarray, int]:
+    """A configuration with ``sigma_min`` below (``inside``) or above the threshold.
+
+    ``at_limit = (lower, gap)`` puts a random joint ``gap`` inside its lower or upper limit;
+    returns the configuration and that joint (-1 for none).
+    Exactly rank-deficient Jacobians are left to :func:`test_exactly_rank_deficient_jacobians`.
+    """
+    for _ in range(1000):
+        q = arm.random_configuration(rng, margin=0.05)
+        if inside:
+            if arm.nv == 6:  # joint 5 near 0 aligns the axes of joints 4 and 6
+                q[4] = rng.uniform(-0.03, 0.03)
+            else:  # Panda: elbow near straight, joint 6 near 0
+                q[3] = arm.q_max[3] - rng.uniform(0.0, 0.05)
+                q[5] = rng.uniform(max(arm.q_min[5], -0.015), 0.03)
+        i = -1
+        if at_limit is not None:
+            lower, gap = at_limit
+            i = int(rng.integers(arm.nv))
+            q[i] = arm.q_min[i] + gap if lower else arm.q_max[i] - gap
+        s = sigma_min_of(arm, q)
+        if (inside and 1e-6 < s < THRESHOLD) or (not inside and s > 1.2 * THRESHOLD):
+            return q, i
+    raise AssertionError("no configuration found")
+
+
+SETTINGS = ("plain", "weights", "objectives", "accel", "all")
+
+
+def resolver_kwargs(arm: Arm, setting: str) -> dict:
+    """The QPResolver settings of a named case."""
+    weights = np.array([1.0, 2.0, 0.5, 0.3, 0.3, 1.5])
+    objectives = (Manipulability(0.3), JointLimitDistance(0.5))
+    accel = np.full(arm.nv, 40.0)
+    return {
+        "plain": {},
+        "weights": {"task_weights": weights, "rho": 1e-3, "nullspace_weight": 0.1},
+        "objectives": {"objectives": objectives},
+        "accel": {"acceleration_limits": accel},
+        "all": {"task_weights": weights, "rho": 2e-3, "objectives": objectives, "acceleration_limits": accel,
+                "nullspace_weight": 0.05},
+    }[setting]
+
+
+def define_frames(arms: tuple[Arm, ...], name: str, coords: str, rng: np.random.Generator, offset: bool) -> None:
+    """The same MRF (an offset from the wrist or the wrist itself) and CRF on every arm."""
+    mrf = pin.SE3(pin.rpy.rpyToMatrix(*rng.uniform(-1, 1, 3)), rng.uniform(-0.15, 0.15, 3)) if offset \
+        else pin.SE3.Identity()
+    crf: pin.SE3 | str = CRF_FRAME[name] if (coords == "crf" and rng.random() < 0.5) else \
+        pin.SE3(pin.rpy.rpyToMatrix(*rng.uniform(-1, 1, 3)), rng.uniform(-0.5, 0.5, 3))
+    for a in arms:
+        a.set_mrf(mrf)
+        a.set_crf(crf)
+
+
+# ---------------------------------------------------------------------------- QP mode, one arm
+SCENARIOS = ("free", "active", "singular", "singular_active")
+
+
+def mrf_command(arm: Arm, wrist_world: np.ndarray, coords: str) -> np.ndarray:
+    """The MRF twist in ``coords`` axes whose Eq. 1 wrist twist is ``wrist_world`` (World axes; arm updated)."""
+    r = arm.world_T_wrist.rotation @ arm.wrist_T_mrf.translation
+    v, w = wrist_world[:3], wrist_world[3:]
+    rot = arm.rotation_to(coords)
+    return np.concatenate([rot @ (v + np.cross(w, r)), rot @ w])
+
+
+def scenario_step(arm: Arm, scenario: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
+    """Configuration, wrist twist (World axes) and dt of a step of the scenario (``arm`` left updated there)."""
+    singular = scenario.startswith("singular")
+    if scenario in ("free", "singular"):
+        q = singular_configuration(arm, rng, inside=singular)[0]
+        x = rng.normal(size=6) * rng.choice([1e-4, 1e-3, 5e-3])
+        return q, x, 0.01
+    lower = bool(rng.random() < 0.5)
+    q, i = singular_configuration(arm, rng, singular, (lower, float(rng.choice([0.0, rng.uniform(0.0, 1e-4)]))))
+    d = rng.uniform(-1.0, 1.0, arm.nv) * arm.v_max * 3.0
+    d[i] = (-1.0 if lower else 1.0) * 3.0 * arm.v_max[i]
+    return q, arm.jacobian("world") @ d, float(rng.choice([1e-3, 2e-3]))
+
+
+@settings(max_examples=120, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
+@given(seed=st.integers(0, 2**31 - 1), name=st.sampled_from(ARMS), coords=st.sampled_from(COORDS),
+       setting=st.sampled_from(SETTINGS), scenario=st.sampled_from(SCENARIOS), offset=st.booleans())
+def test_compiled_step_is_the_exact_solution_of_the_spec_qp(seed: int, name: str, coords: str, setting: str,
+                                                             scenario: str, offset: bool) -> None:
+    arm, ref = arm_pair(name)
+    rng = np.random.default_rng(seed)
+    define_frames((arm, ref), name, coords, rng, offset)
+    kw = resolver_kwargs(arm, setting)
+    oracle = QPResolver(**kw)
+    q, x_world, dt = scenario_step(ref, scenario, rng)
+    # the command in the task axes
+    xdot = mrf_command(ref, x_world, coords)
+    prev = rng.uniform(-1.0, 1.0, arm.nv) * arm.v_max * rng.choice([0.0, 0.01]) if "acceleration_limits" in kw \
+        else np.zeros(arm.nv)
+    ctl = RateController(arm, QPResolver(**kw), dt, q)
+    ctl.reset(q, prev)
+    r = ctl.step(xdot, coords)
+    engine = ctl.engine
+    assert isinstance(engine, CompiledEngine) and engine.last_code == 0, (engine.last_code, engine.kernel.fail_kind)
+    assert r.solution.path is Path.QP
+    ref.update(q)
+    task = ref.task(xdot, coords)
+    problem, report, sigma_min, damping = oracle.build(ref, task, q, dt, prev if "acceleration_limits" in kw else None)
+    assert_same_problem(engine.last_problem(), problem)
+    x = exact_solve(problem)
+    assert rel_err(r.qdot, x) <= EXACT_TOL
+    # the scenario holds
+    assert (sigma_min < THRESHOLD) == scenario.startswith("singular")
+    if scenario.endswith("active"):
+        assert has_active_bound(problem, x)
+    # the report and the integration
+    sol = r.solution
+    assert abs(sol.sigma_min - sigma_min) <= 1e-10 * max(1.0, sigma_min)
+    assert abs(sol.damping - damping) <= 1e-10
+    assert sol.singular == (sigma_min < THRESHOLD)
+    np.testing.assert_array_equal(sol.bounds.recovering, report.recovering)
+    np.testing.assert_array_equal(sol.bounds.acceleration_dropped, report.acceleration_dropped)
+    np.testing.assert_array_equal(r.q_cmd, np.clip(q + r.qdot * dt, arm.q_min, arm.q_max))
+    assert np.all(r.qdot >= problem.lb) and np.all(r.qdot <= problem.ub)
+
+
+@pytest.mark.parametrize("mode", ["qp", "reference"])
+@pytest.mark.parametrize("name", ["ur5", "puma560"])
+def test_exactly_rank_deficient_jacobians(name: str, mode: str) -> None:
+    """Joint 5 exactly 0 (axes of joints 4 and 6 aligned, a singular value at rounding level).
+
+    The kernel serves these steps (its Jacobi SVD converges) and gives the exact rates.
+    """
+    arm, ref = arm_pair(name)
+    define_frames((arm, ref), name, "world", seeded("rank", name), False)
+    rng = seeded("rank deficient", name, mode)
+    worst = 0.0
+    codes = []
+    for _ in range(10):
+        q = arm.random_configuration(rng, margin=0.05)
+        q[4] = 0.0
+        x = rng.normal(size=6) * 0.05
+        res = QPResolver() if mode == "qp" else ReferenceResolver()
+        ctl = RateController(arm, res, 0.01, q)
+        r = ctl.step(x, "world")
+        codes.append(ctl.engine.last_code)
+        ref.update(q)
+        task = ref.task(x, "world")
+        assert np.linalg.svd(task.jacobian, compute_uv=False)[-1] < 1e-14
+        if mode == "qp":
+            want = exact_solve(QPResolver().build(ref, task, q, 0.01)[0])
+        else:
+            want = spec.velocity_scaled(spec.reference_rates(task.jacobian, task.target, None, THRESHOLD)[0],
+                                        np.asarray(ref.v_max))[0]
+        worst = max(worst, rel_err(r.qdot, want))
+    print(f"[{name}, {mode}] joint 5 = 0: kernel codes {sorted(set(codes))}, max rate error {worst:.1e}")
+    assert worst <= (EXACT_TOL if mode == "qp" else REFERENCE_TOL)
+    assert codes == [0] * len(codes), "the kernel rejected exactly rank-deficient steps (codes: 3 = SVD failed)"
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_compiled_trajectory_matches_spec_every_step(name: str) -> None:
+    """Closed loop through limits and singular regions: every step is the exact solution; figures printed."""
+    arm, ref = arm_pair(name)
+    rng = seeded("trajectory", name)
+    define_frames((arm, ref), name, "crf", rng, True)
+    arm.set_crf(CRF_FRAME[name])
+    ref.set_crf(CRF_FRAME[name])
+    kw = resolver_kwargs(arm, "all")
+    oracle = QPResolver(**kw)
+    dt = 0.01
+    q0 = arm.random_configuration(rng, margin=0.3)
+    ctl = RateController(arm, QPResolver(**kw), dt, q0)
+    worst_p = worst_x = 0.0
+    n_active = n_singular = 0
+    for k in range(150):
+        xdot = np.sin(0.05 * k + np.arange(6)) * 0.6
+        q, prev = ctl.q_cmd, ctl.qdot
+        r = ctl.step(xdot, "crf")
+        ref.update(q)
+        problem, _, smin, _ = oracle.build(ref, ref.task(xdot, "crf"), q, dt, prev)
+        assert ctl.engine.last_code == 0
+        worst_p = max(worst_p, assert_same_problem(ctl.engine.last_problem(), problem))
+        x = exact_solve(problem)
+        worst_x = max(worst_x, rel_err(r.qdot, x))
+        n_active += has_active_bound(problem, x)
+        n_singular += smin < THRESHOLD
+    print(f"[{name}] trajectory: max QP difference {worst_p:.1e}, max rate error {worst_x:.1e}, "
+          f"{n_active} steps with a bound active, {n_singular} singular")
+    assert worst_x <= EXACT_TOL
+    assert n_active >= 10
+
+
+# ---------------------------------------------------------------------------- reference mode
+@settings(max_examples=80, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
+@given(seed=st.integers(0, 2**31 - 1), name=st.sampled_from(ARMS), coords=st.sampled_from(COORDS),
+       singular=st.booleans(), objectives=st.booleans(), big=st.booleans())
+def test_reference_mode_is_spec_reference_rates(seed: int, name: str, coords: str, singular: bool, objectives: bool,
+                                               big: bool) -> None:
+    arm, ref = arm_pair(name)
+    rng = np.random.default_rng(seed)
+    define_frames((arm, ref), name, coords, rng, bool(rng.random() < 0.5))
+    objs = (Manipulability(0.3), JointLimitDistance(0.5)) if objectives else ()
+    q = singular_configuration(ref, rng, inside=singular)[0]
+    xdot = rng.normal(size=6) * (3.0 if big else 0.05)
+    ctl = RateController(arm, ReferenceResolver(objectives=objs), 0.01, q)
+    r = ctl.step(xdot, coords)
+    ref.update(q)
+    task = ref.task(xdot, coords)
+    z = combined_gradient(objs, ref) if objs else None
+    raw, path, _ = spec.reference_rates(task.jacobian, task.target, z, THRESHOLD)
+    want, scale = spec.velocity_scaled(raw, np.asarray(ref.v_max))
+    assert rel_err(r.qdot, want) <= REFERENCE_TOL
+    assert r.solution.path is path
+    assert path is (Path.SVD if singular else (Path.LU if arm.nv == 6 else Path.PINV))
+    assert r.solution.scaling == pytest.approx(scale, rel=1e-10)
+    np.testing.assert_array_equal(r.q_cmd, q + r.qdot * 0.01)
+
+
+def test_reference_mode_paths_at_exact_singularity() -> None:
+    """UR5 and PUMA with the wrist exactly singular (rank loss kept out by the rank rule), and all three paths."""
+    seen = set()
+    worst = 0.0
+    for name in ("ur5", "puma560", "panda"):
+        arm, ref = arm_pair(name)
+        define_frames((arm, ref), name, "world", seeded("refexact", name), False)
+        rng = seeded("reference paths", name)
+        for k in range(30):
+            q = singular_configuration(ref, rng, inside=k % 2 == 0)[0]
+            if k % 4 == 0 and arm.nv == 6:
+                q[4] = 0.0
+            xdot = rng.normal(size=6) * 0.1
+            r = RateController(arm, ReferenceResolver(), 0.01, q).step(xdot, "world")
+            ref.update(q)
+            raw, path, _ = spec.reference_rates(ref.jacobian("world"), ref.task(xdot, "world").target, None, THRESHOLD)
+            want = spec.velocity_scaled(raw, np.asarray(ref.v_max))[0]
+            worst = max(worst, rel_err(r.qdot, want))
+            assert r.solution.path is path
+            seen.add(path)
+    print(f"reference mode: max relative error {worst:.1e} over LU / PINV / SVD")
+    assert worst <= REFERENCE_TOL
+    assert seen == {Path.LU, Path.PINV, Path.SVD}
+
+
+# ---------------------------------------------------------------------------- cells
+Q_LEFT = np.array([-0.5, 0.3, 0.0, -2.0, 0.0, 2.3, 0.8])
+Q_RIGHT = np.array([0.5, 0.3, 0.0, -2.0, 0.0, 2.3, 0.8])
+
+
+def dual_cell(limits_right: tuple[np.ndarray, np.ndarray] | None = None) -> Cell:
+    """A grasped dual_panda cell, MRF midway between the wrists with World axes."""
+    left = qprate.load_arm("dual_panda", "left_")
+    right = qprate.Arm.from_file(qprate.model_path("dual_panda"), "right_base", "right_wrist", name="right",
+                                 position_limits=limits_right)
+    cell = Cell([left, right])
+    cell.update([Q_LEFT, Q_RIGHT])
+    mid = 0.5 * (left.world_T_wrist.translation + right.world_T_wrist.translation)
+    cell.grasp(pin.SE3(np.eye(3), mid))
+    return cell
+
+
+def narrow_right_limits() -> tuple[np.ndarray, np.ndarray]:
+    arm = qprate.load_arm("dual_panda", "right_")
+    lo, hi = arm.q_min.copy(), arm.q_max.copy()
+    lo[[1, 3]], hi[[1, 3]] = Q_RIGHT[[1, 3]] - 0.002, Q_RIGHT[[1, 3]] + 0.002
+    return lo, hi
+
+
+@pytest.mark.parametrize("bounded", [False, True])
+def test_coupled_cell_is_exact_solution_of_its_stacked_qp(bounded: bool) -> None:
+    cell = dual_cell(narrow_right_limits() if bounded else None)
+    kw = {"objectives": (Manipulability(0.2),), "task_weights": np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5])}
+    ctl = CoupledCellController(cell, 0.01, [Q_LEFT, Q_RIGHT], resolver=QPResolver(**kw))
+    oracle = QPResolver(**kw)
+    rng = seeded("coupled", bounded)
+    worst_x = worst_p = worst_eq = 0.0
+    n_active = 0
     for _ in range(40):
-        q = arm.random_configuration(rng, margin=0.1)
-        xdot = rng.normal(size=6) * 0.1
-        ref_arm.update(q)
-        task = ref_arm.task(xdot)
-        problem = general.build(ref_arm, task, q, DT)[0]
-        ref = general.resolve(ref_arm, task, q, DT)
-        ctl.reset(q)
-        res = ctl.step(xdot)
-        eig = np.linalg.eigvalsh(problem.P)
-        if eig[0] < 1e-9 * eig[-1]:
-            n_singular_h += 1
-            assert res.fallback is not None, "a singular Hessian must not reach DAQP"
-            assert res.path is ref.path is Path.QP
-            # the minimiser is not unique (each ProxQP answer depends on its warm start): compare
-            # the cost, and feasibility
-            costs = [float(0.5 * x @ problem.P @ x + problem.q @ x) for x in (res.qdot, ref.qdot)]
-            assert costs[0] == pytest.approx(costs[1], abs=1e-8)
-            assert np.all(res.qdot >= problem.lb - 1e-9) and np.all(res.qdot <= problem.ub + 1e-9)
-        else:  # inside the singular neighbourhood the damping makes H positive definite
-            assert res.fallback is None and res.path is Path.QP
-            np.testing.assert_allclose(res.qdot, exact(problem), rtol=0, atol=1e-8)
-    assert n_singular_h >= 20
+        xdot = np.array([0.05, 0.0, -0.03, 0.0, 0.0, 0.0]) if bounded else rng.normal(size=6) * 0.02
+        q = ctl.q_cmd
+        ctl.update()
+        plan = ctl.solve(xdot, "world")
+        assert plan.method == "coupled"
+        problem = ctl.last_problem
+        assert problem is not None and problem.A is not None and problem.A.shape == (6, 14)
+        # the stacked QP is the spec's: per-arm blocks, closed-chain rows
+        blocks = [oracle.build(a, a.task(xdot, "world"), qi, 0.01)[0] for a, qi in zip(cell.arms, q, strict=True)]
+        jm = [spec.mrf_shift(a.world_T_wrist.rotation @ a.wrist_T_mrf.translation) @ a.jacobian("world")
+              for a in cell.arms]
+        want = spec.stacked_qp(blocks, spec.closed_chain_rows(jm))
+        worst_p = max(worst_p, assert_same_problem(problem, want), rel_err(problem.A, want.A))
+        x = exact_solve(want)
+        got = np.concatenate(plan.qdot)
+        worst_x = max(worst_x, rel_err(got, x))
+        worst_eq = max(worst_eq, float(np.max(np.abs(want.A @ got))))
+        n_active += has_active_bound(want, x)
+        res = ctl.commit()
+        np.testing.assert_array_equal(np.concatenate(res.q_cmd),
+                                      np.clip(np.concatenate(q) + got * 0.01,
+                                              np.concatenate([a.q_min for a in cell.arms]),
+                                              np.concatenate([a.q_max for a in cell.arms])))
+    print(f"coupled cell (bounded={bounded}): max QP difference {worst_p:.1e}, max rate error {worst_x:.1e}, "
+          f"max equality residual {worst_eq:.1e}, {n_active} steps with a bound active")
+    assert worst_x <= EXACT_TOL
+    assert worst_eq <= 1e-9
+    assert (n_active >= 30) if bounded else (n_active == 0)
 
 
-def test_bad_input_raises_named_errors_and_changes_nothing() -> None:
-    arm = fresh_arm("panda")
-    q0 = arm.random_configuration(np.random.default_rng(1), margin=0.3)
-    ctl = CompiledRateController(arm, DT, q0)
+def test_distributed_cell_equals_two_single_arm_controllers() -> None:
+    cell = dual_cell()
+    kw = {"objectives": (Manipulability(0.2),), "acceleration_limits": np.full(7, 30.0), "rho": 1e-3}
+    dist = DistributedCellController(cell, QPResolver(**kw), 0.01, [Q_LEFT, Q_RIGHT])
+    singles = []
+    for i, q0 in enumerate((Q_LEFT, Q_RIGHT)):
+        a = new_arm("dual_panda:left_") if i == 0 else Arm.from_file(qprate.model_path("dual_panda"), "right_base",
+                                                                     "right_wrist", name="right")
+        a.set_mrf(cell.arms[i].wrist_T_mrf)
+        crf = cell.arms[i].crf_frame
+        a.set_crf(crf if crf is not None else cell.arms[i].crf_fixed_pose)
+        singles.append(RateController(a, QPResolver(**kw), 0.01, q0))
+    worst = 0.0
+    n_active = 0
+    for k in range(200):
+        xdot = np.sin(0.03 * k + np.arange(6)) * np.array([0.2, 0.2, 0.2, 0.8, 0.8, 0.8])
+        coords = COORDS[k % 5]
+        rd = dist.step(xdot, coords)
+        for i, s in enumerate(singles):
+            rs = s.step(xdot, coords)
+            worst = max(worst, float(np.max(np.abs(rs.qdot - rd.qdot[i]))),
+                        float(np.max(np.abs(rs.q_cmd - rd.q_cmd[i]))))
+            n_active += bool(rs.solution.active_bounds)
+    print(f"distributed cell vs single-arm controllers: max difference {worst:.1e} over 200 steps, "
+          f"{n_active} arm-steps with a bound active")
+    assert worst <= 1e-12
+    assert n_active >= 10
+
+
+# ---------------------------------------------------------------------------- the general path
+def rebuild_kernel(engine: CompiledEngine, max_iter: int) -> None:
+    """Give ``engine`` a kernel with the same settings and an iteration cap of ``max_iter``."""
+    r, k = engine.resolver, kernel_module()
+    a_max = r.acceleration_limits
+    engine.kernel = k.RateKernel(
+        tuple(a.nv for a in engine.arms), engine.q_min, engine.q_max, engine.v_max,
+        None if a_max is None else np.tile(np.asarray(a_max, dtype=float), len(engine.arms)),
+        np.asarray(r.task_weights, dtype=float), float(r.nullspace_weight), float(r.rho), float(r.singular_threshold),
+        float(r.verify_tol), int(max_iter), engine.plan_qdot, engine.lb, engine.ub, engine.H, engine.g, engine.flags,
+        engine.info, None, k.MODE_QP, False)
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_rejected_kernel_answers_take_the_general_path_and_are_exact(name: str) -> None:
+    """A kernel with an iteration cap of 0 rejects every answer (solver status): the general path serves it."""
+    arm, ref = arm_pair(name)
+    define_frames((arm, ref), name, "world", seeded("reject", name), False)
+    rng = seeded("rejected", name)
+    kw = resolver_kwargs(arm, "all")
+    oracle = QPResolver(**kw)
+    worst = 0.0
+    for k in range(16):
+        q, x_world, dt = scenario_step(ref, SCENARIOS[k % 4], rng)
+        ctl = RateController(arm, QPResolver(**kw), dt, q)
+        rebuild_kernel(ctl.engine, 0)
+        r = ctl.step(x_world, "world")
+        assert ctl.engine.last_code == kernel_module().REJECTED
+        assert ctl.engine.kernel.fail_kind == kernel_module().FAIL_STATUS
+        assert r.solution.path is Path.QP and r.solution.qp is not None and r.solution.qp.backend != "compiled"
+        ref.update(q)
+        problem = oracle.build(ref, ref.task(x_world, "world"), q, dt, np.zeros(arm.nv))[0]
+        worst = max(worst, rel_err(r.qdot, exact_solve(problem)))
+        np.testing.assert_array_equal(r.q_cmd, np.clip(q + r.qdot * dt, arm.q_min, arm.q_max))
+    print(f"[{name}] rejected kernel answers, general path: max rate error {worst:.1e}")
+    assert worst <= EXACT_TOL
+
+
+@pytest.mark.parametrize("case", ["zero_weights", "zero_rotation_weights", "tiny_mu"])
+def test_hessian_not_positive_definite_takes_the_general_path(case: str) -> None:
+    """Zero task weights with rho = 0, or a negligible null-space weight: never given to DAQP; still optimal.
+
+    Where the minimiser is not unique (a singular Hessian) the answer is checked for optimality
+    (KKT conditions and the optimal cost), elsewhere against the exact minimiser.
+    """
+    kw = {"zero_weights": {"task_weights": np.zeros(6), "objectives": (JointLimitDistance(0.5),)},
+          "zero_rotation_weights": {"task_weights": np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])},
+          "tiny_mu": {"nullspace_weight": 1e-14}}[case]
+    arm, ref = arm_pair("panda")
+    define_frames((arm, ref), "panda", "world", seeded("npd", case), False)
+    rng = seeded("not pd", case)
+    oracle = QPResolver(**kw)
+    worst_kkt = worst_cost = worst_task = 0.0
+    n_npd = n_active = 0
+    for k in range(20):
+        q, x_world, dt = scenario_step(ref, ("free", "active")[k % 2], rng)
+        ctl = RateController(arm, QPResolver(**kw), dt, q)
+        r = ctl.step(x_world, "world")
+        ref.update(q)
+        problem, _, smin, _ = oracle.build(ref, ref.task(x_world, "world"), q, dt)
+        code = ctl.engine.last_code
+        assert code in (0, kernel_module().NOT_PD, kernel_module().REJECTED)
+        assert r.solution.path is Path.QP
+        if code == 0 and case != "tiny_mu":  # inside the singular neighbourhood the damping makes H positive definite
+            assert smin < THRESHOLD
+            assert rel_err(r.qdot, exact_solve(problem)) <= EXACT_TOL
+            continue
+        n_npd += code != 0
+        scale = max(1.0, float(np.max(np.abs(problem.q))))
+        worst_kkt = max(worst_kkt, kkt_violation(problem, r.qdot) / scale)
+        # optimal cost: the exact minimiser of a slightly regularised problem bounds it from above
+        reg = QPProblem(problem.P + 1e-11 * np.eye(arm.nv), problem.q, lb=problem.lb, ub=problem.ub)
+        xr = exact_solve(reg)
+        c_got, c_opt = (float(0.5 * x @ problem.P @ x + problem.q @ x) for x in (r.qdot, xr))
+        worst_cost = max(worst_cost, (c_got - c_opt) / max(1.0, abs(c_opt)))
+        # the task part is unique for positive task weights (no bound active)
+        if case != "zero_weights" and not has_active_bound(problem, xr) and smin >= THRESHOLD:
+            w = np.asarray(kw.get("task_weights", np.ones(6)))
+            jac = ref.jacobian("world")
+            worst_task = max(worst_task, rel_err(w * (jac @ r.qdot), w * (jac @ xr)))
+        n_active += has_active_bound(problem, xr)
+        assert np.all(r.qdot >= problem.lb) and np.all(r.qdot <= problem.ub)
+    print(f"[{case}] not positive definite: {n_npd} steps on the general path ({n_active} with a bound active), "
+          f"max KKT violation {worst_kkt:.1e}, max cost excess {worst_cost:.1e}, max task difference {worst_task:.1e}")
+    assert n_npd >= 5
+    assert worst_kkt <= 1e-8
+    assert worst_cost <= 1e-8
+    assert worst_task <= EXACT_TOL
+
+
+# ---------------------------------------------------------------------------- bad input
+def _state(ctl: RateController) -> tuple[np.ndarray, ...]:
+    e = ctl.engine
+    return (ctl.q_cmd, ctl.qdot, ctl.arm.q.copy(), e.plan_qdot.copy(), e.lb.copy(), e.ub.copy(), e.H.copy(),
+            e.g.copy(), e.info.copy(), e.flags.copy())
+
+
+def _unchanged(ctl: RateController, before: tuple[np.ndarray, ...]) -> bool:
+    return all(np.array_equal(a, b, equal_nan=True) for a, b in zip(_state(ctl), before, strict=True))
+
+
+BAD_TWISTS = [
+    (np.zeros(5), InputShapeError),
+    (np.zeros((6, 1)), InputShapeError),
+    (np.zeros((1, 6)), InputShapeError),
+    ("abcdef", InputShapeError),
+    ("0.1", InputShapeError),
+    (None, InputShapeError),
+    (True, InputShapeError),
+    (np.ones(6, dtype=bool), InputShapeError),
+    (np.ones(6, dtype=complex), InputShapeError),
+    ([0.1, 0.0, 0.0, 0.0, 0.0, 1j], InputShapeError),
+    ([0.1, 0.0, 0.0, None, 0.0, 0.0], InputShapeError),
+    (np.array([0.0, 0.0, np.nan, 0.0, 0.0, 0.0]), NonFiniteInputError),
+    (np.array([0.0, 0.0, 0.0, np.inf, 0.0, 0.0]), NonFiniteInputError),
+    (np.array([0.0, -np.inf, 0.0, 0.0, 0.0, 0.0], dtype=">f8"), NonFiniteInputError),
+    (np.full(12, np.nan)[::2], NonFiniteInputError),
+]
+
+
+@pytest.mark.parametrize("resolver", ["qp", "reference"])
+def test_bad_input_raises_named_errors_and_changes_nothing(resolver: str) -> None:
+    arm = new_arm("panda")
+    q0 = arm.random_configuration(seeded("bad", resolver), margin=0.3)
+    res = QPResolver(acceleration_limits=np.full(7, 30.0)) if resolver == "qp" else ReferenceResolver()
+    ctl = RateController(arm, res, 0.01, q0)
     ctl.step(np.full(6, 0.05))
-    state = (ctl.q_cmd, ctl.qdot, arm.q)
-    cases = [
-        (np.zeros(5), InputShapeError, "xdot_mrf"),
-        (np.zeros((6, 1)), InputShapeError, "xdot_mrf"),
-        ("abcdef", InputShapeError, "xdot_mrf"),
-        (None, InputShapeError, "xdot_mrf"),
-        (np.array([0, 0, np.nan, 0, 0, 0]), NonFiniteInputError, "xdot_mrf"),
-        (np.array([0, 0, 0, np.inf, 0, 0]), NonFiniteInputError, "xdot_mrf"),
-    ]
-    for bad, err, field in cases:
-        with pytest.raises(err, match=field):
-            ctl.step(bad)
-        assert all(np.array_equal(a, b) for a, b in zip((ctl.q_cmd, ctl.qdot, arm.q), state, strict=True))
-    for bad_q, err in ((np.full(7, np.nan), NonFiniteInputError), (np.zeros(6), InputShapeError)):
+    ctl.update()
+    ctl.solve(np.full(6, 0.04))
+    before = _state(ctl)
+    for bad, err in BAD_TWISTS:
+        for call in (lambda b: ctl.step(b), lambda b: ctl.solve(b), lambda b: ctl.step(b, "world", ctl.q_cmd)):
+            with pytest.raises(err, match="xdot_mrf"):
+                call(bad)
+            assert _unchanged(ctl, before), repr(bad)
+    bad_q = [(np.full(7, np.nan), NonFiniteInputError), (np.zeros(6), InputShapeError), ("q", InputShapeError),
+             ([0.1] * 6 + ["a"], InputShapeError), (np.ones(7, dtype=complex), InputShapeError),
+             (np.ones(7, bool), InputShapeError),
+             (np.full(7, np.inf, dtype=">f8"), NonFiniteInputError)]
+    for bad, err in bad_q:
         with pytest.raises(err, match="q_measured"):
-            ctl.step(np.zeros(6), q_measured=bad_q)
-        assert all(np.array_equal(a, b) for a, b in zip((ctl.q_cmd, ctl.qdot, arm.q), state, strict=True))
-    with pytest.raises(FrameError, match="allowed"):
-        ctl.step(np.zeros(6), coords="tool")  # type: ignore[arg-type]
-    assert all(np.array_equal(a, b) for a, b in zip((ctl.q_cmd, ctl.qdot, arm.q), state, strict=True))
-    # a list, an int array and a non-contiguous view are accepted and give the same step
-    ref = CompiledRateController(fresh_arm("panda"), DT, ctl.q_cmd)
-    ctl.reset(state[0], state[1])
-    ref.reset(state[0], state[1])
-    twist = np.arange(12, dtype=float)[::2] * 0.01
-    np.testing.assert_array_equal(ctl.step(list(twist)).qdot, ref.step(twist.copy()).qdot)
-    # construction
-    with pytest.raises(InvalidParameterError, match="dt"):
-        CompiledRateController(arm, 0.0, q0)
+            ctl.step(np.zeros(6), q_measured=bad)
+        assert _unchanged(ctl, before)
+        with pytest.raises(err, match="q_measured"):
+            ctl.update(bad)
+        assert _unchanged(ctl, before)
+    for coords in ("tool", None, 3, "WORLD"):
+        with pytest.raises(FrameError, match="allowed"):
+            ctl.step(np.zeros(6), coords=coords)  # type: ignore[arg-type]
+        assert _unchanged(ctl, before)
+    for bad, err in ((np.zeros(6), InputShapeError), (np.full(7, np.nan), NonFiniteInputError),
+                     ("x", InputShapeError), (np.ones(7, complex), InputShapeError)):
+        with pytest.raises(err, match="qdot"):
+            ctl.commit(bad)
+        assert _unchanged(ctl, before)
     with pytest.raises(JointLimitError, match="q0"):
-        CompiledRateController(arm, DT, arm.q_max + 0.1)
-    with pytest.raises(InvalidParameterError, match="identity metric"):
-        CompiledRateController(arm, DT, q0, FastQPResolver(energy=JointRateEnergy(np.ones(7))))
-    with pytest.raises(InvalidParameterError, match="FastQPResolver"):
-        CompiledRateController(arm, DT, q0, QPResolver())  # type: ignore[arg-type]
+        ctl.reset(arm.q_max + 0.1)
     with pytest.raises(NonFiniteInputError, match="qdot0"):
         ctl.reset(q0, np.full(7, np.nan))
+    assert _unchanged(ctl, before)
+    for dt, err in ((0.0, InvalidParameterError), (-0.01, InvalidParameterError), (np.nan, NonFiniteInputError),
+                    ("0.01", InvalidParameterError), (True, InvalidParameterError), (None, InvalidParameterError),
+                    (1j, InvalidParameterError)):
+        with pytest.raises(err, match="dt"):
+            RateController(arm, res, dt, q0)
+    with pytest.raises(JointLimitError, match="q0"):
+        RateController(arm, res, 0.01, arm.q_min - 1e-9)
+    with pytest.raises(InvalidParameterError, match="resolver"):
+        RateController(arm, "qp", 0.01, q0)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**31 - 1), dt=st.floats(1e-4, 0.05), scale=st.sampled_from([0.05, 0.5, 5.0]),
-       name=st.sampled_from(ARMS[:2]))
-def test_limits_hold_after_integration(seed: int, dt: float, scale: float, name: str) -> None:
-    arm = get_arm(name)
+@pytest.mark.parametrize("resolver", ["qp", "reference"])
+def test_byte_order_and_strides_give_exactly_the_native_result(resolver: str) -> None:
+    arm_a, arm_b = new_arm("panda"), new_arm("panda")
+    q0 = arm_a.random_configuration(seeded("layout", resolver), margin=0.3)
+    make = (lambda: QPResolver(objectives=(Manipulability(0.2),))) if resolver == "qp" else ReferenceResolver
+    native = RateController(arm_a, make(), 0.01, q0)
+    other = RateController(arm_b, make(), 0.01, q0)
+    rng = seeded("layout steps", resolver)
+    for k in range(30):
+        x = rng.normal(size=6) * 0.3
+        qm = native.q_cmd + rng.normal(size=7) * 1e-4
+        variants = [x.astype(">f8"), np.repeat(x, 2)[::2], np.repeat(x, 3).astype(">f8")[1::3], list(x), tuple(x)]
+        qvars = [qm.astype(">f8"), np.repeat(qm, 3)[::3], list(qm)]
+        xv, qv = variants[k % len(variants)], qvars[k % len(qvars)]
+        a = native.step(x, "crf", qm)
+        b = other.step(xv, "crf", qv)
+        np.testing.assert_array_equal(b.qdot, a.qdot)
+        np.testing.assert_array_equal(b.q_cmd, a.q_cmd)
+        # the phases too
+        native.update(qm)
+        other.update(qv)
+        pa, pb = native.solve(x), other.solve(xv)
+        np.testing.assert_array_equal(pb.qdot, pa.qdot)
+        native.commit(np.asarray(pa.qdot))
+        other.commit(np.repeat(np.asarray(pa.qdot), 2)[::2].astype(">f8"))
+        np.testing.assert_array_equal(other.q_cmd, native.q_cmd)
+
+
+# ---------------------------------------------------------------------------- limits after integration
+@settings(max_examples=36, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
+@given(seed=st.integers(0, 2**31 - 1), dt=st.one_of(st.sampled_from([1e-3, 1.1]), st.floats(1e-3, 1.1)),
+       backend=st.sampled_from(["compiled", "proxqp_dense", "osqp"]), name=st.sampled_from(ARMS),
+       scale=st.sampled_from([0.05, 0.5, 5.0]))
+def test_limits_hold_exactly_after_integration(seed: int, dt: float, backend: str, name: str, scale: float) -> None:
+    arm = arm_pair(name)[0]
     rng = np.random.default_rng(seed)
-    ctl = CompiledRateController(arm, dt, arm.random_configuration(rng),
-                                 FastQPResolver(acceleration_limits=np.full(arm.nv, 30.0)))
-    for _ in range(40):
-        res = ctl.step(rng.normal(size=6) * scale)
-        assert np.all(res.q_cmd >= arm.q_min - 1e-9) and np.all(res.q_cmd <= arm.q_max + 1e-9)
-        assert np.all(np.abs(res.qdot) <= arm.v_max * (1 + 1e-12))
-        assert np.all(np.isfinite(res.qdot))
-
-
-def test_steady_state_allocates_nothing_new() -> None:
-    arm = fresh_arm("panda")
-    kw = {"objectives": (Manipulability(0.2),), "acceleration_limits": np.full(7, 20.0)}
-    ctl = CompiledRateController(arm, DT, arm.random_configuration(np.random.default_rng(0), margin=0.3),
-                                 FastQPResolver(**kw))
-
-    def run(n: int, k0: int) -> None:
-        for k in range(k0, k0 + n):
-            ctl.step(np.sin(0.01 * k + np.arange(6)) * 0.8)
-
-    run(300, 0)
-    ids = (id(ctl.result), id(ctl._kernel), id(ctl.H), id(ctl.lb), id(ctl.result.qdot))
-    tracemalloc.start()
-    run(300, 300)
-    first = tracemalloc.get_traced_memory()[0]
-    run(2000, 600)
-    second = tracemalloc.get_traced_memory()[0]
-    tracemalloc.stop()
-    assert (id(ctl.result), id(ctl._kernel), id(ctl.H), id(ctl.lb), id(ctl.result.qdot)) == ids
-    assert second - first < 4_000, (first, second)  # bytes over 2000 steps
-
-
-def test_general_controller_agrees_over_a_trajectory() -> None:
-    """Against RateController + QPResolver (ProxQP, polished): the library's reference QP path."""
-    arm, ref_arm = fresh_arm("panda"), fresh_arm("panda")
-    q0 = arm.random_configuration(np.random.default_rng(4), margin=0.3)
-    slow = RateController(ref_arm, QPResolver(), DT, q0)
-    ctl = CompiledRateController(arm, DT, q0)
-    for k in range(300):
-        xdot = np.cos(0.02 * k + np.arange(6)) * 0.7
-        a, b = slow.step(xdot), ctl.step(xdot)
-        assert b.path is a.solution.path
-        np.testing.assert_allclose(b.q_cmd, a.q_cmd, rtol=0, atol=1e-8)
+    q0 = arm.random_configuration(rng)
+    i = int(rng.integers(arm.nv))
+    q0[i] = arm.q_min[i] if rng.random() < 0.5 else arm.q_max[i]
+    accel = np.full(arm.nv, 30.0) if rng.random() < 0.3 else None
+    ctl = RateController(arm, QPResolver(backend, acceleration_limits=accel), dt, q0)
+    for _ in range(12):
+        r = ctl.step(rng.normal(size=6) * scale, "world")
+        assert np.all(arm.q_min <= r.q_cmd) and np.all(r.q_cmd <= arm.q_max), (r.q_cmd - arm.q_min, arm.q_max - r.q_cmd)
+        assert np.all(np.abs(r.qdot) <= arm.v_max)
+        assert np.all(np.isfinite(r.qdot))

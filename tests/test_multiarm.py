@@ -24,9 +24,9 @@ from qprate.errors import (
 )
 from qprate.multiarm import (
     Cell,
+    CoupledCellController,
     DistributedCellController,
     LoadBalancer,
-    CoupledCellController,
     grasp_map,
     payload_wrench,
 )

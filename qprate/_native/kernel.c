@@ -44,6 +44,11 @@ static void free_daqp(DAQPWorkspace **w) {
 }
 
 static void kernel_free_memory(RateKernel *self) {
+    if (self->jt_held) {
+        PyBuffer_Release(&self->jt_buf);
+        self->jt_held = 0;
+        self->jt = NULL;
+    }
     void *ptrs[] = {self->q_min, self->q_max, self->v_max, self->a_max, self->jt, self->jcol, self->jw, self->y,
                     self->vt, self->proj, self->hchol, self->work, self->qs, self->qdp, self->zs, self->x,
                     self->lam, self->grad, self->rec, self->drop, self->sense, self->cols, self->hblk,
@@ -112,14 +117,14 @@ static DAQPWorkspace *new_daqp(int max_iter, double vtol) {
 static int kernel_init(RateKernel *self, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"sizes", "q_min", "q_max", "v_max", "a_max", "weights", "mu", "rho", "threshold",
                              "verify_tol", "max_iter", "qdot", "lb", "ub", "H", "g", "flags", "info", "columns",
-                             "mode", "coupled", NULL};
+                             "mode", "coupled", "task_jacobians", NULL};
     int max_iter, mode = MODE_QP, coupled = 0;
     PyObject *sizes_o, *qmin_o, *qmax_o, *vmax_o, *amax_o, *w_o, *qdot_o, *lb_o, *ub_o, *h_o, *g_o, *flags_o,
-        *info_o, *cols_o = Py_None;
+        *info_o, *cols_o = Py_None, *jt_o = Py_None;
     double mu, rho, thr, vtol;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOddddiOOOOOOO|Oip", kwlist, &sizes_o, &qmin_o, &qmax_o,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOddddiOOOOOOO|OipO", kwlist, &sizes_o, &qmin_o, &qmax_o,
                                      &vmax_o, &amax_o, &w_o, &mu, &rho, &thr, &vtol, &max_iter, &qdot_o, &lb_o,
-                                     &ub_o, &h_o, &g_o, &flags_o, &info_o, &cols_o, &mode, &coupled))
+                                     &ub_o, &h_o, &g_o, &flags_o, &info_o, &cols_o, &mode, &coupled, &jt_o))
         return -1;
     kernel_free_memory(self);
     if (mode != MODE_QP && mode != MODE_REFERENCE) {
@@ -145,7 +150,13 @@ static int kernel_init(RateKernel *self, PyObject *args, PyObject *kwds) {
     free(w);
 
     size_t n6 = (size_t)6 * n;
-    self->jt = malloc(sizeof(double) * n6);
+    if (jt_o != Py_None) { /* the caller reads each step's task Jacobians from its own array */
+        if (get_out(jt_o, (Py_ssize_t)n6, sizeof(double), "d", &self->jt_buf, "task_jacobians")) return -1;
+        self->jt_held = 1;
+        self->jt = self->jt_buf.buf;
+    } else {
+        self->jt = malloc(sizeof(double) * n6);
+    }
     self->jcol = malloc(sizeof(double) * n6);
     self->jw = malloc(sizeof(double) * n6);
     self->y = malloc(sizeof(double) * n6);

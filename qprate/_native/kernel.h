@@ -61,9 +61,18 @@ enum { I_SIGMA = 0, I_DAMPING, I_TASK_ERROR, I_KEPT, I_DEFERRED, I_STATUS, I_PAT
 
 #define MAX_BLOCKS 64
 
+/* A block's Hessian whose smallest squared Cholesky pivot is below PD_REL times its largest
+ * diagonal entry (a condition number above about 1e9, e.g. a null-space weight near zero) is
+ * left to the general path: DAQP's answer to it could pass the KKT check and still be off by
+ * eps times the condition number. */
+#define PD_REL 1e-9
+
 typedef void (*dgesvj_t)(char *, char *, char *, int *, int *, double *, int *, double *, int *, double *, int *,
                          double *, int *, int *);
 extern dgesvj_t qprate_dgesvj;
+typedef void (*dgesvd_t)(char *, char *, int *, int *, double *, int *, double *, double *, int *, double *, int *,
+                         double *, int *, int *);
+extern dgesvd_t qprate_dgesvd;
 
 typedef struct {
     PyObject_HEAD
@@ -80,7 +89,7 @@ typedef struct {
     double mu, rho, thr, verify_tol;
     double *q_min, *q_max, *v_max, *a_max;
     /* scratch; block b's (6, n_b) pieces start at 6 off[b], its (n_b, n_b) pieces at poff[b] */
-    double *jt;    /* task Jacobians, row-major (6, n_b) */
+    double *jt;    /* task Jacobians, row-major (6, n_b); caller-owned when given at init */
     double *jcol;  /* the same, column-major (6, n_b) */
     double *jw;    /* World-axes wrist Jacobians, row-major (6, n_b) (closed-chain rows) */
     double *y;     /* L^-1 J (J J^T = L L^T) on the Cholesky path */
@@ -99,8 +108,8 @@ typedef struct {
     unsigned char *rec, *drop;
     int *sense;
     /* caller-owned buffers (kept for the kernel's lifetime) */
-    Py_buffer qdot_buf, lb_buf, ub_buf, h_buf, g_buf, flags_buf, info_buf;
-    int bufs_held;
+    Py_buffer qdot_buf, lb_buf, ub_buf, h_buf, g_buf, flags_buf, info_buf, jt_buf;
+    int bufs_held, jt_held;
     double *qdot, *lb, *ub, *H, *g, *info;
     unsigned char *flags; /* (4, n): active_lower, active_upper, recovering, dropped */
     /* DAQP */

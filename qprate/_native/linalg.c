@@ -10,6 +10,22 @@
 #include <string.h>
 
 dgesvj_t qprate_dgesvj = NULL;
+dgesvd_t qprate_dgesvd = NULL;
+
+/* The same outputs as svd_rows by LAPACK's dgesvd (QR iteration), for the rare matrix on which
+ * the one-sided Jacobi method does not converge (an exactly rank-deficient Jacobian). */
+static int svd_rows_qr(const double *jcol, int m, double *s, double *vt, double *u, double *work, int lwork) {
+    const int k = m < 6 ? m : 6;
+    char jobu = 'S', jobvt = 'S';
+    int rows = 6, cols = m, lda = 6, ldu = 6, ldvt = k, info = 0;
+    double *a = work, *uu = a + 6 * m, *w = uu + 36;
+    int lw = lwork - (int)(w - work);
+    memcpy(a, jcol, sizeof(double) * 6 * m);
+    qprate_dgesvd(&jobu, &jobvt, &rows, &cols, a, &lda, s, uu, &ldu, vt, &ldvt, w, &lw, &info);
+    if (info != 0) return info;
+    if (u != NULL) memcpy(u, uu, sizeof(double) * 6 * k);
+    return 0;
+}
 
 int all_finite(const double *v, int n) {
     for (int i = 0; i < n; i++)
@@ -107,8 +123,8 @@ int lu6_solve(const double *a_rowmajor, const double *b, double *x) {
 
 /* Singular values s (descending, k = min(6, m) of them), right singular vectors (rows of vt,
  * k x m column-major, ldvt = k) and, when u is not NULL, left singular vectors (6 x k,
- * column-major) of the 6 x m matrix jcol (column-major, not modified), by dgesvj. Returns
- * LAPACK's info (0 on success). */
+ * column-major) of the 6 x m matrix jcol (column-major, not modified), by dgesvj, or by dgesvd
+ * where dgesvj does not converge. Returns LAPACK's info (0 on success). */
 int svd_rows(const double *jcol, int m, double *s, double *vt, double *u, double *work, int lwork) {
     const int k = m < 6 ? m : 6;
     char joba = 'G', jobu, jobv;
@@ -131,7 +147,7 @@ int svd_rows(const double *jcol, int m, double *s, double *vt, double *u, double
     }
     lw = lwork - (int)(w - work);
     qprate_dgesvj(&joba, &jobu, &jobv, &rows, &cols, a, &lda, sva, &mv, v, &ldv, w, &lw, &info);
-    if (info != 0) return info;
+    if (info != 0) return svd_rows_qr(jcol, m, s, vt, u, work, lwork);
     const double scale = w[0];
     int order[6];
     for (int i = 0; i < k; i++) order[i] = i;
@@ -158,16 +174,21 @@ int bind_lapack(void) {
     PyObject *capi = PyObject_GetAttrString(mod, "__pyx_capi__");
     Py_DECREF(mod);
     if (capi == NULL) return -1;
-    PyObject *cap = PyDict_GetItemString(capi, "dgesvj"); /* borrowed */
-    if (cap == NULL) {
-        Py_DECREF(capi);
-        PyErr_SetString(PyExc_ImportError, "scipy.linalg.cython_lapack exports no dgesvj");
-        return -1;
+    const char *names[2] = {"dgesvj", "dgesvd"};
+    void *ptrs[2] = {NULL, NULL};
+    for (int i = 0; i < 2; i++) {
+        PyObject *cap = PyDict_GetItemString(capi, names[i]); /* borrowed */
+        if (cap == NULL) {
+            Py_DECREF(capi);
+            PyErr_Format(PyExc_ImportError, "scipy.linalg.cython_lapack exports no %s", names[i]);
+            return -1;
+        }
+        ptrs[i] = PyCapsule_GetPointer(cap, PyCapsule_GetName(cap));
+        if (ptrs[i] == NULL) { Py_DECREF(capi); return -1; }
     }
-    void *ptr = PyCapsule_GetPointer(cap, PyCapsule_GetName(cap));
     Py_DECREF(capi);
-    if (ptr == NULL) return -1;
-    qprate_dgesvj = (dgesvj_t)ptr;
+    qprate_dgesvj = (dgesvj_t)ptrs[0];
+    qprate_dgesvd = (dgesvd_t)ptrs[1];
     return 0;
 }
 

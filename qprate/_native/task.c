@@ -235,7 +235,7 @@ int assemble_block(RateKernel *self, int b, int z_nonzero) {
             g[j] -= mu * (z[j] - pz);
         }
     }
-    if (self->mode == MODE_QP && !positive_definite(H, n, self->hchol + self->poff[b], m, 1e-12)) {
+    if (self->mode == MODE_QP && !positive_definite(H, n, self->hchol + self->poff[b], m, PD_REL)) {
         info[I_STATUS] = 1;
         return K_NOT_PD;
     }

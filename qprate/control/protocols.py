@@ -72,9 +72,10 @@ class CellController(Protocol):
     """A multi-arm cell's controller (distributed and coupled implementations).
 
     Same phases as :class:`Controller`, with one entry per arm: ``q_measured`` is a sequence
-    of ``(nq_i,)`` arrays, ``solve`` takes one ``(6,)`` twist of the shared MRF (joint mode)
-    or an ``(n, 6)`` array (separate mode) and returns a ``CellPlan``; ``commit`` takes None
-    or one ``(nv_i,)`` rate array per arm and returns a ``CellStepResult``.
+    of ``(nq_i,)`` arrays; ``solve`` takes one ``(6,)`` twist of the shared MRF (joint mode;
+    ``(n, 6)``, one per arm, is accepted too) or an ``(n, 6)`` array (separate mode) and
+    returns a ``CellPlan``; ``commit`` takes None or one ``(nv_i,)`` rate array per arm and
+    returns a ``CellStepResult``.
 
     Attributes:
         cell: the :class:`~qprate.multiarm.Cell`.

@@ -176,6 +176,10 @@ class CellControllerBase:
                 eng.update((q,))
 
     def _twists(self, xdot_mrf: Any) -> tuple[np.ndarray, ...]:
+        if self.cell.mode == "joint" and np.ndim(xdot_mrf) == 2:  # one twist of the shared MRF per arm
+            xs = as_array(xdot_mrf, (self.cell.n, 6), f"xdot_mrf (joint mode: one shared twist, or one per arm, "
+                                                      f"({self.cell.n}, 6))")
+            return tuple(np.ascontiguousarray(r) for r in xs)
         if self.cell.mode == "joint":
             x = checked_twist(xdot_mrf, "xdot_mrf (joint mode: one shared MRF twist)")
             return (x,) * self.cell.n
@@ -183,7 +187,10 @@ class CellControllerBase:
         return tuple(np.ascontiguousarray(r) for r in xs)
 
     def solve(self, xdot_mrf: Any, coords: Coords = "crf") -> CellPlan:
-        """Every arm's rates for the command (joint mode ``(6,)``, separate mode ``(n, 6)``).
+        """Every arm's rates for the command.
+
+        Joint mode: one ``(6,)`` twist of the shared MRF, or ``(n, 6)`` (one per arm, e.g. with each
+        arm's own FMA correction added); separate mode: ``(n, 6)``, each relative to its own MRF.
 
         Raises:
             InputShapeError / NonFiniteInputError / FrameError: before any state changes.

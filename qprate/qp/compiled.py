@@ -13,6 +13,7 @@ depend on the kernel alone. See ``docs/qp.md``.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -34,6 +35,7 @@ else:
     _IMPORT_ERROR = None
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_perf = time.perf_counter
 
 
 class KernelUnavailableError(QprateError, ImportError):
@@ -102,6 +104,7 @@ class CompiledEngine(StepEngine):
         super().__init__(arms, resolver, dt, q0)
         self.H = np.zeros((self.n, self.n))
         self.g = np.zeros(self.n)
+
         qp = self.mode == "qp"
         a_max = resolver.acceleration_limits if qp else None
         weights = np.asarray(resolver.task_weights, dtype=float) if qp else np.ones(6)
@@ -112,7 +115,7 @@ class CompiledEngine(StepEngine):
             weights, float(resolver.nullspace_weight) if qp else 1.0, float(resolver.rho) if qp else 0.0,
             float(resolver.singular_threshold), float(resolver.verify_tol) if qp else 1e-7, int(max_iter),
             self.plan_qdot, self.lb, self.ub, self.H, self.g, self.flags, self.info, None,
-            kernel.MODE_QP if qp else kernel.MODE_REFERENCE, bool(coupled))
+            kernel.MODE_QP if qp else kernel.MODE_REFERENCE, bool(coupled), task_jacobians=self.jt)
         self._accel = a_max is not None
         self._wrist_rot = tuple(a.data.oMf[a.wrist_id].rotation for a in self.arms)
         self._mrf_t = tuple(a.mrf_offset for a in self.arms)
@@ -121,36 +124,47 @@ class CompiledEngine(StepEngine):
         self._rot_src: tuple = ()
         self._rot_fixed: tuple | None = None
         self._objectives = tuple(resolver.objectives)
-        self._recorder = getattr(resolver, "recorder", None)
         self.last_code = 0
 
     def _rotations(self, coords: str) -> tuple:
         """Each arm's ``k_R_World`` for this step (views and constants cached per definition)."""
-        key = (coords, tuple(a.definition_version for a in self.arms))
-        if key != self._rot_key:
-            srcs = tuple(rotation_source(a, coords) for a in self.arms)
-            self._rot_src, self._rot_key = srcs, key
-            self._rot_fixed = tuple(s[1] for s in srcs) if all(s[0] == 0 for s in srcs) else None
+        key = self._rot_key
+        if key is not None and key[0] == coords and self._versions_unchanged(key[1]):
+            if self._rot_fixed is not None:
+                return self._rot_fixed
+            return tuple(s[1] if s[0] == 0 else (s[1] @ s[2]).T for s in self._rot_src)
+        srcs = tuple(rotation_source(a, coords) for a in self.arms)
+        self._rot_src = srcs
+        self._rot_key = (coords, tuple(a.definition_version for a in self.arms))
+        self._rot_fixed = tuple(s[1] for s in srcs) if all(s[0] == 0 for s in srcs) else None
         if self._rot_fixed is not None:
             return self._rot_fixed
         return tuple(s[1] if s[0] == 0 else (s[1] @ s[2]).T for s in self._rot_src)
 
+    def _versions_unchanged(self, versions: tuple) -> bool:
+        arms = self.arms
+        if len(arms) == 1:
+            return arms[0].definition_version == versions[0]
+        return all(a.definition_version == v for a, v in zip(arms, versions, strict=True))
+
     def solve(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False,
               q_out: np.ndarray | None = None) -> None:
         """The kernel's solve; ``q_out`` (the stacked configuration) fuses the integration."""
+        t0 = _perf()
         jws = tuple(pin.getFrameJacobian(m, d, w, _LWA) for m, d, w in self._kin)
         z = tuple(combined_gradient(self._objectives, a) for a in self.arms) if self._objectives else None
         q = self.qstack if self.same_q else self.coordinates_into_stack()
         code = self.kernel.step(jws, self._rotations(coords), self._wrist_rot, self._mrf_t, tuple(xdots), z, q,
                                 self.dt, self.qdot if self._accel else None, q_out, coupled)
         self.last_code = code
+        self.solve_time = _perf() - t0
         if code == 0:
             self.coupled = bool(coupled) and self.kernel.n_eq > 0
             if self.base[0] is not None or len(self.base) > 1:
                 for b in range(len(self.base)):
                     self.base[b] = None
             self.solved = True
-            if self._recorder is not None:
+            if getattr(self.resolver, "recorder", None) is not None:
                 self._record()
             return
         if code < 0:  # inputs are validated by the controllers; this is an internal error
@@ -177,8 +191,9 @@ class CompiledEngine(StepEngine):
 
         for b, sl in enumerate(self.slices):
             problem = QPProblem(P=self.H[sl, sl].copy(), q=self.g[sl].copy(), lb=self.lb[sl].copy(),
-                                ub=self.ub[sl].copy(), metadata={"robot": self.arms[b].name, "dt": self.dt})
-            self._recorder(problem, self.solution(b))
+                                ub=self.ub[sl].copy(), metadata={"robot": self.arms[b].name, "dof": self.arms[b].nv,
+                                                                      "dt": self.dt})
+            self.resolver.recorder(problem, self.solution(b))
 
     def last_problem(self) -> Any:
         """The last kernel step's stacked QP (with the closed-chain rows of a coupled step), copies."""
@@ -190,11 +205,9 @@ class CompiledEngine(StepEngine):
                              ub=self.ub.copy())
         return QPProblem(P=self.H.copy(), q=self.g.copy(), lb=self.lb.copy(), ub=self.ub.copy())
 
-    def deferred_jacobian(self, b: int) -> np.ndarray | None:
-        """Block ``b``'s task Jacobian when the kernel proved ``sigma_min`` above threshold without an SVD."""
-        if self.base[b] is None and self.info[b, DEFERRED]:
-            return self.kernel.task_jacobian(b)
-        return None
+    def deferred(self, b: int) -> bool:
+        """Whether the kernel proved block ``b``'s ``sigma_min`` above the threshold without computing it."""
+        return self.base[b] is None and bool(self.info[b, DEFERRED])
 
     def sigma_min(self, b: int) -> float:
         """Block ``b``'s exact ``sigma_min`` (one SVD on request when it was only bounded)."""
@@ -231,8 +244,10 @@ class OneShot:
         if qdot_prev is not None and e._accel:
             e.qdot[:] = qdot_prev
         z = (combined_gradient(e._objectives, self.arm),) if e._objectives else None
+        t0 = _perf()
         code = e.kernel.step((jac,), self._none, self._none, self._none, (target,), z, qc, step,
                              e.qdot if (e._accel and qdot_prev is not None) else None, None, False)
+        e.solve_time = _perf() - t0
         if code < 0:
             raise QprateError(f"compiled step refused its inputs (code {code}, argument {e.kernel.bad_arg})")
         if code != 0:

@@ -24,6 +24,7 @@ import numpy as np
 from ..arm import Arm, Coords
 from ..limits import JointBounds
 from ..solvers import verify
+from ..solvers.polish import polish_active_set
 from . import spec
 from .result import Path, RateSolution
 from .step import DAMPING, N_INFO, PATH, PATHS, SCALING, SIGMA, TASK_ERROR, RatePlan, StepResult
@@ -74,8 +75,14 @@ class StepEngine:
         self.ub_view = self.ub.view()
         self.lb_view.flags.writeable = False
         self.ub_view.flags.writeable = False
-        self.flags = np.zeros((4, n), dtype=bool)
-        self.info = np.zeros((len(self.arms), N_INFO))
+        # info (n_arms, N_INFO) float64, the task Jacobians (6 n,) float64 and flags (4, n) bool share one
+        # buffer, so that a step's report is one copy (:meth:`snapshot`)
+        nb = len(self.arms)
+        self._layout = (nb, n, 8 * N_INFO * nb, 8 * 6 * n)
+        self._state = np.zeros(8 * N_INFO * nb + 8 * 6 * n + 4 * n, dtype=np.uint8)
+        self.info = self._state[:8 * N_INFO * nb].view(float).reshape(nb, N_INFO)
+        self.jt = self._state[8 * N_INFO * nb:8 * N_INFO * nb + 48 * n].view(float)
+        self.flags = self._state[8 * N_INFO * nb + 48 * n:].view(bool).reshape(4, n)
         self.base: list[RateSolution | None] = [None] * len(self.arms)
         self.q_min = np.concatenate([np.asarray(a.q_min, dtype=float) for a in self.arms])
         self.q_max = np.concatenate([np.asarray(a.q_max, dtype=float) for a in self.arms])
@@ -86,6 +93,7 @@ class StepEngine:
         self.solved = False
         self.coupled = False
         self.general_problem: Any = None  #: the last coupled QP the general path built
+        self.solve_time = 0.0  #: wall time of the last solve [s]
         self.reset(q0)
 
     # ------------------------------------------------------------------ state
@@ -157,8 +165,6 @@ class StepEngine:
 
     def _solve_coupled(self, tasks: list, qc: np.ndarray, qprev: np.ndarray | None, backend: Any) -> None:
         """One stacked QP with the closed-chain equalities (``docs/qp.md``), verified, polished."""
-        from ..multiarm.polish import polish_active_set  # the polish is the coupled cell's concern
-
         res = self.resolver
         blocks, infos = [], []
         for arm, sl, task in zip(self.arms, self.slices, tasks, strict=True):
@@ -203,7 +209,8 @@ class StepEngine:
                     scales[b] = 1.0
                 self.plan_qdot[sl] = new
         self.integrate()
-        return [self.snapshot(b, scales[b]) for b in range(len(self.arms))]
+        state = self._state.tobytes()
+        return [self.snapshot(b, scales[b], state) for b in range(len(self.arms))]
 
     def integrate(self) -> None:
         """``q+ = q (+) qdot dt`` for every arm; joints that started inside stay inside exactly (QP mode)."""
@@ -224,17 +231,25 @@ class StepEngine:
                 self.q[b] = new
         self.solved = False
 
-    def snapshot(self, b: int, scale: float | None = None) -> StepResult:
-        """Block ``b``'s committed step as a :class:`StepResult` (copies; the report is rebuilt on request)."""
+    def snapshot(self, b: int, scale: float | None = None, state: bytes | None = None) -> StepResult:
+        """Block ``b``'s committed step as a :class:`StepResult` (copies; the report is rebuilt on request).
+
+        Args:
+            b: the block (arm).
+            scale: set when the committed rates differ from the solved ones.
+            state: the engine's report buffer as bytes, shared by the blocks of one commit.
+        """
         sl = self.slices[b]
-        snap = (self.info[b].tobytes(), self.flags[:, sl].tobytes(), self.deferred_jacobian(b), self.threshold,
-                self.base[b], scale)
+        snap = (self._state.tobytes() if state is None else state, self._layout, b, sl.start, sl.stop,
+                self.deferred(b), self.threshold, self.base[b], scale, self.solve_time)
+        if len(self.slices) == 1:
+            return StepResult(self.q[0].copy(), self.qdot.copy(), snap)
         return StepResult(self.q[b].copy(), self.qdot[sl].copy(), snap)
 
     # ------------------------------------------------------------------ reports
-    def deferred_jacobian(self, b: int) -> np.ndarray | None:
-        """A copy of block ``b``'s task Jacobian when its ``sigma_min`` was not computed exactly."""
-        return None
+    def deferred(self, b: int) -> bool:
+        """Whether block ``b``'s ``sigma_min`` was only bounded (the kernel's Cholesky proof), not computed."""
+        return False
 
     def path(self, b: int) -> Path:
         """Block ``b``'s path of the last solve."""
@@ -252,8 +267,8 @@ class StepEngine:
     def solution(self, b: int) -> RateSolution:
         """Block ``b``'s last solve as a :class:`RateSolution` (new arrays)."""
         sl = self.slices[b]
-        snap = (self.info[b].tobytes(), self.flags[:, sl].tobytes(), self.deferred_jacobian(b), self.threshold,
-                self.base[b], None)
+        snap = (self._state.tobytes(), self._layout, b, sl.start, sl.stop, self.deferred(b), self.threshold,
+                self.base[b], None, self.solve_time)
         return StepResult(self.q[b], self.plan_qdot[sl].copy(), snap).solution
 
 

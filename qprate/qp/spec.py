@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .result import Path
 from ..solvers import QPProblem
+from .result import Path
 
 _EPS = float(np.finfo(float).eps)
 
@@ -100,10 +100,13 @@ def rate_qp(jac: np.ndarray, target: np.ndarray, lb: np.ndarray, ub: np.ndarray,
     Args:
         jac: ``(6, nv)`` task Jacobian in the task axes.
         target: ``(6,)`` wrist twist ``X`` in the task axes [m/s, rad/s].
-        lb, ub: ``(nv,)`` joint-rate box [rad/s or m/s].
+        lb: ``(nv,)`` lower joint-rate bounds [rad/s or m/s].
+        ub: ``(nv,)`` upper joint-rate bounds [rad/s or m/s].
         z: ``(nv,)`` Eq. 7 objective direction ``sum c grad H``, or None.
         weights: ``(6,)`` per-axis task weights ``W`` >= 0.
-        rho: joint-rate damping >= 0. mu: null-space weight > 0. threshold: as :func:`analyse`.
+        rho: joint-rate damping >= 0.
+        mu: null-space weight > 0.
+        threshold: singular-neighbourhood threshold, as :func:`analyse`.
         metric: joint-rate metric, or None for the identity.
     """
     info = analyse(jac, threshold, metric)

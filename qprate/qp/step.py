@@ -13,11 +13,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..limits import BoundsReport
+from ..solvers import Solution, SolverStatus
 from .result import Path, RateSolution
 
 if TYPE_CHECKING:
     from .engine import StepEngine
 
+#: the backend name a compiled step's :class:`~qprate.solvers.Solution` reports
+COMPILED_BACKEND = "compiled"
 #: kernel path codes -> :class:`Path` (the I_PATH column of the info array)
 PATHS = (Path.QP, Path.LU, Path.PINV, Path.SVD, Path.ZERO)
 # columns of the per-block info array (as the compiled kernel writes it)
@@ -88,7 +91,7 @@ class StepResult:
         qdot: ``(nv,)`` committed joint rates [rad/s or m/s] (a copy).
     """
 
-    __slots__ = ("_solution", "_snap", "q_cmd", "qdot")
+    __slots__ = ("_snap", "_solution", "q_cmd", "qdot")
 
     def __init__(self, q_cmd: np.ndarray, qdot: np.ndarray, snap: tuple | None = None,
                  solution: RateSolution | None = None) -> None:
@@ -109,17 +112,19 @@ class StepResult:
 
 
 def solution_from_snapshot(qdot: np.ndarray, snap: tuple | None) -> RateSolution:
-    """A :class:`RateSolution` from ``(info row bytes, flags (4, nv) bytes, task Jacobian, threshold, base, scale)``.
+    """A :class:`RateSolution` from a step engine's snapshot (see :meth:`StepEngine.snapshot`).
 
-    The task Jacobian copy is there only when the step proved ``sigma_min`` above the threshold
-    without an SVD; the exact value is then computed here.
+    The snapshot holds the engine's report buffer as bytes (info rows, task Jacobians, flags),
+    its layout and the block; when the step proved ``sigma_min`` above the threshold without an
+    SVD, the exact value is computed here from the task Jacobian in it.
     """
     if snap is None:
         raise ValueError("no snapshot")
-    info_b, flags_b, jac, threshold, base, scale = snap
-    info = np.frombuffer(info_b, dtype=float)
-    flags = np.frombuffer(flags_b, dtype=bool).reshape(4, -1)
-    if jac is not None:
+    state, (nb, n, info_bytes, jt_bytes), b, start, stop, deferred, threshold, base, scale, solve_time = snap
+    info = np.frombuffer(state, dtype=float, count=N_INFO * nb).reshape(nb, N_INFO)[b]
+    flags = np.frombuffer(state, dtype=bool, offset=info_bytes + jt_bytes).reshape(4, n)[:, start:stop]
+    if deferred:
+        jac = np.frombuffer(state, dtype=float, count=6 * n, offset=info_bytes)[6 * start:6 * stop].reshape(6, -1)
         sv = np.linalg.svd(jac, compute_uv=False)
         sigma_min = float(sv[-1]) if jac.shape[0] <= jac.shape[1] else 0.0
     else:
@@ -131,9 +136,11 @@ def solution_from_snapshot(qdot: np.ndarray, snap: tuple | None) -> RateSolution
                             damping=base.damping, scaling=base.scaling * (1.0 if scale is None else scale),
                             task_error=base.task_error, active_lower=flags[0].copy(), active_upper=flags[1].copy(),
                             solve_time=base.solve_time, qp=base.qp, failure=base.failure, bounds=base.bounds)
+    path = PATHS[int(info[PATH])]
+    qp = Solution(SolverStatus.SOLVED, qdot.copy(), backend=COMPILED_BACKEND) if path is Path.QP else None
     return RateSolution(
-        qdot=qdot.copy(), path=PATHS[int(info[PATH])], sigma_min=sigma_min, singular=bool(sigma_min < threshold),
+        qdot=qdot.copy(), path=path, sigma_min=sigma_min, singular=bool(sigma_min < threshold),
         damping=float(info[DAMPING]), scaling=float(info[SCALING]) * (1.0 if scale is None else scale),
         task_error=float(info[TASK_ERROR]), active_lower=flags[0].copy(), active_upper=flags[1].copy(),
-        bounds=BoundsReport(flags[2].copy(), flags[3].copy()),
+        solve_time=solve_time, qp=qp, bounds=BoundsReport(flags[2].copy(), flags[3].copy()),
     )

@@ -30,9 +30,9 @@ from ..errors import JointLimitError
 from ..limits import BoundsReport, JointBounds
 from ..objectives import ConfigurationObjective, JointRateEnergy, combined_gradient
 from ..qp import spec
+from ..qp.compiled import OneShot
 from ..qp.result import Path, RateSolution
 from ..solvers import QPBackend, QPProblem, make_backend, verify
-from ..qp.compiled import OneShot
 
 COMPILED = "compiled"
 

@@ -31,9 +31,8 @@ from ..arm import Arm, TwistTask
 from ..objectives import ConfigurationObjective, JointRateEnergy, combined_gradient
 from ..qp import spec
 from ..qp.compiled import OneShot
-from ..qp.result import RateSolution
+from ..qp.result import Path, RateSolution
 from ..qp.spec import TaskAnalysis
-from ..qp.result import Path
 
 
 class ReferenceResolver:

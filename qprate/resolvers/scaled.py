@@ -43,8 +43,8 @@ from .._checks import positive_scalar
 from ..arm import Arm, TwistTask
 from ..errors import JointLimitError
 from ..limits import BoundsReport, JointBounds
-from .qp import QPResolver
 from ..qp.result import Path, RateSolution
+from .qp import QPResolver
 
 _EPS = float(np.finfo(float).eps)
 

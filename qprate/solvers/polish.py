@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..solvers import QPProblem
+from .problem import QPProblem
 
 
 def polish_active_set(problem: QPProblem, x: np.ndarray, active_tol: float = 1e-7) -> np.ndarray:

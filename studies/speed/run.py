@@ -1,18 +1,16 @@
-"""Per-step latency of qprate's fast QP step against Pink, mink and the raw floor.
+"""Per-step latency of the control step a user runs, against Pink, mink and the raw floor.
 
 Times, in one run and interleaved round by round (so that machine load affects every
 method alike), one control step of:
 
-* ``qprate QP``: :class:`~qprate.fast.CompiledRateController` (one arm) or
-  :class:`~qprate.fast.CompiledCellController` (a cell: the block-diagonal stacked QP, one
-  block per arm): Pinocchio kinematics, then one call of the compiled kernel (task, box,
-  conditioning, assembly, DAQP, verification, integration);
-* ``qprate QP (Python fast path)``: :class:`~qprate.fast.FastRateController` with
-  :class:`~qprate.resolvers.FastQPResolver`, or :class:`~qprate.fast.StackedFastController`;
-* ``qprate reference``: the same controller with :class:`~qprate.resolvers.FastReferenceResolver`;
+* ``qprate QP``: ``RateController(arm, QPResolver())`` with default settings (one arm), or a
+  ``DistributedCellController`` with ``QPResolver()`` (a cell: one compiled kernel, one block
+  per arm): Pinocchio kinematics, then one call of the compiled kernel (task, Eq. 1, box,
+  conditioning, assembly, DAQP, verification, integration) -- the default path of the library;
+* ``qprate reference``: ``RateController(arm, ReferenceResolver())``, the paper's inverse, compiled;
 * ``numpy pinv``: the same kinematics, ``numpy.linalg.pinv(J) @ X`` and velocity scaling;
-* ``qprate QP (general)``: :class:`~qprate.RateController` with :class:`~qprate.QPResolver`
-  (the straightforward path, for context);
+* ``qprate QP (ProxQP backend)``: ``QPResolver("proxqp_dense")``, the same specification built in
+  Python and solved by a named backend (for studies and replay; for context);
 * ``Pink`` and ``mink``: ``solve_ik`` on the same model file (URDF for Pink, MJCF for mink),
   one ``FrameTask`` per wrist whose target is the wrist pose advanced by the commanded twist
   over ``dt``, the same position limits (gain 1) and velocity limits, each with its fastest
@@ -20,6 +18,9 @@ method alike), one control step of:
 * ``floor``: raw Pinocchio kinematics (``computeJointJacobians`` + ``getFrameJacobian``
   per wrist) plus one raw call of the fastest exact solver on the very matrices qprate
   built at that step.
+
+A second workload replays the fast teleoperation of the shipped ``teleop_panda`` problem set
+(up to 0.8 m/s and 3 rad/s per axis, same seed), where most steps have an active bound.
 
 Reports median, p90 and p99 per step after warm-up, ratios, accuracy against an exact
 active-set solution (quadprog), scaling over 6, 7, 14 and 28 dof, a profile of one step and
@@ -57,16 +58,9 @@ import numpy as np
 import pinocchio as pin
 
 import qprate
-from qprate import Arm, QPResolver, RateController
-from qprate.fast import (
-    CompiledCellController,
-    CompiledRateController,
-    FastKinematics,
-    FastRateController,
-    StackedFastController,
-    kernel_available,
-)
-from qprate.resolvers import FastQPResolver, FastReferenceResolver
+from qprate import Arm, QPResolver, RateController, ReferenceResolver
+from qprate.multiarm import Cell, DistributedCellController
+from qprate.qp.compiled import kernel_available
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -127,105 +121,67 @@ def arms_of(dof: int) -> list[Arm]:
     return [qprate.load_arm(model, p) for p in prefixes]
 
 
-class QprateQP:
-    """qprate's QP step (compiled kernel); records each step's QP and configuration for the floor and accuracy."""
+def controller_of(dof: int, resolver: object) -> RateController | DistributedCellController:
+    """What a user writes: ``RateController(arm, resolver)``, or a cell controller for several arms."""
+    arms = arms_of(dof)
+    q0 = ready(CELLS[dof][0])
+    if len(arms) == 1:
+        return RateController(arms[0], resolver, DT, q0)
+    cell = Cell(arms, name=CELLS[dof][0])  # separate mode: each wrist tracks its own twist
+    return DistributedCellController(cell, resolver, DT, [q0] * len(arms))  # type: ignore[arg-type]
 
-    def __init__(self, dof: int, record: bool = False) -> None:
-        self.arms = arms_of(dof)
-        q0 = ready(CELLS[dof][0])
-        self.single = len(self.arms) == 1
-        if self.single:
-            self.ctl = CompiledRateController(self.arms[0], DT, q0)
-        else:
-            cell_model = pin.buildModelFromUrdf(str(qprate.model_path(CELLS[dof][0])))
-            self.cell = CompiledCellController(self.arms, DT, [q0] * len(self.arms), cell_model=cell_model)
+
+class QprateStep:
+    """``RateController(arm, resolver).step`` (one arm) or the cell controller's step (one kernel, one block per arm).
+
+    With ``record`` the step's QP (the compiled kernel's own assembled matrices) and start
+    configuration are kept for the floor and the accuracy pass.
+    """
+
+    def __init__(self, dof: int, resolver: object | None = None, record: bool = False,
+                 twists: np.ndarray | None = None) -> None:
+        self.ctl = controller_of(dof, QPResolver() if resolver is None else resolver)
+        self.single = isinstance(self.ctl, RateController)
+        self.n_arms = len(arms_of(dof))
         self.record = record
         self.problems: dict[int, tuple[np.ndarray, ...]] = {}
-        self._twists = [np.zeros(6) for _ in self.arms]
+        self.twists = twists
+        self._xs = np.zeros((self.n_arms, 6))
 
-    def step(self, k: int) -> None:
-        """One control step at step index ``k``."""
+    def command(self, k: int) -> np.ndarray:
+        """The commanded twist(s) of step ``k`` [m/s, rad/s]."""
+        if self.twists is not None:
+            return self.twists[k % self.twists.shape[0]]
         if self.single:
-            q = self.ctl.q_cmd if self.record else None
-            r = self.ctl.step(twist(k, 0))
-            if self.record:
-                c = self.ctl
-                self.problems[k] = (q, c.H.copy(), c.g.copy(), c.lb.copy(), c.ub.copy(), r.qdot.copy())
-        else:
-            q = self.cell.q_cmd if self.record else None
-            tw = self._twists
-            for i in range(len(tw)):
-                tw[i] = twist(k, i)
-            results = self.cell.step(tw)
-            if self.record:
-                c = self.cell
-                self.problems[k] = (
-                    q, c.H.copy(), c.g.copy(), c.lb.copy(), c.ub.copy(), np.concatenate([r.qdot for r in results])
-                )
-
-
-class QpratePythonFast:
-    """The pure-Python fast path: FastRateController (one arm) or StackedFastController (a cell)."""
-
-    def __init__(self, dof: int) -> None:
-        self.arms = arms_of(dof)
-        q0 = ready(CELLS[dof][0])
-        self.single = len(self.arms) == 1
-        if self.single:
-            self.ctl = FastRateController(self.arms[0], FastQPResolver(), DT, q0)
-        else:
-            self.ctl_s = StackedFastController(self.arms, FastQPResolver(), DT, [q0] * len(self.arms))
+            return twist(k, 0)
+        for i in range(self.n_arms):
+            self._xs[i] = twist(k, i)
+        return self._xs
 
     def step(self, k: int) -> None:
         """One control step at step index ``k``."""
-        if self.single:
-            self.ctl.step(twist(k, 0))
-        else:
-            self.ctl_s.step([twist(k, i) for i in range(len(self.arms))])
-
-
-class QprateGeneral:
-    """The straightforward path: RateController + QPResolver, one per arm."""
-
-    def __init__(self, dof: int) -> None:
-        self.arms = arms_of(dof)
-        q0 = ready(CELLS[dof][0])
-        self.ctls = [RateController(a, QPResolver(), DT, q0) for a in self.arms]
-
-    def step(self, k: int) -> None:
-        """One control step at step index ``k``."""
-        for i, c in enumerate(self.ctls):
-            c.step(twist(k, i))
-
-
-class QprateReference:
-    """Fast reference-mode step (per arm; the reference mode has no coupling)."""
-
-    def __init__(self, dof: int) -> None:
-        self.arms = arms_of(dof)
-        q0 = ready(CELLS[dof][0])
-        self.ctls = [FastRateController(a, FastReferenceResolver(), DT, q0) for a in self.arms]
-
-    def step(self, k: int) -> None:
-        """One control step at step index ``k``."""
-        for i, c in enumerate(self.ctls):
-            c.step(twist(k, i))
+        q = (self.ctl.q_cmd if self.single else np.concatenate(self.ctl.q_cmd)) if self.record else None
+        r = self.ctl.step(self.command(k))
+        if self.record:
+            eng = self.ctl.engine if self.single else self.ctl._engines[0]
+            prob = eng.last_problem()
+            x = r.qdot if self.single else np.concatenate(r.qdot)
+            self.problems[k] = (q, prob.P, prob.q, prob.lb, prob.ub, np.array(x))
 
 
 class NumpyPinv:
-    """Same kinematics, ``numpy.linalg.pinv`` on the same matrices, velocity scaling, integration."""
+    """Same kinematics, ``numpy.linalg.pinv`` on the same task, velocity scaling, integration."""
 
     def __init__(self, dof: int) -> None:
         self.arms = arms_of(dof)
         q0 = ready(CELLS[dof][0])
-        self.kins = [FastKinematics(a) for a in self.arms]
         self.qs = [q0.copy() for _ in self.arms]
 
     def step(self, k: int) -> None:
         """One control step at step index ``k``."""
-        for i, (arm, kin) in enumerate(zip(self.arms, self.kins, strict=True)):
-            kin.update(self.qs[i])
-            task = kin.task(twist(k, i))
+        for i, arm in enumerate(self.arms):
+            arm.update_trusted(self.qs[i])
+            task = arm.task(twist(k, i), "world")
             qdot = np.linalg.pinv(task.jacobian) @ task.target
             ratio = float(np.max(np.abs(qdot) / arm.v_max))
             if ratio > 1.0:
@@ -479,7 +435,7 @@ def fastest_raw(rec: dict[int, tuple[np.ndarray, ...]]) -> tuple[str, dict[str, 
 
 
 def profile_step(dof: int, steps: int = 3000) -> str:
-    qp = QprateQP(dof)
+    qp = QprateStep(dof)
     for k in range(300):
         qp.step(k)
     prof = cProfile.Profile()
@@ -540,9 +496,9 @@ def soak(n_steps: int) -> dict[str, object]:
     """
     import tracemalloc
 
-    qp = QprateQP(7)
-    c = qp.ctl
-    ids = (id(c._kernel), id(c.result), id(c.H), id(c.lb))
+    qp = QprateStep(7)
+    c = qp.ctl.engine
+    ids = (id(c.kernel), id(c.plans[0]), id(c.H), id(c.lb))
     for k in range(2000):
         qp.step(k % _SOAK_PERIOD)
     samples = []
@@ -563,7 +519,7 @@ def soak(n_steps: int) -> dict[str, object]:
         qp.step(k % _SOAK_PERIOD)
     m2 = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
-    same = ids == (id(c._kernel), id(c.result), id(c.H), id(c.lb))
+    same = ids == (id(c.kernel), id(c.plans[0]), id(c.H), id(c.lb))
     result = {
         "steps": n_steps,
         "rss_start_kib": rss0,
@@ -782,7 +738,7 @@ def main() -> None:
     solver_tables = []
     for dof in args.dofs:
         print(f"== {dof} dof", flush=True)
-        rec = QprateQP(dof, record=True)
+        rec = QprateStep(dof, record=True)
         for k in range(total):
             rec.step(k)
         floor_name, floor_table = fastest_raw(rec.problems)
@@ -797,17 +753,16 @@ def main() -> None:
         solver_tables.append((f"Pink, {dof} dof", pink_table, pink_name))
         solver_tables.append((f"mink, {dof} dof", mink_table, mink_name))
         methods = [
-            Method("qprate QP", QprateQP(dof).step),
+            Method("qprate QP", QprateStep(dof).step),
             Method("floor", Floor(dof, rec.problems, floor_fn).step),
-            Method("qprate reference", QprateReference(dof).step),
+            Method("qprate reference", QprateStep(dof, ReferenceResolver()).step),
             Method("numpy pinv", NumpyPinv(dof).step),
             Method(f"Pink ({pink_name})", PinkIK(dof, pink_name).step),
             Method(f"mink ({mink_name})", MinkIK(dof, mink_name).step),
         ]
         steps = args.steps
-        methods.append(Method("qprate QP (Python fast path)", QpratePythonFast(dof).step))
         if dof in (7, 14):
-            methods.append(Method("qprate QP (general)", QprateGeneral(dof).step))
+            methods.append(Method("qprate QP (ProxQP backend)", QprateStep(dof, QPResolver("proxqp_dense")).step))
         run_interleaved(methods, args.warmup, steps, args.rounds)
         res = {}
         for m in methods:
@@ -830,7 +785,7 @@ def main() -> None:
     # reference accuracy: against the straightforward ReferenceResolver / exact pinv on the same task
     for dof in (7, 14):
         accuracy[dof]["qprate reference"] = reference_accuracy(dof)
-        accuracy[dof]["qprate QP (general)"] = general_accuracy(dof)
+        accuracy[dof]["qprate QP (ProxQP backend)"] = general_accuracy(dof)
     targets = []
 
     def fmt(x: float, op: str, lim: float) -> str:
@@ -929,34 +884,33 @@ def main() -> None:
 
 
 def reference_accuracy(dof: int, steps: int = 300) -> float:
-    """Worst deviation of the fast reference step from the straightforward ReferenceResolver, same tasks."""
-    from qprate import ReferenceResolver
+    """Worst deviation of the compiled reference step from the specification's reference rates, same tasks."""
+    from qprate.qp import spec
 
     worst = 0.0
-    for arm in arms_of(dof):
-        fast, slow = FastReferenceResolver(), ReferenceResolver()
-        ctl = FastRateController(arm, fast, DT, ready(CELLS[dof][0]))
+    for i, arm in enumerate(arms_of(dof)):
+        ctl = RateController(arm, ReferenceResolver(), DT, ready(CELLS[dof][0]))
         for k in range(steps):
-            arm.update(ctl._q_cmd)
-            task = arm.task(twist(k, 0))
-            worst = max(worst, float(np.max(np.abs(fast.resolve(arm, task).qdot - slow.resolve(arm, task).qdot))))
-            ctl.step(twist(k, 0))
+            arm.update(ctl.q_cmd)
+            task = arm.task(twist(k, i))
+            want = spec.velocity_scaled(spec.reference_rates(task.jacobian, task.target, None, 0.04)[0], arm.v_max)[0]
+            got = ctl.step(twist(k, i)).qdot
+            worst = max(worst, float(np.max(np.abs(got - want))))
     return worst
 
 
 def general_accuracy(dof: int, steps: int = 300) -> float:
-    """Worst deviation of QPResolver from the exact solution of its own QP on the benchmark trajectory."""
+    """Worst deviation of the ProxQP backend from the exact solution of the same specification."""
     worst = 0.0
     for i, arm in enumerate(arms_of(dof)):
-        res = QPResolver()
+        res = QPResolver("proxqp_dense")
         ctl = RateController(arm, res, DT, ready(CELLS[dof][0]))
         for k in range(steps):
-            arm.update(ctl._q_cmd)
-            task = arm.task(twist(k, i))
-            prob = res.build(arm, task, ctl._q_cmd, DT, ctl._qdot)[0]
-            sol = res.resolve(arm, task, ctl._q_cmd, DT, ctl._qdot)
-            worst = max(worst, float(np.max(np.abs(sol.qdot - exact_solve(prob.P, prob.q, lb=prob.lb, ub=prob.ub)))))
-            ctl.step(twist(k, i))
+            q, qd = ctl.q_cmd, ctl.qdot
+            arm.update(q)
+            prob = res.build(arm, arm.task(twist(k, i)), q, DT, qd)[0]
+            x = ctl.step(twist(k, i)).qdot
+            worst = max(worst, float(np.max(np.abs(x - exact_solve(prob.P, prob.q, lb=prob.lb, ub=prob.ub)))))
     return worst
 
 
