@@ -505,12 +505,16 @@ def rebuild_kernel(engine: CompiledEngine, max_iter: int) -> None:
         None if a_max is None else np.tile(np.asarray(a_max, dtype=float), len(engine.arms)),
         np.asarray(r.task_weights, dtype=float), float(r.nullspace_weight), float(r.rho), float(r.singular_threshold),
         float(r.verify_tol), int(max_iter), engine.plan_qdot, engine.lb, engine.ub, engine.H, engine.g, engine.flags,
-        engine.info, None, k.MODE_QP, False)
+        engine.info, None, k.MODE_QP, False, task_jacobians=engine.jt, committed=engine.qdot)
 
 
 @pytest.mark.parametrize("name", ["panda", "ur5"])
 def test_rejected_kernel_answers_take_the_general_path_and_are_exact(name: str) -> None:
-    """A kernel with an iteration cap of 0 rejects every answer (solver status): the general path serves it."""
+    """A kernel with an iteration cap of 0 rejects every answer DAQP must give: the general path serves it.
+
+    Steps whose unconstrained minimiser lies inside the box are solved without DAQP, so only
+    steps with an active bound are used here.
+    """
     arm, ref = arm_pair(name)
     define_frames((arm, ref), name, "world", seeded("reject", name), False)
     rng = seeded("rejected", name)
@@ -518,7 +522,7 @@ def test_rejected_kernel_answers_take_the_general_path_and_are_exact(name: str) 
     oracle = QPResolver(**kw)
     worst = 0.0
     for k in range(16):
-        q, x_world, dt = scenario_step(ref, SCENARIOS[k % 4], rng)
+        q, x_world, dt = scenario_step(ref, ("active", "singular_active")[k % 2], rng)
         ctl = RateController(arm, QPResolver(**kw), dt, q)
         rebuild_kernel(ctl.engine, 0)
         r = ctl.step(x_world, "world")

@@ -44,6 +44,11 @@ static void free_daqp(DAQPWorkspace **w) {
 }
 
 static void kernel_free_memory(RateKernel *self) {
+    if (self->committed_held) {
+        PyBuffer_Release(&self->committed_buf);
+        self->committed_held = 0;
+        self->committed = NULL;
+    }
     if (self->jt_held) {
         PyBuffer_Release(&self->jt_buf);
         self->jt_held = 0;
@@ -117,14 +122,14 @@ static DAQPWorkspace *new_daqp(int max_iter, double vtol) {
 static int kernel_init(RateKernel *self, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"sizes", "q_min", "q_max", "v_max", "a_max", "weights", "mu", "rho", "threshold",
                              "verify_tol", "max_iter", "qdot", "lb", "ub", "H", "g", "flags", "info", "columns",
-                             "mode", "coupled", "task_jacobians", NULL};
+                             "mode", "coupled", "task_jacobians", "committed", NULL};
     int max_iter, mode = MODE_QP, coupled = 0;
     PyObject *sizes_o, *qmin_o, *qmax_o, *vmax_o, *amax_o, *w_o, *qdot_o, *lb_o, *ub_o, *h_o, *g_o, *flags_o,
-        *info_o, *cols_o = Py_None, *jt_o = Py_None;
+        *info_o, *cols_o = Py_None, *jt_o = Py_None, *committed_o = Py_None;
     double mu, rho, thr, vtol;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOddddiOOOOOOO|OipO", kwlist, &sizes_o, &qmin_o, &qmax_o,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOddddiOOOOOOO|OipOO", kwlist, &sizes_o, &qmin_o, &qmax_o,
                                      &vmax_o, &amax_o, &w_o, &mu, &rho, &thr, &vtol, &max_iter, &qdot_o, &lb_o,
-                                     &ub_o, &h_o, &g_o, &flags_o, &info_o, &cols_o, &mode, &coupled, &jt_o))
+                                     &ub_o, &h_o, &g_o, &flags_o, &info_o, &cols_o, &mode, &coupled, &jt_o, &committed_o))
         return -1;
     kernel_free_memory(self);
     if (mode != MODE_QP && mode != MODE_REFERENCE) {
@@ -150,6 +155,11 @@ static int kernel_init(RateKernel *self, PyObject *args, PyObject *kwds) {
     free(w);
 
     size_t n6 = (size_t)6 * n;
+    if (committed_o != Py_None) { /* an integrated step also writes its rates here */
+        if (get_out(committed_o, (Py_ssize_t)n, sizeof(double), "d", &self->committed_buf, "committed")) return -1;
+        self->committed_held = 1;
+        self->committed = self->committed_buf.buf;
+    }
     if (jt_o != Py_None) { /* the caller reads each step's task Jacobians from its own array */
         if (get_out(jt_o, (Py_ssize_t)n6, sizeof(double), "d", &self->jt_buf, "task_jacobians")) return -1;
         self->jt_held = 1;
@@ -243,10 +253,33 @@ static int kernel_init(RateKernel *self, PyObject *args, PyObject *kwds) {
 
 /* ------------------------------------------------------------------ the solves */
 
+/* The unconstrained minimiser x = -H_bb^-1 g_b from the Cholesky factor of the positive
+ * definiteness check (row-major lower, m x m); returns 1 when it lies strictly inside the box,
+ * where it is the QP's solution (every bound inactive), else 0. */
+static int interior_minimiser(RateKernel *self, int b) {
+    const int o = self->off[b], m = self->off[b + 1] - o;
+    const double *l = self->hchol + self->poff[b], *g = self->g + o, *lb = self->lb + o, *ub = self->ub + o;
+    double *x = self->x + o;
+    for (int i = 0; i < m; i++) { /* L y = -g */
+        double v = -g[i];
+        for (int p = 0; p < i; p++) v -= l[i * m + p] * x[p];
+        x[i] = v / l[i * m + i];
+    }
+    for (int i = m - 1; i >= 0; i--) { /* L^T x = y */
+        double v = x[i];
+        for (int p = i + 1; p < m; p++) v -= l[p * m + i] * x[p];
+        x[i] = v / l[i * m + i];
+    }
+    for (int i = 0; i < m; i++)
+        if (!(x[i] > lb[i] && x[i] < ub[i])) return 0;
+    return 1;
+}
+
 static int solve_blocks(RateKernel *self) {
     const int n = self->n;
     for (int b = 0; b < self->nb; b++) {
         const int o = self->off[b], m = self->off[b + 1] - o;
+        if (interior_minimiser(self, b)) continue; /* no bound active: solved exactly, DAQP not needed */
         double *hb = self->hblk + self->poff[b];
         for (int a = 0; a < m; a++) memcpy(hb + a * m, self->H + (size_t)(o + a) * n + o, sizeof(double) * m);
         DAQPResult res;
@@ -329,7 +362,7 @@ static PyObject *kernel_step(RateKernel *self, PyObject *const *args, Py_ssize_t
     if (nargs != N_ARGS) {
         PyErr_Format(PyExc_TypeError,
                      "step takes %d arguments (Js, Rs, R_wrists, t_mrfs, xdots, zs, q, dt, qdot_prev, q_out, "
-                     "coupled)", N_ARGS);
+                     "coupled, p_wrists)", N_ARGS);
         return NULL;
     }
     if (self->jt == NULL) { PyErr_SetString(PyExc_RuntimeError, "kernel not initialised"); return NULL; }
@@ -429,6 +462,7 @@ static PyObject *kernel_step(RateKernel *self, PyObject *const *args, Py_ssize_t
             }
             qout[i] = v;
         }
+        if (self->committed != NULL) memcpy(self->committed, qd, sizeof(double) * n);
     }
     code = K_OK;
 #undef BAD
@@ -485,7 +519,7 @@ static PyObject *kernel_equalities(RateKernel *self, PyObject *Py_UNUSED(arg)) {
 
 static PyMethodDef kernel_methods[] = {
     {"step", (PyCFunction)(void (*)(void))kernel_step, METH_FASTCALL,
-     "step(Js, Rs, R_wrists, t_mrfs, xdots, zs, q, dt, qdot_prev, q_out, coupled) -> int: one verified step."},
+     "step(Js, Rs, R_wrists, t_mrfs, xdots, zs, q, dt, qdot_prev, q_out, coupled, p_wrists) -> int: one step."},
     {"exact_sigma_min", (PyCFunction)kernel_exact_sigma_min, METH_O,
      "exact_sigma_min(b): smallest singular value of block b's last task Jacobian."},
     {"target", (PyCFunction)kernel_target, METH_O, "target(b): block b's last task twist X [m/s, rad/s]."},
@@ -501,6 +535,8 @@ static PyMemberDef kernel_members[] = {
     {"n_blocks", T_INT, offsetof(RateKernel, nb), READONLY, "number of blocks (arms)"},
     {"mode", T_INT, offsetof(RateKernel, mode), READONLY, "0: QP, 1: reference"},
     {"n_eq", T_INT, offsetof(RateKernel, neq), READONLY, "closed-chain rows of a coupled kernel (0 otherwise)"},
+    {"deferred_bits", T_ULONGLONG, offsetof(RateKernel, deferred_bits), READONLY,
+     "bit b set: block b's sigma_min was proven above the threshold without an SVD (last step)"},
     {"iterations", T_INT, offsetof(RateKernel, iterations), READONLY, "DAQP iterations of the last step (all blocks)"},
     {"solver_flag", T_INT, offsetof(RateKernel, solver_flag), READONLY, "DAQP exit flag of the last step"},
     {"fail_kind", T_INT, offsetof(RateKernel, fail_kind), READONLY, "why an answer was rejected"},
@@ -528,6 +564,8 @@ static PyTypeObject RateKernelType = {
 /* ------------------------------------------------------------------ module */
 
 static PyMethodDef module_methods[] = {
+    {"finite_matrix", (PyCFunction)(void (*)(void))finite_matrix, METH_FASTCALL,
+     "finite_matrix(x, rows, cols) -> bool: x is a native float64 array of shape (rows, cols), finite."},
     {"finite_vector", (PyCFunction)(void (*)(void))finite_vector, METH_FASTCALL,
      "finite_vector(x, n) -> bool: x is a native float64 array of shape (n,) with finite entries."},
     {"first_bad_twist", (PyCFunction)first_bad_twist, METH_O,

@@ -47,7 +47,7 @@
 #define MODE_REFERENCE 1
 
 /* argument indices reported in bad_arg */
-enum { A_J = 0, A_R, A_RW, A_T, A_XDOT, A_Z, A_Q, A_DT, A_QDOT_PREV, A_Q_OUT, A_COUPLED, N_ARGS };
+enum { A_J = 0, A_R, A_RW, A_T, A_XDOT, A_Z, A_Q, A_DT, A_QDOT_PREV, A_Q_OUT, A_COUPLED, A_P, N_ARGS };
 
 /* columns of the caller-owned (n_blocks, N_INFO) info array */
 enum { I_SIGMA = 0, I_DAMPING, I_TASK_ERROR, I_KEPT, I_DEFERRED, I_STATUS, I_PATH, I_SCALING, N_INFO };
@@ -108,8 +108,10 @@ typedef struct {
     unsigned char *rec, *drop;
     int *sense;
     /* caller-owned buffers (kept for the kernel's lifetime) */
-    Py_buffer qdot_buf, lb_buf, ub_buf, h_buf, g_buf, flags_buf, info_buf, jt_buf;
-    int bufs_held, jt_held;
+    Py_buffer qdot_buf, lb_buf, ub_buf, h_buf, g_buf, flags_buf, info_buf, jt_buf, committed_buf;
+    int bufs_held, jt_held, committed_held;
+    double *committed; /* caller-owned: the rates of an integrated step (q_out given), or NULL */
+    unsigned long long deferred_bits; /* bit b: block b's sigma_min was proven above the threshold, not computed */
     double *qdot, *lb, *ub, *H, *g, *info;
     unsigned char *flags; /* (4, n): active_lower, active_upper, recovering, dropped */
     /* DAQP */
@@ -151,6 +153,7 @@ int all_finite(const double *v, int n);
 int bind_lapack(void);
 PyObject *first_bad_twist(PyObject *mod, PyObject *o);
 PyObject *finite_vector(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
+PyObject *finite_matrix(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
 
 /* task.c */
 int parse_blocks(RateKernel *self, PyObject *sizes_o, PyObject *cols_o, int *maxb_out);

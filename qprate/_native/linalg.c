@@ -121,48 +121,86 @@ int lu6_solve(const double *a_rowmajor, const double *b, double *x) {
     return 0;
 }
 
+/* One-sided Jacobi (Hestenes) on the r x c column-major matrix b, in place: rotates
+ * pairs of columns until every pair is orthogonal to working precision, accumulating the c x c
+ * rotations in v (column-major). Then b = U S (orthogonal columns of norms s_i) and the input is
+ * b_in = U S V^T. Returns 0, or 1 when 30 sweeps did not converge. The method has high relative
+ * accuracy and, written out, costs a few thousand flops at this size. */
+static int jacobi_columns(double *b, int r, int c, double *v) {
+    for (int i = 0; i < c * c; i++) v[i] = 0.0;
+    for (int i = 0; i < c; i++) v[i + c * i] = 1.0;
+    const double tol = (double)r * DBL_EPSILON;
+    double fro = 0.0;
+    for (int i = 0; i < r * c; i++) fro += b[i] * b[i];
+    /* a column below rounding of the whole matrix is zero: it needs no rotation */
+    const double negligible = tol * tol * fro;
+    for (int sweep = 0; sweep < 30; sweep++) {
+        int rotated = 0;
+        for (int p = 0; p < c - 1; p++)
+            for (int q = p + 1; q < c; q++) {
+                double *bp = b + r * p, *bq = b + r * q;
+                double alpha = 0.0, beta = 0.0, gamma = 0.0;
+                for (int i = 0; i < r; i++) {
+                    alpha += bp[i] * bp[i];
+                    beta += bq[i] * bq[i];
+                    gamma += bp[i] * bq[i];
+                }
+                if (gamma == 0.0 || alpha <= negligible || beta <= negligible ||
+                    fabs(gamma) <= tol * sqrt(alpha * beta))
+                    continue;
+                rotated = 1;
+                const double zeta = (beta - alpha) / (2.0 * gamma);
+                const double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                const double cs = 1.0 / sqrt(1.0 + t * t), sn = cs * t;
+                for (int i = 0; i < r; i++) {
+                    const double x = bp[i], y = bq[i];
+                    bp[i] = cs * x - sn * y;
+                    bq[i] = sn * x + cs * y;
+                }
+                double *vp = v + c * p, *vq = v + c * q;
+                for (int i = 0; i < c; i++) {
+                    const double x = vp[i], y = vq[i];
+                    vp[i] = cs * x - sn * y;
+                    vq[i] = sn * x + cs * y;
+                }
+            }
+        if (!rotated) return 0;
+    }
+    return 1;
+}
+
 /* Singular values s (descending, k = min(6, m) of them), right singular vectors (rows of vt,
  * k x m column-major, ldvt = k) and, when u is not NULL, left singular vectors (6 x k,
- * column-major) of the 6 x m matrix jcol (column-major, not modified), by dgesvj, or by dgesvd
- * where dgesvj does not converge. Returns LAPACK's info (0 on success). */
+ * column-major) of the 6 x m matrix jcol (column-major, not modified). One-sided Jacobi on the
+ * m columns of J: J V = U S, with V the accumulated rotations, orthonormal to working precision
+ * whatever the singular values (so the null-space projector built from it is exact), and U the
+ * normalised columns. Where Jacobi does not converge, LAPACK's dgesvd. Returns 0 or its info. */
 int svd_rows(const double *jcol, int m, double *s, double *vt, double *u, double *work, int lwork) {
     const int k = m < 6 ? m : 6;
-    char joba = 'G', jobu, jobv;
-    int info = 0, mv = 0, ldv, rows, cols, lda, lw;
-    double *a = work, *v, *w;
-    double sva[6];
-    if (m >= 6) { /* A = J^T (m x 6) = U' S V'^T: J's right singular vectors are U', its left V' */
-        rows = m, cols = 6, lda = m;
-        for (int i = 0; i < 6; i++)
-            for (int j = 0; j < m; j++) a[j + m * i] = jcol[i + 6 * j];
-        v = a + 6 * m;
-        jobu = 'U';
-        if (u != NULL) { jobv = 'V'; ldv = 6; w = v + 36; } else { jobv = 'N'; ldv = 1; w = v + 1; }
-    } else { /* A = J (6 x m) = U S V^T */
-        rows = 6, cols = m, lda = 6, ldv = m;
-        memcpy(a, jcol, sizeof(double) * 6 * m);
-        v = a + 6 * m;
-        w = v + m * m;
-        jobu = u != NULL ? 'U' : 'N', jobv = 'V';
+    double *a = work, *v = work + 6 * m, norms[64];
+    int order[64];
+    if (m > 64) return svd_rows_qr(jcol, m, s, vt, u, work, lwork);
+    memcpy(a, jcol, sizeof(double) * 6 * m);
+    if (jacobi_columns(a, 6, m, v)) return svd_rows_qr(jcol, m, s, vt, u, work, lwork);
+    for (int i = 0; i < m; i++) {
+        double acc = 0.0;
+        for (int r = 0; r < 6; r++) acc += a[r + 6 * i] * a[r + 6 * i];
+        norms[i] = sqrt(acc);
+        order[i] = i;
     }
-    lw = lwork - (int)(w - work);
-    qprate_dgesvj(&joba, &jobu, &jobv, &rows, &cols, a, &lda, sva, &mv, v, &ldv, w, &lw, &info);
-    if (info != 0) return svd_rows_qr(jcol, m, s, vt, u, work, lwork);
-    const double scale = w[0];
-    int order[6];
-    for (int i = 0; i < k; i++) order[i] = i;
-    for (int i = 1; i < k; i++) /* insertion sort, descending */
-        for (int j = i; j > 0 && sva[order[j]] > sva[order[j - 1]]; j--) {
+    for (int i = 1; i < m; i++) /* insertion sort, descending */
+        for (int j = i; j > 0 && norms[order[j]] > norms[order[j - 1]]; j--) {
             int t = order[j];
             order[j] = order[j - 1];
             order[j - 1] = t;
         }
     for (int i = 0; i < k; i++) {
         const int c = order[i];
-        s[i] = scale * sva[c];
-        for (int j = 0; j < m; j++) vt[i + k * j] = m >= 6 ? a[j + m * c] : v[j + m * c];
+        const double sc = norms[c], inv = sc > 0.0 ? 1.0 / sc : 0.0;
+        s[i] = sc;
+        for (int j = 0; j < m; j++) vt[i + k * j] = v[j + m * c];
         if (u != NULL)
-            for (int r = 0; r < 6; r++) u[r + 6 * i] = m >= 6 ? v[r + 6 * c] : a[r + 6 * c];
+            for (int r = 0; r < 6; r++) u[r + 6 * i] = a[r + 6 * c] * inv;
     }
     return 0;
 }

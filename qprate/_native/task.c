@@ -37,12 +37,25 @@ static PyObject *item(PyObject *tup, int b, int nb) {
 }
 
 /* Block b's task: J in the task axes (jt, jcol), the World-axes wrist Jacobian (jw), the wrist
- * -> MRF offset in World (rworld) and the Eq. 1 wrist twist (target). */
+ * -> MRF offset in World (rworld) and the Eq. 1 wrist twist (target). The Jacobian argument is
+ * the wrist's in World axes at the wrist origin (Pinocchio's LOCAL_WORLD_ALIGNED), or, when the
+ * wrist origins p are given (A_P), the joints' spatial Jacobian in World (Pinocchio's data.J),
+ * shifted here to the wrist: v_wrist = v_0 - p x w. */
 int read_task(RateKernel *self, PyObject *const *args, int b, int *bad_arg) {
     const int nb = self->nb, m = self->off[b + 1] - self->off[b];
-    In2 aj, ar, arw, at, ax;
+    In2 aj, ar, arw, at, ax, ap;
     PyObject *oj = item(args[A_J], b, nb), *orr = item(args[A_R], b, nb), *orw = item(args[A_RW], b, nb),
              *ot = item(args[A_T], b, nb), *ox = item(args[A_XDOT], b, nb);
+    const int have_p = args[A_P] != Py_None;
+    double p0[3] = {0.0, 0.0, 0.0};
+    if (have_p) {
+        PyObject *op = item(args[A_P], b, nb);
+        if (op == NULL || get_in(op, 3, 0, &ap)) { *bad_arg = A_P; return K_ERR_SHAPE; }
+        for (int i = 0; i < 3; i++) {
+            p0[i] = at1(&ap, i);
+            if (!isfinite(p0[i])) { *bad_arg = A_P; return K_ERR_NONFINITE; }
+        }
+    }
     if (oj == NULL || get_in(oj, 6, self->width[b], &aj)) { *bad_arg = A_J; return K_ERR_SHAPE; }
     const int *cols = self->cols + self->off[b];
     if (orr == NULL || (orr != Py_None && get_in(orr, 3, 3, &ar))) { *bad_arg = A_R; return K_ERR_SHAPE; }
@@ -69,8 +82,15 @@ int read_task(RateKernel *self, PyObject *const *args, int b, int *bad_arg) {
         for (int i = 0; i < 6; i++) {
             c[i] = at2(&aj, i, cols[j]);
             if (!isfinite(c[i])) { *bad_arg = A_J; return K_ERR_NONFINITE; }
-            jw[i * m + j] = c[i];
         }
+        if (have_p) { /* spatial (World origin) -> the wrist origin: v -= p x w */
+            const double v0 = p0[1] * c[5] - p0[2] * c[4], v1 = p0[2] * c[3] - p0[0] * c[5],
+                         v2 = p0[0] * c[4] - p0[1] * c[3];
+            c[0] -= v0;
+            c[1] -= v1;
+            c[2] -= v2;
+        }
+        for (int i = 0; i < 6; i++) jw[i * m + j] = c[i];
         if (have_r) {
             for (int i = 0; i < 3; i++) {
                 jt[i * m + j] = R[3 * i] * c[0] + R[3 * i + 1] * c[1] + R[3 * i + 2] * c[2];
@@ -207,6 +227,8 @@ int assemble_block(RateKernel *self, int b, int z_nonzero) {
     info[I_DAMPING] = damping;
     info[I_KEPT] = kept;
     info[I_DEFERRED] = chol_path;
+    if (chol_path) self->deferred_bits |= 1ULL << b;
+    else self->deferred_bits &= ~(1ULL << b);
     info[I_STATUS] = 0;
     info[I_PATH] = P_QP;
     info[I_SCALING] = 1.0;
@@ -460,6 +482,19 @@ PyObject *first_bad_twist(PyObject *Py_UNUSED(mod), PyObject *o) {
         return PyLong_FromLong(-1);
     }
     return PyLong_FromLong(twist_ok(o) ? -1 : 0);
+}
+
+/* finite_matrix(x, rows, cols) -> bool: x is a native, aligned float64 array of shape (rows, cols), finite. */
+PyObject *finite_matrix(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) { PyErr_SetString(PyExc_TypeError, "finite_matrix(x, rows, cols)"); return NULL; }
+    long r = PyLong_AsLong(args[1]), c = PyLong_AsLong(args[2]);
+    if ((r == -1 || c == -1) && PyErr_Occurred()) return NULL;
+    In2 a;
+    if (r < 0 || c < 1 || get_in(args[0], r, c, &a)) Py_RETURN_FALSE;
+    for (long i = 0; i < r; i++)
+        for (long j = 0; j < c; j++)
+            if (!isfinite(at2(&a, i, j))) Py_RETURN_FALSE;
+    Py_RETURN_TRUE;
 }
 
 /* finite_vector(x, n) -> bool: x is a native, aligned float64 array of shape (n,), finite. */

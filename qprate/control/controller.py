@@ -146,15 +146,15 @@ class RateController:
             InputShapeError / NonFiniteInputError / FrameError: before any state changes.
         """
         x = checked_twist(xdot_mrf)
-        coords = checked_coords(coords)
+        if coords not in _COORDS:
+            checked_coords(coords)
         e = self._engine
         if q_measured is None:
-            e.arms[0].update_trusted(e.q[0])
+            self.arm.update_trusted(e.q[0])
         else:
-            e.arms[0].update_trusted(checked_configuration(self.arm, q_measured))
+            self.arm.update_trusted(checked_configuration(self.arm, q_measured))
         if self._fused:
-            e.step((x,), coords)
-        else:
-            e.solve((x,), coords)
-            e.integrate()
+            return e.step_one(x, coords)
+        e.solve((x,), coords)
+        e.integrate()
         return e.snapshot(0)

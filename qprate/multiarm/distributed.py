@@ -21,14 +21,17 @@ from typing import Any, Literal
 import numpy as np
 
 from .._checks import as_array, as_vector, positive_scalar
-from ..arm import Coords
+from ..arm import _COORDS, Coords
 from ..control import checked_configuration, checked_coords, checked_twist
 from ..control.protocols import Resolver
 from ..errors import CellSizeError, InputShapeError, PhaseError
+from ..qp.compiled import CompiledEngine, kernel_available, kernel_module
 from ..qp.step import RatePlan, StepResult
 from ..resolvers import Path, QPResolver, ReferenceResolver
 from .cell import Cell, mrf_jacobian
-from .result import CellStepResult
+from .result import CellStepResult, StepSolutions
+
+_K = kernel_module() if kernel_available() else None
 
 ResolverSpec = Literal["qp", "reference"] | Resolver | Sequence[Resolver]
 
@@ -129,6 +132,7 @@ class CellControllerBase:
             self._blocks = [(i, 0) for i in range(cell.n)]
         self.resolvers = tuple(resolvers[0] for _ in cell.arms) if len(resolvers) == 1 else tuple(resolvers)
         self.plan = CellPlan([self._engines[e].plans[b] for e, b in self._blocks], self.method)
+        self._fused = len(self._engines) == 1 and isinstance(self._engines[0], CompiledEngine)
         self._jac = [np.empty((6, a.nv)) for a in cell.arms]
         self._t = 0.0
 
@@ -176,6 +180,9 @@ class CellControllerBase:
                 eng.update((q,))
 
     def _twists(self, xdot_mrf: Any) -> tuple[np.ndarray, ...]:
+        n = self.cell.n
+        if _K is not None and _K.finite_matrix(xdot_mrf, n, 6):  # a valid (n, 6) array: its rows, unchecked
+            return tuple(xdot_mrf)
         if self.cell.mode == "joint" and np.ndim(xdot_mrf) == 2:  # one twist of the shared MRF per arm
             xs = as_array(xdot_mrf, (self.cell.n, 6), f"xdot_mrf (joint mode: one shared twist, or one per arm, "
                                                       f"({self.cell.n}, 6))")
@@ -207,7 +214,9 @@ class CellControllerBase:
         return self.plan
 
     def _method_of_step(self) -> str:
-        if any(p.path is Path.FALLBACK_REFERENCE for p in self.plan.plans) and self._coupled:
+        if not self._coupled or all(b is None for e in self._engines for b in e.base):
+            return self.method  # every arm's step was the kernel's own
+        if any(p.path is Path.FALLBACK_REFERENCE for p in self.plan.plans):
             return "fallback_distributed"
         return self.method
 
@@ -236,7 +245,8 @@ class CellControllerBase:
              q_measured: Sequence[np.ndarray] | None = None) -> CellStepResult:
         """``update``, ``solve`` and ``commit`` in a row (all inputs checked before any state changes)."""
         xs = self._twists(xdot_mrf)
-        coords = checked_coords(coords)
+        if coords not in _COORDS:
+            checked_coords(coords)
         if q_measured is not None and len(q_measured) != self.cell.n:
             raise CellSizeError(f"q_measured must give one configuration per arm ({self.cell.n}); got "
                                 f"{len(q_measured)}")
@@ -244,13 +254,16 @@ class CellControllerBase:
                                               for a, q in zip(self.cell.arms, q_measured, strict=True)]
         if len(self._engines) == 1:
             eng = self._engines[0]
-            eng.update(qm)
             coupled = self._coupled and self.cell.mode == "joint"
-            if hasattr(eng, "step"):
-                eng.step(xs, coords, coupled)
-            else:
-                eng.solve(xs, coords, coupled)
-                eng.integrate()
+            if self._fused:
+                for arm, q in zip(self.cell.arms, eng.q if qm is None else qm, strict=True):
+                    arm.update_trusted(q)
+                results = eng.step_all(xs, coords, coupled)
+                self.plan.method = self.method if eng.last_code == 0 else self._method_of_step()
+                return self._finish(results)
+            eng.update(qm)
+            eng.solve(xs, coords, coupled)
+            eng.integrate()
             self.plan.method = self._method_of_step()
             results = [eng.snapshot(b) for b in range(self.cell.n)]
         else:
@@ -304,7 +317,7 @@ def finish_step(cell: Cell, jac: Sequence[np.ndarray], results: Sequence[Any], q
     return CellStepResult(
         q_cmd=tuple(r.q_cmd for r in results),
         qdot=qdot,
-        solutions=tuple(r.solution for r in results),
+        solutions=StepSolutions(results),
         method=method,
         divergence=div,
         twist_mismatch=mismatch,

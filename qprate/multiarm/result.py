@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, overload
 
 import numpy as np
 
@@ -10,14 +12,38 @@ from ..resolvers import RateSolution
 from .cell import Divergence
 
 
-@dataclass(frozen=True)
+class StepSolutions(Sequence):
+    """Per arm, the :class:`RateSolution` of a step, each built on first access from its step result."""
+
+    __slots__ = ("_results",)
+
+    def __init__(self, results: Sequence[Any]) -> None:
+        self._results = tuple(results)
+
+    def __len__(self) -> int:
+        return len(self._results)
+
+    @overload
+    def __getitem__(self, i: int) -> RateSolution: ...
+    @overload
+    def __getitem__(self, i: slice) -> tuple[RateSolution, ...]: ...
+    def __getitem__(self, i: int | slice) -> RateSolution | tuple[RateSolution, ...]:
+        if isinstance(i, slice):
+            return tuple(r.solution for r in self._results[i])
+        return self._results[i].solution
+
+    def __repr__(self) -> str:
+        return f"StepSolutions({list(self)!r})"
+
+
+@dataclass(slots=True)
 class CellStepResult:
     """Outcome of one control step of every arm of a cell.
 
     Attributes:
         q_cmd: per arm, ``(nv_i,)`` commanded joint angles after the step [rad].
         qdot: per arm, ``(nv_i,)`` commanded joint rates of the step [rad/s].
-        solutions: per arm, the resolver's report (stacked mode: built from the one QP).
+        solutions: per arm, the resolver's report (coupled mode: from the one QP), built on first access.
         method: ``"distributed"``, ``"coupled"``, or ``"fallback_distributed"`` (the
             stacked answer was rejected and the distributed rates, scaled by one common
             factor into every arm's box, were used instead).
@@ -32,7 +58,7 @@ class CellStepResult:
 
     q_cmd: tuple[np.ndarray, ...]
     qdot: tuple[np.ndarray, ...]
-    solutions: tuple[RateSolution, ...]
+    solutions: Sequence[RateSolution]
     method: str
     divergence: Divergence | None
     twist_mismatch: float

@@ -1,7 +1,8 @@
 """The compiled step: :class:`CompiledEngine`, the default implementation of every control step.
 
-Python does Pinocchio's kinematics (``computeJointJacobians``, ``updateFramePlacements``,
-``getFrameJacobian``), the frame rotation and the objectives' gradients; everything else of the
+Python does Pinocchio's kinematics (``computeJointJacobians``, ``updateFramePlacements``; the
+kernel reads the joints' spatial Jacobian and the wrist pose in place), the frame rotation and
+the objectives' gradients; everything else of the
 specification in :mod:`qprate.qp.spec` (task axes, Eq. 1, box, conditioning, assembly, the DAQP
 solve, verification, integration; or the reference mode's Eq. 2 / Eq. 7 rates) is one call into
 ``qprate._native._kernel`` (C, built at install time; DAQP's sources compiled in). A cell of
@@ -18,13 +19,12 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from ..arm import Arm, Coords
 from ..errors import QprateError
 from ..objectives import combined_gradient
 from .engine import StepEngine
-from .step import DEFERRED, SIGMA
+from .step import SIGMA, StepResult
 
 try:
     from .._native import _kernel
@@ -34,7 +34,6 @@ except ImportError as exc:  # pragma: no cover - only without a compiled build
 else:
     _IMPORT_ERROR = None
 
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _perf = time.perf_counter
 
 
@@ -115,11 +114,15 @@ class CompiledEngine(StepEngine):
             weights, float(resolver.nullspace_weight) if qp else 1.0, float(resolver.rho) if qp else 0.0,
             float(resolver.singular_threshold), float(resolver.verify_tol) if qp else 1e-7, int(max_iter),
             self.plan_qdot, self.lb, self.ub, self.H, self.g, self.flags, self.info, None,
-            kernel.MODE_QP if qp else kernel.MODE_REFERENCE, bool(coupled), task_jacobians=self.jt)
+            kernel.MODE_QP if qp else kernel.MODE_REFERENCE, bool(coupled), task_jacobians=self.jt,
+            committed=self.qdot)
         self._accel = a_max is not None
         self._wrist_rot = tuple(a.data.oMf[a.wrist_id].rotation for a in self.arms)
         self._mrf_t = tuple(a.mrf_offset for a in self.arms)
-        self._kin = tuple((a.model, a.data, a.wrist_id) for a in self.arms)
+        # live views into each arm's Pinocchio data: the joints' spatial Jacobian (World) and the wrist
+        # origin; the kernel shifts the former to the wrist (no Jacobian copy per step)
+        self._jac_world = tuple(a.data.J for a in self.arms)
+        self._wrist_pos = tuple(a.data.oMf[a.wrist_id].translation for a in self.arms)
         self._rot_key: tuple | None = None
         self._rot_src: tuple = ()
         self._rot_fixed: tuple | None = None
@@ -143,19 +146,19 @@ class CompiledEngine(StepEngine):
 
     def _versions_unchanged(self, versions: tuple) -> bool:
         arms = self.arms
-        if len(arms) == 1:
-            return arms[0].definition_version == versions[0]
-        return all(a.definition_version == v for a, v in zip(arms, versions, strict=True))
+        for i in range(len(arms)):
+            if arms[i].definition_version != versions[i]:
+                return False
+        return True
 
     def solve(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False,
               q_out: np.ndarray | None = None) -> None:
         """The kernel's solve; ``q_out`` (the stacked configuration) fuses the integration."""
         t0 = _perf()
-        jws = tuple(pin.getFrameJacobian(m, d, w, _LWA) for m, d, w in self._kin)
         z = tuple(combined_gradient(self._objectives, a) for a in self.arms) if self._objectives else None
         q = self.qstack if self.same_q else self.coordinates_into_stack()
-        code = self.kernel.step(jws, self._rotations(coords), self._wrist_rot, self._mrf_t, tuple(xdots), z, q,
-                                self.dt, self.qdot if self._accel else None, q_out, coupled)
+        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, tuple(xdots),
+                                z, q, self.dt, self.qdot if self._accel else None, q_out, coupled, self._wrist_pos)
         self.last_code = code
         self.solve_time = _perf() - t0
         if code == 0:
@@ -181,10 +184,84 @@ class CompiledEngine(StepEngine):
             self.integrate()
             return False
         self.solve(xdots, coords, coupled, q_out=self.qstack)
-        if self.last_code == 0:
-            np.copyto(self.qdot, self.plan_qdot)
-            self.solved = False
+        self.solved = False  # the kernel wrote the committed rates and configurations
         return True
+
+    def step_one(self, x: np.ndarray, coords: Coords) -> StepResult:
+        """:meth:`step` for a one-arm engine (kinematics updated), returning the :class:`StepResult`.
+
+        The same computation as ``solve`` + ``integrate`` + ``snapshot``, with the per-step Python
+        trimmed to the calls themselves (the control loop's hot path).
+        """
+        if not self.same_q:
+            self.solve((x,), coords)
+            self.integrate()
+            return self.snapshot(0)
+        z = (combined_gradient(self._objectives, self.arms[0]),) if self._objectives else None
+        rots = self._rotations(coords)
+        q = self.qstack
+        t0 = _perf()
+        code = self.kernel.step(self._jac_world, rots, self._wrist_rot, self._mrf_t, (x,), z, q, self.dt,
+                                self.qdot if self._accel else None, q, False, self._wrist_pos)
+        self.solve_time = _perf() - t0
+        self.last_code = code
+        if code != 0:
+            self._fallback_step((x,), coords, code)
+            return self.snapshot(0)
+        if self.base[0] is not None:
+            self.base[0] = None
+        if self._recording:
+            self._record()
+        snap = (self._state.tobytes(), self._layout, 0, 0, self.n, self.kernel.deferred_bits & 1, self.threshold,
+                None, None, self.solve_time)
+        return StepResult(q.copy(), self.qdot.copy(), snap)
+
+    def step_all(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool) -> list[StepResult]:
+        """:meth:`step` for every block (kinematics updated), returning one :class:`StepResult` per arm."""
+        if not self.same_q:
+            self.solve(xdots, coords, coupled)
+            self.integrate()
+            state = self._state.tobytes()
+            return [self.snapshot(b, None, state) for b in range(len(self.arms))]
+        z = tuple(combined_gradient(self._objectives, a) for a in self.arms) if self._objectives else None
+        q = self.qstack
+        t0 = _perf()
+        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, tuple(xdots),
+                                z, q, self.dt, self.qdot if self._accel else None, q, coupled, self._wrist_pos)
+        self.solve_time = _perf() - t0
+        self.last_code = code
+        if code == 0:
+            self.coupled = coupled and self.kernel.n_eq > 0
+            base = self.base
+            for b in range(len(base)):
+                base[b] = None
+            if self._recording:
+                self._record()
+        else:
+            if code < 0:
+                raise QprateError(f"compiled step refused its inputs (code {code}, argument {self.kernel.bad_arg}, "
+                                  f"arm {self.kernel.bad_block})")
+            self.solve_general(xdots, coords, coupled, backend=self.resolver.fallback_backend(code == 2))
+            self.integrate()
+        self.solved = False
+        state = self._state.tobytes()
+        bits, thr, layout, st, base = self.kernel.deferred_bits, self.threshold, self._layout, self.solve_time, self.base
+        q_all, qd_all = q.copy(), self.qdot.copy()  # one copy each; the results hold views of them
+        return [StepResult(q_all[sl], qd_all[sl], (state, layout, b, sl.start, sl.stop,
+                                                   base[b] is None and bool(bits >> b & 1), thr, base[b], None, st))
+                for b, sl in enumerate(self.slices)]
+
+    @property
+    def _recording(self) -> bool:
+        return getattr(self.resolver, "recorder", None) is not None
+
+    def _fallback_step(self, xdots: Sequence[np.ndarray], coords: Coords, code: int) -> None:
+        """A step the kernel did not serve: the general path, then integration."""
+        if code < 0:
+            raise QprateError(f"compiled step refused its inputs (code {code}, argument {self.kernel.bad_arg}, "
+                              f"arm {self.kernel.bad_block})")
+        self.solve_general(xdots, coords, False, backend=self.resolver.fallback_backend(code == 2))
+        self.integrate()
 
     def _record(self) -> None:
         from ..solvers import QPProblem
@@ -207,11 +284,11 @@ class CompiledEngine(StepEngine):
 
     def deferred(self, b: int) -> bool:
         """Whether the kernel proved block ``b``'s ``sigma_min`` above the threshold without computing it."""
-        return self.base[b] is None and bool(self.info[b, DEFERRED])
+        return self.base[b] is None and bool(self.kernel.deferred_bits >> b & 1)
 
     def sigma_min(self, b: int) -> float:
         """Block ``b``'s exact ``sigma_min`` (one SVD on request when it was only bounded)."""
-        if self.base[b] is None and self.info[b, DEFERRED]:
+        if self.deferred(b):
             return float(self.kernel.exact_sigma_min(b))
         return float(self.info[b, SIGMA])
 
@@ -246,7 +323,7 @@ class OneShot:
         z = (combined_gradient(e._objectives, self.arm),) if e._objectives else None
         t0 = _perf()
         code = e.kernel.step((jac,), self._none, self._none, self._none, (target,), z, qc, step,
-                             e.qdot if (e._accel and qdot_prev is not None) else None, None, False)
+                             e.qdot if (e._accel and qdot_prev is not None) else None, None, False, None)
         e.solve_time = _perf() - t0
         if code < 0:
             raise QprateError(f"compiled step refused its inputs (code {code}, argument {e.kernel.bad_arg})")

@@ -146,17 +146,19 @@ class QprateStep:
         self.record = record
         self.problems: dict[int, tuple[np.ndarray, ...]] = {}
         self.twists = twists
-        self._xs = np.zeros((self.n_arms, 6))
+        self._table: np.ndarray | None = None
 
     def command(self, k: int) -> np.ndarray:
-        """The commanded twist(s) of step ``k`` [m/s, rad/s]."""
+        """The commanded twist(s) of step ``k`` [m/s, rad/s]: a row of a precomputed table."""
         if self.twists is not None:
             return self.twists[k % self.twists.shape[0]]
         if self.single:
             return twist(k, 0)
-        for i in range(self.n_arms):
-            self._xs[i] = twist(k, i)
-        return self._xs
+        table = self._table
+        if table is None or k >= table.shape[0]:
+            n = max(20000, 2 * k + 1)
+            table = self._table = np.array([[_twist(j, i) for i in range(self.n_arms)] for j in range(n)])
+        return table[k]
 
     def step(self, k: int) -> None:
         """One control step at step index ``k``."""
