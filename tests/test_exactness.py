@@ -13,13 +13,10 @@ figures are printed (``pytest -s``).
 from __future__ import annotations
 
 import functools
-import importlib.metadata
-from pathlib import Path as FilePath
 
 import numpy as np
 import pinocchio as pin
 import pytest
-import qpsolvers
 
 import qprate
 from qprate import Arm, Path, QPResolver, RateController
@@ -29,6 +26,7 @@ from qprate.objectives import JointLimitDistance, Manipulability, combined_gradi
 from qprate.qp import spec
 from qprate.resolvers import ReferenceResolver
 from qprate.solvers import QPProblem, available_backends
+from tests.oracle import erd_file, exact_solve
 
 TOL = 1e-6  # every QP path against the exact solution of the documented QP
 EQUAL_TOL = 1e-9  # QP against the reference mode where docs/qp.md says they are equal
@@ -42,15 +40,6 @@ WRIST2 = (0.0, 1e-12, 1e-10, 1e-8)
 
 
 # ---------------------------------------------------------------------------- models
-def erd_file(relative: str) -> FilePath:
-    """A file shipped by the example-robot-data package, by the end of its path."""
-    dist = importlib.metadata.distribution("example-robot-data")
-    for f in dist.files or ():
-        if str(f).replace("\\", "/").endswith(relative):
-            return FilePath(str(dist.locate_file(f)))
-    raise FileNotFoundError(relative)
-
-
 def ur5(shift: float = 0.0, base: str = "base_link") -> Arm:
     """The example-robot-data UR5 (base moved by ``shift`` along World y)."""
     model = qprate.load_model(erd_file("ur_description/urdf/ur5_robot.urdf"))
@@ -93,59 +82,6 @@ def textbook_qp(arm: Arm, xdot: np.ndarray, coords: str, q: np.ndarray, dt: floa
     hess = jac.T @ jac + info.damping * rng.T @ rng + MU * null.T @ null
     grad = -jac.T @ target - MU * null.T @ null @ z
     return QPProblem(0.5 * (hess + hess.T), grad, lb=lb, ub=ub)
-
-
-def kkt_violation(problem: QPProblem, x: np.ndarray, y: np.ndarray | None = None) -> float:
-    """Largest violation of the box, the equalities and the KKT sign conditions at ``x``."""
-    lb, ub = problem.lb, problem.ub
-    assert lb is not None and ub is not None
-    r = problem.P @ x + problem.q
-    has_eq = problem.A is not None and problem.A.shape[0] > 0
-    if has_eq:
-        assert problem.A is not None
-        if y is None:
-            free = (x > lb + 1e-9 * np.maximum(1, np.abs(lb))) & (x < ub - 1e-9 * np.maximum(1, np.abs(ub)))
-            y = np.linalg.lstsq(problem.A[:, free].T, -r[free], rcond=None)[0]
-        r = r + problem.A.T @ y
-    at_lb = x <= lb + 1e-12 * np.maximum(1, np.abs(lb))
-    at_ub = x >= ub - 1e-12 * np.maximum(1, np.abs(ub))
-    stat = np.where(at_lb & at_ub, 0.0, np.where(at_lb, np.maximum(-r, 0), np.where(at_ub, np.maximum(r, 0),
-                                                                                    np.abs(r))))
-    box = np.maximum(np.maximum(lb - x, x - ub), 0.0)
-    eq = np.abs(problem.A @ x) if has_eq else np.zeros(1)  # type: ignore[union-attr]
-    return float(max(np.max(stat), np.max(box), np.max(eq)))
-
-
-def exact_solve(problem: QPProblem) -> np.ndarray:
-    """Exact minimiser: quadprog's active set, then that active set's KKT system solved directly and checked."""
-    lb, ub = problem.lb, problem.ub
-    assert lb is not None and ub is not None
-    a = problem.A if problem.A is not None and problem.A.shape[0] else None
-    x0 = qpsolvers.solve_qp(problem.P, problem.q, A=a, b=None if a is None else np.zeros(a.shape[0]), lb=lb, ub=ub,
-                            solver="quadprog")
-    assert x0 is not None
-    best, best_v = x0, kkt_violation(problem, x0)
-    for act_tol in (1e-12, 1e-10, 1e-8):
-        lo = x0 <= lb + act_tol * np.maximum(1, np.abs(lb))
-        hi = (x0 >= ub - act_tol * np.maximum(1, np.abs(ub))) & ~lo
-        fixed, free = lo | hi, ~(lo | hi)
-        x = np.where(lo, lb, np.where(hi, ub, 0.0))
-        m = 0 if a is None else a.shape[0]
-        nf = int(free.sum())
-        kkt = np.zeros((nf + m, nf + m))
-        kkt[:nf, :nf] = problem.P[np.ix_(free, free)]
-        rhs = np.zeros(nf + m)
-        rhs[:nf] = -problem.q[free] - problem.P[np.ix_(free, fixed)] @ x[fixed]
-        if a is not None:
-            kkt[:nf, nf:], kkt[nf:, :nf] = a[:, free].T, a[:, free]
-            rhs[nf:] = -a[:, fixed] @ x[fixed]
-        sol = np.linalg.solve(kkt, rhs) if a is None else np.linalg.lstsq(kkt, rhs, rcond=None)[0]
-        x[free] = sol[:nf]
-        v = kkt_violation(problem, x, None if a is None else sol[nf:])
-        if v < best_v:
-            best, best_v = x, v
-    assert best_v <= 1e-9 * max(1.0, float(np.max(np.abs(problem.q)))), best_v
-    return best
 
 
 def active(problem: QPProblem, x: np.ndarray) -> bool:

@@ -80,34 +80,7 @@ static void kernel_dealloc(RateKernel *self) {
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
-/* A writable, C-contiguous buffer of `size` elements of `itemsize` bytes and format `fmt`. */
-static int get_out(PyObject *obj, Py_ssize_t size, Py_ssize_t itemsize, const char *fmt, Py_buffer *view,
-                   const char *name) {
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) != 0) {
-        PyErr_Format(PyExc_TypeError, "%s must be a writable C-contiguous buffer", name);
-        return -1;
-    }
-    int ok = view->itemsize == itemsize && view->len == size * itemsize && view->format != NULL &&
-             strchr(fmt, view->format[0]) != NULL && view->format[1] == '\0';
-    if (!ok) {
-        PyBuffer_Release(view);
-        PyErr_Format(PyExc_TypeError, "%s must hold %zd native items of format %s", name, size, fmt);
-        return -1;
-    }
-    return 0;
-}
 
-static int copy_vector(PyObject *obj, int n, double **dst, const char *name) {
-    In2 a;
-    if (get_in(obj, n, 0, &a) != 0) {
-        PyErr_Format(PyExc_ValueError, "%s must be a native float64 vector of length %d", name, n);
-        return -1;
-    }
-    *dst = malloc(sizeof(double) * n);
-    if (*dst == NULL) { PyErr_NoMemory(); return -1; }
-    for (int i = 0; i < n; i++) (*dst)[i] = at1(&a, i);
-    return 0;
-}
 
 static DAQPWorkspace *new_daqp(int max_iter, double vtol) {
     DAQPWorkspace *w = calloc(1, sizeof(DAQPWorkspace));

@@ -2,6 +2,7 @@
  * qprate._native._kernel: the compiled implementation of the per-step rate QP specified in
  * qprate/qp/spec.py (docs/qp.md). Shared declarations of the kernel's translation units:
  *
+ *   buffers.c views of input arrays, caller-owned output buffers
  *   linalg.c  small dense linear algebra (6 x 6 Cholesky and LU, Jacobi SVD, PD check)
  *   task.c    reading a block's task (Eq. 1), the joint-rate box, conditioning and assembly,
  *             the reference-mode rates, the coupled cell's closed-chain rows, verification
@@ -136,6 +137,8 @@ typedef struct {
 } In2;
 
 int get_in(PyObject *obj, Py_ssize_t rows, Py_ssize_t cols, In2 *out);
+int get_out(PyObject *obj, Py_ssize_t size, Py_ssize_t itemsize, const char *fmt, Py_buffer *view, const char *name);
+int copy_vector(PyObject *obj, int n, double **dst, const char *name);
 static inline double at1(const In2 *a, Py_ssize_t i) { return *(const double *)(a->base + i * a->s0); }
 static inline double at2(const In2 *a, Py_ssize_t i, Py_ssize_t j) {
     return *(const double *)(a->base + i * a->s0 + j * a->s1);

@@ -10,26 +10,6 @@
 #include <math.h>
 #include <string.h>
 
-/* A view of obj if it is a float64 array in native byte order, aligned, of the given shape.
- * Anything else (another dtype, a swapped byte order, a misaligned buffer) is refused, and the
- * caller converts it with numpy first. */
-int get_in(PyObject *obj, Py_ssize_t rows, Py_ssize_t cols, In2 *out) {
-    if (!PyArray_Check(obj)) return -1;
-    PyArrayObject *a = (PyArrayObject *)obj;
-    if (PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(a) || !PyArray_ISALIGNED(a)) return -1;
-    const npy_intp *dims = PyArray_DIMS(a), *st = PyArray_STRIDES(a);
-    if (cols == 0) {
-        if (PyArray_NDIM(a) != 1 || dims[0] != rows) return -1;
-        out->s0 = st[0];
-        out->s1 = 0;
-    } else {
-        if (PyArray_NDIM(a) != 2 || dims[0] != rows || dims[1] != cols) return -1;
-        out->s0 = st[0];
-        out->s1 = st[1];
-    }
-    out->base = (const char *)PyArray_DATA(a);
-    return 0;
-}
 
 static PyObject *item(PyObject *tup, int b, int nb) {
     if (!PyTuple_Check(tup) || PyTuple_GET_SIZE(tup) != nb) return NULL;

@@ -21,9 +21,9 @@ neither ``mujoco`` nor ``cv2``.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from .._lazy import lazy_attributes
 from .beam_log import BeamLog
 from .calibration import CalibrationError, miscalibrated_arm, weights_for_vertical_share
 from .cell import Cell, Divergence, ReestimateRecord, mrf_jacobian, pose_divergence, se3_mean
@@ -85,15 +85,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    """Import a MuJoCo-dependent name on first access (PEP 562)."""
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_attributes(__name__, globals(), _LAZY, __all__)

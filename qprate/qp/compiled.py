@@ -245,7 +245,8 @@ class CompiledEngine(StepEngine):
             self.integrate()
         self.solved = False
         state = self._state.tobytes()
-        bits, thr, layout, st, base = self.kernel.deferred_bits, self.threshold, self._layout, self.solve_time, self.base
+        bits, thr, layout, st = self.kernel.deferred_bits, self.threshold, self._layout, self.solve_time
+        base = self.base
         q_all, qd_all = q.copy(), self.qdot.copy()  # one copy each; the results hold views of them
         return [StepResult(q_all[sl], qd_all[sl], (state, layout, b, sl.start, sl.stop,
                                                    base[b] is None and bool(bits >> b & 1), thr, base[b], None, st))

@@ -185,7 +185,9 @@ class QPResolver:
             qdot, path, failure = np.clip(solution.x, lb, ub), Path.QP, ""
         else:
             failure = verdict.reason
-            qdot, scaling = spec.scale_into_box(self.reference_unbounded(arm, task), lb, ub)
+            with np.errstate(over="ignore", invalid="ignore"):  # an enormous command: zero rate below
+                fallback = self.reference_unbounded(arm, task)
+            qdot, scaling = spec.scale_into_box(fallback, lb, ub)
             path = Path.FALLBACK_REFERENCE
             if scaling == 0.0:
                 path = Path.ZERO

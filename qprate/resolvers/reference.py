@@ -89,7 +89,8 @@ class ReferenceResolver:
                         qdot_prev: np.ndarray | None = None, *, backend: Any = None) -> RateSolution:
         """The rates of :func:`qprate.qp.spec.reference_rates`, computed in Python."""
         t0 = time.perf_counter()
-        qdot, path, info = self.unbounded_rates(arm, task)
+        with np.errstate(over="ignore", invalid="ignore"):  # an enormous command: zero rate below
+            qdot, path, info = self.unbounded_rates(arm, task)
         qdot, scaling = spec.velocity_scaled(qdot, np.asarray(arm.v_max, dtype=float))
         if scaling == 0.0:
             path = Path.ZERO
