@@ -21,7 +21,8 @@ joint-limit margin, success) and writes to ``--out`` (default ``out/demo``):
 * ``beam_log.npz``: the per-step signals (:class:`~qprate.tasks.cell_report.InsertionLog`).
 
 The exit code is 0 when the insertion succeeds, 1 when a phase fails (the summary says which
-and why).
+and why), 2 on a bad option, task script or ``--out`` (one line, checked before any work;
+ranges in ``problems/README.md``, "Ranges").
 
 ``qprate demo --single-arm``: one arm in both resolver modes, side by side, kinematically and
 in MuJoCo.
@@ -136,8 +137,38 @@ def run_plant(out: Path) -> None:
               f"median step {np.median(log['solve_time']) * 1e3:.2f} ms -> {folder}/")
 
 
+def check_arguments(args: argparse.Namespace) -> None:
+    """Check the options of ``qprate demo`` before any work (ranges in ``problems/README.md``, "Ranges").
+
+    Raises:
+        UsageError: an option out of range, naming it and its range.
+        OutputPathError: ``--out`` is a file, not writable, or cannot be created.
+    """
+    from .errors import UsageError
+    from .sim.log import check_output_folder
+    from .toml_loader import DURATION_MAX, RATE_RANGE, SEED_RANGE, STEPS_MAX
+
+    check_output_folder(args.out)
+    if args.seed is not None and not SEED_RANGE[0] <= args.seed <= SEED_RANGE[1]:
+        raise UsageError(f"--seed must be an integer in [0, 2**32 - 1]; got {args.seed}", "--seed")
+    if not args.single_arm:
+        return
+    if not (np.isfinite(args.duration) and 0.0 < args.duration <= DURATION_MAX):
+        raise UsageError(f"--duration must be > 0 and <= {DURATION_MAX:g} [s]; got {args.duration}", "--duration")
+    if not (np.isfinite(args.rate) and RATE_RANGE[0] <= args.rate <= RATE_RANGE[1]):
+        raise UsageError(f"--rate must be in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] [Hz]; got {args.rate}", "--rate")
+    if args.duration * args.rate > STEPS_MAX:
+        raise UsageError(f"--duration {args.duration:g} s at --rate {args.rate:g} Hz gives more than {STEPS_MAX} "
+                         "control steps", "--duration")
+    if not 1 <= args.every <= STEPS_MAX:
+        raise UsageError(f"--every must be a whole number of steps in [1, {STEPS_MAX}]; got {args.every}", "--every")
+    if not np.all(np.isfinite(args.twist)):
+        raise UsageError(f"--twist must be 6 finite numbers [m/s, rad/s]; got {list(args.twist)}", "--twist")
+
+
 def main(args: argparse.Namespace) -> int:
     """``qprate demo``: the beam insertion, or with ``--single-arm`` the single-arm comparison."""
+    check_arguments(args)
     if args.single_arm:
         return main_single_arm(args)
     perturbation = (0.03, np.deg2rad(5.0)) if args.perturb else None
@@ -185,7 +216,8 @@ def run_beam(out: Path, *, task: Path | None = None, resolver: str | None = None
               + ", ".join(p.name for p in spec.phases) + " ==", flush=True)
     runner = BeamInsertion(spec, resolver=resolver, seed=seed, perturbation=perturbation, video=video)
     report = runner.run()
-    text = report.summary() + f"\nwall time {report.wall_time:.1f} s"
+    text = (report.summary() + f"\nsimulated {report.simulated_time:.2f} s in {report.wall_time:.2f} s of wall time "
+            f"after start-up: {report.real_time_factor:.2f}x real time")
     (out / "summary.txt").write_text(text + "\n")
     log = report.log
     assert log is not None

@@ -60,9 +60,23 @@ def _known() -> str:
 
 
 def models_dir() -> Path:
-    """The models folder: ``$QPRATE_MODELS`` if set, else ``models/`` beside the package."""
+    """The models folder: ``$QPRATE_MODELS`` if set, else ``models/`` beside the package.
+
+    Raises:
+        ModelLoadError: the folder does not exist or is not a folder (naming ``QPRATE_MODELS``
+            and its value when the variable is set).
+    """
     env = os.environ.get("QPRATE_MODELS")
-    path = Path(env) if env else Path(__file__).resolve().parent.parent / "models"
+    if env:
+        path = Path(env)
+        if not path.is_dir():
+            state = "is a file, not a folder" if path.exists() else "does not exist"
+            raise ModelLoadError(
+                f"environment variable QPRATE_MODELS names folder {env!r}, which {state}; set it to the folder "
+                "holding the model files (the repository's models/) or unset it to use the shipped models"
+            )
+        return path
+    path = Path(__file__).resolve().parent.parent / "models"
     if not path.is_dir():
         raise ModelLoadError(
             f"models folder {str(path)!r} not found; install qprate from a checkout with "
@@ -91,8 +105,9 @@ def model_path(name: str, kind: str = "urdf") -> Path:
     """Path of model ``name`` (see :data:`SHIPPED`, :data:`EXTERNAL`) as ``kind`` ``"urdf"`` or ``"mjcf"``.
 
     Raises:
-        ModelLoadError: unknown model or kind, an external model asked as MJCF, or an
-            external model whose package is not installed.
+        ModelLoadError: unknown model or kind, an external model asked as MJCF, an
+            external model whose package is not installed, or a ``QPRATE_MODELS`` folder
+            without the file.
     """
     if kind not in ("urdf", "mjcf"):
         raise ModelLoadError(f"model kind {kind!r} unknown; allowed: 'urdf', 'mjcf'")
@@ -103,7 +118,14 @@ def model_path(name: str, kind: str = "urdf") -> Path:
         return _external_path(ext.distribution, ext.path)
     if name not in SHIPPED:
         raise ModelLoadError(f"unknown model {name!r}; {_known()}")
-    return models_dir() / f"{name}.{'urdf' if kind == 'urdf' else 'xml'}"
+    path = models_dir() / f"{name}.{'urdf' if kind == 'urdf' else 'xml'}"
+    env = os.environ.get("QPRATE_MODELS")
+    if env and not path.is_file():
+        raise ModelLoadError(
+            f"environment variable QPRATE_MODELS names folder {env!r}, which has no model file {path.name!r}; "
+            "set it to a folder holding the model files (the repository's models/) or unset it"
+        )
+    return path
 
 
 def load_arm(name: str, arm: str = "", kind: str = "urdf") -> Arm:

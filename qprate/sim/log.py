@@ -46,11 +46,17 @@ key                         shape, dtype     meaning [unit]
 ==========================  ===============  ===========================================================
 
 :func:`save` and :func:`load` round-trip every array exactly (same values, shapes, dtypes).
+
+Output folders: :func:`check_output_folder` checks, before any work, that a folder can be
+written (it exists as a writable folder, or can be created), and :func:`output_file` gives
+the path of a file inside it, refusing any name that would lead outside it (a separator,
+``..``, or a symbolic link pointing elsewhere).
 """
 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,7 +64,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..errors import LogFormatError
+from ..errors import LogFormatError, OutputPathError
 
 FORMAT = "qprate-runlog"
 VERSION = 1
@@ -185,6 +191,55 @@ class RunLog:
         for k in range(self.steps):
             out[k, 1] = np.linalg.norm(pin.log3(a[k, :3, :3].T @ b[k, :3, :3]))
         return out
+
+
+def check_output_folder(path: str | Path, option: str = "--out") -> Path:
+    """Check that ``path`` can serve as an output folder, without creating anything; return it.
+
+    Allowed: a writable folder, or a path whose nearest existing ancestor is a writable folder
+    (the missing folders are created when the first file is written).
+
+    Raises:
+        OutputPathError: ``path`` is a file, is a folder that is not writable, or cannot be
+            created (an ancestor is a file or is not writable); the message names ``option``
+            and the path.
+    """
+    p = Path(path)
+    text = f"{option} {str(p)!r}"
+    if p.exists() and not p.is_dir():
+        raise OutputPathError(f"{text} is a file, not a folder; name a folder (it is created if missing)", str(p))
+    if p.is_dir():
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise OutputPathError(f"{text} is a folder that is not writable; name a writable folder", str(p))
+        return p
+    anc = p.absolute().parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise OutputPathError(f"{text} cannot be created: {str(anc)!r} is a file, not a folder", str(p))
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{text} cannot be created: folder {str(anc)!r} is not writable", str(p))
+    return p
+
+
+def output_file(folder: str | Path, name: str) -> Path:
+    """The path of file ``name`` inside output folder ``folder``.
+
+    Raises:
+        OutputPathError: the path would lie outside ``folder`` (``name`` holds a separator or
+            ``..``, or a symbolic link leads elsewhere), or it is an existing folder.
+    """
+    base = Path(folder)
+    path = base / name
+    inside = Path(os.path.realpath(base))
+    target = Path(os.path.realpath(path))
+    if Path(name).name != name or name in ("", ".", "..") or target.parent != inside:
+        raise OutputPathError(f"output file {name!r} would lie outside the output folder {str(base)!r}; files are "
+                              "written only inside it", str(path))
+    if path.is_dir():
+        raise OutputPathError(f"output file {str(path)!r} is an existing folder; remove it or choose another "
+                              "output folder", str(path))
+    return path
 
 
 def save(log: RunLog, path: str | Path) -> Path:

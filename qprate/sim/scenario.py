@@ -2,10 +2,10 @@
 
 The format is documented in ``problems/README.md``. In short (units in brackets)::
 
-    name = "reach_panda"        # optional, default: the file stem
+    name = "reach_panda"        # optional, default: the file stem; letters, digits, _ - . (an output path)
     description = "..."         # optional
-    duration = 4.0              # simulated time [s]
-    seed = 7                    # optional, seeds the random start (default 0)
+    duration = 4.0              # simulated time [s], at most 600 (and 10**6 control steps)
+    seed = 7                    # optional, seeds the random start (default 0), 0 <= seed < 2**32
 
     [robot]
     model = "panda"             # a shipped model (qprate.models.SHIPPED)
@@ -27,7 +27,7 @@ The format is documented in ``problems/README.md``. In short (units in brackets)
 
     [controller]
     mode = "qp"                 # "qp" or "reference"
-    rate = 500.0                # control rate [Hz]; or dt = 0.002 [s] (give one; both must agree)
+    rate = 500.0                # control rate [Hz], 1 to 10000; or dt = 0.002 [s] (give one; both must agree)
     gains = 3.0                 # K_P of the position source, scalar or 6 numbers [1/s]
     max_linear = 0.3            # optional bound on the commanded linear speed [m/s]
     max_angular = 1.0           # optional bound on the commanded angular speed [rad/s]
@@ -49,7 +49,8 @@ The format is documented in ``problems/README.md``. In short (units in brackets)
 
 Every problem raises :class:`~qprate.errors.ScenarioError` whose ``field`` (and message)
 names the offending field: a missing required field, a field of the wrong type or shape,
-a value out of range, an unknown field, or an unknown model name.
+a value out of range (the ranges of ``problems/README.md``, "Ranges", constants in
+:mod:`qprate.toml_loader`), an unknown field, or an unknown model name.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ from ..errors import QprateError, ScenarioError
 from ..models import SHIPPED, load_arm
 from ..resolvers import QPResolver, ReferenceResolver
 from ..sources import PositionSource
+from ..toml_loader import DURATION_MAX, INT_RANGE, NAME_RULE, RATE_RANGE, SEED_RANGE, STEPS_MAX, check_name, valid_name
 from .plant import Plant
 from .runner import ClosedLoopRunner, RunState, converged
 from .scene import SceneItem, scene_path
@@ -100,7 +102,7 @@ class _Table:
         return self.data[key]
 
     def number(self, key: str, default: float | None = None, *, positive: bool = False,
-               nonnegative: bool = False) -> float:
+               nonnegative: bool = False, maximum: float | None = None, minimum: float | None = None) -> float:
         value = self.raw(key, default is None)
         if value is _MISSING:
             assert default is not None
@@ -108,28 +110,39 @@ class _Table:
         name = self._name(key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(f"scenario field {name!r} must be a number; got {_kind(value)}", name)
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:
+            x = math.inf
         if not math.isfinite(x):
-            raise ScenarioError(f"scenario field {name!r} must be finite; got {x}", name)
-        if positive and x <= 0.0:
-            raise ScenarioError(f"scenario field {name!r} must be > 0; got {x}", name)
-        if nonnegative and x < 0.0:
-            raise ScenarioError(f"scenario field {name!r} must be >= 0; got {x}", name)
+            raise ScenarioError(f"scenario field {name!r} must be finite; got {_short(value)}", name)
+        if ((positive and x <= 0.0) or (nonnegative and x < 0.0) or (minimum is not None and x < minimum)
+                or (maximum is not None and x > maximum)):
+            allowed = [text for given, text in ((positive, "> 0"), (nonnegative, ">= 0")) if given]
+            allowed += [f"{op} {bound:g}" for op, bound in ((">=", minimum), ("<=", maximum)) if bound is not None]
+            raise ScenarioError(f"scenario field {name!r} must be {' and '.join(allowed)}; got {x:g}", name)
         return x
 
-    def optional_number(self, key: str, *, positive: bool = False) -> float | None:
+    def optional_number(self, key: str, *, positive: bool = False, maximum: float | None = None,
+                        minimum: float | None = None) -> float | None:
         if key not in self.data:
             self.seen.add(key)
             return None
-        return self.number(key, positive=positive)
+        return self.number(key, positive=positive, maximum=maximum, minimum=minimum)
 
-    def integer(self, key: str, default: int) -> int:
+    def integer(self, key: str, default: int, limits: tuple[int, int] = INT_RANGE) -> int:
+        """An integer field within ``limits`` (inclusive; default :data:`~qprate.toml_loader.INT_RANGE`)."""
         value = self.raw(key, False)
         if value is _MISSING:
             return default
+        name = self._name(key)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"scenario field {self._name(key)!r} must be an integer; got {_kind(value)}",
-                                self._name(key))
+            raise ScenarioError(f"scenario field {name!r} must be an integer; got {_kind(value)}", name)
+        low, high = limits
+        if not low <= value <= high:
+            high_text = "2**32 - 1" if high == 2**32 - 1 else str(high)
+            raise ScenarioError(f"scenario field {name!r} must be an integer in [{low}, {high_text}]; got "
+                                f"{_short(value)}", name)
         return int(value)
 
     def string(self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
@@ -174,7 +187,15 @@ class _Table:
 
 
 def _kind(value: Any) -> str:
-    return f"{type(value).__name__} {value!r}"
+    return f"{type(value).__name__} {_short(value)}"
+
+
+def _short(value: Any) -> str:
+    """``repr(value)``, cut to 40 characters (a 400-digit integer is not echoed whole)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
+        return f"an integer of {len(str(abs(value)))} digits"
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _vector(value: Any, n: int | None, name: str, *, scalar_ok: bool = False) -> np.ndarray:
@@ -187,10 +208,20 @@ def _vector(value: Any, n: int | None, name: str, *, scalar_ok: bool = False) ->
         raise ScenarioError(f"scenario field {name!r} must be {what} of numbers; got {_kind(value)}", name)
     if n is not None and len(value) != n:
         raise ScenarioError(f"scenario field {name!r} must have {n} numbers; got {len(value)}", name)
-    arr = np.array(value, dtype=float)
+    try:
+        arr = np.array(value, dtype=float)
+    except OverflowError:  # an integer beyond the float range
+        arr = np.full(len(value), np.inf)
     if not np.all(np.isfinite(arr)):
         raise ScenarioError(f"scenario field {name!r} must be finite", name)
     return arr
+
+
+def check_steps(duration: float, rate: float, field: str = "duration") -> None:
+    """Raise naming ``field`` when ``duration`` [s] at ``rate`` [Hz] is more than ``STEPS_MAX`` control steps."""
+    if duration * rate > STEPS_MAX:
+        raise ScenarioError(f"scenario field {field!r} ({duration:g} s at {rate:g} Hz) gives "
+                            f"{duration * rate:.4g} control steps; at most {STEPS_MAX} are allowed", field)
 
 
 # ---------------------------------------------------------------------- the scenario
@@ -270,10 +301,13 @@ def parse_scenario(data: Mapping[str, Any], default_name: str = "scenario",
             scenario file's folder) before ``models/scenes``.
     """
     top = _Table(data, "")
-    name = top.string("name", default_name)
+    if "name" not in data and not valid_name(default_name):
+        raise ScenarioError(f"scenario field 'name' is missing and the file name {default_name!r} cannot stand in "
+                            f"for it; give name = \"...\": {NAME_RULE}", "name")
+    name = check_name(top.string("name", default_name), "name")
     description = top.string("description", "")
-    duration = top.number("duration", positive=True)
-    seed = top.integer("seed", 0)
+    duration = top.number("duration", positive=True, maximum=DURATION_MAX)
+    seed = top.integer("seed", 0, SEED_RANGE)
 
     robot = top.table("robot", True)
     assert robot is not None
@@ -331,12 +365,13 @@ def parse_scenario(data: Mapping[str, Any], default_name: str = "scenario",
     ctrl = top.table("controller", True)
     assert ctrl is not None
     mode = ctrl.string("mode", choices=("qp", "reference"))
-    rate_given = ctrl.optional_number("rate", positive=True)
-    dt_given = ctrl.optional_number("dt", positive=True)
+    rate_given = ctrl.optional_number("rate", minimum=RATE_RANGE[0], maximum=RATE_RANGE[1])
+    dt_given = ctrl.optional_number("dt", minimum=1.0 / RATE_RANGE[1], maximum=1.0 / RATE_RANGE[0])
     if rate_given is not None and dt_given is not None and abs(rate_given * dt_given - 1.0) > 1e-9:
         raise ScenarioError(f"scenario fields 'controller.rate' ({rate_given:g} Hz) and 'controller.dt' "
                             f"({dt_given:g} s) disagree; give one of them", "controller.dt")
     rate = rate_given if rate_given is not None else (1.0 / dt_given if dt_given is not None else 500.0)
+    check_steps(duration, rate)
     gains = ctrl.vector("gains", 6, scalar_ok=True)
     if np.any(gains < 0):
         raise ScenarioError("scenario field 'controller.gains' must be >= 0 on every axis", "controller.gains")
@@ -357,7 +392,7 @@ def parse_scenario(data: Mapping[str, Any], default_name: str = "scenario",
     if stop is not None:
         stop_pos = stop.number("position_tolerance", positive=True)
         stop_ori = stop.number("orientation_tolerance", positive=True)
-        hold = stop.number("hold", 0.1, nonnegative=True)
+        hold = stop.number("hold", 0.1, nonnegative=True, maximum=DURATION_MAX)
         stop.finish()
 
     sensors = top.table("sensors", False)

@@ -42,7 +42,19 @@ import pinocchio as pin
 from ..errors import TaskScriptError
 from ..multiarm.beam_insertion import ARM_NAMES, default_task_path
 from ..sim.scenario import _MISSING, _Table, _vector
-from ..toml_loader import as_task_error, field_error, read_toml
+from ..toml_loader import (
+    DURATION_MAX,
+    RATE_RANGE,
+    SAMPLE_DT_RANGE,
+    SEED_RANGE,
+    STEPS_MAX,
+    as_task_error,
+    field_error,
+    read_toml,
+)
+
+_PIXELS = (1, 8192)  # image width and height [px]
+INT_MAX = 2**31 - 1
 
 #: Phase kinds of a cell task script (``kind`` field).
 CELL_KINDS: tuple[str, ...] = ("position", "vision", "force", "release", "grasp")
@@ -257,8 +269,8 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
         name = top.string("name", default_name)
         top.string("description", "")
         resolver = top.string("resolver", "qp", ("qp", "reference"))
-        rate = top.number("control_rate", 500.0, positive=True)
-        seed = top.integer("seed", 0)
+        rate = top.number("control_rate", 500.0, minimum=RATE_RANGE[0], maximum=RATE_RANGE[1])
+        seed = top.integer("seed", 0, SEED_RANGE)
         start = top.table("start", True)
         assert start is not None
         start_pose = _pose(start, "beam_position", "beam_rpy_deg")
@@ -269,12 +281,12 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
         fma_gains = _tuple(fma.vector("gains", 6, (0.002, 0.002, 0.002, 0.01, 0.01, 0.01), scalar_ok=True))
         fma.finish()
         cam = top.table("camera", False) or _Table({}, "camera")
-        cam_size = (int(cam.number("width", 640, positive=True)), int(cam.number("height", 480, positive=True)))
-        cam_every = int(cam.number("every", 50, positive=True))
+        cam_size = (cam.integer("width", 640, _PIXELS), cam.integer("height", 480, _PIXELS))
+        cam_every = cam.integer("every", 50, (1, STEPS_MAX))
         cam.finish()
         vid = top.table("video", False) or _Table({}, "video")
-        vid_size = (int(vid.number("width", 320, positive=True)), int(vid.number("height", 240, positive=True)))
-        vid_fps = vid.number("fps", 10.0, positive=True)
+        vid_size = (vid.integer("width", 320, _PIXELS), vid.integer("height", 240, _PIXELS))
+        vid_fps = vid.number("fps", 10.0, positive=True, maximum=1000.0)
         vid.finish()
         raw_phases = top.raw("phase", True)
         if not isinstance(raw_phases, list) or not raw_phases:
@@ -286,6 +298,10 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
         if dup:
             raise field_error("phase", f"has phase names that repeat ({dup[0]!r}); names must be distinct")
         _check_grasp_sequence(phases)
+        total = sum(p.timeout for p in phases)
+        if total > DURATION_MAX or total * rate > STEPS_MAX:
+            raise field_error("phase", f"timeouts add up to {total:g} s ({total * rate:.4g} control steps at "
+                                       f"{rate:g} Hz); at most {DURATION_MAX:g} s and {STEPS_MAX} steps are allowed")
         top.finish()
     return BeamTask(name, resolver, rate, start_pose, perturbation, seed, fma_gains, cam_size, cam_every,
                     vid_size, vid_fps, tuple(phases))
@@ -314,11 +330,15 @@ def _joystick(value: Any, where: str) -> JoystickScript:
                 and not isinstance(seg[0], bool)):
             raise field_error(name, f"must be [duration [s], [6 deflections]]; got {seg!r}")
         defl = _tuple(_vector(seg[1], 6, name))
-        if not seg[0] > 0:
-            raise field_error(name, f"has duration {seg[0]}; it must be > 0 [s]")
+        if not 0 < seg[0] <= DURATION_MAX:
+            raise field_error(name, f"has duration {seg[0]}; it must be > 0 and <= {DURATION_MAX:g} [s]")
         segments.append((float(seg[0]), defl))
-    script = JoystickScript(gains, tuple(segments), t.number("dt", 0.01, positive=True),
-                            t.number("max_rate_change", 1.0, positive=True))
+    dt = t.number("dt", 0.01, minimum=SAMPLE_DT_RANGE[0], maximum=SAMPLE_DT_RANGE[1])
+    total = sum(d for d, _ in segments)
+    if total > DURATION_MAX or total / dt > STEPS_MAX:
+        raise field_error(f"{where}.segments", f"last {total:g} s at dt = {dt:g} s; at most {DURATION_MAX:g} s and "
+                                               f"{STEPS_MAX} samples are allowed")
+    script = JoystickScript(gains, tuple(segments), dt, t.number("max_rate_change", 1.0, positive=True))
     t.finish()
     return script
 
@@ -389,7 +409,7 @@ def _fma_gains(t: _Table) -> tuple[float, ...] | None:
 
 def _position_phase(t: _Table, where: str, common: dict[str, Any]) -> PhaseSpec:
     motion = t.string("motion", "joint", MOTIONS)
-    path = {"duration": t.number("duration", positive=True),
+    path = {"duration": t.number("duration", positive=True, maximum=DURATION_MAX),
             "gains": _tuple(t.vector("gains", 6, scalar_ok=True)),
             "position_tolerance": t.number("position_tolerance", positive=True),
             "angle_tolerance": float(np.deg2rad(t.number("angle_tolerance_deg", positive=True))),
@@ -418,20 +438,20 @@ def _action_phase(t: _Table, where: str, name: str, kind: str) -> PhaseSpec:
     fma_gains = _fma_gains(t)
     gains = _tuple(t.vector("gains", 6, [2.0] * 6, scalar_ok=True))
     ramp_key = "unload" if kind == "release" else "load"
-    ramp = t.number(ramp_key, 0.5, nonnegative=True)
+    ramp = t.number(ramp_key, 0.5, nonnegative=True, maximum=DURATION_MAX)
     if ramp > 0.0 and not fma:
         raise field_error(f"{where}.{ramp_key}", f"must be 0 with fma = false: the load transfer needs FMA; set "
                                                  f"{ramp_key} = 0")
     if kind == "release":
-        settle = t.number("settle", 0.2, positive=True)
-        timeout = t.number("timeout", max(2.0 * ramp, 0.1), positive=True)
+        settle = t.number("settle", 0.2, positive=True, maximum=DURATION_MAX)
+        timeout = t.number("timeout", max(2.0 * ramp, 0.1), positive=True, maximum=DURATION_MAX)
         if timeout < ramp:
             raise field_error(where + ".timeout", f"({timeout} s) must be >= unload ({ramp} s)")
         return PhaseSpec(name, kind, timeout=timeout + settle, gains=gains, fma=fma, fma_gains=fma_gains,
                          unload=ramp, settle=settle,
                          force_tolerance=t.number("force_tolerance", 2.0, positive=True),
                          drift_tolerance=t.number("drift_tolerance", 1e-3, positive=True))
-    settle = t.number("settle", 0.1, nonnegative=True)
+    settle = t.number("settle", 0.1, nonnegative=True, maximum=DURATION_MAX)
     return PhaseSpec(name, kind, timeout=max(ramp + settle, 1e-9), gains=gains, fma=fma, fma_gains=fma_gains,
                      load=ramp, settle=settle, max_distance=t.number("max_distance", 2e-3, positive=True),
                      max_angle=float(np.deg2rad(t.number("max_angle_deg", 1.0, positive=True))))
@@ -445,8 +465,9 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
         spec = _action_phase(t, where, name, kind)
         t.finish()
         return spec
-    common: dict[str, Any] = {"name": name, "kind": kind, "timeout": t.number("timeout", positive=True),
-                              "hold": t.number("hold", 0.1, nonnegative=True)}
+    common: dict[str, Any] = {"name": name, "kind": kind,
+                              "timeout": t.number("timeout", positive=True, maximum=DURATION_MAX),
+                              "hold": t.number("hold", 0.1, nonnegative=True, maximum=DURATION_MAX)}
     if kind == "position":
         spec = _position_phase(t, where, common)
     elif kind == "vision":
@@ -455,7 +476,8 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
         if not ref.is_file():
             raise field_error(where + ".reference", f"names no image file ({str(ref)!r}); run "
                                                     "problems/tasks/make_beam_insertion_assets.py")
-        spec = PhaseSpec(**common, arm=ARM_NAMES.index(arm), marker_id=int(t.number("marker_id", nonnegative=True)),
+        marker_id = int(t.number("marker_id", nonnegative=True, maximum=INT_MAX))
+        spec = PhaseSpec(**common, arm=ARM_NAMES.index(arm), marker_id=marker_id,
                          reference=ref, gains=_tuple(t.vector("gains", 6, scalar_ok=True)),
                          max_linear=t.number("max_linear", positive=True),
                          max_angular=t.number("max_angular", positive=True),

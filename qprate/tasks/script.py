@@ -63,9 +63,9 @@ from ..sources import TraceInput
 from ..sources.base import COORDS
 from ..sources.joystick import trace_from_segments
 from ..sources.position import ORIENTATIONS
+from ..toml_loader import DURATION_MAX, SAMPLE_DT_RANGE, STEPS_MAX, check_name, is_task_script, read_toml
 from ..toml_loader import as_task_error as _as_task_error
 from ..toml_loader import field_error as _error
-from ..toml_loader import is_task_script, read_toml
 
 #: Source names a task script may use; ``vision`` only where ``qprate.sources.vision`` imports.
 SOURCE_KINDS: tuple[str, ...] = ("position", "joystick", "force", "vision")
@@ -277,6 +277,13 @@ def parse_task_script(data: Mapping[str, Any], default_name: str = "task",
     state = {"target": False}
     for i, entry in enumerate(raw_phases):
         phases.append(_parse_phase(entry, i, sources, state, has_ft, arm, prefix, base))
+    total = sum(p.timeout for p in phases)
+    if total > DURATION_MAX:
+        raise _error("phase", f"timeouts add up to {total:g} s; all phases together may last at most "
+                              f"{DURATION_MAX:g} s")
+    if total * scenario.rate > STEPS_MAX:
+        raise _error("phase", f"timeouts ({total:g} s at {scenario.rate:g} Hz) give {total * scenario.rate:.4g} "
+                              f"control steps; at most {STEPS_MAX} are allowed")
     name = scenario.name
     return TaskScript(name, scenario.description, scenario, sources, tuple(phases))
 
@@ -298,7 +305,10 @@ def _gain_vector(value: Any, name: str) -> np.ndarray:
         raise _error(name, f"must be a number or a list of 6 numbers; got {value!r}")
     if isinstance(value, list) and len(value) != 6:
         raise _error(name, f"must have 6 numbers (vx, vy, vz, wx, wy, wz); got {len(value)}")
-    arr = np.full(6, float(value)) if not isinstance(value, list) else np.array(value, dtype=float)
+    try:
+        arr = np.full(6, float(value)) if not isinstance(value, list) else np.array(value, dtype=float)
+    except OverflowError:  # an integer beyond the float range
+        arr = np.full(6, np.inf)
     if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
         raise _error(name, f"must be finite and >= 0 on every axis; got {arr.tolist()}")
     return arr
@@ -311,11 +321,12 @@ def _gain_schedule(value: Any, name: str) -> GainSchedule:
         for j, bp in enumerate(value):
             if len(bp) != 2 or isinstance(bp[0], bool) or not isinstance(bp[0], (int, float)):
                 raise _error(f"{name}[{j}]", f"must be a breakpoint [time, gain]; got {bp!r}")
-            times.append(float(bp[0]))
+            times.append(float(bp[0]) if abs(bp[0]) <= DURATION_MAX else math.inf)
             gains.append(_gain_vector(bp[1], f"{name}[{j}]"))
         tt = np.array(times)
         if not np.all(np.isfinite(tt)) or tt[0] < 0.0 or np.any(np.diff(tt) <= 0.0):
-            raise _error(name, f"breakpoint times must be >= 0, finite and strictly increasing; got {times}")
+            raise _error(name, f"breakpoint times must be >= 0, <= {DURATION_MAX:g} and strictly increasing [s]; "
+                               f"got {times}")
         return GainSchedule(tt, np.array(gains))
     return GainSchedule(np.zeros(1), _gain_vector(value, name)[None, :])
 
@@ -380,13 +391,10 @@ def _parse_source(name: str, table: Any, path: str, arm: Any, prefix: str, base:
                 tt.finish()
         else:  # vision: camera settings here, everything else is handed to VisionSource
             settings["camera"] = {
-                "width": t.integer("width", 640),
-                "height": t.integer("height", 480),
-                "every": t.integer("every", 10),
+                "width": t.integer("width", 640, (1, 8192)),
+                "height": t.integer("height", 480, (1, 8192)),
+                "every": t.integer("every", 10, (1, STEPS_MAX)),
             }
-            for key, value in settings["camera"].items():
-                if value < 1:
-                    raise _error(f"{path}.{key}", f"must be a whole number >= 1; got {value}")
             ref = t.raw("reference_image", True)
             if not isinstance(ref, str):
                 raise _error(f"{path}.reference_image", "must be the path of a PNG image (relative to the script)")
@@ -405,8 +413,8 @@ def _parse_phase(entry: Any, i: int, sources: dict[str, SourceConfig], state: di
     path = f"phase[{i}]"
     t = _Table(entry, path)
     with _as_task_error():
-        name = t.string("name", f"phase{i}")
-        timeout = t.number("timeout", positive=True)
+        name = check_name(t.string("name", f"phase{i}"), f"{path}.name")
+        timeout = t.number("timeout", positive=True, maximum=DURATION_MAX)
         raw_on = t.raw("sources", True)
     if not isinstance(raw_on, list) or any(not isinstance(n, str) for n in raw_on):
         raise _error(f"{path}.sources", f"must be a list of source names; got {raw_on!r}")
@@ -484,7 +492,7 @@ def _joystick_trace(value: Any, name: str, base: Path) -> JoystickTrace:
         interpolation = t.string("interpolation", "hold", ("linear", "hold"))
         file = t.raw("file", False)
         segments = t.raw("segments", False)
-        dt = t.number("dt", 0.01, positive=True)
+        dt = t.number("dt", 0.01, minimum=SAMPLE_DT_RANGE[0], maximum=SAMPLE_DT_RANGE[1])
         t.finish()
     if (file is _MISSING) == (segments is _MISSING):
         raise _error(name, "must give exactly one of 'file' (a trace file) and 'segments' (inline)")
@@ -502,6 +510,7 @@ def _joystick_trace(value: Any, name: str, base: Path) -> JoystickTrace:
                 if not isinstance(seg, list) or len(seg) != 2:
                     raise _error(f"{name}.segments[{j}]", f"must be [duration [s], 6 deflections]; got {seg!r}")
                 segs.append((seg[0], seg[1]))
+            _check_segment_times([d for d, _ in segs], dt, f"{name}.segments")
             trace = trace_from_segments(segs, dt, interpolation=interpolation)  # type: ignore[arg-type]
     except TaskScriptError:
         raise
@@ -509,6 +518,17 @@ def _joystick_trace(value: Any, name: str, base: Path) -> JoystickTrace:
         field_name = f"{name}.file" if file is not _MISSING else f"{name}.segments"
         raise _error(field_name, f"is not a usable trace: {exc}") from exc
     return JoystickTrace(trace.times - trace.times[0], trace.samples, interpolation)
+
+
+def _check_segment_times(durations: list[Any], dt: float, name: str) -> None:
+    """Segment durations: numbers > 0 [s], together at most ``DURATION_MAX`` and ``STEPS_MAX`` samples of ``dt``."""
+    for j, d in enumerate(durations):
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not 0.0 < d <= DURATION_MAX:
+            raise _error(f"{name}[{j}]", f"must start with a duration > 0 and <= {DURATION_MAX:g} [s]; got {d!r}")
+    total = float(sum(durations))
+    if total > DURATION_MAX or total / dt > STEPS_MAX:
+        raise _error(name, f"last {total:g} s at dt = {dt:g} s; at most {DURATION_MAX:g} s and "
+                           f"{STEPS_MAX} samples are allowed")
 
 
 def _parse_end(value: Any, name: str, sources: dict[str, SourceConfig], has_target: bool, has_ft: bool,
