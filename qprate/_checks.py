@@ -35,6 +35,8 @@ def float_array(value: Any) -> np.ndarray:
             another object that is not a real number.
         ValueError: a ragged sequence.
     """
+    if type(value) is np.ndarray and value.dtype == np.float64:  # the common case, checked first
+        return value.copy()
     if value is None or isinstance(value, (str, bytes, bool, np.bool_, complex, np.complexfloating)):
         raise TypeError(f"not a real number: {type(value).__name__} {value!r:.60}")
     if isinstance(value, numbers.Real) and not isinstance(value, np.generic):
@@ -58,6 +60,10 @@ def as_array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
         InputShapeError: not real numbers (see :func:`float_array`), or of another shape.
         NonFiniteInputError: contains NaN or inf.
     """
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == shape:
+        arr = value.copy()
+        if math.isfinite(arr.sum()):  # a finite sum has no NaN or inf term
+            return arr
     try:
         arr = float_array(value)
     except (TypeError, ValueError) as exc:
@@ -236,3 +242,149 @@ def unknown_frame_message(model: pin.Model, role: str, name: str) -> str:
     names = [f.name for f in model.frames]
     shown = ", ".join(names[:40]) + (" ..." if len(names) > 40 else "")
     return f"{role} {name!r} is not a frame of the model; known frames: {shown}"
+
+
+# ---------------------------------------------------------------------- documented ranges of settings
+
+#: Largest task weight, ``rho``, null-space weight and objective gain accepted (dimensionless / [rad/s]).
+MAX_WEIGHT = 1e6
+#: Largest singular-neighbourhood threshold accepted [mixed m and rad units].
+MAX_THRESHOLD = 10.0
+#: Largest verification tolerance accepted [rad/s].
+MAX_VERIFY_TOL = 1e-3
+#: Largest acceleration limit accepted [rad/s^2 or m/s^2].
+MAX_ACCELERATION = 1e6
+#: Largest iteration cap a QP backend accepts (per solve).
+MAX_ITERATIONS = 10**6
+#: Largest magnitude of an entry of an assembled QP handed to a solver (its squares stay finite).
+QP_MAGNITUDE = 1e150
+
+
+def ranged_scalar(value: Any, name: str, lo: float, hi: float, *, lo_open: bool = False, unit: str = "") -> float:
+    """Return ``value`` as a finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``).
+
+    Raises:
+        InvalidParameterError: not one real number (see :func:`float_array`).
+        NonFiniteInputError: NaN or inf.
+        SettingRangeError: outside the range (the message gives the range).
+    """
+    from .errors import SettingRangeError
+
+    x = positive_scalar(value, name, allow_zero=True) if lo >= 0.0 else _real_scalar(value, name)
+    if x > hi or x < lo or (lo_open and x == lo):
+        span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+        raise SettingRangeError(f"{name} must lie in {span}{' ' + unit if unit else ''}; got {x:g}")
+    return x
+
+
+def _real_scalar(value: Any, name: str) -> float:
+    try:
+        arr = float_array(value)
+        if arr.size != 1:
+            raise ValueError(f"{arr.size} values")
+        x = float(arr.reshape(()))
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"{name} must be a real number; got {_describe(value)}") from exc
+    if not math.isfinite(x):
+        raise NonFiniteInputError(f"{name} must be finite; got {x}")
+    return x
+
+
+def ranged_vector(value: Any, n: int | None, name: str, lo: float, hi: float, *, lo_open: bool = False,
+                  unit: str = "") -> np.ndarray:
+    """Return a finite vector with every entry in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``).
+
+    Args:
+        value: a scalar (broadcast to ``n`` entries) or ``n`` values; with ``n`` None any 1-D
+            sequence of at least one value (its length is checked where it is used).
+        n: the length, or None.
+        name: the argument's name in error messages.
+        lo: the smallest value allowed.
+        hi: the largest value allowed.
+        lo_open: exclude ``lo`` itself.
+        unit: the unit named in error messages.
+
+    Raises:
+        InvalidParameterError: not real numbers (see :func:`float_array`).
+        InputShapeError: neither a scalar nor ``n`` values (or not 1-D).
+        NonFiniteInputError: NaN or inf.
+        SettingRangeError: an entry outside the range.
+    """
+    from .errors import SettingRangeError
+
+    try:
+        arr = float_array(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"{name} must be a number or {n or 'a vector of'} numbers; "
+                                    f"got {_describe(value)}") from exc
+    if arr.ndim == 0 and n is not None:
+        arr = np.full(n, float(arr))
+    if n is None and (arr.ndim != 1 or arr.size == 0):
+        raise InputShapeError(f"{name} must be a 1-D sequence of one value per joint; got shape {arr.shape}")
+    arr = as_vector(arr, arr.size if n is None else n, name)
+    bad = (arr > hi) | (arr < lo) | ((arr == lo) if lo_open else False)
+    if np.any(bad):
+        span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+        i = int(np.flatnonzero(bad)[0])
+        raise SettingRangeError(f"{name} must lie in {span}{' ' + unit if unit else ''} on every entry; "
+                                f"entry {i} is {arr[i]:g}")
+    return arr
+
+
+def acceleration_limits(value: Any, name: str = "acceleration_limits") -> np.ndarray | None:
+    """None, or ``(nv,)`` joint acceleration limits, each in ``(0, MAX_ACCELERATION]`` [rad/s^2 or m/s^2].
+
+    The one validator of acceleration limits (every resolver uses it); the length is checked
+    against the arm when a controller is built (:func:`check_acceleration_length`).
+
+    Raises:
+        InvalidParameterError / InputShapeError / NonFiniteInputError / SettingRangeError:
+            see :func:`ranged_vector` (a scalar is refused: give one value per joint).
+    """
+    if value is None:
+        return None
+    if np.ndim(value) == 0 and not isinstance(value, (str, bytes)):
+        raise InputShapeError(f"{name} must be a 1-D sequence of one value per joint [rad/s^2]; got "
+                              f"{_describe(value)}")
+    return ranged_vector(value, None, name, 0.0, MAX_ACCELERATION, lo_open=True, unit="rad/s^2")
+
+
+def check_acceleration_length(a_max: np.ndarray | None, nv: int, arm_name: str) -> None:
+    """Raise :class:`~qprate.errors.InputShapeError` unless ``a_max`` is None or has ``nv`` entries."""
+    if a_max is not None and a_max.shape != (nv,):
+        raise InputShapeError(f"acceleration_limits has {a_max.size} entries but arm {arm_name!r} has {nv} joints; "
+                              "give one acceleration limit per joint")
+
+
+def iteration_cap(value: Any, name: str, hi: int = MAX_ITERATIONS) -> int:
+    """Return ``value`` as an int in ``[1, hi]`` (an iteration cap); bools, floats and strings are refused.
+
+    Raises:
+        InvalidParameterError: not an integer.
+        SettingRangeError: outside ``[1, hi]``.
+    """
+    from .errors import SettingRangeError
+
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise InvalidParameterError(f"{name} must be an integer in [1, {hi}]; got {_describe(value)}")
+    if not 1 <= int(value) <= hi:
+        raise SettingRangeError(f"{name} must lie in [1, {hi}]; got {int(value)}")
+    return int(value)
+
+
+def qp_out_of_range(*arrays: np.ndarray | None) -> str:
+    """Why an assembled QP may not be handed to a solver, or ``""`` when it may.
+
+    Every entry of the given arrays (``P, q, lb, ub`` and, for a coupled cell, ``A, b``) must be
+    finite with magnitude at most :data:`QP_MAGNITUDE`; None entries are skipped.
+    """
+    for k, arr in enumerate(arrays):
+        if arr is None:
+            continue
+        a = np.asarray(arr, dtype=float)
+        if a.size and not np.all(np.isfinite(a)):
+            return f"assembled QP is not finite (array {k} holds NaN or inf); zero rate or scaled reference used"
+        if a.size and float(np.max(np.abs(a))) > QP_MAGNITUDE:
+            return (f"assembled QP out of range (an entry of array {k} exceeds {QP_MAGNITUDE:g}); "
+                    "zero rate or scaled reference used")
+    return ""

@@ -103,7 +103,9 @@ class Arm:
         wrist_frame: name of the Wrist frame; must lie after ``base_frame`` on the tree.
         name: label for logs and reports.
         velocity_limits: ``(nv,)`` symmetric joint-rate bounds [rad/s or m/s]; default
-            from the model; must be > 0.
+            from the model; must be > 0. ``inf`` (no limit, e.g. from an MJCF model) is accepted
+            for kinematics only: every controller refuses it when it is built (the joint-rate
+            box and the velocity scaling, ``docs/qp.md``, "Box", need finite bounds).
         position_limits: ``(lower, upper)`` pair of ``(nv,)`` arrays of joint-coordinate
             limits [rad or m], ``-inf`` / ``+inf`` for none; default from the model. A
             continuous joint takes only ``-inf`` / ``+inf``.
@@ -119,7 +121,7 @@ class Arm:
 
     Raises:
         FrameError: unknown frame names or a wrist that is not below the base.
-        ModelLoadError: unsupported joints on the chain.
+        ModelLoadError: unsupported joints on the chain, or fewer than 2 of them.
         JointLimitError: lower limit above upper, a finite position limit for a continuous
             joint, or non-positive velocity limits.
     """
@@ -135,8 +137,10 @@ class Arm:
         position_limits: tuple[np.ndarray, np.ndarray] | None = None,
         locked_configuration: np.ndarray | None = None,
     ) -> None:
+        if not isinstance(model, pin.Model):
+            raise ModelLoadError(f"model must be a pinocchio.Model (see qprate.load_model); got {type(model).__name__}")
         for role, frame in (("base_frame", base_frame), ("wrist_frame", wrist_frame)):
-            if not model.existFrame(frame):
+            if not isinstance(frame, str) or not model.existFrame(frame):
                 raise FrameError(unknown_frame_message(model, role, frame))
         fb, fw = model.getFrameId(base_frame), model.getFrameId(wrist_frame)
         jb, jw = model.frames[fb].parentJoint, model.frames[fw].parentJoint
@@ -149,6 +153,9 @@ class Arm:
             )
         for j in chain:
             check_chain_joint(model, j)
+        if len(chain) < 2:  # a (6, 1) Jacobian reaches the kernel as a vector: not supported
+            raise ModelLoadError(f"the chain from {base_frame!r} to {wrist_frame!r} has {len(chain)} joint; an arm "
+                                 "needs at least 2 joints")
         if locked_configuration is None:
             locked_configuration = pin.neutral(model)
         locked_configuration = as_vector(locked_configuration, model.nq, "locked_configuration")
@@ -172,6 +179,9 @@ class Arm:
             lower[self._lin_v] = self.model.lowerPositionLimit[self._lin_q]
             upper[self._lin_v] = self.model.upperPositionLimit[self._lin_q]
         else:
+            if not isinstance(position_limits, (tuple, list)) or len(position_limits) != 2:
+                raise InputShapeError(f"position_limits must be a (lower, upper) pair of (nv,) arrays; got "
+                                      f"{position_limits!r:.80}")
             lower = as_bound_vector(position_limits[0], self.nv, "position_limits[0]")
             upper = as_bound_vector(position_limits[1], self.nv, "position_limits[1]")
             limited = self._continuous & (np.isfinite(lower) | np.isfinite(upper))
@@ -192,9 +202,8 @@ class Arm:
         else:
             vel = as_bound_vector(velocity_limits, self.nv, "velocity_limits")
         if np.any(~(vel > 0.0)):
-            raise JointLimitError(
-                f"velocity limits must be > 0 for every joint (inf for none); got {vel.tolist()}"
-            )
+            raise JointLimitError(f"velocity limits must be > 0 for every joint (inf: none, kinematics only, "
+                                  f"controllers need finite ones, docs/qp.md, 'Box'); got {vel.tolist()}")
         self.q_min: np.ndarray = lower
         self.q_max: np.ndarray = upper
         self.v_max: np.ndarray = vel
@@ -268,20 +277,22 @@ class Arm:
             FrameError: unknown frame, or a frame not rigid with the last link.
             InputShapeError / NonFiniteInputError: a malformed pose.
         """
+        new = self.mrf_pose(mrf)
+        self._wrist_T_mrf = new
+        np.copyto(self._mrf_offset, new.translation)
+        self._definition_version += 1
+
+    def mrf_pose(self, mrf: pin.SE3 | str) -> pin.SE3:
+        """``Wrist_T_MRF`` [SE3, m] of an MRF given as :meth:`set_mrf` takes it, validated; nothing changes."""
         if isinstance(mrf, str):
             if not self.is_rigid_with_wrist(mrf):
                 raise FrameError(
                     f"MRF frame {mrf!r} is not rigid with the last link (parent joint differs from "
                     f"{self.wrist_frame!r}'s); the MRF must move with the wrist"
                 )
-            fid = self.frame_id(mrf)
             wrist = self.model.frames[self._wrist_id].placement
-            new = wrist.actInv(self.model.frames[fid].placement)
-        else:
-            new = as_se3(mrf, "MRF pose Wrist_T_MRF")
-        self._wrist_T_mrf = new
-        np.copyto(self._mrf_offset, new.translation)
-        self._definition_version += 1
+            return wrist.actInv(self.model.frames[self.frame_id(mrf)].placement)
+        return as_se3(mrf, "MRF pose Wrist_T_MRF")
 
     @property
     def mrf_offset(self) -> np.ndarray:

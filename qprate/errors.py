@@ -186,3 +186,37 @@ class StabilityWarning(UserWarning):
 
 class PhaseError(QprateError, RuntimeError):
     """A controller phase was called out of order (``commit`` with no ``solve`` since the last commit)."""
+
+
+class UsageError(QprateError, ValueError):
+    """A command-line option is unknown, missing, malformed or outside its documented range.
+
+    Attributes:
+        option: the offending option (e.g. ``"--rate"``), empty when not one option.
+        prog: the command it was given to (e.g. ``"qprate demo"``), empty when not known.
+    """
+
+    def __init__(self, message: str, option: str = "", prog: str = "") -> None:
+        super().__init__(message)
+        self.option = option
+        self.prog = prog
+
+
+class OutputPathError(QprateError, OSError):
+    """An output folder is a file, is not writable or cannot be created, or an output file would leave it.
+
+    Attributes:
+        path: the offending path.
+    """
+
+    def __init__(self, message: str, path: str = "") -> None:
+        super().__init__(message)
+        self.path = path
+
+
+class SettingRangeError(InvalidParameterError):
+    """A setting is a finite number outside its documented range (``rho`` above 1e6, a threshold above 10, ...).
+
+    The ranges keep every assembled QP far from overflow; they are listed where each setting
+    is documented (:class:`qprate.resolvers.QPResolver`, ``docs/qp.md``).
+    """

@@ -49,8 +49,9 @@ class JointBounds:
 
     Args:
         q_min, q_max: ``(nv,)`` joint-coordinate position limits [rad or m]; +-inf for none.
-        v_max: ``(nv,)`` symmetric velocity limits [rad/s or m/s], > 0.
-        a_max: ``(nv,)`` acceleration limits [rad/s^2], > 0, or None for none.
+        v_max: ``(nv,)`` symmetric velocity limits [rad/s or m/s], finite and > 0.
+        a_max: ``(nv,)`` acceleration limits [rad/s^2], > 0, or None for none (resolvers check
+            them with :func:`qprate._checks.acceleration_limits`, in ``(0, 1e6]``).
 
     Raises:
         JointLimitError: lower above upper, or non-positive velocity or acceleration limits.
@@ -70,7 +71,9 @@ class JointBounds:
         if np.any(q_min > q_max):
             raise JointLimitError(f"q_min must be <= q_max on every joint; got {q_min} > {q_max}")
         if np.any(~(v_max > 0)) or np.any(~np.isfinite(v_max)):
-            raise JointLimitError(f"v_max must be finite and > 0 on every joint; got {v_max.tolist()}")
+            raise JointLimitError(f"v_max must be finite and > 0 on every joint [rad/s or m/s] (an arm without "
+                                  f"velocity limits, e.g. from an MJCF model, needs Arm(velocity_limits=...) before "
+                                  f"a controller can use it); got {v_max.tolist()}")
         if a_max is not None:
             a_max = as_vector(a_max, n, "a_max")
             if np.any(a_max <= 0):

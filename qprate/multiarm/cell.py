@@ -22,6 +22,7 @@ controlled as a single arm).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import positive_scalar
+from .._fastmath import norm3
 from ..arm import Arm, as_se3
 from ..errors import CellModeError, CellSizeError, DuplicateArmError, InputShapeError
 
@@ -86,15 +88,27 @@ def mrf_jacobian(arm: Arm, out: np.ndarray | None = None) -> np.ndarray:
         out: optional ``(6, nv)`` array written in place.
     """
     r = arm.world_T_wrist.rotation @ arm.wrist_T_mrf.translation
-    shift = pin.SE3(np.eye(3), -r).toActionMatrix()
+    jac = arm.jacobian("world")
     if out is None:
-        return shift @ arm.jacobian("world")
-    np.matmul(shift, arm.jacobian("world"), out=out)
+        out = np.empty_like(jac)
+    # Rows of the action matrix of SE3(I, -r): v_M = J_v - [r]_x J_w, w_M = J_w.
+    jv, jw = jac[:3], jac[3:]
+    rx, ry, rz = float(r[0]), float(r[1]), float(r[2])
+    np.subtract(jv[0], ry * jw[2] - rz * jw[1], out=out[0])
+    np.subtract(jv[1], rz * jw[0] - rx * jw[2], out=out[1])
+    np.subtract(jv[2], rx * jw[1] - ry * jw[0], out=out[2])
+    out[3:] = jw
     return out
 
 
 def se3_mean(poses: Sequence[pin.SE3], iterations: int = 8, tol: float = 1e-14) -> pin.SE3:
     """Karcher mean of poses on SE3: ``M <- M exp6(mean_i log6(M^-1 P_i))`` until stationary."""
+    if len(poses) == 2:
+        # Two poses: the midpoint of the geodesic, M = P_0 exp6(log6(P_0^-1 P_1) / 2), is the
+        # stationary point of the iteration below (its first iterate).
+        half = pin.log6(poses[0].actInv(poses[1])).vector
+        half *= 0.5
+        return poses[0] * pin.exp6(pin.Motion(half))
     mean = poses[0].copy()
     for _ in range(iterations):
         step = np.mean([pin.log6(mean.actInv(p)).vector for p in poses], axis=0)
@@ -109,6 +123,11 @@ def pose_divergence(poses: Sequence[pin.SE3]) -> Divergence:
 
     Angles use ``2 asin(|R_i - R_j|_F / (2 sqrt 2))``, exact and well-conditioned near 0.
     """
+    if len(poses) == 2:
+        dp = poses[0].translation - poses[1].translation
+        dr = poses[0].rotation - poses[1].rotation
+        fro = math.sqrt(float(np.dot(dr.ravel(), dr.ravel()))) / (2.0 * math.sqrt(2.0))
+        return Divergence(norm3(dp), 2.0 * math.asin(min(max(fro, 0.0), 1.0)))
     pos = np.array([p.translation for p in poses])
     rot = np.array([p.rotation for p in poses])
     dp = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
@@ -205,8 +224,8 @@ class Cell:
             CellSizeError: not one configuration per arm.
             InputShapeError / NonFiniteInputError / InvalidParameterError: a malformed configuration.
         """
-        if isinstance(q, np.ndarray) and q.ndim == 1:
-            raise CellSizeError(f"{name} must hold one configuration per arm ({self.n}); got one flat array")
+        if (isinstance(q, np.ndarray) and q.ndim == 1) or not hasattr(q, "__iter__") or isinstance(q, (str, bytes)):
+            raise CellSizeError(f"{name} must hold one configuration per arm ({self.n}); got {q!r:.60}")
         q = list(q)
         if len(q) != self.n:
             raise CellSizeError(f"{name} must hold one configuration per arm ({self.n}); got {len(q)}")
@@ -252,18 +271,26 @@ class Cell:
             crfs: per-arm CRFs (``World_T_CRF`` or frame names); default the cell's CRF.
 
         Raises:
-            CellSizeError: a sequence of the wrong length (nothing changed).
+            CellSizeError: a sequence of the wrong length; FrameError / InputShapeError /
+                NonFiniteInputError: an unknown frame or a malformed pose. Every entry is
+                checked before any arm changes, so on error nothing changed.
         """
         for seq, what in ((mrfs, "mrfs"), (crfs, "crfs")):
-            if seq is not None and len(seq) != self.n:
-                raise CellSizeError(f"{what} must have one entry per arm ({self.n}); got {len(seq)}")
+            if seq is not None and (isinstance(seq, (str, bytes, pin.SE3)) or not hasattr(seq, "__len__")
+                                    or len(seq) != self.n):
+                raise CellSizeError(f"{what} must be a sequence of one entry per arm ({self.n}); got {seq!r:.80}")
         new_mrfs = list(self._own_mrf) if mrfs is None else [
-            m if isinstance(m, str) else as_se3(m, f"mrfs[{k}]") for k, m in enumerate(mrfs)
+            arm.mrf_pose(m) if isinstance(m, str) else as_se3(m, f"mrfs[{k}]")
+            for k, (arm, m) in enumerate(zip(self.arms, mrfs, strict=True))
+        ]
+        new_crfs = None if crfs is None else [
+            (arm.frame_id(c), c)[1] if isinstance(c, str) else as_se3(c, f"crfs[{k}]")
+            for k, (arm, c) in enumerate(zip(self.arms, crfs, strict=True))
         ]
         for arm, m in zip(self.arms, new_mrfs, strict=True):
             arm.set_mrf(m)
-        if crfs is not None:
-            for arm, c in zip(self.arms, crfs, strict=True):
+        if new_crfs is not None:
+            for arm, c in zip(self.arms, new_crfs, strict=True):
                 arm.set_crf(c)
         self._mode = "separate"
 

@@ -21,10 +21,11 @@ from typing import Any, Literal
 import numpy as np
 
 from .._checks import as_array, as_vector, positive_scalar
+from .._fastmath import max_abs_difference, shift_twist
 from ..arm import _COORDS, Coords
 from ..control import checked_configuration, checked_coords, checked_twist
 from ..control.protocols import Resolver
-from ..errors import CellSizeError, InputShapeError, PhaseError
+from ..errors import CellSizeError, InputShapeError, InvalidParameterError, PhaseError
 from ..qp.compiled import CompiledEngine, kernel_available, kernel_module
 from ..qp.step import RatePlan, StepResult
 from ..resolvers import Path, QPResolver, ReferenceResolver
@@ -32,6 +33,7 @@ from .cell import Cell, mrf_jacobian
 from .result import CellStepResult, StepSolutions
 
 _K = kernel_module() if kernel_available() else None
+_NAN = float("nan")
 
 ResolverSpec = Literal["qp", "reference"] | Resolver | Sequence[Resolver]
 
@@ -51,6 +53,9 @@ def make_resolvers(spec: Any, n: int) -> list[Any]:
         raise InputShapeError(f"resolver must be 'qp', 'reference', a resolver or one resolver per arm; got {spec!r}")
     if callable(getattr(spec, "engine", None)):
         return [spec]
+    if not isinstance(spec, Sequence) or not all(callable(getattr(r, "engine", None)) for r in spec):
+        raise InvalidParameterError(f"resolver must be 'qp', 'reference', a resolver or one resolver per arm; "
+                                    f"got {spec!r:.80}")
     out = list(spec)
     if len(out) != n:
         raise CellSizeError(f"need one resolver per arm ({n}); got {len(out)}")
@@ -277,10 +282,10 @@ class CellControllerBase:
 
     def _finish(self, results: Sequence[StepResult]) -> CellStepResult:
         self._t += self.dt
-        qdot = tuple(r.qdot for r in results)
         method = self.plan.method
         failure = self.plan.failure if method != self.method else ""
-        return finish_step(self.cell, self._jac, results, qdot, method, failure, self.auto_reestimate, self._t)
+        return finish_step(self.cell, self._jac, results, tuple([r.qdot for r in results]), method, failure,
+                           self.auto_reestimate, self._t)
 
 
 class DistributedCellController(CellControllerBase):
@@ -310,12 +315,16 @@ class DistributedCellController(CellControllerBase):
 def finish_step(cell: Cell, jac: Sequence[np.ndarray], results: Sequence[Any], qdot: tuple[np.ndarray, ...],
                 method: str, failure: str, auto_reestimate: bool, t: float) -> CellStepResult:
     """Divergence, equality residual and optional re-estimation after a step (both controllers)."""
-    joint = cell.mode == "joint"
-    div = cell.divergence() if joint else None
-    mismatch = twist_mismatch(cell, qdot, jac) if joint else float("nan")
-    rec = cell.reestimate(t) if joint and auto_reestimate else None
+    if cell.mode == "joint":
+        div = cell.divergence()
+        mismatch = _mrf_twist_mismatch(cell, qdot)
+        # reestimate acts only above the tolerances, judged on the same poses as div: skip it below them
+        exceeds = div.exceeds(cell.position_tolerance, cell.angle_tolerance)
+        rec = cell.reestimate(t) if auto_reestimate and exceeds else None
+    else:
+        div, mismatch, rec = None, _NAN, None
     return CellStepResult(
-        q_cmd=tuple(r.q_cmd for r in results),
+        q_cmd=tuple([r.q_cmd for r in results]),
         qdot=qdot,
         solutions=StepSolutions(results),
         method=method,
@@ -324,3 +333,12 @@ def finish_step(cell: Cell, jac: Sequence[np.ndarray], results: Sequence[Any], q
         failure=failure,
         reestimated=rec is not None,
     )
+
+
+def _mrf_twist_mismatch(cell: Cell, qdot: Sequence[np.ndarray]) -> float:
+    """:func:`twist_mismatch` from the wrist Jacobians: ``J_MRF,i qdot_i`` is the wrist twist shifted by Eq. 1."""
+    tw = []
+    for arm, qd in zip(cell.arms, qdot, strict=True):
+        x = np.dot(arm.jacobian("world"), qd)
+        tw.append(shift_twist(x, arm.data.oMf[arm.wrist_id].rotation @ arm.mrf_offset))
+    return max(max_abs_difference(w, tw[0]) for w in tw[1:]) if len(tw) > 1 else 0.0

@@ -41,7 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_array, as_vector, positive_scalar
+from .._checks import as_array, as_bound_vector, as_vector, float_array, positive_scalar
+from .._fastmath import cross3
 from ..errors import (
     CellSizeError,
     InfeasibleWrenchError,
@@ -51,6 +52,9 @@ from ..errors import (
 from ..solvers import QPBackend, QPProblem, Solution, make_backend, verify
 from ..solvers.polish import polish_active_set
 from .cell import as_se3
+
+#: Payload wrenches above this [N, N m] are distributed scaled to unit size (:meth:`LoadBalancer.solve`).
+WRENCH_SCALE = 1e3
 
 #: Standard gravity in World [m/s^2].
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -86,6 +90,24 @@ def payload_wrench(mass: float, com: np.ndarray = (0.0, 0.0, 0.0),  # type: igno
     out = -pin.SE3(np.eye(3), c).act(pin.Force(f_g, np.zeros(3))).vector
     if task is not None:
         out = out + as_vector(task, 6, "task wrench")
+    return out
+
+
+def weight_wrench(mass: float, com: np.ndarray, world_R_payload: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """:func:`payload_wrench` without ``task`` for validated arguments, written into ``out``.
+
+    ``out = -(f_g, c x f_g)`` with ``f_g = m P_R_World g`` (P axes about the P origin) [N, N m].
+
+    Args:
+        mass: payload mass [kg], >= 0.
+        com: ``(3,)`` centre of mass in P [m], finite.
+        world_R_payload: ``(3, 3)`` rotation of P in World.
+        out: ``(6,)`` float64 array written in place (returned).
+    """
+    f_g = world_R_payload.T @ GRAVITY
+    f_g *= mass
+    np.negative(f_g, out=out[:3])
+    cross3(com, f_g, out[3:], -1.0)
     return out
 
 
@@ -184,7 +206,10 @@ class LoadBalancer:
             raise CellSizeError(f"need one weight per grasp ({n}); got {len(ws)}")
         out = np.empty((n, 6, 6))
         for k, wk in enumerate(ws):
-            arr = np.asarray(wk, dtype=float) if not isinstance(wk, np.ndarray) else wk.astype(float)
+            try:
+                arr = float_array(wk)
+            except (TypeError, ValueError) as exc:
+                raise InputShapeError(f"weights[{k}] must be a number, (6,) or (6, 6) numbers; got {wk!r:.60}") from exc
             if arr.ndim == 0:
                 arr = float(arr) * np.eye(6)
             elif arr.shape == (6,):
@@ -209,11 +234,7 @@ class LoadBalancer:
             arr = list(seq)
             if len(arr) != n:
                 raise CellSizeError(f"{name} must have one (6,) bound per grasp ({n}); got {len(arr)}")
-            out = np.array([np.asarray(a, dtype=float) for a in arr])
-            if out.shape != (n, 6):
-                raise InputShapeError(f"{name} must be {n} bounds of shape (6,); got shape {out.shape}")
-            if np.any(np.isnan(out)):
-                raise InputShapeError(f"{name} must not contain NaN (+-inf means unbounded)")
+            out = np.array([_bound(a, f"{name}[{k}]") for k, a in enumerate(arr)])
             return out.ravel()
 
         lb, ub = read(lower, "lower", -np.inf), read(upper, "upper", np.inf)
@@ -250,12 +271,23 @@ class LoadBalancer:
     def solve(self, f_p: np.ndarray) -> WrenchDistribution:
         """Distribute ``F_p`` (6,) [N, N m] among the arms (QP through the backend).
 
+        A payload wrench with ``|F_p|_inf`` above ``WRENCH_SCALE`` (1e3) [N, N m] is solved
+        scaled to ``|F_p|_inf = 1`` (with the bounds) and scaled back: the problem is
+        homogeneous, and ``tol`` then holds relative to ``|F_p|_inf``.
+
         Raises:
             InputShapeError / NonFiniteInputError: ``F_p`` not 6 finite numbers.
             InfeasibleWrenchError: the bounds admit no distribution (backend infeasible or
                 its answer violates the equality / bounds beyond ``tol``).
         """
         problem = self.problem(f_p)
+        # The problem is homogeneous in (F_p, bounds, F): a large F_p is solved scaled to |F_p|_inf = 1
+        # and scaled back, so that the backend's absolute tolerances stay meaningful.
+        scale = float(np.max(np.abs(problem.b)))  # type: ignore[arg-type]
+        if scale > WRENCH_SCALE:
+            problem = QPProblem(problem.P, problem.q, A=problem.A, b=problem.b / scale,  # type: ignore[operator]
+                                lb=None if problem.lb is None else problem.lb / scale,
+                                ub=None if problem.ub is None else problem.ub / scale, metadata=problem.metadata)
         sol = self.backend.solve(problem)
         verdict = verify(problem, sol, self.tol)
         if not verdict.ok:
@@ -264,7 +296,10 @@ class LoadBalancer:
                 f"no wrench distribution supplies F_p within the per-arm bounds ({verdict.reason})"
             )
         x = sol.x if problem.lb is None else np.clip(sol.x, problem.lb, problem.ub)
-        return self._result(polish_active_set(problem, x), problem.b, "qp", sol)  # type: ignore[arg-type]
+        x = polish_active_set(problem, x)
+        if scale > WRENCH_SCALE:
+            x = x * scale
+        return self._result(x, self._payload(f_p), "qp", sol)
 
     def solve_closed_form(self, f_p: np.ndarray) -> WrenchDistribution:
         """Distribute ``F_p`` with :meth:`closed_form` (bounds ignored)."""
@@ -277,3 +312,14 @@ class LoadBalancer:
         residual = float(np.max(np.abs(pw.sum(axis=0) - f_p)))
         internal = (self._null @ x).reshape(self.n, 6)
         return WrenchDistribution(wr, pw, internal, residual, method, sol)
+
+
+def _bound(value: object, name: str) -> np.ndarray:
+    """One arm's ``(6,)`` wrench bound [N, N m] (+-inf for none, no NaN), or the named error."""
+    try:
+        ok = np.ndim(value) == 1  # type: ignore[arg-type]
+    except ValueError:  # ragged
+        ok = False
+    if not ok:
+        raise InputShapeError(f"{name} must be a (6,) wrench bound [N, N m] (+-inf for none); got {value!r:.60}")
+    return as_bound_vector(value, 6, name)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import positive_scalar
+from .._checks import MAX_WEIGHT, ranged_scalar
 
 if TYPE_CHECKING:
     from ..arm import Arm
@@ -29,13 +29,28 @@ class ConfigurationObjective(abc.ABC):
     ``grad H . qdot`` is the rate of change of ``H``.
 
     Args:
-        gain: the gain ``c`` of Eq. 7 (units of H's inverse times rad/s).
+        gain: the gain ``c`` of Eq. 7 (units of H's inverse times rad/s), in ``[0, 1e6]``
+            (:data:`qprate._checks.MAX_WEIGHT`; the range keeps the QP finite, ``docs/qp.md``).
+            Checked again whenever it is set.
+
+    Raises:
+        InvalidParameterError / NonFiniteInputError / SettingRangeError: a gain that is not
+            a finite number in ``[0, 1e6]``.
     """
 
     name: str = "objective"
 
     def __init__(self, gain: float = 1.0) -> None:
-        self.gain = positive_scalar(gain, f"{type(self).__name__}.gain", allow_zero=True)
+        self.gain = gain
+
+    @property
+    def gain(self) -> float:
+        """The Eq. 7 gain ``c`` in ``[0, 1e6]`` (validated on assignment)."""
+        return self._gain
+
+    @gain.setter
+    def gain(self, value: float) -> None:
+        self._gain = ranged_scalar(value, f"{type(self).__name__}.gain", 0.0, MAX_WEIGHT)
 
     @abc.abstractmethod
     def value(self, arm: Arm) -> float:
@@ -44,6 +59,25 @@ class ConfigurationObjective(abc.ABC):
     @abc.abstractmethod
     def gradient(self, arm: Arm) -> np.ndarray:
         """``(nv,)`` analytic gradient ``dH/dq`` along the joint rates (see the class docstring)."""
+
+
+def checked_objectives(objectives: object, name: str = "objectives") -> tuple[ConfigurationObjective, ...]:
+    """``objectives`` as a tuple of :class:`ConfigurationObjective` (the one validator of a resolver's objectives).
+
+    Raises:
+        InvalidParameterError: not an iterable of objectives (None included; give ``()`` for none).
+    """
+    from ..errors import InvalidParameterError
+
+    if isinstance(objectives, (str, bytes, ConfigurationObjective)) or not hasattr(objectives, "__iter__"):
+        raise InvalidParameterError(f"{name} must be a sequence of ConfigurationObjective (() for none); "
+                                    f"got {type(objectives).__name__}")
+    out = tuple(objectives)  # type: ignore[call-overload]
+    for k, obj in enumerate(out):
+        if not isinstance(obj, ConfigurationObjective):
+            raise InvalidParameterError(f"{name}[{k}] must be a ConfigurationObjective (Manipulability, "
+                                        f"JointLimitDistance, ...); got {type(obj).__name__}")
+    return out
 
 
 def combined_gradient(objectives: Sequence[ConfigurationObjective], arm: Arm) -> np.ndarray:

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_vector
+from .._checks import MAX_WEIGHT, as_vector, ranged_vector
 from ..errors import InvalidParameterError
 
 if TYPE_CHECKING:
@@ -23,7 +23,8 @@ class JointRateEnergy:
     ``E`` is the kinetic energy [J].
 
     Args:
-        weights: ``(nv,)`` positive diagonal of ``M``, or ``"inertia"``.
+        weights: ``(nv,)`` diagonal of ``M``, each in ``[1e-6, 1e6]`` (the range keeps the
+            metric's Cholesky factor and the QP finite, ``docs/qp.md``), or ``"inertia"``.
     """
 
     name = "joint_rate_energy"
@@ -38,7 +39,7 @@ class JointRateEnergy:
             w = as_vector(weights, int(np.size(weights)), "JointRateEnergy.weights")
             if w.ndim != 1 or w.size == 0 or np.any(w <= 0):
                 raise InvalidParameterError(f"JointRateEnergy.weights must all be > 0; got {w.tolist()}")
-            weights = w
+            weights = ranged_vector(w, None, "JointRateEnergy.weights", 1.0 / MAX_WEIGHT, MAX_WEIGHT)
         self.weights = weights
 
     def metric(self, arm: Arm) -> np.ndarray:

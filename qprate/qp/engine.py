@@ -21,9 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from .._checks import qp_out_of_range
 from ..arm import Arm, Coords
 from ..limits import JointBounds
-from ..solvers import verify
+from ..solvers import Solution, SolverStatus, verify
+from ..solvers.base import solve_normalised
 from ..solvers.polish import polish_active_set
 from . import spec
 from .result import Path, RateSolution
@@ -177,16 +179,24 @@ class StepEngine:
         problem = spec.stacked_qp(blocks, spec.closed_chain_rows(jm))
         self.general_problem = problem
         solver = backend if backend is not None else res.general_backend
-        sol = solver.solve(problem)
-        verdict = verify(problem, sol, res.verify_tol)
+        out_of_range = qp_out_of_range(problem.P, problem.q, problem.A, problem.lb, problem.ub)
+        if out_of_range:  # no backend sees a QP that is not finite
+            sol = Solution.failure(problem.n, SolverStatus.ERROR, str(getattr(solver, "name", "")), out_of_range)
+            ok, reason = False, out_of_range
+        else:
+            sol = solve_normalised(solver, problem)
+            verdict = verify(problem, sol, res.verify_tol)
+            ok, reason = verdict.ok, verdict.reason
         lb, ub = problem.lb, problem.ub
         assert lb is not None and ub is not None
         failure, path, scaling = "", Path.QP, 1.0
-        if verdict.ok:
+        if ok:
             x = polish_active_set(problem, np.clip(sol.x, lb, ub))
         else:
-            failure, path = verdict.reason, Path.FALLBACK_REFERENCE
-            x = np.concatenate([res.reference_unbounded(arm, t) for arm, t in zip(self.arms, tasks, strict=True)])
+            failure, path = reason, Path.FALLBACK_REFERENCE
+            with np.errstate(over="ignore", invalid="ignore"):  # an enormous command: zero rate below
+                x = np.concatenate([res.reference_unbounded(arm, t)
+                                    for arm, t in zip(self.arms, tasks, strict=True)])
             x, scaling = spec.scale_into_box(x, lb, ub)
         for b, (sl, task) in enumerate(zip(self.slices, tasks, strict=True)):
             qd = x[sl].copy()

@@ -24,15 +24,26 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import nonnegative_vector, positive_scalar
+from .._checks import (
+    MAX_THRESHOLD,
+    MAX_VERIFY_TOL,
+    MAX_WEIGHT,
+    check_acceleration_length,
+    qp_out_of_range,
+    ranged_scalar,
+    ranged_vector,
+)
+from .._checks import acceleration_limits as checked_acceleration
 from ..arm import Arm, TwistTask
-from ..errors import JointLimitError
+from ..errors import InvalidParameterError
 from ..limits import BoundsReport, JointBounds
 from ..objectives import ConfigurationObjective, JointRateEnergy, combined_gradient
+from ..objectives.base import checked_objectives
 from ..qp import spec
 from ..qp.compiled import OneShot
 from ..qp.result import Path, RateSolution
-from ..solvers import QPBackend, QPProblem, make_backend, verify
+from ..solvers import QPBackend, QPProblem, Solution, SolverStatus, make_backend, verify
+from ..solvers.base import solve_normalised
 
 COMPILED = "compiled"
 
@@ -43,25 +54,37 @@ class QPResolver:
     Args:
         backend: ``"compiled"`` (default: the compiled step, DAQP inside), a registry name
             (``"proxqp_dense"``, ``"osqp"``, ``"qpsolvers:NAME"``, ``"casadi:NAME"``, ...) or a
-            :class:`~qprate.solvers.QPBackend`.
-        task_weights: ``(6,)`` per-axis weights ``W`` in the task's coordinates, >= 0.
-        rho: joint-rate damping (>= 0); 0 reproduces the reference mode exactly where
+            :class:`~qprate.solvers.QPBackend` (an object with ``solve(problem)``); not None.
+        task_weights: ``(6,)`` per-axis weights ``W`` in the task's coordinates (or one scalar),
+            each in ``[0, 1e6]``.
+        rho: joint-rate damping in ``[0, 1e6]``; 0 reproduces the reference mode exactly where
             ``docs/qp.md`` says.
-        nullspace_weight: ``mu`` > 0, weight of the null-space objective term.
-        singular_threshold: ``sigma_min`` below which the singular-neighbourhood damping acts, > 0.
-        objectives: Eq. 7 objectives with their gains.
+        nullspace_weight: ``mu`` in ``(0, 1e6]``, weight of the null-space objective term.
+        singular_threshold: ``sigma_min`` below which the singular-neighbourhood damping acts,
+            in ``(0, 10]`` [mixed m and rad units].
+        objectives: a sequence of Eq. 7 objectives with their gains (each gain in ``[0, 1e6]``);
+            ``()`` for none.
         energy: joint-rate energy metric (default identity). The compiled step has the identity
             metric only: with a metric the problem is built in Python and solved by ``fallback``
             (or by the named ``backend``).
-        acceleration_limits: ``(nv,)`` [rad/s^2] or None.
-        verify_tol: accepted bound violation of an answer before it is rejected [rad/s].
+        acceleration_limits: ``(nv,)`` [rad/s^2 or m/s^2], each in ``(0, 1e6]``, or None; the
+            length must match every arm the resolver controls (checked when a controller is built).
+        verify_tol: accepted bound violation of an answer before it is rejected, in
+            ``(0, 1e-3]`` [rad/s].
+
+    The ranges (``qprate._checks.MAX_WEIGHT``, ``MAX_THRESHOLD``, ``MAX_VERIFY_TOL``,
+    ``MAX_ACCELERATION``) keep every assembled QP finite for any finite command; on top of them
+    every QP built in Python is checked finite (entries at most ``qprate._checks.QP_MAGNITUDE``)
+    before a backend sees it, and a QP that is not falls back as an answer that failed
+    verification (``docs/qp.md``, "Fallbacks") with the reason in ``failure``.
         recorder: called as ``recorder(problem, solution)`` after every step with the step's
             :class:`~qprate.solvers.QPProblem` and :class:`RateSolution`; None records nothing.
         fallback: the backend that solves a step the compiled kernel rejects (a name or a
             :class:`~qprate.solvers.QPBackend`; default ``"proxqp_dense"``).
 
     Raises:
-        InvalidParameterError / JointLimitError / SolverUnavailableError: malformed settings.
+        InvalidParameterError (:class:`~qprate.errors.SettingRangeError` out of range) /
+            InputShapeError / NonFiniteInputError / SolverUnavailableError: malformed settings.
     """
 
     mode = "qp"
@@ -81,16 +104,21 @@ class QPResolver:
         recorder: Callable[[QPProblem, RateSolution], None] | None = None,
         fallback: QPBackend | str = "proxqp_dense",
     ) -> None:
-        self.task_weights = nonnegative_vector(np.ones(6) if task_weights is None else task_weights, 6,
-                                               "task_weights")
-        self.rho = positive_scalar(rho, "rho", allow_zero=True)
-        self.nullspace_weight = positive_scalar(nullspace_weight, "nullspace_weight")
-        self.singular_threshold = positive_scalar(singular_threshold, "singular_threshold")
-        self.objectives = tuple(objectives)
-        self.energy = energy
-        self.acceleration_limits = _acceleration_limits(acceleration_limits)
-        self.verify_tol = positive_scalar(verify_tol, "verify_tol")
+        self.task_weights = ranged_vector(np.ones(6) if task_weights is None else task_weights, 6, "task_weights",
+                                          0.0, MAX_WEIGHT)
+        self.rho = ranged_scalar(rho, "rho", 0.0, MAX_WEIGHT)
+        self.nullspace_weight = ranged_scalar(nullspace_weight, "nullspace_weight", 0.0, MAX_WEIGHT, lo_open=True)
+        self.singular_threshold = ranged_scalar(singular_threshold, "singular_threshold", 0.0, MAX_THRESHOLD,
+                                                lo_open=True)
+        self.objectives = checked_objectives(objectives)
+        self.energy = checked_energy(energy)
+        self.acceleration_limits = checked_acceleration(acceleration_limits)
+        self.verify_tol = ranged_scalar(verify_tol, "verify_tol", 0.0, MAX_VERIFY_TOL, lo_open=True, unit="rad/s")
+        if recorder is not None and not callable(recorder):
+            raise InvalidParameterError(f"recorder must be callable or None; got {type(recorder).__name__}")
         self.recorder = recorder
+        check_backend(backend, "backend")
+        check_backend(fallback, "fallback")
         if isinstance(backend, str) and backend == COMPILED and energy is not None:
             backend = fallback  # the compiled step has the identity metric only (see the class docstring)
         if isinstance(backend, str) and backend == COMPILED:
@@ -143,8 +171,10 @@ class QPResolver:
         lb, ub, report = self.bounds_for(arm).box(q, dt, qdot_prev)
         metric = None if self.energy is None else self.energy.metric(arm)
         z = combined_gradient(self.objectives, arm) if self.objectives else None
-        problem, info = spec.rate_qp(task.jacobian, task.target, lb, ub, z, weights=self.task_weights, rho=self.rho,
-                                     mu=self.nullspace_weight, threshold=self.singular_threshold, metric=metric)
+        with np.errstate(over="ignore", invalid="ignore"):  # an enormous command: checked before any solver
+            problem, info = spec.rate_qp(task.jacobian, task.target, lb, ub, z, weights=self.task_weights,
+                                         rho=self.rho, mu=self.nullspace_weight, threshold=self.singular_threshold,
+                                         metric=metric)
         problem.metadata.update({"robot": arm.name, "dof": arm.nv, "dt": dt})
         return problem, report, info.sigma_min, info.damping
 
@@ -178,13 +208,19 @@ class QPResolver:
         lb, ub = problem.lb, problem.ub
         assert lb is not None and ub is not None  # built with a box above
         solver = self.general_backend if backend is None else backend
-        solution = solver.solve(problem)
-        verdict = verify(problem, solution, self.verify_tol)
+        out_of_range = qp_out_of_range(problem.P, problem.q, lb, ub)
+        if out_of_range:  # no backend sees a QP that is not finite
+            solution = Solution.failure(problem.n, SolverStatus.ERROR, str(getattr(solver, "name", "")), out_of_range)
+            ok, reason = False, out_of_range
+        else:
+            solution = solve_normalised(solver, problem)
+            verdict = verify(problem, solution, self.verify_tol)
+            ok, reason = verdict.ok, verdict.reason
         scaling = 1.0
-        if verdict.ok:
+        if ok:
             qdot, path, failure = np.clip(solution.x, lb, ub), Path.QP, ""
         else:
-            failure = verdict.reason
+            failure = reason
             with np.errstate(over="ignore", invalid="ignore"):  # an enormous command: zero rate below
                 fallback = self.reference_unbounded(arm, task)
             qdot, scaling = spec.scale_into_box(fallback, lb, ub)
@@ -207,6 +243,8 @@ class QPResolver:
         from ..qp.compiled import CompiledEngine
         from ..qp.engine import StepEngine
 
+        for arm in arms:
+            check_acceleration_length(self.acceleration_limits, arm.nv, arm.name)
         if self.compiled:
             return CompiledEngine(arms, self, dt, q0, coupled=coupled)
         return StepEngine(arms, self, dt, q0)
@@ -216,12 +254,16 @@ class QPResolver:
                 f"singular_threshold={self.singular_threshold})")
 
 
-def _acceleration_limits(acceleration_limits: Any) -> np.ndarray | None:
-    if acceleration_limits is None:
-        return None
-    acc = np.asarray(acceleration_limits, dtype=float) if np.ndim(acceleration_limits) else None
-    if acc is None or acc.ndim != 1 or not np.all(np.isfinite(acc)) or np.any(acc <= 0):
-        raise JointLimitError(
-            f"acceleration_limits must be a 1-D array of finite values > 0 [rad/s^2]; got {acceleration_limits!r}"
-        )
-    return acc
+def check_backend(backend: Any, name: str) -> None:
+    """Raise :class:`~qprate.errors.InvalidParameterError` unless ``backend`` is a name or has ``solve``."""
+    if isinstance(backend, str) or callable(getattr(backend, "solve", None)):
+        return
+    raise InvalidParameterError(f"{name} must be 'compiled', a backend name ('proxqp_dense', 'osqp', "
+                                f"'qpsolvers:NAME', ...) or a QPBackend; got {type(backend).__name__}")
+
+
+def checked_energy(energy: Any) -> JointRateEnergy | None:
+    """``energy`` if it is None or a :class:`~qprate.objectives.JointRateEnergy`."""
+    if energy is None or isinstance(energy, JointRateEnergy):
+        return energy
+    raise InvalidParameterError(f"energy must be a JointRateEnergy or None; got {type(energy).__name__}")

@@ -26,9 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import positive_scalar
+from .._checks import MAX_THRESHOLD, ranged_scalar
 from ..arm import Arm, TwistTask
 from ..objectives import ConfigurationObjective, JointRateEnergy, combined_gradient
+from ..objectives.base import checked_objectives
 from ..qp import spec
 from ..qp.compiled import OneShot
 from ..qp.result import Path, RateSolution
@@ -40,10 +41,15 @@ class ReferenceResolver:
 
     Args:
         singular_threshold: switch to the damped SVD when the smallest singular value of the
-            task Jacobian falls below this (mixed units of m and rad), > 0.
-        objectives: Eq. 7 objectives ``H(q)`` with their gains ``c``.
+            task Jacobian falls below this (mixed units of m and rad), in ``(0, 10]``.
+        objectives: a sequence of Eq. 7 objectives ``H(q)`` with their gains ``c`` (each in
+            ``[0, 1e6]``); ``()`` for none.
         energy: joint-rate energy metric for the weighted pseudoinverse (default identity;
             with a metric the rates are computed in Python).
+
+    Raises:
+        InvalidParameterError (:class:`~qprate.errors.SettingRangeError` out of range) /
+            NonFiniteInputError: malformed settings (ranges as :class:`~qprate.resolvers.QPResolver`).
     """
 
     mode = "reference"
@@ -53,9 +59,12 @@ class ReferenceResolver:
     def __init__(self, singular_threshold: float = 0.04,
                  objectives: Sequence[ConfigurationObjective] = (),
                  energy: JointRateEnergy | None = None) -> None:
-        self.singular_threshold = positive_scalar(singular_threshold, "singular_threshold")
-        self.objectives = tuple(objectives)
-        self.energy = energy
+        from .qp import checked_energy
+
+        self.singular_threshold = ranged_scalar(singular_threshold, "singular_threshold", 0.0, MAX_THRESHOLD,
+                                                lo_open=True)
+        self.objectives = checked_objectives(objectives)
+        self.energy = checked_energy(energy)
         self.compiled = energy is None
         self._once: weakref.WeakKeyDictionary[Arm, OneShot] = weakref.WeakKeyDictionary()
 

@@ -39,9 +39,10 @@ import weakref
 import numpy as np
 from scipy.optimize import linprog
 
-from .._checks import positive_scalar
+from .._checks import acceleration_limits as checked_acceleration
+from .._checks import check_acceleration_length, ranged_scalar
 from ..arm import Arm, TwistTask
-from ..errors import JointLimitError
+from ..errors import InvalidParameterError
 from ..limits import BoundsReport, JointBounds
 from ..qp.result import Path, RateSolution
 from .qp import QPResolver
@@ -55,24 +56,23 @@ class ScaledResolver:
     A general-path resolver: controllers run it through :class:`~qprate.qp.engine.StepEngine`.
 
     Args:
-        acceleration_limits: ``(nv,)`` [rad/s^2] or None (as :class:`QPResolver`).
-        range_tol: relative tolerance on the part of ``X`` outside the range of ``J`` (> 0).
+        acceleration_limits: ``(nv,)`` [rad/s^2] or None (validated as :class:`QPResolver`'s,
+            each in ``(0, 1e6]``).
+        range_tol: relative tolerance on the part of ``X`` outside the range of ``J``, in ``(0, 1]``.
         recovery: resolver used when no ``s >= 0`` is feasible (default: a new
             :class:`QPResolver` with the same acceleration limits).
+
+    Raises:
+        InvalidParameterError / InputShapeError / NonFiniteInputError: malformed settings.
     """
 
     def __init__(self, *, acceleration_limits: np.ndarray | None = None, range_tol: float = 1e-9,
                  recovery: QPResolver | None = None) -> None:
-        if acceleration_limits is not None:
-            acc = np.asarray(acceleration_limits, dtype=float) if np.ndim(acceleration_limits) else None
-            if acc is None or acc.ndim != 1 or not np.all(np.isfinite(acc)) or np.any(acc <= 0):
-                raise JointLimitError(
-                    f"acceleration_limits must be a 1-D array of finite values > 0 [rad/s^2]; "
-                    f"got {acceleration_limits!r}"
-                )
-            acceleration_limits = acc
+        acceleration_limits = checked_acceleration(acceleration_limits)
         self.acceleration_limits = acceleration_limits
-        self.range_tol = positive_scalar(range_tol, "range_tol")
+        self.range_tol = ranged_scalar(range_tol, "range_tol", 0.0, 1.0, lo_open=True)
+        if recovery is not None and not isinstance(recovery, QPResolver):
+            raise InvalidParameterError(f"recovery must be a QPResolver or None; got {type(recovery).__name__}")
         self.recovery = QPResolver(acceleration_limits=acceleration_limits) if recovery is None else recovery
         self._bounds: weakref.WeakKeyDictionary[Arm, JointBounds] = weakref.WeakKeyDictionary()
 
@@ -121,6 +121,8 @@ class ScaledResolver:
         """The general step engine of a controller over ``arms``."""
         from ..qp.engine import StepEngine
 
+        for arm in arms:  # type: ignore[attr-defined]
+            check_acceleration_length(self.acceleration_limits, arm.nv, arm.name)
         return StepEngine(arms, self, dt, q0)  # type: ignore[arg-type]
 
     def resolve(self, arm: Arm, task: TwistTask, q: np.ndarray, dt: float,
@@ -128,7 +130,10 @@ class ScaledResolver:
         """Joint rates for ``task``; see the module docstring."""
         t0 = time.perf_counter()
         lb, ub, report = self.bounds_for(arm).box(q, dt, qdot_prev)
-        s, qdot, sigma_min = self.max_scaling(task.jacobian, task.target, lb, ub)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # an enormous command: recovery below
+            s, qdot, sigma_min = self.max_scaling(task.jacobian, task.target, lb, ub)
+        if qdot is not None and not (np.all(np.isfinite(qdot)) and np.isfinite(s)):
+            qdot = None  # a finite but enormous command overflowed: the recovery QP (checked finite) decides
         if qdot is None:
             sol = self.recovery.resolve(arm, task, q, dt, qdot_prev)
             sol.failure = "no direction-preserving rate is feasible (zero rate outside the box); " + (

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+import dataclasses
 
 import numpy as np
 
@@ -24,6 +25,11 @@ class QPBackend(abc.ABC):
     def solve(self, problem: QPProblem, initial_guess: np.ndarray | None = None) -> Solution:
         """Solve ``problem``; never raises for numerical failure, reports it in the status."""
 
+    @property
+    def iteration_cap(self) -> int | None:
+        """Most iterations one :meth:`solve` can take, as the backend counts them (None: the solver's own cap)."""
+        return None
+
     def reset(self) -> None:  # noqa: B027 - optional hook, stateless backends keep nothing
         """Forget any warm-start state."""
 
@@ -35,3 +41,28 @@ class QPBackend(abc.ABC):
                 problem.n, SolverStatus.PRIMAL_INFEASIBLE, "", "box bounds with lb > ub"
             )
         return None
+
+
+#: A QP whose largest cost entry ``max(|P|, |q|)`` exceeds this is solved with its cost divided by it.
+COST_SCALE_LIMIT = 1e6
+
+
+def solve_normalised(backend: QPBackend, problem: QPProblem, limit: float = COST_SCALE_LIMIT) -> Solution:
+    """``backend.solve(problem)``, with the cost ``(P, q)`` divided by ``s = max(|P|, |q|)`` when ``s > limit``.
+
+    Dividing the cost by ``s > 0`` keeps the minimiser; it keeps a solver's absolute
+    tolerances meaningful for an enormous (but finite) command, where the multipliers are of
+    the size of ``q`` and could never meet an absolute dual tolerance (ProxQP then iterates to
+    its cap). The returned multipliers are scaled back to ``problem``; problems with
+    ``s <= limit`` (every ordinary control step) are solved as they are.
+    """
+    s = max(float(np.max(np.abs(problem.P))) if problem.P.size else 0.0,
+            float(np.max(np.abs(problem.q))) if problem.q.size else 0.0)
+    if not s > limit or not np.isfinite(s):
+        return backend.solve(problem)
+    sol = backend.solve(dataclasses.replace(problem, P=problem.P / s, q=problem.q / s))
+    for attr in ("y", "z", "z_box"):
+        value = getattr(sol, attr, None)
+        if value is not None:
+            setattr(sol, attr, value * s)
+    return sol

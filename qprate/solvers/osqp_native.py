@@ -27,6 +27,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from .._checks import iteration_cap
 from .base import QPBackend
 from .optimality import kkt_check, polish_box
 from .problem import QPProblem
@@ -128,11 +129,17 @@ class OSQPNative(QPBackend):
 
     def __init__(self, settings: dict[str, Any] | None = None, warm_start: bool = True) -> None:
         self.settings = {**DEFAULT_SETTINGS, **(settings or {})}
+        self.settings["max_iter"] = iteration_cap(self.settings["max_iter"], "settings['max_iter']")
         self.warm_start = warm_start
         self._solver: osqp.OSQP | None = None
         self._key: tuple[int, int, int] | None = None
         self._p_idx: tuple[np.ndarray, np.ndarray] | None = None
         self._a_idx: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def iteration_cap(self) -> int:
+        """Most ADMM iterations one solve can take (the ``max_iter`` setting, default 200 000)."""
+        return int(self.settings["max_iter"])
 
     def reset(self) -> None:
         """Drop the solver object; the next solve sets a new one up."""

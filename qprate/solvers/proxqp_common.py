@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from proxsuite import proxqp
 
+from .._checks import iteration_cap
 from .base import QPBackend
 from .optimality import kkt_check, polish_box, stationarity_violation
 from .problem import QPProblem
@@ -47,19 +48,37 @@ class ProxQPBackend(QPBackend):
 
     Args:
         eps_abs: absolute primal/dual residual and duality-gap tolerance (default 1e-10).
-        max_iter: iteration cap.
+        max_iter: cap on ProxQP's outer (proximal) iterations per solve, in ``[1, 10^6]``.
+        max_iter_in: cap on its inner iterations per outer iteration, in ``[1, 10^6]``.
         warm_start: warm-start each solve from the previous result.
         polish: polish box-constrained answers on their active set.
+
+    ProxQP counts every inner iteration in ``info.iter`` (reported as
+    :attr:`~qprate.solvers.Solution.iterations`); one solve takes at most
+    :attr:`iteration_cap` ``= max_iter (max_iter_in + 1)`` of them and a step at most two solves
+    (a warm-started answer that is not optimal is solved again cold). The defaults (300 and
+    200) are ten times what the slowest recorded control step needed (513 outer and 1525 inner
+    iterations in all); ProxQP's own defaults (10^4 and 1500) allow 1.5e7 iterations, tens of
+    seconds per step.
+
+    Raises:
+        InvalidParameterError: a cap that is not an integer in ``[1, 10^6]``.
     """
 
-    def __init__(self, eps_abs: float = 1e-10, max_iter: int = 10_000, warm_start: bool = True,
-                 polish: bool = True) -> None:
+    def __init__(self, eps_abs: float = 1e-10, max_iter: int = 300, warm_start: bool = True,
+                 polish: bool = True, max_iter_in: int = 200) -> None:
         self.eps_abs = eps_abs
-        self.max_iter = max_iter
+        self.max_iter = iteration_cap(max_iter, "max_iter")
+        self.max_iter_in = iteration_cap(max_iter_in, "max_iter_in")
         self.warm_start = warm_start
         self.polish = polish
         self._qp: Any = None
         self._dims: tuple[int, int, int] | None = None
+
+    @property
+    def iteration_cap(self) -> int:
+        """Most iterations (as ProxQP counts them, inner ones) one solve can take."""
+        return self.max_iter * (self.max_iter_in + 1)
 
     def reset(self) -> None:
         """Drop the solver object; the next solve sets a new one up."""
@@ -70,6 +89,7 @@ class ProxQPBackend(QPBackend):
         qp.settings.eps_abs = self.eps_abs
         qp.settings.eps_rel = 0.0
         qp.settings.max_iter = self.max_iter
+        qp.settings.max_iter_in = self.max_iter_in
         qp.settings.check_duality_gap = True
         qp.settings.eps_duality_gap_abs = self.eps_abs
         qp.settings.eps_duality_gap_rel = 0.0

@@ -94,7 +94,8 @@ class SummingJunction:
         clock: clock used when :meth:`step` is called without a time [s].
 
     Raises:
-        InvalidParameterError: duplicate names, or an object that is no source.
+        InvalidParameterError: duplicate names, an object that is no source, or a clock that
+            is not callable.
         FrameError: unknown ``coords``.
     """
 
@@ -108,6 +109,9 @@ class SummingJunction:
     ) -> None:
         self.coords = check_coords(coords)
         self.name = check_name(name, "junction name")
+        if not callable(clock):
+            raise InvalidParameterError(f"clock must be a callable returning the time [s] (e.g. time.monotonic); "
+                                        f"got {type(clock).__name__}")
         self.clock = clock
         wrapped = [as_source(s) for s in sources]
         names = [s.name for s in wrapped]
