@@ -1,8 +1,24 @@
-"""The per-step record of the beam cell's closed loop (:class:`BeamLog`)."""
+"""The per-step record of the beam cell's closed loop (:class:`BeamLog`, :func:`record_step`).
+
+Frames and the squeeze force are those of :mod:`qprate.multiarm.plant_loop`; units [s], [m],
+[rad], [N], [N m] (``docs/architecture.md``, "Several arms").
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+
+from .load_balance import GRAVITY as _GRAVITY
+from .motion import SeparateMotion, SharedMotion
+from .result import CellStepResult
+
+if TYPE_CHECKING:
+    from .beam_scene import BeamScene
+
+
 
 
 class BeamLog:
@@ -30,6 +46,10 @@ class BeamLog:
         load_scale: (N,) :attr:`BeamCellLoop.load_scale` of the step.
         arm_error: (N, 2, 6) separate mode: each arm's pose error to its own path pose
             (World axes) [m, rad] (zeros for a command that is no :class:`SeparateMotion`).
+        cycle_time: (N,) wall time of the step's control cycle [s]: encoders, sensors,
+            sources, load balancing, safety layer, cell controller, MRF bookkeeping, commands
+            and this record, i.e. everything of :meth:`BeamCellLoop.step` but the physics.
+        physics_time: (N,) wall time of the step's physics (:meth:`Plant.step`) [s].
     """
 
     def __init__(self, steps: int) -> None:
@@ -51,8 +71,61 @@ class BeamLog:
         self.welded = np.zeros(n, dtype=bool)
         self.load_scale = np.zeros(n)
         self.arm_error = np.zeros((n, 2, 6))
+        self.cycle_time = np.zeros(n)
+        self.physics_time = np.zeros(n)
         self.count = 0
 
     def view(self, name: str) -> np.ndarray:
         """The filled rows of field ``name``."""
         return getattr(self, name)[: self.count]
+
+
+def held_result(q_cmd: Sequence[np.ndarray]) -> CellStepResult:
+    """The record of a step in which the safety layer held every arm at ``q_cmd`` [rad] (zero rate)."""
+    q = tuple(np.array(qi, dtype=float) for qi in q_cmd)
+    return CellStepResult(q_cmd=q, qdot=tuple(np.zeros_like(qi) for qi in q), solutions=(), method="held",
+                          divergence=None, twist_mismatch=float("nan"))
+
+
+def record_step(log: BeamLog, scene: BeamScene, k: int, t: float, res: CellStepResult, shared: Any,
+                f_des: np.ndarray, load_scale: float, joint: bool) -> None:
+    """Fill row ``k`` of ``log`` after a step (its ``wrench_S`` and ``f_mrf`` are already set).
+
+    Args:
+        log: the loop's log.
+        scene: the plant scene (plant-side beam pose and sensor orientations).
+        k: the row.
+        t: plant time of the measurement [s].
+        res: the step's result.
+        shared: the step's command (a :class:`SharedMotion` or :class:`SeparateMotion` logs its errors).
+        f_des: ``(2, 6)`` the arms' ``F_DES,i`` (MRF axes, MRF origin) [N, N m].
+        load_scale: fraction of the beam's weight carried [-].
+        joint: whether the cell was in joint mode.
+    """
+    log.time[k] = t
+    log.f_des[k] = f_des
+    d = scene.plant.data
+    beam_R = d.xmat[scene.beam_body].reshape(3, 3)
+    for i, s in enumerate(scene.sensors):
+        world_R_s = d.site_xmat[s.site_id].reshape(3, 3)
+        # Force part of the compensated reading (ToolLoad.compensate), then in World axes on the beam.
+        f = log.wrench_S[k, i, :3] - s.tool.mass * (world_R_s.T @ _GRAVITY)
+        np.negative(world_R_s @ f, out=log.force_world[k, i])
+    fb = log.force_world[k] @ beam_R  # (2, 3) beam axes
+    log.internal[k] = 0.5 * (fb[0] - fb[1])
+    log.squeeze[k] = 0.5 * (fb[1, 0] - fb[0, 0])
+    div = res.divergence
+    log.divergence[k] = (np.nan, np.nan) if div is None else (div.position, div.angle)
+    if isinstance(shared, SharedMotion):
+        log.mrf_error[k] = shared.error
+    elif isinstance(shared, SeparateMotion):
+        log.arm_error[k] = shared.errors
+    for i, qd in enumerate(res.qdot):
+        log.qdot[k, i] = qd
+    log.joint[k] = joint
+    log.welded[k] = scene.grasped
+    log.load_scale[k] = load_scale
+    log.beam_pos[k] = d.xpos[scene.beam_body]
+    log.twist_mismatch[k] = res.twist_mismatch
+    log.reestimated[k] = res.reestimated
+    log.count = k + 1

@@ -4,7 +4,7 @@ Per control step at plant time ``t`` [s] (:meth:`BeamCellLoop.step`):
 
 1. read both arms' encoders ``q_enc,i`` [rad]; the controller's joint angles are
    ``q_i = q_enc,i + delta_i`` (``delta_i`` the injected joint-zero calibration error, zero
-   by default), and both arms' kinematics are updated at them (:meth:`Cell.update`);
+   by default), and both arms' kinematics are updated at them (the controller's ``update``, step 5);
 2. read both F/T sensors ``F_S,i`` (S axes, about the S origin, the environment's wrench on
    the tool) and hand each to its arm's :class:`~qprate.sources.ForceSource`;
 3. load balancing: ``F_p`` (the wrench the arms must apply to the beam, MRF axes about the
@@ -26,7 +26,10 @@ Per control step at plant time ``t`` [s] (:meth:`BeamCellLoop.step`):
    (:class:`~qprate.multiarm.CellStepResult`);
 5. the cell controller (any :class:`~qprate.control.protocols.CellController`, by default a
    :class:`DistributedCellController`) resolves the twists at the measured ``q_i`` and
-   integrates its commanded angles (its ``step``); the plant gets ``q_cmd,i - delta_i``;
+   integrates its commanded angles; the plant gets ``q_cmd,i - delta_i``. The kinematics of
+   step 1 are the controller's ``update`` (or the safety layer's, when it offers ``update``
+   and ``step_updated``), so they are computed once per step; then ``solve`` and ``commit``
+   (or the safety layer's ``step_updated``);
    with ``auto_reestimate`` the cell re-estimates the MRF (:meth:`Cell.reestimate`) whenever
    the divergence exceeds its tolerances, and the grasp maps of the load balancer follow;
 6. the plant advances one control period; the row is logged.
@@ -88,6 +91,7 @@ servos and the F/T readings change gradually instead of in one step.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from time import perf_counter
 from typing import Any
 
 import numpy as np
@@ -100,7 +104,7 @@ from ..errors import CellModeError, CellSizeError, InvalidParameterError
 from ..models import load_arm
 from ..sources.base import change_coords
 from ..sources.force import ForceSource
-from .beam_log import BeamLog
+from .beam_log import BeamLog, held_result, record_step
 from .beam_scene import BEAM_GRASPS, BEAM_MASS, PREFIXES, BeamScene
 from .calibration import (
     CalibrationError,
@@ -109,9 +113,9 @@ from .calibration import (
     vertical_shares,
     weights_for_vertical_share,
 )
-from .cell import Cell, Divergence, se3_mean
+from .cell import Cell, se3_mean
 from .distributed import DistributedCellController, check_twists
-from .load_balance import LoadBalancer, payload_wrench
+from .load_balance import LoadBalancer, weight_wrench
 from .motion import ScriptedTwist, SeparateMotion, SharedCommand, SharedMotion, hold, minimum_jerk
 from .result import CellStepResult
 
@@ -184,6 +188,11 @@ class BeamCellLoop:
             ``method``, ``resolver`` and ``auto_reestimate`` are the factory's business).
         fma_combine: ``"per_arm"``, ``"mean"`` (:data:`FMA_COMBINE`; module doc) or None: per
             arm for a distributed controller, the mean for any other.
+        supervisor: None, or ``supervisor(controller)`` returning the safety layer around the
+            cell controller built at :meth:`start` (e.g. :class:`qprate.safety.SafeCellController`):
+            every step then goes through its ``step(command, coords, q_measured, t=t)``, whose
+            record's ``result`` is the step's :class:`CellStepResult` (None while it holds the
+            arms); the record is :attr:`last_safety`.
 
     Raises:
         CellSizeError: not two arms.
@@ -197,7 +206,8 @@ class BeamCellLoop:
                  k_f: np.ndarray = DEFAULT_FMA_GAINS, weights: Sequence[np.ndarray] | None = None,
                  resolver: Any = "qp", auto_reestimate: bool = True, position_tolerance: float = 1e-3,
                  angle_tolerance: float = 1e-2, steps: int = 10_000, method: str = "distributed",
-                 controller_factory: ControllerFactory | None = None, fma_combine: str | None = None) -> None:
+                 controller_factory: ControllerFactory | None = None, fma_combine: str | None = None,
+                 supervisor: Callable[[Any], Any] | None = None) -> None:
         if controller_factory is None:
             if method not in METHODS:
                 raise InvalidParameterError(f"method {method!r} unknown; allowed: {', '.join(map(repr, METHODS))}")
@@ -205,6 +215,8 @@ class BeamCellLoop:
         elif not callable(controller_factory):
             raise InvalidParameterError("controller_factory must be a callable factory(cell, dt, q0) returning a "
                                         f"cell controller; got {controller_factory!r}")
+        if supervisor is not None and not callable(supervisor):
+            raise InvalidParameterError(f"supervisor must be a callable supervisor(controller); got {supervisor!r}")
         if fma_combine is not None and fma_combine not in FMA_COMBINE:
             raise InvalidParameterError(f"fma_combine {fma_combine!r} unknown; allowed: "
                                         f"{', '.join(map(repr, FMA_COMBINE))} or None")
@@ -249,6 +261,11 @@ class BeamCellLoop:
         self.mrf_com = np.zeros(3)
         #: The cell controller (built by :meth:`start`; any ``CellController``).
         self.controller: Any = None
+        #: The safety layer around :attr:`controller` (built by :meth:`start`), or None.
+        self.safety: Any = None
+        self._supervisor = supervisor
+        self.last_safety: Any = None
+        self._phased = False  # whether the safety layer offers update / step_updated (module doc, 5.)
         self._per_arm = True
         self.last: CellStepResult | None = None
 
@@ -293,6 +310,9 @@ class BeamCellLoop:
         self.load_scale = 1.0
         self._grasp_poses = []
         self.controller = self._build_controller(qs)
+        self.safety = None if self._supervisor is None else self._supervisor(self.controller)
+        self._phased = self.safety is not None and callable(getattr(self.safety, "update", None)) \
+            and callable(getattr(self.safety, "step_updated", None))
         self.log.count = 0
 
     def _rebalance(self) -> None:
@@ -473,7 +493,9 @@ class BeamCellLoop:
         """One control period (module doc); appends a row to :attr:`log`.
 
         With ``fma_combine="per_arm"`` in joint mode the controller is handed ``(2, 6)``, one
-        twist of the shared MRF per arm (CRF axes); its ``solve`` must take that.
+        twist of the shared MRF per arm (CRF axes); its ``solve`` must take that. The wall time
+        of the control cycle (everything but the physics) and of the physics are logged
+        (``cycle_time``, ``physics_time`` of :class:`BeamLog`).
 
         Args:
             shared: ``command(t, cell)``: joint mode, the shared MRF twist ``(6,)``;
@@ -484,30 +506,37 @@ class BeamCellLoop:
                 (before any arm is commanded).
         """
         assert self.controller is not None, "call start() first"
+        wall = perf_counter()
         plant, cell, log = self.plant, self.cell, self.log
         t = plant.time
         qs = [plant.read_joints(a) + d for a, d in zip(self.arms, self._delta, strict=True)]
-        cell.update(qs)
+        safety = self.safety
+        phased = safety is None or self._phased
+        if phased:  # phase 1 once: the sources below and the solve use the same kinematics
+            (self.controller if safety is None else safety).update(qs)
+        else:
+            for arm, q in zip(self.arms, qs, strict=True):
+                arm.update_trusted(q)  # encoder readings: finite floats; the supervisor checks them again
         xs = check_twists(cell, shared(t, cell))  # (2, 6): the shared twist repeated, or one per arm
         k = log.count
         wrench = log.wrench_S[k]
         for i, (s, fs) in enumerate(zip(self.scene.sensors, self.forces, strict=True)):
-            wrench[i] = s.read()
+            s.read(out=wrench[i])
             fs.set_wrench(wrench[i], t)
         if cell.mode == "joint":
             # Load balancing: F_p in MRF axes for the current orientation, F_DES,i = map_i F_p.
             world_R_mrf = cell.arms[0].world_T_mrf.rotation
-            self._f_p[:] = payload_wrench(BEAM_MASS, self.mrf_com, world_R_mrf)
+            weight_wrench(BEAM_MASS, self.mrf_com, world_R_mrf, out=self._f_p)
             self._f_p *= self.load_scale
             self._f_p += self.task_wrench
-            np.einsum("nij,j->ni", self._share_map, self._f_p, out=self._fdes)
+            np.matmul(self._share_map, self._f_p, out=self._fdes)
         else:
             self._fdes[:] = 0.0  # nothing to carry: FMA only yields to contact
         corr = self._corrections
         corr[:] = 0.0
         for i, (arm, fs) in enumerate(zip(self.arms, self.forces, strict=True)):
             fs.set_desired(self._fdes[i])
-            log.f_mrf[k, i] = fs.applied_wrench(arm)
+            np.negative(fs.contact_wrench(arm), out=log.f_mrf[k, i])  # F_MRF,i = -contact (applied_wrench)
             if self.fma:
                 out = fs.contribution(arm, t)
                 corr[i] = change_coords(arm, out.rate, out.coords, "crf")
@@ -516,49 +545,31 @@ class BeamCellLoop:
             command = xs[0] + corr.mean(axis=0)  # the common part of the corrections (module doc)
         else:
             command = self._twists
-        res = self.controller.step(command, "crf", qs)
+        if safety is not None:
+            self.last_safety = safety.step_updated(command, "crf", t=t) if phased else \
+                safety.step(command, "crf", qs, t=t)
+            res = self.last_safety.result
+            if res is None:  # the safety layer holds every arm at its commanded angles
+                res = held_result(self.controller.q_cmd)
+        else:
+            self.controller.solve(command, "crf")
+            res = self.controller.commit()
         if res.reestimated:
             self._payload_T_grasps = self._grasps_after_reestimate()
             self._rebalance()
         for i, arm in enumerate(self.arms):
             plant.command(res.q_cmd[i] - self._delta[i], arm)
-        self._record(k, t, res, shared)
+        record_step(log, self.scene, k, t, res, shared, self._fdes, self.load_scale, cell.mode == "joint")
+        log.cycle_time[k] = perf_counter() - wall
+        wall = perf_counter()
         plant.step()
+        log.physics_time[k] = perf_counter() - wall
         self.last = res
         return res
 
     def _grasps_after_reestimate(self) -> list[pin.SE3]:
         mrf = self.cell.world_T_mrf()
         return [mrf.actInv(a.frame_pose(f"{p}tool_tip")) for a, p in zip(self.arms, PREFIXES, strict=True)]
-
-    def _record(self, k: int, t: float, res: CellStepResult, shared: SharedCommand) -> None:
-        log, sc = self.log, self.scene
-        log.time[k] = t
-        log.f_des[k] = self._fdes
-        d = self.plant.data
-        beam_R = d.xmat[sc.beam_body].reshape(3, 3)
-        for i, s in enumerate(sc.sensors):
-            world_R_s = d.site_xmat[s.site_id].reshape(3, 3)
-            comp = s.tool.compensate(log.wrench_S[k, i], world_R_s.T)
-            log.force_world[k, i] = -(world_R_s @ comp[:3])
-        fb = log.force_world[k] @ beam_R  # (2, 3) beam axes
-        log.internal[k] = 0.5 * (fb[0] - fb[1])
-        log.squeeze[k] = 0.5 * (fb[1, 0] - fb[0, 0])
-        div = res.divergence if res.divergence is not None else Divergence(np.nan, np.nan)
-        log.divergence[k] = (div.position, div.angle)
-        if isinstance(shared, SharedMotion):
-            log.mrf_error[k] = shared.error
-        elif isinstance(shared, SeparateMotion):
-            log.arm_error[k] = shared.errors
-        for i, qd in enumerate(res.qdot):
-            log.qdot[k, i] = qd
-        log.joint[k] = self.cell.mode == "joint"
-        log.welded[k] = sc.grasped
-        log.load_scale[k] = self.load_scale
-        log.beam_pos[k] = d.xpos[sc.beam_body]
-        log.twist_mismatch[k] = res.twist_mismatch
-        log.reestimated[k] = res.reestimated
-        log.count = k + 1
 
     def run(self, shared: SharedCommand, steps: int) -> BeamLog:
         """:meth:`step` ``steps`` times with the same shared command; returns the log."""

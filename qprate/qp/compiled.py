@@ -233,9 +233,10 @@ class CompiledEngine(StepEngine):
         if code == 0:
             self.coupled = coupled and self.kernel.n_eq > 0
             base = self.base
-            for b in range(len(base)):
-                base[b] = None
-            if self._recording:
+            if base[0] is not None or base[-1] is not None or len(base) > 2:
+                for b in range(len(base)):
+                    base[b] = None
+            if self.resolver.recorder is not None if self.mode == "qp" else False:
                 self._record()
         else:
             if code < 0:

@@ -16,7 +16,9 @@ order:
    Separate mode: each arm's twist is filtered for that arm. Joint mode: the one shared MRF
    twist is filtered for every arm in turn (arm ``i``'s correction ``-(1 - k) c u`` of its
    wrist twist, mapped back through Eq. 1 to the MRF twist, is applied to the shared
-   command), so every arm still receives the same MRF twist.
+   command), so every arm still receives the same MRF twist; a joint-mode command of one
+   twist of the shared MRF per arm (``(n, 6)``, the shared twist plus each arm's own FMA
+   correction) is filtered row by row, each for its arm, as in separate mode.
 5. The cell controller solves the twist(s); then, per arm, non-finite rates become the zero
    hold, a zero commanded twist gives exactly zero rate, a rate that still lowers the health
    of an arm in the singularity HALT band to first order is held (joint mode: every arm),
@@ -31,6 +33,19 @@ order:
    kept when its arms' MRF twists differ less than those of the scaled first answer
    (:attr:`~qprate.safety.SafeCellStep.command_scale`). Extra ``filters`` act last.
 6. ``commit`` integrates the commanded angles from the resulting rates.
+
+**Phases.** :meth:`SafeCellController.step` runs the controller's ``update`` itself;
+:meth:`SafeCellController.update` followed by :meth:`SafeCellController.step_updated` is the
+same step with phase 1 taken first, so that a control loop computes each arm's kinematics once
+and its input sources (e.g. FMA, which needs the MRF poses) use them before the command is
+formed (``docs/architecture.md``, the three-phase step).
+
+**Cost.** Within a step the kinematics do not change, so each arm's wrist Jacobian and MRF
+offset are taken once (the closed-chain residual is the wrist twist shifted by Eq. 1, no MRF
+Jacobian); the singularity filter takes an SVD only inside the decelerate band
+(:meth:`~qprate.safety.SingularityMonitor.proves_normal`), the speed cap evaluates the chord
+only when its bound does not prove it within the cap (:meth:`~qprate.safety.SpeedCap.chord_bound`),
+and the step's per-arm reports are built on first access (:class:`~qprate.safety.state.SafeSolutions`).
 """
 
 from __future__ import annotations
@@ -44,16 +59,17 @@ from typing import Any
 import numpy as np
 
 from .._checks import as_array, as_vector, positive_scalar
+from .._fastmath import max_abs_difference, shift_twist
 from ..arm import _COORDS
-from ..errors import CellSizeError, FrameError
+from ..errors import CellSizeError, FrameError, PhaseError
 from ..sources.base import Clock
-from .checks import DEFAULT, check_cell_controller, safety_settings, step_time
-from .filters import FiniteGuard, ZeroCommandHold, check_filters, twist_rows
+from .checks import DEFAULT, cell_configurations, check_cell_controller, safety_settings, step_time
+from .filters import FiniteGuard, ZeroCommandHold, check_filters, finite_rates, twist_rows
 from .singularity import SingularityMonitor, SingularityStatus
 from .singularity_filter import SingularityFilter
 from .speed import SpeedCap
 from .speed_filter import SpeedCapFilter, SpeedReport
-from .state import CONSISTENT, SafeCellStep, SafetyState, singularity_state
+from .state import CONSISTENT, ArmTask, SafeCellStep, SafeSolutions, SafetyState, singularity_state
 from .watchdog import HaltLatch, ResumeRamp, Watchdog, clip_configuration
 
 
@@ -108,9 +124,12 @@ class SafeCellController:
         self.singularity_filter = None if monitor is None else SingularityFilter(monitor)
         self.speed_filter = None if cap is None else SpeedCapFilter(cap)
         self.filters = extra
-        self._jac = [np.empty((6, a.nv)) for a in cell.arms]
         self._t_last = -math.inf
         self._stopped = False
+        self._updated = False
+        self._q_updated: list[np.ndarray] | None = None
+        self._mrf_current = False  # whether self._kin holds this step's wrist Jacobians and MRF offsets
+        self._kin: list[tuple[np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ commands
     def heartbeat(self, t: float | None = None) -> None:
@@ -143,7 +162,10 @@ class SafeCellController:
 
         Args:
             xdot_mrf: joint mode: ``(6,)`` twist of the shared MRF relative to the CRF in
-                ``coords`` [m/s, rad/s]; separate mode: ``(n, 6)``, one per arm.
+                ``coords`` [m/s, rad/s], or ``(n, 6)``, one twist of the shared MRF per arm
+                (the shared twist plus that arm's own FMA correction, as the distributed
+                controller takes it; each row is then filtered for its arm); separate mode:
+                ``(n, 6)``, one per arm.
             coords: axes of the twist(s).
             q_measured: per arm, ``(nq_i,)`` encoder readings [rad], or None for the commanded angles.
             t: the step's time on the monotonic clock [s] (default ``clock()``); must not decrease.
@@ -152,17 +174,72 @@ class SafeCellController:
             InputShapeError / NonFiniteInputError / FrameError / CellSizeError / InvalidParameterError:
                 before any state changes.
         """
-        cell, ctl = self.cell, self.controller
+        x = self._check_command(xdot_mrf, coords)
+        qm = None if q_measured is None else self._check_measured(q_measured)
+        t = step_time(t, self.clock, self._t_last)
+        self._updated = False
+        return self._step(x, coords, qm, t, True)
+
+    def update(self, q_measured: Sequence[np.ndarray] | None = None) -> None:
+        """Phase 1 of a step: every arm's kinematics at its readings, through the controller's ``update``.
+
+        With :meth:`step_updated` afterwards this is :meth:`step` with the kinematics computed
+        once, so that the input sources of the step (e.g. FMA, which needs each arm's MRF pose)
+        can use them in between (``docs/architecture.md``, the three-phase step).
+
+        Args:
+            q_measured: per arm, ``(nq_i,)`` encoder readings [rad], or None for the commanded angles
+                (kept for the halt latch of the next :meth:`step_updated`).
+
+        Raises:
+            CellSizeError / InputShapeError / NonFiniteInputError: before any state changes.
+        """
+        qm = None if q_measured is None else self._check_measured(q_measured)  # copies
+        self.controller.update(qm)
+        self._q_updated = qm
+        self._updated = True
+
+    def step_updated(self, xdot_mrf: np.ndarray, coords: str = "crf", t: float | None = None) -> SafeCellStep:
+        """:meth:`step` at the kinematics of the last :meth:`update` (its readings hold a halted cell).
+
+        Args:
+            xdot_mrf: as :meth:`step`.
+            coords: as :meth:`step`.
+            t: as :meth:`step`.
+
+        Raises:
+            PhaseError: no :meth:`update` since the last step.
+            InputShapeError / NonFiniteInputError / FrameError / InvalidParameterError: before any
+                state changes.
+        """
+        if not self._updated:
+            raise PhaseError("step_updated needs update(q_measured) first: call update() and then step_updated()")
+        x = self._check_command(xdot_mrf, coords)
+        t = step_time(t, self.clock, self._t_last)
+        self._updated = False
+        return self._step(x, coords, self._q_updated, t, False)
+
+    def _check_command(self, xdot_mrf: Any, coords: str) -> np.ndarray:
+        """The validated command of a step (module doc, 1.)."""
+        cell = self.cell
         joint = cell.mode == "joint"
-        if joint:
+        if joint and np.ndim(xdot_mrf) == 2:  # one twist of the shared MRF per arm (e.g. with its FMA)
+            x = as_array(xdot_mrf, (cell.n, 6), f"xdot_mrf (joint mode: one shared MRF twist, or one per arm, "
+                                                f"({cell.n}, 6))")
+        elif joint:
             x = as_vector(xdot_mrf, 6, "xdot_mrf (joint mode: one shared MRF twist)")
         else:
             x = as_array(xdot_mrf, (cell.n, 6), f"xdot_mrf (separate mode: one twist per arm, ({cell.n}, 6))")
         if coords not in _COORDS:
             raise FrameError(f"coordinates {coords!r} unknown; allowed: {', '.join(_COORDS)}")
-        qm = None if q_measured is None else self._check_measured(q_measured)
-        t = step_time(t, self.clock, self._t_last)
+        return x
+
+    def _step(self, x: np.ndarray, coords: str, qm: list[np.ndarray] | None, t: float, update: bool) -> SafeCellStep:
+        """The step after validation (module doc, 2.-6.); ``update``: run the controller's ``update`` first."""
+        cell, ctl = self.cell, self.controller
+        joint = cell.mode == "joint"
         self._t_last = t
+        self._mrf_current = False
         if self.latch.halted:
             if not self.latch.hold_set:
                 self.latch.hold(ctl, ctl.q_cmd if qm is None else qm)
@@ -175,7 +252,8 @@ class SafeCellController:
             return self._holding(SafetyState.WATCHDOG_STOP, t)
         self._stopped = False
         self.ramp.advance()
-        ctl.update(qm)
+        if update:
+            ctl.update(qm)
         command = self.zero_hold.filter_twist(ctl, self.ramp.filter_twist(ctl, x, coords), coords)
         sf = self.singularity_filter
         if sf is not None:
@@ -205,6 +283,8 @@ class SafeCellController:
                 res = ctl.commit(first)
         else:
             res = ctl.commit()
+        if getattr(res, "reestimated", True):
+            self._mrf_current = False  # the commit redefined the MRF: the report takes the new offsets
         statuses = sf.statuses if sf is not None else (None,) * cell.n
         return self._report(res, command, coords, statuses, report, replaced, blocked, before, t, command_scale)
 
@@ -213,7 +293,7 @@ class SafeCellController:
                 or not hasattr(q_measured, "__iter__"):
             raise CellSizeError(f"q_measured must hold one configuration per arm ({self.cell.n}); "
                                 f"got {type(q_measured).__name__}")
-        return self.cell.check_configurations(q_measured, "q_measured")
+        return cell_configurations(self.cell, q_measured)
 
     def _filter_rates(self, plan: Any) -> tuple[SpeedReport, tuple[bool, ...], tuple[bool, ...]]:
         """The rate filters on a cell plan; ``(speed report, per arm replaced by a hold, per arm blocked)``."""
@@ -235,13 +315,26 @@ class SafeCellController:
         return report, replaced, blocked
 
     def _mismatch(self, qdots: Sequence[np.ndarray]) -> float:
-        """``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` at the arms' last update [m/s, rad/s] (inf if non-finite)."""
-        from ..multiarm.cell import mrf_jacobian
+        """``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` at the arms' last update [m/s, rad/s] (inf if non-finite).
 
-        if not all(np.all(np.isfinite(q)) for q in qdots):
+        ``J_MRF,i qdot_i`` is arm ``i``'s wrist twist (World axes) shifted to the MRF origin by
+        Eq. 1 (:func:`~qprate.multiarm.cell.mrf_jacobian`); the wrist Jacobians and offsets are
+        taken once per step.
+        """
+        if not all(finite_rates(q) for q in qdots):
             return float("inf")
-        tw = [mrf_jacobian(a, b) @ q for a, b, q in zip(self.cell.arms, self._jac, qdots, strict=True)]
-        return max(float(np.max(np.abs(w - tw[0]))) for w in tw[1:]) if len(tw) > 1 else 0.0
+        tw = [shift_twist(np.dot(j, q), r) for (j, r), q in zip(self._kinematics(), qdots, strict=True)]
+        return max(max_abs_difference(w, tw[0]) for w in tw[1:]) if len(tw) > 1 else 0.0
+
+    def _kinematics(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per arm, ``(J_Wrist (6, nv) World axes, r (3,) wrist to MRF origin in World [m])``, taken once per step.
+
+        Valid from the controller's ``update`` to its ``commit`` (which may re-estimate the MRF).
+        """
+        if not self._mrf_current:
+            self._kin = [(a.jacobian("world"), a.data.oMf[a.wrist_id].rotation @ a.mrf_offset) for a in self.cell.arms]
+            self._mrf_current = True
+        return self._kin
 
     def _holding(self, state: SafetyState, t: float) -> SafeCellStep:
         n = self.cell.n
@@ -254,14 +347,10 @@ class SafeCellController:
         """The step's record: each arm's solution after the safety layer (scaling, task error), states, factors."""
         applied = tuple(0.0 if b else s for b, s in zip(blocked, report.applied, strict=True))
         rows = twist_rows(command, self.cell.n)
-        sols = []
-        for arm, sol, qd, row, f, rep in zip(self.cell.arms, res.solutions, res.qdot, rows, applied, replaced,
-                                             strict=True):
-            task = arm.task(row, coords)  # type: ignore[arg-type]
-            scaling = 0.0 if rep and not np.any(qd) else sol.scaling * f
-            sols.append(dataclasses.replace(sol, qdot=qd, scaling=scaling,
-                                            task_error=float(np.linalg.norm(task.jacobian @ qd - task.target))))
-        res = dataclasses.replace(res, solutions=tuple(sols))
+        kin = self._kinematics()
+        tasks = [ArmTask(arm, row, coords, jac, r)
+                 for arm, row, (jac, r) in zip(self.cell.arms, rows, kin, strict=True)]
+        res = dataclasses.replace(res, solutions=SafeSolutions(res.solutions, res.qdot, applied, replaced, tasks))
         states = tuple(singularity_state(st) for st in statuses)
         top = report.top if self.speed_filter is not None else (float("nan"),) * self.cell.n
         return SafeCellStep(res, max(states), states, tuple(statuses), applied, report.needed, report.limiting,

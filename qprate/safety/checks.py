@@ -8,12 +8,17 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from .._checks import positive_scalar
 from ..control.protocols import CellController, Controller
 from ..errors import InvalidParameterError
+from ..qp.compiled import kernel_available, kernel_module
 from ..sources.base import check_time
 from .singularity import SingularityMonitor
 from .speed import SpeedCap
+
+_K = kernel_module() if kernel_available() else None
 
 #: Stands for "the default monitor / cap" in the supervisors' keyword arguments.
 DEFAULT: Any = "default"
@@ -84,3 +89,19 @@ def step_time(t: object, clock: Any, t_last: float) -> float:
         raise InvalidParameterError(f"t = {out} s is earlier than the previous step's {t_last} s; "
                                     "the clock must be monotonic")
     return out
+
+
+def cell_configurations(cell: Any, q: Any) -> list[np.ndarray]:
+    """Validated copies of one ``(nq_i,)`` configuration per arm of ``cell`` [rad].
+
+    Native finite float64 arrays of arms without continuous joints pass the compiled check
+    and are copied; anything else goes through :meth:`~qprate.multiarm.Cell.check_configurations`.
+
+    Raises:
+        CellSizeError / InputShapeError / NonFiniteInputError: a malformed argument (named).
+    """
+    if _K is not None and isinstance(q, (list, tuple)) and len(q) == cell.n:
+        arms = cell.arms
+        if all(a.nq == a.nv and _K.finite_vector(qi, a.nq) for a, qi in zip(arms, q, strict=True)):
+            return [qi.copy() for qi in q]
+    return cell.check_configurations(q, "q_measured")

@@ -22,6 +22,21 @@ from typing import Any
 import numpy as np
 
 from ..errors import InvalidParameterError
+from ..qp.compiled import kernel_available, kernel_module
+
+_K = kernel_module() if kernel_available() else None
+
+
+def finite_rates(qdot: np.ndarray) -> bool:
+    """Whether every entry of a ``(nv,)`` float64 rate array is finite (the compiled check when built)."""
+    if _K is not None and _K.finite_vector(qdot, qdot.shape[0]):
+        return True
+    return bool(np.all(np.isfinite(qdot)))
+
+
+def is_zero(x: np.ndarray) -> bool:
+    """Whether every entry of an array is zero (a twist or a rate)."""
+    return np.count_nonzero(x) == 0
 
 
 def arms_of(controller: Any) -> tuple[list[Any], bool]:
@@ -93,7 +108,7 @@ class ZeroCommandHold:
         """The command unchanged; notes the arms whose twist is zero."""
         arms, _joint = arms_of(controller)
         rows = twist_rows(xdot_mrf, len(arms))
-        self._zero = tuple(self.enabled and not np.any(r) for r in rows)
+        self._zero = tuple(self.enabled and is_zero(r) for r in rows)
         return xdot_mrf
 
     def filter_rates(self, controller: Any, plan: Any) -> None:
@@ -124,7 +139,7 @@ class FiniteGuard:
         """Replace every arm's non-finite rates."""
         out = []
         for p in plans_of(plan):
-            bad = not np.all(np.isfinite(p.qdot))
+            bad = not finite_rates(p.qdot)
             if bad:
                 hold_rates(p)
             out.append(bad)

@@ -37,11 +37,12 @@ first-order effect on ``h`` (central difference along ``qdot``) is still negativ
 
 from __future__ import annotations
 
+import dataclasses
 import enum
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dpotrf as _dpotrf
 
 from .._checks import positive_scalar
 from ..arm import Arm
@@ -58,9 +59,8 @@ class SingularityLevel(enum.IntEnum):
     HALT = 2
 
 
-@dataclass(frozen=True)
 class SingularityStatus:
-    """The singularity supervision of one step.
+    """The singularity supervision of one step (immutable).
 
     Attributes:
         level: NORMAL, DECELERATE or HALT.
@@ -70,15 +70,85 @@ class SingularityStatus:
         scale: ``k`` applied to the reducing weakest component (1 when none was reduced).
         reducing: whether the command's weakest component reduced ``h``.
         removed: ``(1 - k) |c|``, the size of the twist component removed [m/s, rad/s mixed].
+
+    A NORMAL status the monitor proved without an SVD (:meth:`SingularityMonitor.proves_normal`)
+    holds a copy of the ``(6, nv)`` Jacobian and computes ``sigma_min``, ``condition`` and
+    ``health`` from it on first access (:meth:`deferred`); the values are those of an eager status.
     """
 
-    level: SingularityLevel
-    sigma_min: float
-    condition: float
-    health: float
-    scale: float
-    reducing: bool
-    removed: float
+    __slots__ = ("_jac", "_measure", "_sv", "level", "reducing", "removed", "scale")
+
+    def __init__(self, level: SingularityLevel, sigma_min: float, condition: float, health: float,
+                 scale: float, reducing: bool, removed: float) -> None:
+        _set = object.__setattr__
+        _set(self, "level", level)
+        _set(self, "_sv", (float(sigma_min), float(condition), float(health)))
+        _set(self, "_jac", None)
+        _set(self, "_measure", "")
+        _set(self, "scale", scale)
+        _set(self, "reducing", reducing)
+        _set(self, "removed", removed)
+
+    @classmethod
+    def deferred(cls, jac: np.ndarray, measure: str) -> SingularityStatus:
+        """A NORMAL status whose measures are computed from ``jac`` (``(6, nv)``, kept) on first access."""
+        st = cls.__new__(cls)
+        _set = object.__setattr__
+        _set(st, "level", SingularityLevel.NORMAL)
+        _set(st, "_sv", None)
+        _set(st, "_jac", jac)
+        _set(st, "_measure", measure)
+        _set(st, "scale", 1.0)
+        _set(st, "reducing", False)
+        _set(st, "removed", 0.0)
+        return st
+
+    def _values(self) -> tuple[float, float, float]:
+        if self._sv is None:
+            jac = self._jac
+            sv = np.linalg.svd(jac, compute_uv=False)
+            smin = float(sv[-1]) if jac.shape[0] <= jac.shape[1] else 0.0
+            cond = float(sv[0] / smin) if smin > 0 else float("inf")
+            if self._measure == "sigma_min":
+                health = float(sv[-1]) if sv.size >= 6 else 0.0
+            else:
+                health = (float(sv[-1]) if sv.size >= 6 else 0.0) / float(sv[0]) if sv[0] > 0 else 0.0
+            object.__setattr__(self, "_sv", (smin, cond, health))
+        return self._sv
+
+    @property
+    def sigma_min(self) -> float:
+        """Smallest singular value of the task Jacobian [mixed m, rad]."""
+        return self._values()[0]
+
+    @property
+    def condition(self) -> float:
+        """``sigma_max / sigma_min`` (inf at a singularity)."""
+        return self._values()[1]
+
+    @property
+    def health(self) -> float:
+        """``h`` (``sigma_min`` or ``1 / condition``)."""
+        return self._values()[2]
+
+    def _key(self) -> tuple:
+        return (self.level, *self._values(), self.scale, self.reducing, self.removed)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise dataclasses.FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SingularityStatus):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __repr__(self) -> str:
+        lv, smin, cond, health, scale, red, rem = self._key()
+        return (f"SingularityStatus(level={lv!r}, sigma_min={smin!r}, condition={cond!r}, health={health!r}, "
+                f"scale={scale!r}, reducing={red!r}, removed={rem!r})")
 
 
 class SingularityMonitor:
@@ -158,6 +228,27 @@ class SingularityMonitor:
         hm = self.health_at(arm, pin.integrate(arm.model, q, -direction * step))
         return (hp - hm) / (2.0 * step)
 
+    def proves_normal(self, jac: np.ndarray) -> bool:
+        """Whether ``jac`` is proven NORMAL without an SVD: a Cholesky factorisation of ``J J^T - t^2 I``.
+
+        With ``t`` the decelerate threshold raised by a relative margin of 1e-6 (measure
+        ``"sigma_min"``), the factorisation exists exactly when ``sigma_min(J) > t``; with measure
+        ``"condition"``, ``t^2 = trace(J J^T) / kappa_dec^2 >= sigma_max^2 / kappa_dec^2``, so its
+        existence proves ``sigma_min / sigma_max > 1 / kappa_dec``. A failed factorisation proves
+        nothing (the caller takes the SVD). The margin covers the rounding of both.
+
+        Args:
+            jac: ``(6, nv)`` task Jacobian, any axes (the singular values do not depend on them).
+        """
+        if jac.shape[0] > jac.shape[1]:
+            return False
+        gram = np.dot(jac, jac.T)
+        t2 = (self._h_dec * (1.0 + 1e-6)) ** 2
+        if self.measure != "sigma_min":
+            t2 *= float(np.trace(gram))
+        gram.flat[:: gram.shape[0] + 1] -= t2
+        return _dpotrf(gram, lower=1, clean=0, overwrite_a=1)[1] == 0
+
     # ------------------------------------------------------------------ filter
     def filter(self, arm: Arm, jac: np.ndarray, target: np.ndarray,
                out: np.ndarray | None = None) -> tuple[np.ndarray, SingularityStatus]:
@@ -172,6 +263,11 @@ class SingularityMonitor:
         Returns:
             The filtered ``(6,)`` twist and the step's :class:`SingularityStatus`.
         """
+        if self.proves_normal(jac):  # no SVD outside the decelerate band (the status computes it on request)
+            res = np.array(target, dtype=float) if out is None else out
+            if out is not None:
+                res[:] = target
+            return res, SingularityStatus.deferred(np.array(jac, dtype=float), self.measure)
         u, sv, vt = np.linalg.svd(jac, full_matrices=False)
         health = self.health_of(sv)
         smin = float(sv[-1]) if jac.shape[0] <= jac.shape[1] else 0.0

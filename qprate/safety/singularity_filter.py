@@ -1,6 +1,8 @@
 """The singularity filter as a rate filter: the monitor's rule on the command, its halt check on the rates.
 
-Before ``solve`` (:meth:`SingularityFilter.filter_twist`), per arm: the wrist task of the
+Before ``solve`` (:meth:`SingularityFilter.filter_twist`), per arm: an arm the monitor proves
+NORMAL from its wrist Jacobian (:meth:`~qprate.safety.SingularityMonitor.proves_normal`, one
+Cholesky factorisation, no SVD) passes unchanged; otherwise the wrist task of the
 commanded MRF twist is built (:meth:`qprate.Arm.task`, Eq. 1 of ``docs/equations.md``), the
 :class:`~qprate.safety.SingularityMonitor` filters its target (the reducing weakest component
 scaled, see :mod:`qprate.safety.singularity`), and the change of the wrist twist is mapped
@@ -26,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .filters import arms_of, hold_rates, plans_of
+from .filters import arms_of, hold_rates, is_zero, plans_of
 from .singularity import SingularityLevel, SingularityMonitor, SingularityStatus
 
 
@@ -82,8 +84,12 @@ class SingularityFilter:
         statuses: list[SingularityStatus | None] = []
         for i, arm in enumerate(arms):
             row = x if shared else x[i]
-            if not np.any(row):
+            if is_zero(row):
                 statuses.append(None)
+                continue
+            jac = arm.jacobian("world")  # a new array; its singular values are those of the task's
+            if self.monitor.proves_normal(jac):  # outside the bands: nothing to filter, no task, no SVD
+                statuses.append(SingularityStatus.deferred(jac, self.monitor.measure))
                 continue
             task = arm.task(row, coords)
             filtered, status = self.monitor.filter(arm, task.jacobian, task.target, out=self._out)
@@ -100,7 +106,7 @@ class SingularityFilter:
         statuses = self.statuses if len(self.statuses) == len(plans) else (None,) * len(plans)
         mon = self.monitor
         blocked = [
-            st is not None and st.level is SingularityLevel.HALT and bool(np.any(p.qdot))
+            st is not None and st.level is SingularityLevel.HALT and not is_zero(p.qdot)
             and mon.rate_of_health(arm, arm.q, p.qdot) < -mon.halt_tol
             for arm, p, st in zip(arms, plans, statuses, strict=True)
         ]

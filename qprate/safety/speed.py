@@ -17,10 +17,22 @@ instantaneous speed at the configuration the kinematics were updated at; the cho
 ``|p(q + qdot' dt) - p(q)| / dt`` differs from it by second-order terms in ``dt``; given the
 angles the rates are integrated from and the period, :meth:`SpeedCap.scale` reduces ``s``
 until the chord speed is also within ``v_max`` (the supervisor does this).
+
+The chord speed is evaluated (two forward-kinematics passes) only when a bound cannot prove
+it within ``v_max``. On a chain of revolute joints every second derivative of a point's
+position is bounded by the reach ``R`` (an upper bound of the distance from any joint origin
+of the chain to the point, in every configuration: the sum of the joint placements' lengths
+after the first joint, the frame's placement and the offset), so with ``q_u`` the
+configuration the kinematics were updated at,
+
+    chord <= max_P |J_P(q_u) qdot| + R |qdot|_1 (|q - q_u|_1 + |qdot|_1 dt / 2)
+
+(:meth:`SpeedCap.chord_bound`, with ``|x|_1 <= sqrt(nv) |x|_2``). Other chains always evaluate the chord.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -28,6 +40,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_vector, positive_scalar
+from .._fastmath import norm3
 from ..arm import Arm
 from ..errors import FrameError, InvalidParameterError
 
@@ -80,6 +93,7 @@ class SpeedCap:
             raise InvalidParameterError("points must name at least one tool point")
         self.points = pts
         self._resolved: dict[int, tuple[tuple[int, np.ndarray], ...]] = {}
+        self._reach: dict[int, float | None] = {}
         self._jac = np.empty(0)
         self._data: dict[int, tuple[pin.Data, pin.Data]] = {}
 
@@ -110,7 +124,31 @@ class SpeedCap:
             if not out:
                 out.append((arm.wrist_id, np.zeros(3)))
             got = self._resolved[key] = tuple(out)
+            self._reach[key] = _reach(arm.model, got)
         return got
+
+    def chord_bound(self, arm: Arm, q: np.ndarray, qdot: np.ndarray, dt: float, top: float) -> float:
+        """Upper bound of :meth:`chord_speed` from the instantaneous speed ``top`` of ``qdot`` (module doc) [m/s].
+
+        Args:
+            arm: the arm, updated (its configuration is ``q_u``).
+            q: ``(nq,)`` angles the rates are integrated from [rad].
+            qdot: ``(nv,)`` joint rates [rad/s].
+            dt: period [s].
+            top: ``max_P |J_P qdot|`` at the arm's last update [m/s].
+
+        Returns:
+            The bound, or inf when the chain is not one of revolute joints.
+        """
+        self.points_for(arm)
+        reach = self._reach[id(arm.model)]
+        if reach is None:
+            return float("inf")
+        # |x|_1 <= sqrt(nv) |x|_2 (one dot product each, no reduction over absolute values)
+        rate = math.sqrt(qdot.shape[0] * float(np.dot(qdot, qdot)))
+        d = q - arm.q
+        offset = math.sqrt(d.shape[0] * float(np.dot(d, d)))
+        return top + reach * rate * (offset + 0.5 * rate * dt)
 
     def point_jacobians(self, arm: Arm) -> np.ndarray:
         """``(k, 3, nv)`` linear-velocity Jacobians of the points, World axes, at the arm's last update."""
@@ -122,7 +160,7 @@ class SpeedCap:
         for i, (fid, off) in enumerate(pts):
             j = pin.getFrameJacobian(arm.model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
             out[i] = j[:3]
-            if off.any():
+            if np.count_nonzero(off):
                 r = data.oMf[fid].rotation @ off
                 jw = j[3:]
                 # v_P = v_O + w x r = J_v qdot - [r]_x J_w qdot
@@ -133,7 +171,8 @@ class SpeedCap:
 
     def speeds(self, arm: Arm, qdot: np.ndarray) -> np.ndarray:
         """``(k,)`` point speeds ``|J_P qdot|`` [m/s] at the arm's last update."""
-        return np.linalg.norm(self.point_jacobians(arm) @ qdot, axis=1)
+        v = np.dot(self.point_jacobians(arm), qdot)  # (k, 3)
+        return np.array([norm3(row) for row in v.tolist()])
 
     def scale(self, arm: Arm, qdot: np.ndarray, q: np.ndarray | None = None,
               dt: float | None = None) -> tuple[float, np.ndarray]:
@@ -145,10 +184,12 @@ class SpeedCap:
         by second-order terms; at most three corrections, each by the ratio of the excess).
         """
         sp = self.speeds(arm, qdot)
-        top = float(np.max(sp))
+        top = max(sp.tolist())
         s = 1.0 if top <= self.v_max else self.v_max / top
         if q is None or dt is None or top == 0.0:
             return s, sp
+        if self.chord_bound(arm, q, s * qdot, dt, s * top) <= self.v_max * (1.0 - 1e-9):
+            return s, sp  # the chord is within the cap: the loop below would not change s
         for _ in range(3):
             chord = self.chord_speed(arm, q, s * qdot, dt)
             if chord <= self.v_max:
@@ -170,6 +211,26 @@ class SpeedCap:
             delta = d1.oMf[fid].act(off) - d0.oMf[fid].act(off)
             top = max(top, float(np.sqrt(delta @ delta)) / dt)
         return top
+
+
+def _reach(model: pin.Model, points: Sequence[tuple[int, np.ndarray]]) -> float | None:
+    """The reach ``R`` of the module doc over ``points`` [m], or None unless every joint of their chains is revolute."""
+    if model.nq != model.nv:
+        return None
+    reach = 0.0
+    for fid, off in points:
+        frame = model.frames[fid]
+        total = float(np.linalg.norm(frame.placement.translation)) + float(np.linalg.norm(off))
+        j = frame.parentJoint
+        while j > 0:
+            name = model.joints[j].shortname()
+            if name not in ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"):
+                return None
+            if model.parents[j] > 0:
+                total += float(np.linalg.norm(model.jointPlacements[j].translation))
+            j = model.parents[j]
+        reach = max(reach, total)
+    return reach
 
 
 def _prefixed_frame(arm: Arm, frame: str) -> str | None:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .filters import arms_of, plans_of
+from .filters import arms_of, is_zero, plans_of
 from .speed import SpeedCap
 
 
@@ -67,15 +67,15 @@ class SpeedCapFilter:
         cap, dt, n = self.cap, float(controller.dt), len(plans)
         needed, top = [1.0] * n, [0.0] * n
         for i, (arm, p) in enumerate(zip(arms, plans, strict=True)):
-            if np.any(p.qdot):
+            if not is_zero(p.qdot):
                 needed[i], speeds = cap.scale(arm, p.qdot, starts[i], dt)
-                top[i] = float(np.max(speeds))
+                top[i] = max(speeds.tolist())
         limiting: int | None = None
         if joint:
             s = min(needed)
             if s < 1.0:
                 limiting = int(np.argmin(needed))
-                s = self._common_chord(arms, [p.qdot for p in plans], starts, s, dt)
+                s = self._common_chord(arms, [p.qdot for p in plans], starts, s, dt, top)
             applied = [s] * n
         else:
             applied = list(needed)
@@ -87,11 +87,21 @@ class SpeedCapFilter:
         self.last = SpeedReport(tuple(needed), tuple(applied), limiting, tuple(top))
 
     def _common_chord(self, arms: list[Any], rates: list[np.ndarray], starts: list[np.ndarray], s: float,
-                      dt: float) -> float:
-        """Reduce the common factor ``s`` until every arm's chord speed at ``s`` is within the cap."""
+                      dt: float, top: list[float]) -> float:
+        """Reduce the common factor ``s`` until every arm's chord speed at ``s`` is within the cap.
+
+        An arm whose chord is proven within the cap (:meth:`~qprate.safety.SpeedCap.chord_bound`,
+        ``top`` its instantaneous speed at factor 1) is not evaluated: the largest chord is then
+        either above the cap and another arm's, or every chord is within it.
+        """
         cap = self.cap
+        limit = cap.v_max * (1.0 - 1e-9)
         for _ in range(3):
-            worst = max(cap.chord_speed(arm, starts[i], s * rates[i], dt) for i, arm in enumerate(arms))
+            worst = 0.0
+            for i, arm in enumerate(arms):
+                if is_zero(rates[i]) or cap.chord_bound(arm, starts[i], s * rates[i], dt, s * top[i]) <= limit:
+                    continue
+                worst = max(worst, cap.chord_speed(arm, starts[i], s * rates[i], dt))
             if worst <= cap.v_max:
                 break
             s *= cap.v_max / worst * (1.0 - 1e-12)

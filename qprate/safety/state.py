@@ -8,12 +8,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from .._fastmath import cross3
 from ..resolvers import Path, RateSolution
 from .singularity import SingularityLevel, SingularityStatus
 
@@ -118,3 +121,80 @@ class SafeCellStep:
     ramp: float
     time: float
     command_scale: float = 1.0
+
+
+class ArmTask:
+    """One arm's task at a step's kinematics, kept for the task error of the rates after the safety layer.
+
+    The wrist task of :meth:`qprate.Arm.task` for the MRF twist ``row`` in ``coords`` axes,
+    ``J = blockdiag(k_R_W, k_R_W) J_World`` and (Eq. 1, ``docs/equations.md``) the target
+    ``X = (v_M + p x w_M, w_M)`` with ``p = k_R_W r`` from the wrist origin to the MRF origin,
+    held as the copies it is built from and evaluated on request.
+
+    Args:
+        arm: the updated arm.
+        row: ``(6,)`` commanded MRF twist in ``coords`` axes [m/s, rad/s] (copied).
+        coords: its axes.
+        jac: the arm's ``(6, nv)`` wrist Jacobian in World axes at this update (kept, not copied;
+            default taken from the arm).
+        r: ``(3,)`` wrist origin to MRF origin in World axes [m] (default taken from the arm).
+    """
+
+    __slots__ = ("_jac", "_p", "_rot", "_row")
+
+    def __init__(self, arm: Any, row: np.ndarray, coords: str, jac: np.ndarray | None = None,
+                 r: np.ndarray | None = None) -> None:
+        self._jac = arm.jacobian("world") if jac is None else jac
+        self._rot = arm.rotation_to(coords)
+        if r is None:
+            r = arm.data.oMf[arm.wrist_id].rotation @ arm.mrf_offset
+        self._p = self._rot @ r
+        self._row = np.array(row, dtype=float)
+
+    def error(self, qdot: np.ndarray) -> float:
+        """``|J qdot - X|`` [mixed m/s, rad/s] for ``(nv,)`` rates [rad/s]."""
+        tw = self._jac @ qdot
+        rot, row = self._rot, self._row
+        res = np.empty(6)
+        res[:3] = rot @ tw[:3] - row[:3]
+        res[3:] = rot @ tw[3:] - row[3:]
+        res[:3] -= cross3(self._p, row[3:], np.empty(3))
+        return float(np.sqrt(res @ res))
+
+
+class SafeSolutions(Sequence):
+    """Per arm, the resolver's :class:`RateSolution` after the safety layer, built on first access.
+
+    Arm ``i``'s report is the controller's (``solutions[i]``) with the committed rates, the
+    scaling times the safety layer's factor (0 for a held arm at rest) and the task error of
+    those rates (:class:`ArmTask`).
+    """
+
+    __slots__ = ("_built", "_rows")
+
+    def __init__(self, solutions: Sequence[RateSolution], qdot: Sequence[np.ndarray], factors: Sequence[float],
+                 replaced: Sequence[bool], tasks: Sequence[ArmTask]) -> None:
+        self._rows = tuple(zip(qdot, factors, replaced, tasks, strict=True))
+        self._built: list[Any] = [solutions] * len(self._rows)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def _get(self, i: int) -> RateSolution:
+        sol = self._built[i]
+        if isinstance(sol, RateSolution):
+            return sol
+        base = sol[i]
+        qd, f, rep, task = self._rows[i]
+        scaling = 0.0 if rep and not np.any(qd) else base.scaling * f
+        out = dataclasses.replace(base, qdot=qd, scaling=scaling, task_error=task.error(qd))
+        self._built[i] = out
+        return out
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            return tuple(self._get(k) for k in range(len(self._rows))[i])
+        return self._get(range(len(self._rows))[i])
+
+    def __repr__(self) -> str:
+        return f"SafeSolutions({list(self)!r})"

@@ -213,11 +213,21 @@ class Plant:
         self._ref_start = np.zeros(self.n)
         self._ref_slope = np.zeros(self.n)
         self._ref_end = np.zeros(self.n)
-        self._integral = np.zeros(self.n)
+        # Servo terms stacked as rows (e, integral of e, qdot_ref - v_enc) against the gains
+        # (kp, ki, kd), so that one product and one sum over the rows give the raw torque.
+        self._terms = np.zeros((3, self.n))
+        self._gain_rows = np.array([self.gains.kp, self.gains.ki, self.gains.kd])
+        self._products = np.zeros((3, self.n))
+        self._integral = self._terms[1]
+        self._refs = np.zeros((self.substeps, self.n))
+        self._sub_times = np.arange(1, self.substeps + 1) * self.timestep  # j h, j = 1..substeps [s]
         self._q_prev = np.zeros(self.n)
         self._tau = np.zeros(self.n)
-        self._buf = tuple(np.zeros(self.n) for _ in range(5))
+        self._buf = tuple(np.zeros(self.n) for _ in range(4))
+        self._flags = np.zeros(self.n, dtype=bool), np.zeros(self.n, dtype=bool)
+        self._neg_effort = -self.effort
         self._inv_gear = 1.0 / self._gear
+        self._ctrl_all = bool(np.array_equal(self._act, np.arange(model.nu)))
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -398,8 +408,9 @@ class Plant:
         self._integral[:] = np.divide(hold, ki, out=np.zeros(self.n), where=ki > 0)
         self._tau[:] = 0.0
 
-    def _encoders(self) -> np.ndarray:
-        q = self.data.qpos[self._qadr]  # fancy indexing: a new array
+    def _encoders(self, out: np.ndarray | None = None) -> np.ndarray:
+        """Encoder readings of every servo joint, plant order [rad] (a new array, or ``out``)."""
+        q = self.data.qpos.take(self._qadr, out=out)
         if self.encoder_resolution > 0.0:
             q /= self.encoder_resolution
             np.round(q, out=q)
@@ -450,39 +461,45 @@ class Plant:
         the new state, so encoder readings, site poses and F/T readings are consistent.
         """
         m, d, h = self.model, self.data, self.timestep
-        kp, ki, kd, eff = self.gains.kp, self.gains.ki, self.gains.kd, self.effort
-        start, slope, integral, q_prev, tau = (self._ref_start, self._ref_slope, self._integral,
-                                               self._q_prev, self._tau)
+        start, slope, q_prev, tau = self._ref_start, self._ref_slope, self._q_prev, self._tau
         if self.interpolate:
             np.subtract(self._ref_end, start, out=slope)
             slope *= 1.0 / self.control_period
         else:
             start[:] = self._ref_end
             slope[:] = 0.0
-        e, v, raw, tmp, ctrl = self._buf
-        act, inv_gear, inv_h = self._act, self._inv_gear, 1.0 / h
-        for j in range(1, self.substeps + 1):
-            q = self._encoders()
-            np.multiply(slope, j * h, out=e)
-            e += start
-            e -= q  # e = q_ref - q
+        refs = self._refs  # refs[j - 1] = q_ref at the end of sub-step j: start + slope j h
+        np.multiply(self._sub_times[:, None], slope, out=refs)
+        refs += start
+        terms, products, gains = self._terms, self._products, self._gain_rows
+        e, integral, rate_err = terms
+        q, v, raw, tmp = self._buf
+        saturated, pushing = self._flags
+        eff, neg_eff, inv_gear, inv_h = self.effort, self._neg_effort, self._inv_gear, 1.0 / h
+        ctrl = d.ctrl if self._ctrl_all else np.empty(self.n)
+        for j in range(self.substeps):
+            self._encoders(out=q)
+            np.subtract(refs[j], q, out=e)  # e = q_ref - q
             np.subtract(q, q_prev, out=v)
             v *= inv_h  # backward-difference velocity of the encoder readings
-            q_prev[:] = q
-            np.multiply(kp, e, out=raw)
-            np.multiply(ki, integral, out=tmp)
-            raw += tmp
-            np.subtract(slope, v, out=tmp)
-            tmp *= kd
-            raw += tmp
-            np.clip(raw, -eff, eff, out=tau)
-            # Anti-windup: integrate unless saturated in the direction of the error.
-            windup = (raw != tau) & (e * raw > 0.0)
+            np.copyto(q_prev, q)
+            np.subtract(slope, v, out=rate_err)
+            np.multiply(gains, terms, out=products)
+            np.add.reduce(products, axis=0, out=raw)  # kp e + ki integral + kd (qdot_ref - v)
+            np.minimum(raw, eff, out=tau)
+            np.maximum(tau, neg_eff, out=tau)
             np.multiply(e, h, out=tmp)
-            tmp[windup] = 0.0
+            np.not_equal(raw, tau, out=saturated)
+            if saturated.any():
+                # Anti-windup: integrate unless saturated in the direction of the error.
+                np.multiply(e, raw, out=v)
+                np.greater(v, 0.0, out=pushing)
+                saturated &= pushing
+                tmp[saturated] = 0.0
             integral += tmp
             np.multiply(tau, inv_gear, out=ctrl)
-            d.ctrl[act] = ctrl
+            if not self._ctrl_all:
+                d.ctrl[self._act] = ctrl
             mujoco.mj_step(m, d)
         start[:] = self._ref_end
         mujoco.mj_forward(m, d)

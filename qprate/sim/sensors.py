@@ -126,15 +126,19 @@ class ForceTorqueSensor:
         com.flags.writeable = False
         return ToolLoad(mass, com)
 
-    def read(self) -> np.ndarray:
+    def read(self, out: np.ndarray | None = None) -> np.ndarray:
         """The wrench the environment exerts on the tool, in S, about the S origin [N, N m].
 
+        Args:
+            out: optional ``(6,)`` float64 array to write the reading into.
+
         Returns:
-            A new ``(6,)`` array ``(f, m)`` including bias and noise (see the module doc).
+            ``out``, or a new ``(6,)`` array: ``(f, m)`` including bias and noise (see the module doc).
         """
         sd = self.plant.data.sensordata
         fa, ta = self._adr
-        out = np.empty(6)
+        if out is None:
+            out = np.empty(6)
         out[:3] = sd[fa : fa + 3]
         out[3:] = sd[ta : ta + 3]
         np.negative(out, out=out)

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-import pinocchio as pin
 
 from .._checks import float_array, nonnegative_vector
 from ..arm import _COORDS, Arm
@@ -103,10 +102,10 @@ def rotation_between(arm: Arm, coords_in: str, coords_out: str) -> np.ndarray:
 def change_coords(arm: Arm, vec: np.ndarray, coords_in: str, coords_out: str) -> np.ndarray:
     """Re-express a (6,) twist of the MRF origin (or a wrench about it) in other axes.
 
-    Both halves are rotated by ``out_R_in`` (:func:`rotation_between`), through
-    ``pin.SE3(out_R_in, 0).act`` on a ``pin.Motion``: the point the twist refers to (the
-    MRF origin) does not change, so there is no lever-arm term. The same rotation applies
-    to a wrench about a fixed point (``pin.Force``), so this serves both.
+    Both halves are rotated by ``out_R_in`` (:func:`rotation_between`), i.e. the action of
+    ``pin.SE3(out_R_in, 0)`` on a ``pin.Motion``: the point the twist refers to (the MRF
+    origin) does not change, so there is no lever-arm term. The same rotation applies to a
+    wrench about a fixed point (``pin.Force``), so this serves both.
 
     Args:
         arm: an arm after :meth:`~qprate.Arm.update`.
@@ -119,8 +118,12 @@ def change_coords(arm: Arm, vec: np.ndarray, coords_in: str, coords_out: str) ->
     """
     if coords_in == coords_out:
         return np.array(vec, dtype=float)
-    rot = pin.SE3(rotation_between(arm, coords_in, coords_out), np.zeros(3))
-    return rot.act(pin.Motion(np.asarray(vec, dtype=float))).vector
+    rot = rotation_between(arm, coords_in, coords_out)
+    v = np.asarray(vec, dtype=float)
+    out = np.empty(6)
+    np.matmul(rot, v[:3], out=out[:3])
+    np.matmul(rot, v[3:], out=out[3:])
+    return out
 
 
 @dataclass(frozen=True)
@@ -266,7 +269,7 @@ class RateSource(ABC):
             self._on_invalid(t)
             return SourceOutput.zero(self._coords, status)
         rate = self._gains * raw
-        if not np.all(np.isfinite(rate)):
+        if not math.isfinite(rate.sum()) and not np.isfinite(rate).all():  # a finite sum has no NaN or inf term
             self._on_invalid(t)
             return SourceOutput.zero(self._coords, STATUS_NON_FINITE)
         self._shape(rate, t)

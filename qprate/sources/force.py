@@ -43,12 +43,14 @@ makes it contribute zero (status ``"stale"``); before the first reading the stat
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 import pinocchio as pin
 
 from .._checks import as_vector, float_array, positive_scalar
+from .._fastmath import cross3
 from ..arm import Arm
 from ..errors import FrameError, InputShapeError, InvalidParameterError
 from .base import (
@@ -121,6 +123,9 @@ class ForceSource(RateSource):
         self.timeout = tmo
         self.bad_samples = 0
         self._reading = np.zeros(6)
+        self._readings = 0  # counts accepted readings (the key of the contact-wrench cache)
+        self._contact_key: tuple | None = None
+        self._contact = np.zeros(6)
         self._t_reading = -np.inf
         self._has_reading = False
         self._bad = False
@@ -176,11 +181,12 @@ class ForceSource(RateSource):
         if arr.shape != (6,):
             raise InputShapeError(f"wrench_S of source {self.name!r} must have shape (6,); got {arr.shape}")
         t = self.now(t)
-        if not np.all(np.isfinite(arr)):
+        if not math.isfinite(arr.sum()) and not np.isfinite(arr).all():
             self.bad_samples += 1
             self._bad = True
             return False
         self._reading[:] = arr
+        self._readings += 1
         self._t_reading = t
         self._has_reading = True
         self._bad = False
@@ -223,8 +229,12 @@ class ForceSource(RateSource):
         ``pin.SE3(I, c).act(pin.Force(f_g, 0))`` at the arm's last update.
         """
         world_R_s = arm.world_T_wrist.rotation @ self._wrist_T_sensor(arm).rotation
-        f_g = self.tool_mass * (world_R_s.T @ self.gravity)
-        return pin.SE3(np.eye(3), self.tool_com).act(pin.Force(f_g, np.zeros(3))).vector
+        out = np.empty(6)
+        f_g = out[:3]
+        np.matmul(world_R_s.T, self.gravity, out=f_g)
+        f_g *= self.tool_mass
+        cross3(self.tool_com, f_g, out[3:])
+        return out
 
     def compensated(self, arm: Arm, wrench_S: np.ndarray | None = None) -> np.ndarray:
         """(6,) contact wrench on the tool in S: a reading minus the tool's weight [N, N m].
@@ -234,16 +244,30 @@ class ForceSource(RateSource):
             wrench_S: a reading (default: the last good one; zeros if none).
         """
         w = self._reading if wrench_S is None else as_vector(wrench_S, 6, "wrench_S")
-        return w - self.gravity_wrench(arm)
+        return np.subtract(w, self.gravity_wrench(arm))
 
     def contact_wrench(self, arm: Arm, wrench_S: np.ndarray | None = None) -> np.ndarray:
         """Eq. 5: (6,) the environment's wrench on the tool, in MRF axes about the MRF origin [N, N m].
 
         ``MRF_T_S.act(pin.Force(F_S - F_g))``: ``f_M = M_R_S f_S``,
         ``m_M = M_R_S m_S + r x f_M``, ``r`` from the MRF origin to the S origin in MRF axes.
+
+        For the last reading (``wrench_S`` None) the wrench is kept until the reading, the
+        arm's configuration or MRF, or the tool changes (a control step asks for it twice: for
+        the log and for FMA); the answer is a new array either way.
         """
+        key = None
+        if wrench_S is None:
+            key = (arm, self._readings, arm.definition_version, arm.q.tobytes(),
+                   self.tool_mass, self.tool_com.tobytes(), self.gravity.tobytes())
+            if key == self._contact_key:
+                return self._contact.copy()
         comp = self.compensated(arm, wrench_S)
-        return self.mrf_T_sensor(arm).act(pin.Force(comp)).vector
+        out = self.mrf_T_sensor(arm).act(pin.Force(comp)).vector
+        if key is not None:
+            self._contact[:] = out
+            self._contact_key = key
+        return out
 
     def applied_wrench(self, arm: Arm, wrench_S: np.ndarray | None = None) -> np.ndarray:
         """``F_MRF``: (6,) the tool's wrench on the environment, ``-contact_wrench`` [N, N m]."""

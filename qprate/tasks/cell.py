@@ -45,6 +45,7 @@ from ..multiarm.beam_insertion import (
 from ..multiarm.beam_scene import BEAM_MASS, PREFIXES, BeamScene
 from ..multiarm.cell import se3_mean
 from ..multiarm.plant_loop import BeamCellLoop
+from ..safety import SafeCellController
 from ..sim._gl import ensure_offscreen_backend
 from ..sim.camera import Camera
 from .cell_phases import CELL_PHASE_KINDS, CellPhaseHandler
@@ -91,6 +92,10 @@ class BeamInsertion:
         perturbation: override of ``task.perturbation`` ``(position [m], angle [rad])``.
         occlude: nodes (``"a"``, ``"b"``) whose marker plate is hidden from the cameras.
         video: record scene-camera frames (:attr:`frames`).
+        safety: run the cell controller behind the safety layer
+            (:class:`~qprate.safety.SafeCellController` with its defaults: singularity filter
+            and 250 mm/s speed cap on both arms' tool tips and flanges, no heartbeat watchdog,
+            zero-command hold); the step's record is ``loop.last_safety``.
 
     Raises:
         TaskScriptError: a missing reference image, or one that shows no marker.
@@ -99,7 +104,7 @@ class BeamInsertion:
 
     def __init__(self, task: BeamTask, *, resolver: str | None = None, seed: int | None = None,
                  perturbation: tuple[float, float] | None = None, occlude: Sequence[str] = (),
-                 video: bool = False) -> None:
+                 video: bool = False, safety: bool = True) -> None:
         self.task = task
         self.resolver = task.resolver if resolver is None else resolver
         self.seed = task.seed if seed is None else int(seed)
@@ -113,12 +118,15 @@ class BeamInsertion:
         q0 = grasp_configurations(self.start_pose, self.arms)
         steps = sum(round(p.timeout * task.control_rate) + 1 for p in task.phases)
         self.loop = BeamCellLoop(self.scene, q0, arms=self.arms, resolver=self.resolver, steps=steps,
-                                 k_f=np.array(task.fma_gains))
+                                 k_f=np.array(task.fma_gains), supervisor=SafeCellController if safety else None)
         self.log = InsertionLog(steps)
         self.dt = self.plant.control_period
         self._video = _SceneVideo(self.scene, *task.video_size) if video else None
         self._video_every = max(1, round(1.0 / (task.video_fps * self.dt)))
         self._cameras: dict[int, Camera] = {}
+        for phase in task.phases:  # the wrist cameras' renderers are part of the start-up
+            if phase.kind == "vision":
+                self.camera(phase.arm)
         self.references: dict[tuple[int, Path], np.ndarray] = {}
         # Plant indices for the per-step records.
         m = self.plant.model
@@ -259,6 +267,7 @@ class BeamInsertion:
         of its kind (:data:`~qprate.tasks.cell_phases.CELL_PHASE_KINDS`).
         """
         wall = time.perf_counter()
+        t0 = self.plant.time
         report = InsertionReport(self.task.name, self.resolver, self.seed, self.start_pose.copy(), log=self.log)
         kinds = {kind: self._phase_handler(fn) for kind, fn in CELL_PHASE_KINDS.items()}
         machine: PhaseMachine[PhaseSpec, PhaseReport] = PhaseMachine(kinds, kind_of=cell_kind,
@@ -285,6 +294,7 @@ class BeamInsertion:
             else:
                 report.reason = f"success: every phase done in {self.plant.time:.2f} s simulated (no force phase)"
         report.wall_time = time.perf_counter() - wall
+        report.simulated_time = self.plant.time - t0
         return report
 
     def _phase_handler(self, kind: CellPhaseHandler) -> Callable[[int, PhaseSpec], PhaseReport]:

@@ -82,7 +82,10 @@ class InsertionReport:
         success: every phase succeeded and both ends are inserted to depth.
         reason: one sentence: ``"success: ..."`` or which phase failed and why.
         end_heights: final heights of the beam ends' bottoms above their seats (plant) ``(2,)`` [m].
-        wall_time: [s].
+        wall_time: wall-clock time of the run [s]: every phase with its camera rendering and
+            marker detection, without the start-up (model loading, scene compilation and the
+            renderers, done when the run is built).
+        simulated_time: plant time the run covered [s].
         log: the per-step signals (:class:`InsertionLog`).
     """
 
@@ -96,7 +99,13 @@ class InsertionReport:
     reason: str = ""
     end_heights: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     wall_time: float = 0.0
+    simulated_time: float = 0.0
     log: InsertionLog | None = None
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall second of the run (:attr:`simulated_time` / :attr:`wall_time`) [-]."""
+        return self.simulated_time / self.wall_time if self.wall_time > 0.0 else float("nan")
 
     @property
     def failed_phase(self) -> PhaseReport | None:

@@ -30,6 +30,19 @@ Usage::
 
     python studies/speed/run.py [--steps N] [--rounds R]
     python studies/speed/run.py --soak [--soak-steps 1000000]
+    python studies/speed/run.py --cycle
+
+A third section (``--cycle``, also part of the full run) times the full control cycle of the
+main job, the dual-arm beam insertion of ``qprate demo`` in the MuJoCo plant, in both resolver
+modes: every step of ``BeamCellLoop.step`` without the physics (encoders, both F/T sensors,
+the sources the insertion runs -- position with the scripted joystick, vision's twist, force
+with FMA on both arms --, the summing of their twists, the load balancing, the safety layer
+``SafeCellController``, the cell controller of both arms, the MRF bookkeeping -- divergence,
+re-estimation, twist mismatch --, the commands and the loop's own log row); the wrist-camera
+rendering and marker detection run between steps and are not in it. Beside it, Pink's one-arm
+step (7 dof) from the same run, and the demo's real-time factor (simulated seconds over the wall
+seconds of the run, start-up excluded, camera rendering included). Results go to
+``studies/speed/cycle.json`` and into the report.
 """
 
 from __future__ import annotations
@@ -588,6 +601,86 @@ def growth_exponent(results: dict[int, dict[str, dict[str, float]]], name: str) 
     return float(np.polyfit(np.log(d), np.log(t), 1)[0])
 
 
+def cycle_benchmark(pink_steps: int = 2000) -> dict[str, object]:
+    """The main job's control cycle in both modes, Pink's one-arm step and the demo's real-time factor.
+
+    Returns:
+        ``{"modes": {mode: {median, p90, p99 [µs], tail (p99 / median), physics_median [µs],
+        steps, success, real_time_factor}}, "pink": {solver, median, p90, p99 [µs]}, "date"}``.
+    """
+    from qprate.tasks.cell import BeamInsertion
+    from qprate.tasks.cell_script import load_beam_task
+
+    task = load_beam_task(None)
+    modes: dict[str, dict[str, object]] = {}
+    for mode in ("qp", "reference"):
+        run = BeamInsertion(task, resolver=mode, video=False)  # start-up (models, scene, renderers) here
+        report = run.run()
+        log = run.loop.log
+        row: dict[str, object] = dict(stats(list(log.view("cycle_time"))))
+        row["tail"] = row["p99"] / row["median"]  # type: ignore[operator]
+        row["physics_median"] = float(np.median(log.view("physics_time")) * 1e6)
+        row["steps"] = int(log.count)
+        row["success"] = bool(report.success)
+        row["simulated"] = report.simulated_time
+        row["wall"] = report.wall_time
+        row["real_time_factor"] = report.real_time_factor
+        modes[mode] = row
+        print(f"  cycle {mode:9s} median {row['median']:8.1f}  p90 {row['p90']:8.1f}  p99 {row['p99']:8.1f} µs  "
+              f"p99/median {row['tail']:.2f}; physics median {row['physics_median']:.1f} µs; "
+              f"{report.simulated_time:.2f} s simulated in {report.wall_time:.2f} s: "
+              f"{report.real_time_factor:.2f}x real time ({'success' if report.success else 'FAILED'})", flush=True)
+    solver, _ = fastest_correct(lambda s: PinkIK(7, s), ["daqp", "quadprog", "proxqp", "osqp"], 300)
+    pink = PinkIK(7, solver)
+    ts = []
+    for k in range(pink_steps + 300):
+        t0 = time.perf_counter()
+        pink.step(k)
+        if k >= 300:
+            ts.append(time.perf_counter() - t0)
+    pk: dict[str, object] = {"solver": solver, **stats(ts)}
+    print(f"  Pink ({solver}) one-arm step median {pk['median']:.1f}  p99 {pk['p99']:.1f} µs", flush=True)
+    return {"modes": modes, "pink": pk, "date": datetime.datetime.now().isoformat(timespec="seconds")}
+
+
+def cycle_section(cyc: dict[str, object] | None) -> list[str]:
+    """The report's section on the main job's control cycle (from :func:`cycle_benchmark`)."""
+    L = ["## Control cycle of the main job (beam insertion)\n"]
+    if cyc is None:
+        return [*L, "No cycle run recorded yet: run `python studies/speed/run.py --cycle`.\n"]
+    pk: dict[str, float] = cyc["pink"]  # type: ignore[assignment]
+    modes: dict[str, dict[str, float]] = cyc["modes"]  # type: ignore[assignment]
+    L.append(
+        f"From the run of {cyc['date']}: every control step of the dual-arm beam insertion of `qprate demo` "
+        "in the MuJoCo plant (`BeamCellLoop.step`, 250 Hz), timed without the physics: encoders, both F/T "
+        "sensors, the sources the insertion runs (position with the scripted joystick, the vision source's "
+        "twist, force with FMA on both arms) summed per arm, the load balancing, the safety layer "
+        "(`SafeCellController` with its defaults: singularity filter, 250 mm/s speed cap), the cell controller "
+        "of both arms, the MRF bookkeeping (divergence, re-estimation, twist mismatch), the commands and the "
+        "loop's log row. Physics, wrist-camera rendering and marker detection are not in the cycle. "
+        f"Pink's one-arm step (7 dof, {pk['solver']}) is timed in the same run. Target: median ≤ 100 µs, "
+        "p99 ≤ 3 x median; `qprate demo --no-video` at ≥ 2 x real time (start-up excluded, rendering included).\n"
+    )
+    L.append("| mode | cycle median [µs] | p90 [µs] | p99 [µs] | p99 / median | cycle ÷ Pink one-arm median | "
+             "physics median [µs] | steps | real-time factor | result |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|")
+    for mode, r in modes.items():
+        L.append(f"| {mode} | {r['median']:.1f} | {r['p90']:.1f} | {r['p99']:.1f} | {r['tail']:.2f} | "
+                 f"{r['median'] / pk['median']:.2f} | {r['physics_median']:.1f} | {r['steps']} | "
+                 f"{r['real_time_factor']:.2f} ({r['simulated']:.2f} s in {r['wall']:.2f} s) | "
+                 f"{'success' if r['success'] else 'FAILED'} |")
+    L.append(f"| Pink one-arm step | {pk['median']:.1f} | {pk['p90']:.1f} | {pk['p99']:.1f} | "
+             f"{pk['p99'] / pk['median']:.2f} | 1 | | | | |\n")
+    qp = modes.get("qp")
+    if qp is not None:
+        ok_cycle = qp["median"] <= 100.0 and qp["tail"] <= 3.0
+        ok_rtf = qp["real_time_factor"] >= 2.0
+        L.append(f"QP mode (the demo's): cycle target {'met' if ok_cycle else '**not met**'} "
+                 f"({qp['median']:.0f} µs median, p99/median {qp['tail']:.2f}); real-time target "
+                 f"{'met' if ok_rtf else '**not met**'} ({qp['real_time_factor']:.2f} x real time).\n")
+    return L
+
+
 def write_report(ctx: dict[str, object], path: Path) -> None:
     results: dict[int, dict[str, dict[str, float]]] = ctx["results"]  # type: ignore[assignment]
     acc: dict[int, dict[str, float]] = ctx["accuracy"]  # type: ignore[assignment]
@@ -654,6 +747,22 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
             )
         L.append("")
         L.append(f"Share of qprate QP steps with an active bound: {ctx['active'][dof]:.0%}.\n")  # type: ignore[index]
+    tl = ctx.get("teleop")
+    if tl:
+        L.append("## 7 dof under fast teleoperation (`teleop_panda` workload)\n")
+        L.append(
+            "The commanded twists of the shipped `problems/qpsets/teleop_panda.npz` (up to 0.8 m/s and 3 rad/s per "
+            f"axis, same generator and seed), replayed through every method: {tl['active']:.0%} of the qprate QP "
+            f"steps have an active bound (against {ctx['active'][7]:.0%} above); worst deviation of qprate QP "  # type: ignore[index]
+            f"from an exact solve {tl['accuracy']:.1e} rad/s.\n"
+        )
+        L.append("| method | median [µs] | p90 [µs] | p99 [µs] | median ratio to qprate QP |")
+        L.append("|---|---:|---:|---:|---:|")
+        base_t = tl["results"]["qprate QP"]["median"]
+        for name, st in tl["results"].items():
+            ratio = st["median"] / base_t
+            L.append(f"| {name} | {st['median']:.1f} | {st['p90']:.1f} | {st['p99']:.1f} | {ratio:.2f} |")
+        L.append("")
     L.append("## Targets (ratios from this run)\n")
     L.append("| target | 7 dof | 14 dof | met |")
     L.append("|---|---:|---:|---|")
@@ -707,6 +816,9 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
         "buffers the controller owns, and every step returns the same `CompiledStep` object, refreshed "
         "in place. No Python loop runs over joints; the loops over joints are in C.\n"
     )
+    cycle_path = HERE / "cycle.json"
+    cyc = ctx.get("cycle") or (json.loads(cycle_path.read_text()) if cycle_path.is_file() else None)
+    L += cycle_section(cyc)  # type: ignore[arg-type]
     L.append("## Environment\n")
     for k, v in ctx["env"].items():  # type: ignore[attr-defined]
         L.append(f"* {k}: {v}")
@@ -721,6 +833,8 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=300)
     ap.add_argument("--soak", action="store_true", help="run the memory soak only")
     ap.add_argument("--soak-steps", type=int, default=1_000_000)
+    ap.add_argument("--cycle", action="store_true",
+                    help="time the main job's control cycle only (beam insertion, both modes; Pink beside it)")
     ap.add_argument("--dofs", type=int, nargs="+", default=[6, 7, 14, 28], choices=[6, 7, 14, 28],
                     help="sizes to time (a quick look; the report needs all four)")
     args = ap.parse_args()
@@ -730,6 +844,11 @@ def main() -> None:
     if args.soak:
         res = soak(args.soak_steps)
         (HERE / "soak.json").write_text(json.dumps(res, indent=1))
+        return
+    if args.cycle:
+        print("== control cycle of the main job", flush=True)
+        (HERE / "cycle.json").write_text(json.dumps(cycle_benchmark(), indent=1))
+        print(f"wrote {HERE / 'cycle.json'} (the report's cycle section reads it)")
         return
     env = environment()
     date = datetime.datetime.now().isoformat(timespec="seconds")
@@ -803,6 +922,8 @@ def main() -> None:
             "tail": r["qprate QP"]["p99"] / r["qprate QP"]["median"],
             "acc": accuracy[dof]["qprate QP"],
             "ref": r["numpy pinv"]["median"] / r["qprate reference"]["median"],
+            "ref_peer": peer / r["qprate reference"]["median"],
+            "ref_qp": r["qprate reference"]["median"] / r["qprate QP"]["median"],
         }
 
     def met(key: str, ok: Callable[[float], bool]) -> str:
@@ -810,10 +931,26 @@ def main() -> None:
 
     targets.append(
         (
-            "faster Pink/mink median ÷ qprate QP median",
-            fmt(rows[7]["peer"], "≥", 10),
-            fmt(rows[14]["peer"], "≥", 10),
-            met("peer", lambda v: v >= 10),
+            "faster Pink/mink median ÷ `RateController(arm, QPResolver())` median",
+            fmt(rows[7]["peer"], "≥", 20),
+            fmt(rows[14]["peer"], "≥", 15),
+            "yes" if rows[7]["peer"] >= 20 and rows[14]["peer"] >= 15 else "**no**",
+        )
+    )
+    targets.append(
+        (
+            "faster Pink/mink median ÷ `RateController(arm, ReferenceResolver())` median",
+            fmt(rows[7]["ref_peer"], "≥", 10),
+            f"{rows[14]['ref_peer']:.2f}",
+            "yes" if rows[7]["ref_peer"] >= 10 else "**no**",
+        )
+    )
+    targets.append(
+        (
+            "reference median ÷ QP median",
+            fmt(rows[7]["ref_qp"], "≤", 2),
+            fmt(rows[14]["ref_qp"], "≤", 2),
+            met("ref_qp", lambda v: v <= 2),
         )
     )
     targets.append(
@@ -858,8 +995,13 @@ def main() -> None:
         "6 / 7 / 14 / 28 dof: one Pinocchio pass over the cell model, then the kernel works block by block "
         "(one 7 x 7 block and one DAQP solve per arm), so the step grows about linearly with the number of arms."
     )
+    print("== 7 dof, teleop_panda workload", flush=True)
+    teleop = teleop_workload(args.warmup, args.steps, args.rounds, pink_choice=solver_tables)
     print("profiling", flush=True)
     prof = profile_step(7)
+    print("== control cycle of the main job", flush=True)
+    cycle = cycle_benchmark()
+    (HERE / "cycle.json").write_text(json.dumps(cycle, indent=1))
     ctx = {
         "results": results,
         "accuracy": accuracy,
@@ -874,6 +1016,8 @@ def main() -> None:
         "solver_tables": solver_tables,
         "profile": prof,
         "scaling_text": scaling_text,
+        "teleop": teleop,
+        "cycle": cycle,
     }
     plot(results, HERE / "speed.png")
     write_report(ctx, HERE / "REPORT.md")
@@ -883,6 +1027,45 @@ def main() -> None:
     for row in targets:
         print(" | ".join(row))
     print(f"wrote {HERE / 'REPORT.md'} and {HERE / 'speed.png'}")
+
+
+def teleop_table(steps: int) -> np.ndarray:
+    """The commanded twists of the shipped ``teleop_panda`` problem set (same generator and seed)."""
+    sys.path.insert(0, str(ROOT / "studies" / "solvers"))
+    from make_problem_sets import SEED, smooth_signal
+
+    rng = np.random.default_rng(SEED)
+    return smooth_signal(rng, steps, 6, np.array([0.8, 0.8, 0.8, 3.0, 3.0, 3.0]))
+
+
+def teleop_workload(warmup: int, steps: int, rounds: int, pink_choice: list) -> dict[str, object]:
+    """The 7-dof Panda under the fast ``teleop_panda`` teleoperation: most steps have an active bound.
+
+    Every method is handed the same commanded twists (the table of :func:`teleop_table` replaces
+    the smooth default for arm 0 while this runs); Pink and mink use the solvers chosen above.
+    """
+    total = warmup + steps + 10
+    _TWISTS.clear()
+    _TWISTS[0] = np.vstack([teleop_table(max(total, 20000))])
+    try:
+        rec = QprateStep(7, record=True)
+        for k in range(total):
+            rec.step(k)
+        worst, frac = qprate_accuracy(rec.problems)
+        chosen = {label.split(",")[0]: name for label, _, name in pink_choice if label.endswith(", 7 dof")}
+        methods = [
+            Method("qprate QP", QprateStep(7).step),
+            Method("qprate reference", QprateStep(7, ReferenceResolver()).step),
+            Method(f"Pink ({chosen['Pink']})", PinkIK(7, chosen["Pink"]).step),
+            Method(f"mink ({chosen['mink']})", MinkIK(7, chosen["mink"]).step),
+        ]
+        run_interleaved(methods, warmup, steps, rounds)
+    finally:
+        _TWISTS.clear()
+    res = {(m.name.split(" (")[0] if m.name.startswith(("Pink", "mink")) else m.name): stats(m.times) for m in methods}
+    for k, v in res.items():
+        print(f"  {k:22s} median {v['median']:8.1f}  p90 {v['p90']:8.1f}  p99 {v['p99']:8.1f} µs", flush=True)
+    return {"results": res, "active": frac, "accuracy": worst}
 
 
 def reference_accuracy(dof: int, steps: int = 300) -> float:

@@ -46,7 +46,7 @@ _NOT_NUMBERS: tuple[Any, ...] = ("not numbers", object(), {"gain": 1.0}, b"\x00\
 def _corrupt(rng: np.random.Generator, good: np.ndarray, kind: str, *, none: bool = True) -> Any:
     """A malformed version of ``good``: ``"nonfinite"`` (one entry NaN/+inf/-inf) or ``"shape"``.
 
-    ``"shape"`` gives, with equal chances, a longer, a shorter or a stacked array, or a value
+    ``"shape"`` gives, with equal chances, a longer, a shorter or a three-fold stacked array, or a value
     that is not numbers (:data:`_NOT_NUMBERS`: strings, numeric strings, objects, dicts, bytes,
     None, a bool, complex numbers, or a sequence of the same length holding a string);
     ``none=False`` leaves out None (for arguments where None has a meaning).
@@ -61,7 +61,7 @@ def _corrupt(rng: np.random.Generator, good: np.ndarray, kind: str, *, none: boo
     if choice == 1:
         return np.zeros(max(good.size - 1 - int(rng.integers(2)), 0))
     if choice == 2:
-        return np.zeros((2, *good.shape))
+        return np.zeros((3, *good.shape))  # three stacked: no arm or cell of this harness takes it
     pool = [v for v in _NOT_NUMBERS if none or v is not None]
     k = int(rng.integers(len(pool) + 1))
     if k == len(pool):  # right length, one entry a string

@@ -267,7 +267,7 @@ def _fuzz_cell(model: str, steps: int, seed: int) -> FuzzStats:
         if r < 0.10:
             bad_x = _corrupt(rng, x, "shape")
             if joint and rng.random() < 0.25:
-                bad_x = rng.normal(0.0, 0.15, (2, 6))  # separate-mode twists while grasped
+                bad_x = rng.normal(0.0, 0.15, (3, 6))  # one twist per arm, for three arms, while grasped
             fz.expect_error("twist", safe.step, bad_x, "world", qm, t)
             continue
         r = rng.random()
