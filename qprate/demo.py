@@ -134,7 +134,7 @@ def run_plant(out: Path) -> None:
         save_figures(log, folder)
         print(f"{mode:>9}: {log['time'][-1]:.2f} s simulated, final error {err[0] * 1e3:.3f} mm "
               f"{np.rad2deg(err[1]):.3f} deg, Pinocchio vs MuJoCo {fk[0]:.1e} m, "
-              f"median step {np.median(log['solve_time']) * 1e3:.2f} ms -> {folder}/")
+              f"median solve {np.median(log['solve_time']) * 1e6:.1f} µs -> {folder}/")
 
 
 def check_arguments(args: argparse.Namespace) -> None:
