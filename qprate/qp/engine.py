@@ -204,7 +204,7 @@ class StepEngine:
             tol = 1e-9 * np.maximum(1.0, np.abs(lb[sl]))
             self.fill(b, RateSolution(
                 qdot=qd, path=path, sigma_min=smin, singular=smin < self.threshold, damping=damp,
-                scaling=scaling, task_error=float(np.linalg.norm(task.jacobian @ qd - task.target)),
+                scaling=scaling, task_error=spec.task_error(task.jacobian, qd, task.target),
                 active_lower=qd <= lb[sl] + tol, active_upper=qd >= ub[sl] - np.maximum(tol, 1e-9 * np.abs(ub[sl])),
                 solve_time=sol.solve_time, qp=sol, failure=failure, bounds=report))
 

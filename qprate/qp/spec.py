@@ -26,6 +26,7 @@ In qpsolvers' convention (identity metric): ``P = J^T W J + (lambda^2 - mu) P_B 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -154,6 +155,13 @@ def reference_rates(jac: np.ndarray, target: np.ndarray, z: np.ndarray | None, t
     if z is not None and np.any(z):
         qdot = qdot + info.nullspace @ z
     return qdot, path, info
+
+
+def task_error(jac: np.ndarray, qdot: np.ndarray, target: np.ndarray) -> float:
+    """``|J qdot - X|`` [mixed m/s, rad/s], without overflow for an enormous command (``math.hypot``)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        residual = jac @ qdot - target
+    return float(math.hypot(*residual.tolist()))
 
 
 def velocity_scaled(qdot: np.ndarray, v_max: np.ndarray) -> tuple[np.ndarray, float]:

@@ -230,7 +230,7 @@ class QPResolver:
         tol = 1e-9 * np.maximum(1.0, np.abs(lb))
         result = RateSolution(
             qdot=qdot, path=path, sigma_min=sigma_min, singular=sigma_min < self.singular_threshold,
-            damping=damping, scaling=scaling, task_error=float(np.linalg.norm(task.jacobian @ qdot - task.target)),
+            damping=damping, scaling=scaling, task_error=spec.task_error(task.jacobian, qdot, task.target),
             active_lower=qdot <= lb + tol, active_upper=qdot >= ub - np.maximum(tol, 1e-9 * np.abs(ub)),
             solve_time=time.perf_counter() - t0, qp=solution, failure=failure, bounds=report,
         )

@@ -106,7 +106,7 @@ class ReferenceResolver:
         at_limit = np.abs(qdot) >= arm.v_max * (1.0 - 1e-12)
         return RateSolution(
             qdot=qdot, path=path, sigma_min=info.sigma_min, singular=info.singular, damping=info.damping,
-            scaling=scaling, task_error=float(np.linalg.norm(task.jacobian @ qdot - task.target)),
+            scaling=scaling, task_error=spec.task_error(task.jacobian, qdot, task.target),
             active_lower=at_limit & (qdot < 0), active_upper=at_limit & (qdot > 0),
             solve_time=time.perf_counter() - t0,
         )

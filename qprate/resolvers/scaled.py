@@ -44,6 +44,7 @@ from .._checks import check_acceleration_length, ranged_scalar
 from ..arm import Arm, TwistTask
 from ..errors import InvalidParameterError
 from ..limits import BoundsReport, JointBounds
+from ..qp import spec
 from ..qp.result import Path, RateSolution
 from .qp import QPResolver
 
@@ -155,7 +156,7 @@ def _solution(qdot: np.ndarray, path: Path, sigma_min: float, s: float, task: Tw
         singular=False,
         damping=0.0,
         scaling=s,
-        task_error=float(np.linalg.norm(task.jacobian @ qdot - task.target)),
+        task_error=spec.task_error(task.jacobian, qdot, task.target),
         active_lower=qdot <= lb + tol,
         active_upper=qdot >= ub - np.maximum(tol, 1e-9 * np.abs(ub)),
         solve_time=time.perf_counter() - t0,
