@@ -51,13 +51,13 @@ def test_quick_study_writes_report_and_plots(tmp_path: Path) -> None:
     assert {m for s, m in squeeze if s == "beam_plant"} == set(study.MODES["beam_plant"])
 
     # The study measures: with the right arm held at a joint limit the distributed QP lets the chain
-    # diverge by more than 10 mm, the stacked QP keeps it below 1 mm and its equalities at rounding level.
+    # diverge by more than 10 mm, the coupled QP keeps it below 1 mm and its equalities at rounding level.
     results = json.loads((tmp_path / "metrics.json").read_text())["results"]
     limit = results["dual_limit"]
     assert limit["distributed_qp"]["divergence_pos_final_mm"] > 10.0
-    assert limit["stacked"]["divergence_pos_max_mm"] < 1.0
-    assert limit["stacked"]["mismatch_max"] < 1e-9
-    assert limit["stacked"]["active_steps"] > 0
+    assert limit["coupled"]["divergence_pos_max_mm"] < 1.0
+    assert limit["coupled"]["mismatch_max"] < 1e-9
+    assert limit["coupled"]["active_steps"] > 0
     assert limit["distributed_reference"]["margin_min_rad"][1] < 0.0  # ignores the position limit
     row = _rows(sections["MRF tracking and grasp consistency"])[("dual_limit", "distributed_qp")]
     assert float(row[8]) == float(f"{limit['distributed_qp']['divergence_pos_final_mm']:.3g}")
