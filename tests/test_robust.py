@@ -55,6 +55,14 @@ def _assert_fuzz(stats: H.FuzzStats) -> None:
     assert stats.speed_excess <= H.SPEED_TOL, "no tool point above the speed cap"
     if not stats.model.startswith("dual"):
         assert stats.bad_inputs["gains_not_numbers"] > 0, "gains are also given strings, objects, None"
+    # the new input kinds: other representations, extreme magnitudes, extreme settings
+    assert stats.mismatches == 0, stats.failures[:5]
+    assert stats.limit_breaks == 0, stats.failures[:5]
+    points = {"safety", "qp", "reference"} if not stats.model.startswith("dual") else {"cell", "safe_cell"}
+    assert set(stats.checked_steps) == points and min(stats.checked_steps.values()) >= 0.6 * stats.steps
+    assert set(stats.repr_inputs) == set(H.inputs.KINDS), "every representation is delivered"
+    assert stats.repr_steps > 0 and all(stats.extreme_steps[p] > 0 for p in points)
+    assert stats.bad_inputs["settings"] > 0
 
 
 @pytest.mark.parametrize("model", FUZZ_MODELS)
@@ -66,6 +74,33 @@ def test_fuzz_short(model: str) -> None:
     _assert_fuzz(stats)
     if not model.startswith("dual"):
         assert stats.dropped_wrenches > 0  # NaN wrench samples are flagged and dropped, not raised
+
+
+def test_fuzz_representations_hold_exactly_the_native_values() -> None:
+    """Every representation of the fuzz reads back as its native float64 array; layouts are what they claim."""
+    rng = np.random.default_rng(5)
+    for kind in H.inputs.KINDS:
+        for shape in ((6,), (2, 6)):
+            exact, value = H.inputs.represent(rng, rng.normal(size=shape), kind)
+            assert exact.dtype == np.float64 and np.array_equal(np.asarray(value, dtype=float), exact)
+            if kind in ("strided", "mixed") or (kind == "fortran" and len(shape) == 1):
+                assert not value.flags.c_contiguous
+            if kind in ("readonly", "mixed"):
+                assert not value.flags.writeable
+            if kind in ("big_endian", "mixed"):
+                assert value.dtype.byteorder == ">"
+    for _ in range(200):
+        x = H.inputs.extreme_twist(rng)
+        assert np.all(np.isfinite(x)) and np.max(np.abs(x)) <= 1e308
+
+
+def test_fuzz_out_of_range_settings_are_all_refused_by_name() -> None:
+    stats = H.FuzzStats("settings")
+    rng = np.random.default_rng(6)
+    for _ in range(300):
+        H.inputs.expect_refused(stats, rng, 7)
+    assert stats.unnamed_errors == 0, stats.unnamed[:5]
+    assert stats.raised["SettingRangeError"] > 0 and sum(stats.raised.values()) == 300
 
 
 @pytest.mark.slow

@@ -168,7 +168,7 @@ def _probe_rows(text: str) -> dict[tuple[str, str], dict[str, float]]:
 def _long_fuzz_section() -> list[str]:
     runs = long_runs.load()
     lines = [LONG_FUZZ_HEADING, ""]
-    have = [runs[("fuzz", m)] for m in long_runs.RUNS["fuzz"] if ("fuzz", m) in runs]
+    have = [(m, runs[("fuzz", m)]) for m in long_runs.RUNS["fuzz"] if ("fuzz", m) in runs]
     if not have:
         return [*lines, "Not run yet: `nice -n 19 python studies/robust/long_runs.py fuzz` (stores "
                 "`studies/robust/long/fuzz_<model>.json`).", ""]
@@ -179,28 +179,60 @@ def _long_fuzz_section() -> list[str]:
               "unnamed errors | state changed | NaN wrench dropped | worst limit excess [rad] | worst rate excess "
               "[rad/s] | worst speed-cap excess [m/s] | NaN outputs | slowest step [ms] | wall [s] | ok |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in have:
+    for m, r in have:
         st = r["stats"]
         bad = st["bad_inputs"]
         raised = ", ".join(f"{k} {v}" for k, v in sorted(st["raised"].items()))
         lines.append(
-            f"| {r['target']} | `{r['command']}` | {r['date'][:10]} | {st['good_steps']}/{st['steps']} | "
+            f"| {m} | {_command(r, 'fuzz', m)} | {r['date'][:10]} | {st['good_steps']}/{st['steps']} | "
             f"{sum(bad.values())} | {bad.get('gains_not_numbers', 0)} | {raised} | {st['unnamed_errors']} | "
             f"{st['state_changed']} | {st['dropped_wrenches']} | {float(st['limit_excess']):.1e} | "
             f"{max(float(st['rate_excess']), 0.0):.1e} | {max(float(st['speed_excess']), 0.0):.1e} | "
             f"{st['nonfinite_outputs']} | {st['max_step_time'] * 1e3:.1f} | {r['seconds']:.0f} | "
             f"{'yes' if r['ok'] else 'NO'} |")
+    lines += ["", "The new input kinds of the same runs (see the table of this report above for what they are):", ""]
+    lines += _kinds_table([(m, r["stats"]) for m, r in have])
     missing = [m for m in long_runs.RUNS["fuzz"] if ("fuzz", m) not in runs]
     if missing:
         lines += ["", f"Not run yet: {', '.join(missing)}."]
     return [*lines, ""]
 
 
+def _command(r: dict, kind: str, target: str) -> str:
+    """The command of a stored run; a run stored under a target's earlier name shows today's command and its date."""
+    if r["target"] == target:
+        return f"`{r['command']}`"
+    return f"`python studies/robust/long_runs.py {kind} {target}` (not rerun since {r['date'][:10]})"
+
+
+def _kinds_table(rows: list[tuple[str, dict]]) -> list[str]:
+    """Other representations, extreme magnitudes and extreme settings of fuzz runs (stats as dicts)."""
+    out = ["| model | steps compared with a native twin, per entry point | of which in other representations | "
+           "inputs per representation | mismatches | extreme-magnitude steps | refused by a named error | "
+           "limits broken (no tolerance) | NaN outputs | out-of-range settings refused | library warnings |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m, st in rows:
+        if "checked_steps" not in st:
+            out.append(f"| {m} | not in this run (stored before the new input kinds) | - | - | - | - | - | - | - | - "
+                       "| - |")
+            continue
+        checked = ", ".join(f"{k} {v}" for k, v in sorted(st["checked_steps"].items()))
+        kinds = ", ".join(f"{k} {v}" for k, v in sorted(st["repr_inputs"].items()))
+        extreme = ", ".join(f"{k} {v}" for k, v in sorted(st["extreme_steps"].items()))
+        ext_raised = ", ".join(f"{k} {v}" for k, v in sorted(st["extreme_raised"].items())) or "0"
+        warn = "; ".join(f"{k} ({v})" for k, v in sorted(st.get("warnings", {}).items())) or "none"
+        out.append(f"| {m} | {checked} | {st['repr_steps']} | {kinds} | {st['mismatches']} | {extreme} | "
+                   f"{ext_raised} | {st['limit_breaks']} | {st['nonfinite_outputs']} | "
+                   f"{st['bad_inputs'].get('settings', 0)} | {warn} |")
+    return out
+
+
 def _long_speed_section() -> list[str]:
     runs = long_runs.load()
     lines = [LONG_SPEED_HEADING, ""]
     singles = [runs[("speed", m)] for m in long_runs.RUNS["speed"] if ("speed", m) in runs]
-    cells = [runs[("cell_speed", m)] for m in long_runs.RUNS["cell_speed"] if ("cell_speed", m) in runs]
+    cells = [{**runs[("cell_speed", m)], "current": m} for m in long_runs.RUNS["cell_speed"]
+             if ("cell_speed", m) in runs]
     if not singles and not cells:
         return [*lines, "Not run yet: `nice -n 19 python studies/robust/long_runs.py speed` and "
                 "`... long_runs.py cell_speed`.", ""]
@@ -220,7 +252,7 @@ def _long_speed_section() -> list[str]:
                   "wall [s] | ok |", "|---|---|---|---|---|---|---|---|"]
         for r in singles:
             st = r["stats"]
-            lines.append(f"| {r['target']} | `{r['command']}` | {st['commands']} | {st['capped']} | "
+            lines.append(f"| {r['target']} | {_command(r, 'speed', r['target'])} | {st['commands']} | {st['capped']} | "
                          f"{st['max_speed']:.17g} | {st['max_chord_speed']:.17g} | {r['seconds']:.0f} | "
                          f"{'yes' if r['ok'] else 'NO'} |")
         lines.append("")
@@ -244,8 +276,9 @@ def _cell_speed_table(rows: list[dict]) -> list[str]:
         eq = f"{st['consistent_after']}/{st['commands']}" if joint else "-"
         mm = f"{float(st['max_mismatch']):.1e}" if joint else "-"
         resc = str(st["rescaled"]) if joint and st["method"] == "distributed" else "-"
-        cmd = f"`{r['command']}`" if "command" in r else "this report"
-        out.append(f"| {st['method']}, {st['mode']} | {cmd} | {st['commands']} | {st['capped']} | {sp} | {ch} | "
+        cmd = _command(r, "cell_speed", r.get("current", r.get("target", ""))) if "command" in r else "this report"
+        method = r["current"].split("-")[0] if "current" in r else st["method"]
+        out.append(f"| {method}, {st['mode']} | {cmd} | {st['commands']} | {st['capped']} | {sp} | {ch} | "
                    f"{lim} | {st['unequal_scales'] if joint else '-'} | {resc} | {eq} | {mm} | "
                    f"{'yes' if r.get('ok', True) else 'NO'} |")
     return [*out, ""]
@@ -336,14 +369,36 @@ def main(argv: list[str] | None = None) -> int:
       "state changed | NaN wrench dropped | worst limit excess [rad] | worst rate excess [rad/s] | worst speed-cap "
       "excess [m/s] | NaN outputs | slowest step [ms] |")
     w("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    kinds_rows: list[tuple[str, dict]] = []
     for model in ("puma560", "panda", "dual_distributed", "dual_coupled"):
         with timed(f"fuzz {model}"):
             st = H.fuzz(model, n_fuzz, seed=21)
+        kinds_rows.append((model, {f.name: getattr(st, f.name) for f in dataclasses.fields(st)}))
         raised = ", ".join(f"{k} {v}" for k, v in sorted(st.raised.items()))
         w(f"| {model} | {st.good_steps}/{st.steps} | {sum(st.bad_inputs.values())} | "
           f"{st.bad_inputs['gains_not_numbers']} | {raised} | {st.unnamed_errors} "
           f"| {st.state_changed} | {st.dropped_wrenches} | {st.limit_excess:.1e} | {max(st.rate_excess, 0.0):.1e} "
           f"| {max(st.speed_excess, 0.0):.1e} | {st.nonfinite_outputs} | {st.max_step_time * 1e3:.1f} |")
+    w("")
+    w("New input kinds, on every entry point: each of the single-arm controllers (QP mode and reference mode, "
+      "stepped directly, by `step` or by the `update`/`solve`/`commit` phases), the safety layer "
+      "(`SafeController`, `SafeCellController`) and the cell controller, bare and behind the safety layer, runs "
+      "with a twin built alike. On 25 % of steps the twin is given the same valid twist and encoder readings in "
+      "another representation (big-endian `>f8`, float32, int32/int64, Python lists or tuples, Fortran-ordered, "
+      "strided and reversed views, read-only, or big-endian strided read-only at once; float32 and integers are "
+      "compared with the float64 array of the values they hold): results must be bit-identical to the twin's "
+      "given native float64 arrays, compared on every step. On 3 % of steps the twist is of extreme magnitude "
+      "(one or all components up to 1e308, all tiny down to 1e-308 and subnormal, or mixed): outputs must be "
+      "finite or the step refused by a named QprateError with the state unchanged, and the angles within "
+      "`[q_min, q_max]` and the rates within `v_max` in floating point with no tolerance (the reference mode, "
+      "the paper's method, has rate limits only). On 1 % of steps a resolver or objective is constructed with one "
+      "setting out of its range (`rho`, `task_weights`, `nullspace_weight`, `singular_threshold` in QP and "
+      "reference mode, `verify_tol`, acceleration limits of the QP and scaled resolvers, objective gains; "
+      "values 1e300, 1e308, +-inf, NaN, negative, zero where the range is open, just past the bound): it must "
+      "raise a named error whose message names the setting. Warnings numpy raises inside the library on the way "
+      "to a finite result are counted, not failures.")
+    w("")
+    out.extend(_kinds_table(kinds_rows))
     w("")
     w("Values that are not numbers are refused at the root (`qprate/_checks.float_array`, used by every shared "
       "validator, the force source's wrench and the plant's vectors): a bare `np.array(x, dtype=float)` or "

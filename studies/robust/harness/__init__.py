@@ -12,12 +12,14 @@ Models: ``"puma560"`` (6 dof), ``"panda"`` (7 dof), ``"dual_distributed"`` and
 Modules, one measurement each: :mod:`.common` (period, start angles, tolerances, clock,
 malformed inputs, the dual cell), :mod:`.fuzzing` (point 1), :mod:`.solver` (points 2 and 3),
 :mod:`.singular` (point 4), :mod:`.stops` (point 5), :mod:`.speeds` (point 6),
-:mod:`.forces` (point 7), :mod:`.soaking` (point 9).
+:mod:`.forces` (point 7), :mod:`.soaking` (point 9); :mod:`.inputs` holds the fuzz's valid but
+unusual inputs (other representations, extreme magnitudes, out-of-range settings).
 
 Imported as ``studies.robust.harness`` with the repository root on ``sys.path`` (the
 tests' ``conftest.py`` and the scripts of ``studies/robust`` put it there).
 """
 
+from . import inputs
 from .common import DT, LIMIT_TOL, Q0, SPEED_TOL, _Clock, _corrupt, _same, dual_cell, grasp_midway
 from .forces import ForceRun, force_contact
 from .fuzzing import FuzzStats, fuzz
@@ -65,6 +67,7 @@ __all__ = [
     "force_contact",
     "fuzz",
     "grasp_midway",
+    "inputs",
     "recovery",
     "rss_mb",
     "rss_parts_mb",

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,8 +18,9 @@ import numpy as np
 
 from qprate import RateController, load_arm
 from qprate.arm import Arm
+from qprate.errors import QprateError
 from qprate.multiarm import CoupledCellController, DistributedCellController
-from qprate.resolvers import QPResolver
+from qprate.resolvers import QPResolver, ReferenceResolver
 from qprate.safety import SafeCellController, SafeController
 from qprate.sources import ForceSource, JoystickSource, SummingJunction, VisionSource
 
@@ -32,9 +35,11 @@ from .common import (
     _corrupt,
     _Fuzzer,
     _outside,
+    _same,
     dual_cell,
     grasp_midway,
 )
+from .inputs import bits, expect_refused, extreme_twist, pick_kind, represent
 
 
 @dataclass
@@ -58,6 +63,21 @@ class FuzzStats:
         max_step_time: slowest step [s] (a hang would show here).
         seconds: wall time of the run [s].
         unnamed: descriptions of the unnamed errors.
+        checked_steps: per entry point, steps of a twin pair compared bit for bit (see
+            :func:`fuzz`).
+        repr_inputs: per representation kind (:data:`~.inputs.KINDS`), valid inputs delivered
+            in it to the second controller of a pair.
+        repr_steps: compared steps where at least one input was in another representation.
+        mismatches: compared steps whose results (or error) differed from the native twin's.
+        extreme_steps: steps given a twist of extreme magnitude (:func:`~.inputs.extreme_twist`),
+            per entry point.
+        extreme_raised: per error class name, extreme steps that raised a named error.
+        limit_breaks: steps (QP mode, safety layer, cells) whose commanded angles left
+            ``[q_min, q_max]`` or whose rates exceeded ``v_max``, in floating point with no
+            tolerance.
+        warnings: per entry point and message, warnings (numpy overflows) raised inside the library
+            during the pairs' steps; not failures while the outputs are finite.
+        failures: descriptions of the mismatches, limit breaks and unexpected errors of the pairs.
     """
 
     model: str
@@ -75,16 +95,171 @@ class FuzzStats:
     max_step_time: float = 0.0
     seconds: float = 0.0
     unnamed: list = field(default_factory=list)
+    checked_steps: Counter = field(default_factory=Counter)
+    repr_inputs: Counter = field(default_factory=Counter)
+    repr_steps: int = 0
+    mismatches: int = 0
+    extreme_steps: Counter = field(default_factory=Counter)
+    extreme_raised: Counter = field(default_factory=Counter)
+    limit_breaks: int = 0
+    warnings: Counter = field(default_factory=Counter)
+    failures: list = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        """No unnamed error, no state change on bad input, no limit or rate violation, no NaN output."""
+        """No unnamed error, no state change on bad input, no limit or rate violation, no NaN output, no mismatch.
+
+        A mismatch is a result that differs from the native twin's; limits are also checked with no tolerance.
+        """
         return (self.unnamed_errors == 0 and self.state_changed == 0 and self.limit_excess <= LIMIT_TOL
-                and self.rate_excess <= LIMIT_TOL and self.speed_excess <= SPEED_TOL and self.nonfinite_outputs == 0)
+                and self.rate_excess <= LIMIT_TOL and self.speed_excess <= SPEED_TOL and self.nonfinite_outputs == 0
+                and self.mismatches == 0 and self.limit_breaks == 0)
+
+    def fail(self, text: str) -> None:
+        """Keep the first descriptions of the pairs' failures."""
+        if len(self.failures) < 50:
+            self.failures.append(text[:300])
+
+
+#: Probability per step of a twist of extreme magnitude, and of inputs in other representations.
+P_EXTREME = 0.03
+P_REPR = 0.25
+#: Probability per step of an out-of-range setting at construction.
+P_SETTING = 0.01
+
+
+def _within(arm: Arm, q: np.ndarray, qdot: np.ndarray) -> bool:
+    """``q_min <= q <= q_max`` and ``|qdot| <= v_max`` in floating point, no tolerance."""
+    return bool(np.all(arm.q_min <= q) and np.all(q <= arm.q_max) and np.all(np.abs(qdot) <= arm.v_max))
+
+
+class _Pair:
+    """Two controllers built alike, stepped in lockstep: ``a`` on native arrays, ``b`` on other representations.
+
+    ``b`` is given the values ``a`` is given, in other representations on some steps; their results
+    must be bit-identical; see :meth:`step`.
+
+    Args:
+        name: the entry point (``"qp"``, ``"reference"``, ``"safety"``, ``"cell"``, ``"safe_cell"``).
+        a, b: the controllers.
+        arms: per controller, its arms (for the limit checks).
+        outputs: result -> (commanded angles, rates, extra floats such as tool speeds), lists per arm.
+        snapshot: controller -> copies of its state.
+        positions: whether position limits hold (not in the reference mode, the paper's method).
+    """
+
+    def __init__(self, name: str, a: Any, b: Any, arms: tuple[list[Arm], list[Arm]],
+                 outputs: Callable[[Any], tuple[list, list, list]], snapshot: Callable[[Any], Any],
+                 positions: bool = True) -> None:
+        self.name, self.a, self.b, self.arms = name, a, b, arms
+        self.outputs, self.snapshot, self.positions = outputs, snapshot, positions
+
+    def _one(self, ctl: Any, call: Callable[[Any], Any]) -> tuple[Any, Any]:
+        try:
+            return call(ctl), None
+        except QprateError as exc:
+            return None, exc
+
+    def step(self, stats: FuzzStats, call_a: Callable[[Any], Any], call_b: Callable[[Any], Any], *,
+             extreme: bool, represented: bool) -> Any:
+        """Step both; compare bit for bit; check finite outputs and exact limits; returns a's result (or None)."""
+        st = stats
+        st.checked_steps[self.name] += 1
+        st.repr_steps += represented
+        if extreme:
+            st.extreme_steps[self.name] += 1
+        before = self.snapshot(self.a)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            t0 = time.perf_counter()
+            ra, ea = self._one(self.a, call_a)
+            st.max_step_time = max(st.max_step_time, time.perf_counter() - t0)
+            rb, eb = self._one(self.b, call_b)
+        for w in caught:  # an overflow inside the library, on the way to a finite result
+            st.warnings[f"{self.name}: {w.category.__name__}: {w.message}"] += 1
+        if ea is not None or eb is not None:
+            if type(ea) is not type(eb):
+                st.mismatches += 1
+                st.fail(f"{self.name}: native gave {ea!r}, other representation gave {eb!r}")
+            if ea is not None:
+                if not extreme:
+                    st.unnamed_errors += 1
+                    st.unnamed.append(f"{self.name}: valid input raised {type(ea).__name__}: {ea}"[:300])
+                else:
+                    st.extreme_raised[type(ea).__name__] += 1
+                if not _same(before, self.snapshot(self.a)):
+                    st.state_changed += 1
+            return None
+        qa, da, xa = self.outputs(ra)
+        qb, db, xb = self.outputs(rb)
+        if bits(qa, da, xa) != bits(qb, db, xb):
+            st.mismatches += 1
+            st.fail(f"{self.name}: results differ from the native twin's ({'extreme' if extreme else 'valid'} twist)")
+        for arm, q, qd in zip(self.arms[0], qa, da, strict=True):
+            q, qd = np.asarray(q), np.asarray(qd)
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+                st.nonfinite_outputs += 1
+                st.fail(f"{self.name}: non-finite output ({'extreme' if extreme else 'valid'} twist)")
+                continue
+            ok = _within(arm, q, qd) if self.positions else bool(np.all(np.abs(qd) <= arm.v_max))
+            if not ok:
+                st.limit_breaks += 1
+                st.fail(f"{self.name}: limits broken in floating point ({'extreme' if extreme else 'valid'} twist)")
+        return ra
+
+
+def _call(*args: Any) -> Callable[[Any], Any]:
+    return lambda ctl: ctl.step(*args)
+
+
+def _steps_of(twist: np.ndarray, coords: str, q: Any, phases: bool) -> Callable[[Any], Any]:
+    if phases:
+        def call(ctl: Any) -> Any:
+            ctl.update(q)
+            ctl.solve(twist, coords)
+            return ctl.commit()
+        return call
+    return lambda ctl: ctl.step(twist, coords, q)
+
+
+def _inputs(rng: np.random.Generator, st: FuzzStats, x: np.ndarray, q: Any, represented: bool) -> tuple[Any, ...]:
+    """``(x_native, x_other, q_native, q_other)``; ``q`` is one configuration or a list of them (a cell)."""
+    if not represented:
+        return x, x, q, q
+    kx = pick_kind(rng, rounding=bool(np.all(np.abs(x) < 1e6)))  # float32 and int hold small twists only
+    xa, xb = represent(rng, x, kx)
+    st.repr_inputs[kx] += 1
+    if isinstance(q, list):
+        qa, qb = [], []
+        for qi in q:
+            kq = pick_kind(rng, rounding=False) if rng.random() < 0.8 else "float32"
+            a, b = represent(rng, qi, kq)
+            st.repr_inputs[kq] += 1
+            qa.append(a)
+            qb.append(b)
+        return xa, xb, qa, (tuple(qb) if rng.random() < 0.5 else qb)
+    kq = pick_kind(rng, rounding=False) if rng.random() < 0.8 else "float32"
+    qa, qb = represent(rng, q, kq)
+    st.repr_inputs[kq] += 1
+    return xa, xb, qa, qb
+
+
+def _single_outputs(r: Any) -> tuple[list, list, list]:
+    return [r.q_cmd], [r.qdot], []
+
+
+def _rate_snapshot(c: Any) -> Any:
+    return (c.q_cmd.copy(), c.qdot.copy())
 
 
 #: Malformed values that are not numbers at all (the last five are also accepted by a bare
 #: ``np.array(x, dtype=float)`` or ``float(x)``, which is why they are here).
+
+
+def _tool_arm(model: str) -> Arm:
+    arm = load_arm(model)
+    arm.set_mrf("tool_tip")
+    return arm
 
 
 def _single(model: str, clock: _Clock) -> tuple[SafeController, SummingJunction, JoystickSource, ForceSource,
@@ -133,8 +308,20 @@ def fuzz(model: str, steps: int, seed: int = 0) -> FuzzStats:
                 force.bad_samples, vision.lost_images, vision.measurement is None)
 
     fz = _Fuzzer(stats, snapshot)
+    rng2 = np.random.default_rng([seed, 1])  # the new input kinds: their own stream, the old ones' draws unchanged
+    arm_b = _tool_arm(model)
+    safe_b = SafeController(RateController(arm_b, QPResolver(), DT, Q0[model]), clock=clock, heartbeat_timeout=None)
+    pairs = [_Pair("safety", safe, safe_b, ([arm], [arm_b]),
+                   lambda r: ([r.q_cmd], [r.qdot], [r.tool_speed]), lambda c: c.snapshot())]
+    for name, make in (("qp", QPResolver), ("reference", ReferenceResolver)):
+        arms = [_tool_arm(model), _tool_arm(model)]
+        a, b = (RateController(x, make(), DT, Q0[model]) for x in arms)
+        pairs.append(_Pair(name, a, b, ([arms[0]], [arms[1]]), _single_outputs, _rate_snapshot,
+                           positions=name == "qp"))
     t_start = time.perf_counter()
     for _ in range(steps):
+        if rng2.random() < P_SETTING:
+            expect_refused(stats, rng2, arm.nv)
         stats.steps += 1
         clock.t += DT
         t = clock.t
@@ -217,9 +404,22 @@ def fuzz(model: str, steps: int, seed: int = 0) -> FuzzStats:
             q_meas = np.clip(_outside(rng, arm, q_meas), arm.q_min - 1e-3, arm.q_max + 1e-3)
         arm.update(q_meas)
         rec = junction.step(arm, t)
-        t0 = time.perf_counter()
-        res = safe.step(rec.total + extra, rec.coords, q_meas, t)  # type: ignore[arg-type]
-        stats.max_step_time = max(stats.max_step_time, time.perf_counter() - t0)
+        x = rec.total + extra
+        extreme = rng2.random() < P_EXTREME
+        if extreme:
+            x = extreme_twist(rng2)
+        represented = rng2.random() < P_REPR
+        for pair in pairs[1:]:  # the direct controllers, QP and reference mode, step or phases
+            qm = pair.a.q_cmd + rng2.normal(0.0, 1e-4, arm.nv)
+            xa, xb, qa, qb = _inputs(rng2, stats, x, qm, represented)
+            phases = rng2.random() < 0.5
+            pair.step(stats, _steps_of(xa, rec.coords, qa, phases), _steps_of(xb, rec.coords, qb, phases),
+                      extreme=extreme, represented=represented)
+        xa, xb, qa, qb = _inputs(rng2, stats, x, q_meas, represented)
+        res = pairs[0].step(stats, _call(xa, rec.coords, qa, t), _call(xb, rec.coords, qb, t),
+                            extreme=extreme, represented=represented)
+        if res is None:  # an extreme twist refused by a named error
+            continue
         _check_outputs(stats, arm, res.q_cmd, res.qdot)
         if np.isfinite(res.tool_speed):
             stats.speed_excess = max(stats.speed_excess, res.tool_speed - safe.speed_cap.v_max)  # type: ignore[union-attr]
@@ -240,20 +440,36 @@ def _fuzz_cell(model: str, steps: int, seed: int) -> FuzzStats:
     """Fuzz of a dual-arm cell: separate mode for the first half of the steps, joint mode (grasped) after."""
     rng = np.random.default_rng(seed)
     clock = _Clock()
-    cell = dual_cell()
+    rng2 = np.random.default_rng([seed, 1])  # the new input kinds: their own stream, the old ones' draws unchanged
+    cells = [dual_cell() for _ in range(4)]
     q0 = [Q0["panda"].copy(), Q0["panda"].copy()]
-    if model == "dual_distributed":
-        inner: Any = DistributedCellController(cell, "qp", DT, q0)
-    else:
-        inner = CoupledCellController(cell, DT, q0)
-    safe = SafeCellController(inner, clock=clock)
+
+    def make(c: Any) -> Any:
+        if model == "dual_distributed":
+            return DistributedCellController(c, "qp", DT, q0)
+        return CoupledCellController(c, DT, q0)
+
+    cell = cells[0]
+    safe = SafeCellController(make(cell), clock=clock)
+    safe_b = SafeCellController(make(cells[1]), clock=clock)
+    direct = _Pair("cell", make(cells[2]), make(cells[3]), (cells[2].arms, cells[3].arms),
+                   lambda r: (list(r.q_cmd), list(r.qdot), []),
+                   lambda c: ([q.copy() for q in c.q_cmd], [q.copy() for q in c.qdot]))
+    safe_pair = _Pair("safe_cell", safe, safe_b, (cell.arms, cells[1].arms),
+                      lambda s: (list(s.result.q_cmd), list(s.result.qdot), list(s.tool_speed)),
+                      lambda c: c.snapshot())
     v_max = safe.speed_cap.v_max  # type: ignore[union-attr]
     stats = FuzzStats(model)
     fz = _Fuzzer(stats, safe.snapshot)
     t_start = time.perf_counter()
     for k in range(steps):
+        if rng2.random() < P_SETTING:
+            expect_refused(stats, rng2, 7)
         if k == steps // 2:
             grasp_midway(cell, safe.controller.q_cmd)
+            grasp_midway(cells[1], safe_b.controller.q_cmd)
+            grasp_midway(cells[2], direct.a.q_cmd)
+            grasp_midway(cells[3], direct.b.q_cmd)
         joint = cell.mode == "joint"
         stats.steps += 1
         clock.t += DT
@@ -292,9 +508,19 @@ def _fuzz_cell(model: str, steps: int, seed: int) -> FuzzStats:
         if rng.random() < 0.05:
             qs = [safe.controller.q_cmd[0], _outside(rng, cell.arms[1], safe.controller.q_cmd[1])]
             fz.expect_error("q0_outside", safe.controller.reset, qs)
-        t0 = time.perf_counter()
-        st = safe.step(x, "world", qm, t)
-        stats.max_step_time = max(stats.max_step_time, time.perf_counter() - t0)
+        extreme = rng2.random() < P_EXTREME
+        if extreme:
+            x = extreme_twist(rng2, x.shape)
+        represented = rng2.random() < P_REPR
+        qd = [q + rng2.normal(0.0, 1e-4, q.shape) for q in direct.a.q_cmd]
+        xa, xb, qa, qb = _inputs(rng2, stats, x, qd, represented)
+        direct.step(stats, _call(xa, "world", qa), _call(xb, "world", qb),
+                    extreme=extreme, represented=represented)
+        xa, xb, qa, qb = _inputs(rng2, stats, x, qm, represented)
+        st = safe_pair.step(stats, _call(xa, "world", qa, t), _call(xb, "world", qb, t),
+                            extreme=extreme, represented=represented)
+        if st is None:  # an extreme twist refused by a named error
+            continue
         res = st.result
         for a, qc, qd in zip(cell.arms, res.q_cmd, res.qdot, strict=True):
             _check_outputs(stats, a, qc, qd)
