@@ -39,7 +39,7 @@ from .common import (
     dual_cell,
     grasp_midway,
 )
-from .inputs import bits, expect_refused, extreme_twist, pick_kind, represent
+from .inputs import expect_refused, extreme_twist, pick_kind, represent, same_to_rounding
 
 
 @dataclass
@@ -63,7 +63,7 @@ class FuzzStats:
         max_step_time: slowest step [s] (a hang would show here).
         seconds: wall time of the run [s].
         unnamed: descriptions of the unnamed errors.
-        checked_steps: per entry point, steps of a twin pair compared bit for bit (see
+        checked_steps: per entry point, steps of a twin pair compared to 16 ulps (see
             :func:`fuzz`).
         repr_inputs: per representation kind (:data:`~.inputs.KINDS`), valid inputs delivered
             in it to the second controller of a pair.
@@ -137,7 +137,7 @@ class _Pair:
     """Two controllers built alike, stepped in lockstep: ``a`` on native arrays, ``b`` on other representations.
 
     ``b`` is given the values ``a`` is given, in other representations on some steps; their results
-    must be bit-identical; see :meth:`step`.
+    must agree to 16 units in the last place of each array's largest entry (:func:`same_to_rounding`); see :meth:`step`.
 
     Args:
         name: the entry point (``"qp"``, ``"reference"``, ``"safety"``, ``"cell"``, ``"safe_cell"``).
@@ -162,7 +162,7 @@ class _Pair:
 
     def step(self, stats: FuzzStats, call_a: Callable[[Any], Any], call_b: Callable[[Any], Any], *,
              extreme: bool, represented: bool) -> Any:
-        """Step both; compare bit for bit; check finite outputs and exact limits; returns a's result (or None)."""
+        """Step both; compare to 16 ulps; check finite outputs and exact limits; returns a's result (or None)."""
         st = stats
         st.checked_steps[self.name] += 1
         st.repr_steps += represented
@@ -192,7 +192,7 @@ class _Pair:
             return None
         qa, da, xa = self.outputs(ra)
         qb, db, xb = self.outputs(rb)
-        if bits(qa, da, xa) != bits(qb, db, xb):
+        if not same_to_rounding((qa, da, xa), (qb, db, xb)):
             st.mismatches += 1
             st.fail(f"{self.name}: results differ from the native twin's ({'extreme' if extreme else 'valid'} twist)")
         for arm, q, qd in zip(self.arms[0], qa, da, strict=True):

@@ -184,6 +184,43 @@ def expect_refused(stats: Any, rng: np.random.Generator, nv: int) -> None:
         stats.unnamed.append(f"settings: {name} out of range accepted")
 
 
+def same_to_rounding(a: Any, b: Any, ulps: float = 16.0) -> bool:
+    """Whether two results agree to ``ulps`` units in the last place of each array's largest entry.
+
+    ``a`` and ``b`` are arrays, floats or sequences of them, compared array by array.
+
+    Bit identity is too strict for results that go through NumPy's vectorised reductions: those
+    group their terms by the operands' memory alignment, so two equal inputs held at different
+    addresses can differ in the last bits (seen: 8e-17 rad/s on rates of 0.22 rad/s in a
+    safety-layer step). Everything
+    the compiled kernel reads is still converted to one native representation first.
+    """
+    if bits(a) == bits(b):
+        return True
+    xs, ys = _arrays(a), _arrays(b)
+    if len(xs) != len(ys):
+        return False
+    for fa, fb in zip(xs, ys, strict=True):
+        if fa.shape != fb.shape:
+            return False
+        finite = np.isfinite(fa) & np.isfinite(fb)
+        if not np.array_equal(fa[~finite], fb[~finite], equal_nan=True):
+            return False
+        if not finite.any():
+            continue
+        scale = max(float(np.max(np.abs(fa[finite]))), float(np.max(np.abs(fb[finite]))))
+        with np.errstate(over="ignore", invalid="ignore"):
+            if not np.all(np.abs(fa[finite] - fb[finite]) <= ulps * np.finfo(float).eps * scale):
+                return False
+    return True
+
+
+def _arrays(v: Any) -> list[np.ndarray]:
+    if isinstance(v, (list, tuple)):
+        return [x for e in v for x in _arrays(e)]
+    return [np.ascontiguousarray(v, dtype=np.float64).ravel()]
+
+
 def bits(*values: Any) -> bytes:
     """The bytes of ``values`` as native float64 (arrays, sequences of arrays, floats): bit-exact comparisons."""
     out = []
