@@ -51,7 +51,6 @@ and the step's per-arm reports are built on first access (:class:`~qprate.safety
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -64,16 +63,16 @@ from ..arm import _COORDS
 from ..errors import CellSizeError, FrameError, PhaseError
 from ..sources.base import Clock
 from .checks import DEFAULT, cell_configurations, check_cell_controller, safety_settings, step_time
-from .filters import FiniteGuard, ZeroCommandHold, check_filters, finite_rates, twist_rows
+from .filters import check_filters, finite_rates, twist_rows
+from .layer import SafetyLayer
 from .singularity import SingularityMonitor, SingularityStatus
-from .singularity_filter import SingularityFilter
 from .speed import SpeedCap
-from .speed_filter import SpeedCapFilter, SpeedReport
+from .speed_filter import SpeedReport
 from .state import CONSISTENT, ArmTask, SafeCellStep, SafeSolutions, SafetyState, singularity_state
-from .watchdog import HaltLatch, ResumeRamp, Watchdog, clip_configuration
+from .watchdog import clip_configuration
 
 
-class SafeCellController:
+class SafeCellController(SafetyLayer):
     """The safety layer around a multi-arm cell controller (see the module docstring).
 
     Args:
@@ -110,21 +109,7 @@ class SafeCellController:
         self.controller = controller
         self.cell = cell
         self.dt = dt
-        self.singularity = monitor
-        self.speed_cap = cap
-        self.zero_command_holds = bool(zero_command_holds)
-        self.heartbeat_timeout = timeout
-        self.resume_time = resume
-        self.clock = clock
-        self.watchdog = Watchdog(timeout, clock)
-        self.latch = HaltLatch()
-        self.ramp = ResumeRamp(resume, dt)
-        self.guard = FiniteGuard()
-        self.zero_hold = ZeroCommandHold(self.zero_command_holds)
-        self.singularity_filter = None if monitor is None else SingularityFilter(monitor)
-        self.speed_filter = None if cap is None else SpeedCapFilter(cap)
-        self.filters = extra
-        self._t_last = -math.inf
+        self._build_filters(monitor, cap, timeout, resume, clock, dt, zero_command_holds, extra)
         self._stopped = False
         self._updated = False
         self._q_updated: list[np.ndarray] | None = None
@@ -132,23 +117,9 @@ class SafeCellController:
         self._kin: list[tuple[np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ commands
-    def heartbeat(self, t: float | None = None) -> None:
-        """Operator heartbeat at ``t`` [s] on the monotonic clock (default ``clock()``)."""
-        self.watchdog.heartbeat(t)
-
     def halt(self) -> None:
         """Set the halt latch (the next step holds the measured angles)."""
         self.latch.halt()
-
-    def reset_halt(self) -> None:
-        """Release the halt latch (resume through the ramp)."""
-        self.latch.release()
-        self.ramp.restart()
-
-    @property
-    def halted(self) -> bool:
-        """Whether the halt latch is set."""
-        return self.latch.halted
 
     def snapshot(self) -> tuple[Any, ...]:
         """Copies of the state a step may change."""

@@ -43,7 +43,6 @@ was rejected.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -56,19 +55,17 @@ from ..errors import FrameError
 from ..resolvers import Path, RateSolution
 from ..sources.base import Clock, check_time
 from .checks import DEFAULT, check_controller, safety_settings, step_time
-from .filters import FiniteGuard, ZeroCommandHold, check_filters
+from .filters import check_filters
+from .layer import SafetyLayer
 from .singularity import SingularityMonitor
-from .singularity_filter import SingularityFilter
 from .speed import SpeedCap
-from .speed_filter import SpeedCapFilter
 from .state import FALLBACK_PATHS, SafeStep, SafetyState, singularity_state
-from .watchdog import HaltLatch, ResumeRamp, Watchdog
 
 _STOPPED = "stopped by the safety supervisor"
 _NONFINITE = "non-finite rates replaced by zero"
 
 
-class SafeController:
+class SafeController(SafetyLayer):
     """Safety supervisor of one arm's controller (see the module docstring).
 
     Args:
@@ -105,30 +102,12 @@ class SafeController:
         self.controller = controller
         self.arm = controller.arm
         self.dt = dt
-        self.singularity = monitor
-        self.speed_cap = cap
-        self.heartbeat_timeout = timeout
-        self.resume_time = resume
-        self.clock = clock
-        self.zero_command_holds = bool(zero_command_holds)
         self.soft_start = bool(soft_start)
         #: The rate filters, in the order they act (see the module docstring).
-        self.watchdog = Watchdog(timeout, clock)
-        self.latch = HaltLatch()
-        self.ramp = ResumeRamp(resume, dt)
-        self.guard = FiniteGuard()
-        self.zero_hold = ZeroCommandHold(self.zero_command_holds)
-        self.singularity_filter = None if monitor is None else SingularityFilter(monitor)
-        self.speed_filter = None if cap is None else SpeedCapFilter(cap)
-        self.filters = extra
-        self._t_last = -math.inf
+        self._build_filters(monitor, cap, timeout, resume, clock, dt, zero_command_holds, extra)
         self._was_holding = False
 
     # ------------------------------------------------------------------ commands
-    def heartbeat(self, t: float | None = None) -> None:
-        """Operator heartbeat at time ``t`` on the monotonic clock [s] (default ``clock()``)."""
-        self.watchdog.heartbeat(t)
-
     def halt(self, q_measured: np.ndarray | None = None) -> None:
         """Set the halt latch; with ``q_measured`` (``(nq,)`` [rad]), hold those angles at once (else at the next step).
 
@@ -139,16 +118,6 @@ class SafeController:
         self.latch.halt()
         if q is not None:
             self.latch.hold(self.controller, q)
-
-    def reset_halt(self) -> None:
-        """Release the halt latch; motion resumes through the resume ramp."""
-        self.latch.release()
-        self.ramp.restart()
-
-    @property
-    def halted(self) -> bool:
-        """Whether the halt latch is set."""
-        return self.latch.halted
 
     @property
     def q_cmd(self) -> np.ndarray:

@@ -65,6 +65,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ..arm import Arm
 from ..control import RateController
 from ..errors import QprateError, ScenarioError
 from ..models import SHIPPED, load_arm
@@ -435,6 +436,19 @@ class ScenarioSetup:
         return max(1, round(self.scenario.duration / self.plant.control_period))
 
 
+def seeded_start(s: Scenario, arm: Arm) -> np.ndarray:
+    """The start configuration [rad]: ``robot.start`` spread by ``start_spread`` (``seed``), inside the limits."""
+    rng = np.random.default_rng(s.seed)
+    q0 = s.start + rng.uniform(-s.start_spread, s.start_spread, arm.nv)
+    return np.clip(q0, np.minimum(s.start, arm.q_min + 1e-3), np.maximum(s.start, arm.q_max - 1e-3))
+
+
+def shipped_plant(s: Scenario) -> Plant:
+    """The MuJoCo plant of a scenario's shipped model and scene (errors of the plant passed on)."""
+    return Plant.from_shipped(s.model, s.scene, control_rate=s.rate, encoder_resolution=s.encoder_resolution,
+                              interpolate=s.interpolate, gains=s.servo_gains or None)
+
+
 def build(scenario: Scenario) -> ScenarioSetup:
     """Build plant, arm, controller, source, sensor and runner of ``scenario``, reset at its start.
 
@@ -458,12 +472,9 @@ def build(scenario: Scenario) -> ScenarioSetup:
         raise ScenarioError(
             f"scenario field 'robot.start' puts joint {arm.joint_names[i]!r} at {s.start[i]:.6g} rad, outside "
             f"[{arm.q_min[i]:.6g}, {arm.q_max[i]:.6g}]", "robot.start")
-    rng = np.random.default_rng(s.seed)
-    q0 = s.start + rng.uniform(-s.start_spread, s.start_spread, arm.nv)
-    q0 = np.clip(q0, np.minimum(s.start, arm.q_min + 1e-3), np.maximum(s.start, arm.q_max - 1e-3))
+    q0 = seeded_start(s, arm)
     try:
-        plant = Plant.from_shipped(s.model, s.scene, control_rate=s.rate, encoder_resolution=s.encoder_resolution,
-                                   interpolate=s.interpolate, gains=s.servo_gains or None)
+        plant = shipped_plant(s)
     except QprateError as exc:
         text = str(exc)
         label = "controller.rate" if "control_rate" in text else "plant.gains" if "gains" in text else "scene"

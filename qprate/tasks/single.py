@@ -29,6 +29,7 @@ from ..sim.camera import Camera
 from ..sim.log import RunLog
 from ..sim.plant import Plant
 from ..sim.runner import ClosedLoopRunner, RunState
+from ..sim.scenario import seeded_start, shipped_plant
 from ..sim.sensors import ForceTorqueSensor
 from ..sources import ForceSource, JoystickSource, PositionSource, SummingJunction
 from ..sources.base import RateSource
@@ -116,12 +117,9 @@ def build_task(script: TaskScript) -> TaskSetup:
     if np.any(outside):
         j = int(np.flatnonzero(outside)[0])
         raise _error("robot.start", f"puts joint {arm.joint_names[j]!r} at {s.start[j]:.6g} rad, outside its limits")
-    rng = np.random.default_rng(s.seed)
-    q0 = s.start + rng.uniform(-s.start_spread, s.start_spread, arm.nv)
-    q0 = np.clip(q0, np.minimum(s.start, arm.q_min + 1e-3), np.maximum(s.start, arm.q_max - 1e-3))
+    q0 = seeded_start(s, arm)
     try:
-        plant = Plant.from_shipped(s.model, s.scene, control_rate=s.rate, encoder_resolution=s.encoder_resolution,
-                                   interpolate=s.interpolate, gains=s.servo_gains or None)
+        plant = shipped_plant(s)
     except QprateError as exc:
         raise _error("scene", f"cannot be built into a plant: {exc}") from exc
     resolver = (QPResolver(rho=s.rho, singular_threshold=s.singular_threshold) if s.mode == "qp"
