@@ -39,7 +39,7 @@ from .common import (
     dual_cell,
     grasp_midway,
 )
-from .inputs import expect_refused, extreme_twist, pick_kind, represent, same_to_rounding
+from .inputs import bits, expect_refused, extreme_twist, pick_kind, represent, same_to_rounding
 
 
 @dataclass
@@ -150,9 +150,10 @@ class _Pair:
 
     def __init__(self, name: str, a: Any, b: Any, arms: tuple[list[Arm], list[Arm]],
                  outputs: Callable[[Any], tuple[list, list, list]], snapshot: Callable[[Any], Any],
-                 positions: bool = True) -> None:
+                 positions: bool = True, resync: Callable[[Any, Any], None] | None = None) -> None:
         self.name, self.a, self.b, self.arms = name, a, b, arms
         self.outputs, self.snapshot, self.positions = outputs, snapshot, positions
+        self.resync = resync
 
     def _one(self, ctl: Any, call: Callable[[Any], Any]) -> tuple[Any, Any]:
         try:
@@ -205,6 +206,10 @@ class _Pair:
             if not ok:
                 st.limit_breaks += 1
                 st.fail(f"{self.name}: limits broken in floating point ({'extreme' if extreme else 'valid'} twist)")
+        if self.resync is not None and bits(qa) != bits(qb):
+            # rounding-level differences (accepted above) are not carried into the next step: each step
+            # compares two representations from the same state
+            self.resync(self.a, self.b)
         return ra
 
 
@@ -454,10 +459,11 @@ def _fuzz_cell(model: str, steps: int, seed: int) -> FuzzStats:
     safe_b = SafeCellController(make(cells[1]), clock=clock)
     direct = _Pair("cell", make(cells[2]), make(cells[3]), (cells[2].arms, cells[3].arms),
                    lambda r: (list(r.q_cmd), list(r.qdot), []),
-                   lambda c: ([q.copy() for q in c.q_cmd], [q.copy() for q in c.qdot]))
+                   lambda c: ([q.copy() for q in c.q_cmd], [q.copy() for q in c.qdot]),
+                   resync=lambda a, b: b.reset(a.q_cmd))
     safe_pair = _Pair("safe_cell", safe, safe_b, (cell.arms, cells[1].arms),
                       lambda s: (list(s.result.q_cmd), list(s.result.qdot), list(s.tool_speed)),
-                      lambda c: c.snapshot())
+                      lambda c: c.snapshot(), resync=lambda a, b: b.controller.reset(a.controller.q_cmd))
     v_max = safe.speed_cap.v_max  # type: ignore[union-attr]
     stats = FuzzStats(model)
     fz = _Fuzzer(stats, safe.snapshot)
