@@ -110,15 +110,7 @@ def positive_scalar(value: Any, name: str, *, allow_zero: bool = False) -> float
         InvalidParameterError: not one real number (see :func:`float_array`), or out of range.
         NonFiniteInputError: NaN or inf.
     """
-    try:
-        arr = float_array(value)
-        if arr.size != 1:
-            raise ValueError(f"{arr.size} values")
-        x = float(arr.reshape(()))
-    except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(f"{name} must be a real number; got {_describe(value)}") from exc
-    if not np.isfinite(x):
-        raise NonFiniteInputError(f"{name} must be finite; got {x}")
+    x = _real_scalar(value, name)
     if x < 0.0 or (x == 0.0 and not allow_zero):
         allowed = ">= 0" if allow_zero else "> 0"
         raise InvalidParameterError(f"{name} must be {allowed}; got {x}")

@@ -21,11 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import qp_out_of_range
 from ..arm import Arm, Coords
 from ..limits import JointBounds
-from ..solvers import Solution, SolverStatus, verify
-from ..solvers.base import solve_normalised
+from ..solvers.base import checked_solve
 from ..solvers.polish import polish_active_set
 from . import spec
 from .result import Path, RateSolution
@@ -179,14 +177,7 @@ class StepEngine:
         problem = spec.stacked_qp(blocks, spec.closed_chain_rows(jm))
         self.general_problem = problem
         solver = backend if backend is not None else res.general_backend
-        out_of_range = qp_out_of_range(problem.P, problem.q, problem.A, problem.lb, problem.ub)
-        if out_of_range:  # no backend sees a QP that is not finite
-            sol = Solution.failure(problem.n, SolverStatus.ERROR, str(getattr(solver, "name", "")), out_of_range)
-            ok, reason = False, out_of_range
-        else:
-            sol = solve_normalised(solver, problem)
-            verdict = verify(problem, sol, res.verify_tol)
-            ok, reason = verdict.ok, verdict.reason
+        sol, ok, reason = checked_solve(solver, problem, res.verify_tol)
         lb, ub = problem.lb, problem.ub
         assert lb is not None and ub is not None
         failure, path, scaling = "", Path.QP, 1.0
@@ -201,11 +192,11 @@ class StepEngine:
         for b, (sl, task) in enumerate(zip(self.slices, tasks, strict=True)):
             qd = x[sl].copy()
             report, smin, damp = infos[b]
-            tol = 1e-9 * np.maximum(1.0, np.abs(lb[sl]))
+            at_lower, at_upper = spec.active_bounds(qd, lb[sl], ub[sl])
             self.fill(b, RateSolution(
                 qdot=qd, path=path, sigma_min=smin, singular=smin < self.threshold, damping=damp,
                 scaling=scaling, task_error=spec.task_error(task.jacobian, qd, task.target),
-                active_lower=qd <= lb[sl] + tol, active_upper=qd >= ub[sl] - np.maximum(tol, 1e-9 * np.abs(ub[sl])),
+                active_lower=at_lower, active_upper=at_upper,
                 solve_time=sol.solve_time, qp=sol, failure=failure, bounds=report))
 
     # ------------------------------------------------------------------ commit

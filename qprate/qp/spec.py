@@ -164,6 +164,12 @@ def task_error(jac: np.ndarray, qdot: np.ndarray, target: np.ndarray) -> float:
     return float(math.hypot(*residual.tolist()))
 
 
+def active_bounds(qdot: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(at_lower, at_upper)``: joints whose rate is at a bound of the box, to ``1e-9`` relative (as the kernel)."""
+    tol = 1e-9 * np.maximum(1.0, np.abs(lb))
+    return qdot <= lb + tol, qdot >= ub - np.maximum(tol, 1e-9 * np.abs(ub))
+
+
 def velocity_scaled(qdot: np.ndarray, v_max: np.ndarray) -> tuple[np.ndarray, float]:
     """The reference mode's uniform scaling into the velocity limits: ``(s qdot, s)``, ``s <= 1``.
 

@@ -29,7 +29,6 @@ from .._checks import (
     MAX_VERIFY_TOL,
     MAX_WEIGHT,
     check_acceleration_length,
-    qp_out_of_range,
     ranged_scalar,
     ranged_vector,
 )
@@ -42,8 +41,8 @@ from ..objectives.base import checked_objectives
 from ..qp import spec
 from ..qp.compiled import OneShot
 from ..qp.result import Path, RateSolution
-from ..solvers import QPBackend, QPProblem, Solution, SolverStatus, make_backend, verify
-from ..solvers.base import solve_normalised
+from ..solvers import QPBackend, QPProblem, make_backend
+from ..solvers.base import checked_solve
 
 COMPILED = "compiled"
 
@@ -208,14 +207,7 @@ class QPResolver:
         lb, ub = problem.lb, problem.ub
         assert lb is not None and ub is not None  # built with a box above
         solver = self.general_backend if backend is None else backend
-        out_of_range = qp_out_of_range(problem.P, problem.q, lb, ub)
-        if out_of_range:  # no backend sees a QP that is not finite
-            solution = Solution.failure(problem.n, SolverStatus.ERROR, str(getattr(solver, "name", "")), out_of_range)
-            ok, reason = False, out_of_range
-        else:
-            solution = solve_normalised(solver, problem)
-            verdict = verify(problem, solution, self.verify_tol)
-            ok, reason = verdict.ok, verdict.reason
+        solution, ok, reason = checked_solve(solver, problem, self.verify_tol)
         scaling = 1.0
         if ok:
             qdot, path, failure = np.clip(solution.x, lb, ub), Path.QP, ""
@@ -227,11 +219,11 @@ class QPResolver:
             path = Path.FALLBACK_REFERENCE
             if scaling == 0.0:
                 path = Path.ZERO
-        tol = 1e-9 * np.maximum(1.0, np.abs(lb))
+        at_lower, at_upper = spec.active_bounds(qdot, lb, ub)
         result = RateSolution(
             qdot=qdot, path=path, sigma_min=sigma_min, singular=sigma_min < self.singular_threshold,
             damping=damping, scaling=scaling, task_error=spec.task_error(task.jacobian, qdot, task.target),
-            active_lower=qdot <= lb + tol, active_upper=qdot >= ub - np.maximum(tol, 1e-9 * np.abs(ub)),
+            active_lower=at_lower, active_upper=at_upper,
             solve_time=time.perf_counter() - t0, qp=solution, failure=failure, bounds=report,
         )
         if self.recorder is not None:

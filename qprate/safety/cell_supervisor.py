@@ -57,13 +57,13 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_array, as_vector, positive_scalar
+from .._checks import as_array, as_vector
 from .._fastmath import max_abs_difference, shift_twist
 from ..arm import _COORDS
 from ..errors import CellSizeError, FrameError, PhaseError
 from ..sources.base import Clock
-from .checks import DEFAULT, cell_configurations, check_cell_controller, safety_settings, step_time
-from .filters import check_filters, finite_rates, twist_rows
+from .checks import DEFAULT, cell_configurations, check_cell_controller, step_time
+from .filters import finite_rates, twist_rows
 from .layer import SafetyLayer
 from .singularity import SingularityMonitor, SingularityStatus
 from .speed import SpeedCap
@@ -98,18 +98,9 @@ class SafeCellController(SafetyLayer):
                  resume_time: float = 0.2, zero_command_holds: bool = True,
                  clock: Clock = time.monotonic, filters: Sequence[Any] = ()) -> None:
         check_cell_controller(controller)
-        monitor, cap, timeout, resume = safety_settings(singularity, speed_cap, heartbeat_timeout,
-                                                        resume_time, clock)
-        extra = check_filters(filters)
-        dt = positive_scalar(controller.dt, "controller.dt")
-        cell = controller.cell
-        if cap is not None:
-            for arm in cell.arms:
-                cap.points_for(arm)  # an unknown explicit frame fails here, not mid-run
-        self.controller = controller
-        self.cell = cell
-        self.dt = dt
-        self._build_filters(monitor, cap, timeout, resume, clock, dt, zero_command_holds, extra)
+        self._configure(controller, controller.cell.arms, singularity, speed_cap, heartbeat_timeout, resume_time,
+                        zero_command_holds, clock, filters)
+        self.cell = controller.cell
         self._stopped = False
         self._updated = False
         self._q_updated: list[np.ndarray] | None = None

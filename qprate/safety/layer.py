@@ -12,8 +12,10 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from .._checks import positive_scalar
 from ..sources.base import Clock
-from .filters import FiniteGuard, ZeroCommandHold
+from .checks import safety_settings
+from .filters import FiniteGuard, ZeroCommandHold, check_filters
 from .singularity import SingularityMonitor
 from .singularity_filter import SingularityFilter
 from .speed import SpeedCap
@@ -24,10 +26,28 @@ from .watchdog import HaltLatch, ResumeRamp, Watchdog
 class SafetyLayer:
     """The rate filters of a supervisor, in the order they act, and the latch commands."""
 
+    def _configure(self, controller: Any, arms: Sequence[Any], singularity: Any, speed_cap: Any,
+                   heartbeat_timeout: float | None, resume_time: float, zero_command_holds: bool, clock: Clock,
+                   filters: Sequence[Any]) -> None:
+        """Validate the settings shared by both supervisors (before any state is set), then build the filters.
+
+        Raises:
+            InvalidParameterError / FrameError: a malformed setting, or a speed-cap point an arm lacks.
+        """
+        monitor, cap, timeout, resume = safety_settings(singularity, speed_cap, heartbeat_timeout, resume_time, clock)
+        extra = check_filters(filters)
+        dt = positive_scalar(controller.dt, "controller.dt")
+        if cap is not None:
+            for arm in arms:
+                cap.points_for(arm)  # an unknown explicit frame fails here, not mid-run
+        self.controller = controller
+        self.dt = dt
+        self._build_filters(monitor, cap, timeout, resume, clock, dt, zero_command_holds, extra)
+
     def _build_filters(self, monitor: SingularityMonitor | None, cap: SpeedCap | None, timeout: float | None,
                        resume: float, clock: Clock, dt: float, zero_command_holds: bool,
                        extra: Sequence[Any]) -> None:
-        """Keep the validated settings and build the filters (settings checked by the caller)."""
+        """Keep the validated settings and build the filters."""
         self.singularity = monitor
         self.speed_cap = cap
         self.heartbeat_timeout = timeout

@@ -49,13 +49,12 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_vector, positive_scalar
+from .._checks import as_vector
 from ..arm import _COORDS
 from ..errors import FrameError
 from ..resolvers import Path, RateSolution
 from ..sources.base import Clock, check_time
-from .checks import DEFAULT, check_controller, safety_settings, step_time
-from .filters import check_filters
+from .checks import DEFAULT, check_controller, step_time
 from .layer import SafetyLayer
 from .singularity import SingularityMonitor
 from .speed import SpeedCap
@@ -93,18 +92,11 @@ class SafeController(SafetyLayer):
                  resume_time: float = 0.2, zero_command_holds: bool = True, soft_start: bool = True,
                  clock: Clock = time.monotonic, filters: Sequence[Any] = ()) -> None:
         check_controller(controller)
-        monitor, cap, timeout, resume = safety_settings(singularity, speed_cap, heartbeat_timeout,
-                                                        resume_time, clock)
-        extra = check_filters(filters)
-        dt = positive_scalar(controller.dt, "controller.dt")
-        if cap is not None:
-            cap.points_for(controller.arm)  # an unknown explicit frame fails here, not mid-run
-        self.controller = controller
-        self.arm = controller.arm
-        self.dt = dt
-        self.soft_start = bool(soft_start)
         #: The rate filters, in the order they act (see the module docstring).
-        self._build_filters(monitor, cap, timeout, resume, clock, dt, zero_command_holds, extra)
+        self._configure(controller, (controller.arm,), singularity, speed_cap, heartbeat_timeout, resume_time,
+                        zero_command_holds, clock, filters)
+        self.arm = controller.arm
+        self.soft_start = bool(soft_start)
         self._was_holding = False
 
     # ------------------------------------------------------------------ commands

@@ -47,6 +47,25 @@ class QPBackend(abc.ABC):
 COST_SCALE_LIMIT = 1e6
 
 
+def checked_solve(backend: QPBackend, problem: QPProblem, verify_tol: float) -> tuple[Solution, bool, str]:
+    """Solve ``problem`` only if its data are in range, normalised, and verify the answer.
+
+    Returns:
+        The backend's solution (a failure naming the reason for a QP out of range), whether it
+        was accepted by :func:`~qprate.solvers.verify`, and why not.
+    """
+    from .._checks import qp_out_of_range
+    from .verify import verify
+
+    out_of_range = qp_out_of_range(problem.P, problem.q, problem.A, problem.lb, problem.ub)
+    if out_of_range:  # no backend sees a QP that is not finite
+        return Solution.failure(problem.n, SolverStatus.ERROR, str(getattr(backend, "name", "")), out_of_range), \
+            False, out_of_range
+    sol = solve_normalised(backend, problem)
+    verdict = verify(problem, sol, verify_tol)
+    return sol, verdict.ok, verdict.reason
+
+
 def solve_normalised(backend: QPBackend, problem: QPProblem, limit: float = COST_SCALE_LIMIT) -> Solution:
     """``backend.solve(problem)``, with the cost ``(P, q)`` divided by ``s = max(|P|, |q|)`` when ``s > limit``.
 
