@@ -27,8 +27,9 @@ Named frames of each arm (``p`` is the arm prefix, empty for single arms):
     hang from one massless body ``cell`` at World.
 
 Usage:
-    ``python models/generate.py [--out DIR]`` (default: the folder of this
-    file).
+    ``python models/generate.py [--out DIR]`` (default: the package data
+    folder ``qprate/data/models`` of this checkout, where qprate loads the
+    shipped models from).
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+#: Where the shipped model files live: the package data of this checkout.
+DEFAULT_OUT = Path(__file__).resolve().parents[1] / "qprate" / "data" / "models"
 
 Vec3 = tuple[float, float, float]
 Inertia6 = tuple[float, float, float, float, float, float]
@@ -973,8 +977,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(__file__).resolve().parent,
-        help="output folder (default: the folder of this script)",
+        default=DEFAULT_OUT,
+        help="output folder (default: qprate/data/models of this checkout)",
     )
     args = parser.parse_args(argv)
     out: Path = args.out

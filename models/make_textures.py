@@ -1,19 +1,22 @@
-"""Write the fiducial textures of ``models/textures/`` (deterministic: same bytes on every run).
+"""Write the fiducial texture of ``qprate/data/models/textures/`` (deterministic: same bytes on every run).
 
 ``aruco_4x4_50_id0.png``: ArUco marker id 0 of ``cv2.aruco.DICT_4X4_50`` (6 x 6 cells: the
 4 x 4 code bits inside a one-cell black border), ``CELL_PX`` pixels per cell, surrounded by
 a white margin of ``MARGIN_CELLS`` cells on every side. The image is square,
 ``(6 + 2 MARGIN_CELLS) CELL_PX`` pixels wide, 8-bit greyscale, and is shown unflipped on the
-face of ``models/scenes/fiducial.xml``, which scales it so that the black square (the
+face of ``qprate/data/models/scenes/fiducial.xml``, which scales it so that the black square (the
 marker's outer corners) is 0.08 m wide: with ``MARGIN_CELLS = 1.5`` the whole face is
 ``0.08 * 9 / 6 = 0.12`` m wide.
 
-Run from anywhere: ``python models/make_textures.py``.
+Run from anywhere: ``python models/make_textures.py [--out DIR]`` (default: the package data
+folder ``qprate/data/models/textures`` of this checkout).
 """
 
 from __future__ import annotations
 
+import argparse
 import zlib
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -29,7 +32,10 @@ CELL_PX = 40
 #: White margin around the black square [cells].
 MARGIN_CELLS = 1.5
 
-OUT = Path(__file__).resolve().parent / "textures" / "aruco_4x4_50_id0.png"
+#: File name of the texture.
+FILE_NAME = "aruco_4x4_50_id0.png"
+#: The shipped texture (in the package data of this checkout).
+OUT = Path(__file__).resolve().parents[1] / "qprate" / "data" / "models" / "textures" / FILE_NAME
 
 
 def marker_image() -> np.ndarray:
@@ -53,13 +59,19 @@ def _png(image: np.ndarray) -> bytes:
     return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b"")
 
 
-def main() -> None:
-    """Write the texture file(s)."""
-    OUT.parent.mkdir(parents=True, exist_ok=True)
+def main(argv: Sequence[str] | None = None) -> int:
+    """Write the texture file into ``--out`` (default the folder of :data:`OUT`); return the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=OUT.parent,
+                        help="output folder (default: qprate/data/models/textures of this checkout)")
+    out: Path = parser.parse_args(argv).out
+    out.mkdir(parents=True, exist_ok=True)
     image = marker_image()
-    OUT.write_bytes(_png(np.ascontiguousarray(image, dtype=np.uint8)))
-    print(f"wrote {OUT} ({image.shape[1]} x {image.shape[0]} px)")
+    path = out / FILE_NAME
+    path.write_bytes(_png(np.ascontiguousarray(image, dtype=np.uint8)))
+    print(f"wrote {path} ({image.shape[1]} x {image.shape[0]} px)")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -1,10 +1,11 @@
-"""The robot models of :func:`load_arm`: those shipped in ``models/`` and those of example-robot-data.
+"""The robot models of :func:`load_arm`: those shipped with qprate and those of example-robot-data.
 
-Shipped models (:data:`SHIPPED`) are URDF and MJCF files in the repository's ``models/``
-folder, with frames ``{prefix}base`` and ``{prefix}wrist`` per arm. External models
-(:data:`EXTERNAL`) are URDF files of an installed package (example-robot-data), loaded
-from their own Base and Wrist frames; they have no MJCF, so the simulated plant does not
-offer them.
+Shipped models (:data:`SHIPPED`) are URDF and MJCF files of the package data folder
+``qprate/data/models`` (written by the repository's ``models/generate.py``; found by
+:func:`qprate.resources.models_dir`, which honours ``QPRATE_MODELS``), with frames
+``{prefix}base`` and ``{prefix}wrist`` per arm. External models (:data:`EXTERNAL`) are URDF
+files of an installed package (example-robot-data), loaded from their own Base and Wrist
+frames; they have no MJCF, so the simulated plant does not offer them.
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ from pathlib import Path
 
 from .arm import Arm
 from .errors import ModelLoadError
+from .resources import MODELS_ENV, models_dir
+
+__all__ = ["EXTERNAL", "SHIPPED", "ExternalModel", "load_arm", "model_path", "models_dir"]
 
 #: Shipped models: file stem -> arm prefixes ("" for single-arm files).
 SHIPPED: dict[str, tuple[str, ...]] = {
@@ -59,32 +63,6 @@ def _known() -> str:
     return f"shipped models: {', '.join(SHIPPED)}; external models: {', '.join(EXTERNAL)}"
 
 
-def models_dir() -> Path:
-    """The models folder: ``$QPRATE_MODELS`` if set, else ``models/`` beside the package.
-
-    Raises:
-        ModelLoadError: the folder does not exist or is not a folder (naming ``QPRATE_MODELS``
-            and its value when the variable is set).
-    """
-    env = os.environ.get("QPRATE_MODELS")
-    if env:
-        path = Path(env)
-        if not path.is_dir():
-            state = "is a file, not a folder" if path.exists() else "does not exist"
-            raise ModelLoadError(
-                f"environment variable QPRATE_MODELS names folder {env!r}, which {state}; set it to the folder "
-                "holding the model files (the repository's models/) or unset it to use the shipped models"
-            )
-        return path
-    path = Path(__file__).resolve().parent.parent / "models"
-    if not path.is_dir():
-        raise ModelLoadError(
-            f"models folder {str(path)!r} not found; install qprate from a checkout with "
-            "'pip install -e .' or set QPRATE_MODELS to the folder holding the model files"
-        )
-    return path
-
-
 @functools.cache
 def _external_path(distribution: str, path: str) -> Path:
     """The file of ``distribution`` whose path ends in ``path``."""
@@ -119,11 +97,11 @@ def model_path(name: str, kind: str = "urdf") -> Path:
     if name not in SHIPPED:
         raise ModelLoadError(f"unknown model {name!r}; {_known()}")
     path = models_dir() / f"{name}.{'urdf' if kind == 'urdf' else 'xml'}"
-    env = os.environ.get("QPRATE_MODELS")
+    env = os.environ.get(MODELS_ENV)
     if env and not path.is_file():
         raise ModelLoadError(
-            f"environment variable QPRATE_MODELS names folder {env!r}, which has no model file {path.name!r}; "
-            "set it to a folder holding the model files (the repository's models/) or unset it"
+            f"environment variable {MODELS_ENV} names folder {env!r}, which has no model file {path.name!r}; "
+            "set it to a folder holding the model files (the layout of qprate/data/models) or unset it"
         )
     return path
 

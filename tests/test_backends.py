@@ -19,6 +19,7 @@ import scipy.sparse as sp
 
 from qprate import QprateError, SolverUnavailableError
 from qprate.errors import ProblemSetFormatError
+from qprate.resources import qpsets_dir
 from qprate.solvers import (
     OSQPNative,
     ProblemSetWriter,
@@ -35,7 +36,7 @@ from qprate.solvers.casadi_conic import EXCLUDED_PLUGINS, WORKING_PLUGINS
 from qprate.solvers.osqp_native import constraint_rows
 
 ROOT = Path(__file__).resolve().parents[1]
-SETS_DIR = ROOT / "problems" / "qpsets"
+SETS_DIR = qpsets_dir()
 SETS = ("teleop_panda", "singular_puma", "dual_panda_chain")
 BACKENDS = available_backends()
 ACCURACY = 1e-6

@@ -1,6 +1,6 @@
 """The dual-arm beam insertion of the paper's example (section 4) in MuJoCo, end to end.
 
-The task script ``problems/tasks/beam_insertion.toml`` runs: (a) position controller with
+The task script ``qprate/data/tasks/beam_insertion.toml`` runs: (a) position controller with
 a scripted operator lift, (b) vision on end A, (c) vision on end B, (d) vision on end A
 again, (e) force insertion until the insertion force passes its threshold; FMA on both
 arms throughout. The task is a cell task of :mod:`qprate.tasks` (read by

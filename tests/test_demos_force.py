@@ -132,7 +132,7 @@ K_FMA = np.array([0.004, 0.004, 0.004, 0.05, 0.05, 0.05])  # [m/(N s)] x3, [1/(N
 def test_fma_yields_to_a_pusher_and_relaxes_the_contact(mode: str) -> None:
     """The Panda holds its pose under FMA on all axes; a pusher steps into the tool and holds still.
 
-    Set-up (``models/scenes/pusher.xml``): a 0.5 kg pad on a slide along World +y, servoed by
+    Set-up (``qprate/data/models/scenes/pusher.xml``): a 0.5 kg pad on a slide along World +y, servoed by
     the plant like a joint with a PD law (3000 N/m, 60 N s/m, no integral: a spring-damper
     pushing towards its reference). The pad face starts 5 mm from the side of the tool
     capsule, 0.03 m above the tool tip; from t = 0.2 s its reference ramps in 0.1 s to 10 mm
@@ -202,7 +202,7 @@ PEG_HALF = 0.010  # [m] half-side of the square peg (the hole's half-side is 0.0
 PEG_LEN = 0.08  # [m]
 PEG_TOP = 0.11  # [m] peg's top face along the tool axis, from S (it overlaps the tool's capsule)
 PEG_MASS = 0.1  # [kg]
-HOLE_TOP = 0.06  # [m] top face of models/scenes/peg_hole_tight.xml above its origin
+HOLE_TOP = 0.06  # [m] top face of qprate/data/models/scenes/peg_hole_tight.xml above its origin
 CHAMFER = 0.006  # [m] depth of the entry chamfer
 PEG_OFFSET = np.array([0.003, 0.002])  # [m] start offset of the peg tip from the hole axis (hole x, y)
 PEG_TILT = np.deg2rad(3.0)  # [rad] start tilt about the hole's y axis (a face-parallel axis)
@@ -283,7 +283,7 @@ def test_fma_aligns_and_inserts_a_misaligned_peg(mode: str) -> None:
     """Rate plus FMA on all axes inserts a misaligned peg; rate alone needs far larger lateral force.
 
     Hole: 0.021 m square, 0.05 m deep, 0.5 mm clearance per side, 45 deg x 6 mm entry
-    chamfer, friction 0.3 (``models/scenes/peg_hole_tight.xml``). Start: peg tip 5 mm above
+    chamfer, friction 0.3 (``qprate/data/models/scenes/peg_hole_tight.xml``). Start: peg tip 5 mm above
     the top face, 3.6 mm off the hole axis, tilted 3 deg about a face-parallel axis. Stick:
     0.01 m/s along World -z for 7 s. Criteria with FMA (K_F = 0.003 m/(N s), 0.1 1/(N m s)):
     depth below the top face >= 0.030 m, tilt reduced by >= 0.5 deg, peg tip within the

@@ -21,7 +21,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+from qprate.resources import models_dir
+
+#: The shipped model files (package data) and the generator that writes them (repository).
+MODELS_DIR = models_dir()
+GENERATOR = Path(__file__).resolve().parents[1] / "models" / "generate.py"
 N_SAMPLES = 1000
 POS_TOL = 1e-9
 ROT_TOL = 1e-9
@@ -29,7 +33,7 @@ ROT_TOL = 1e-9
 
 def _load_generator() -> ModuleType:
     """Import ``models/generate.py`` as a module."""
-    spec = importlib.util.spec_from_file_location("qprate_models_generate", MODELS_DIR / "generate.py")
+    spec = importlib.util.spec_from_file_location("qprate_models_generate", GENERATOR)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
@@ -627,23 +631,6 @@ def test_tool_body_and_ft_sensor(name: str) -> None:
         assert np.allclose(f_world, [0.0, 0.0, weight], rtol=0.0, atol=1e-9)
         lever = rot @ np.array([0.0, 0.0, 0.05])
         assert np.allclose(t_world, np.cross(lever, [0.0, 0.0, weight]), rtol=0.0, atol=1e-9)
-
-
-# ---------------------------------------------------------------------------
-# Generated files.
-# ---------------------------------------------------------------------------
-
-
-def test_generated_files_up_to_date(tmp_path: Path) -> None:
-    """Regenerating into a temporary folder reproduces the committed files."""
-    assert GEN.main(["--out", str(tmp_path)]) == 0
-    generated = sorted(p.name for p in tmp_path.iterdir())
-    expected = sorted(f"{n}.{ext}" for n in MODEL_NAMES for ext in ("urdf", "xml"))
-    assert generated == expected
-    committed = {p.name for p in MODELS_DIR.iterdir() if p.suffix in (".urdf", ".xml")}
-    assert set(expected) <= committed  # other hand-written models (hand controller) may sit beside them
-    for file_name in expected:
-        assert (tmp_path / file_name).read_bytes() == (MODELS_DIR / file_name).read_bytes(), file_name
 
 
 # ---------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """Release, separate motion and re-grasp of the dual-arm beam in MuJoCo, in both resolver modes.
 
-The task script ``problems/tasks/regrasp_beam.toml`` starts with the beam welded to both
+The task script ``qprate/data/tasks/regrasp_beam.toml`` starts with the beam welded to both
 tools (joint mode, one shared MRF) above the receptacle nodes, lowers it into them, hands its
 weight to them and opens the welds (separate mode: each arm's MRF is its own tool tip), moves
 each arm to its own goal and back, re-grasps (welds closed, shared MRF re-defined from the

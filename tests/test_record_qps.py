@@ -8,15 +8,14 @@ import numpy as np
 import qpsolvers
 
 from qprate.cli import main
+from qprate.resources import scenario_file
 from qprate.sim import load
 from qprate.solvers.problemset import load_problem_set
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_record_qps_replays_to_the_logged_rates(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    code = main(["run", str(ROOT / "problems/scenarios/reach_panda.toml"), "--out", str(out), "--duration", "0.4",
+    code = main(["run", str(scenario_file("reach_panda")), "--out", str(out), "--duration", "0.4",
                  "--record-qps", "--no-progress"])
     assert code == 0
     log = load(out / "log.npz")
@@ -33,7 +32,7 @@ def test_record_qps_replays_to_the_logged_rates(tmp_path: Path) -> None:
 
 
 def test_record_qps_needs_qp_mode(tmp_path: Path) -> None:
-    code = main(["run", str(ROOT / "problems/scenarios/reach_puma.toml"), "--out", str(tmp_path), "--record-qps",
+    code = main(["run", str(scenario_file("reach_puma")), "--out", str(tmp_path), "--record-qps",
                  "--no-progress"])
     assert code == 2
     assert not (tmp_path / "qps.npz").exists()

@@ -23,6 +23,7 @@ import pytest
 
 from qprate.errors import QprateError, ScenarioError, TaskScriptError
 from qprate.resolvers import QPResolver, ReferenceResolver
+from qprate.resources import tasks_dir
 from qprate.sim.scenario import load_scenario
 from qprate.tasks import (
     Hold,
@@ -37,7 +38,7 @@ from qprate.tasks.script import TaskScript
 from qprate.toml_loader import read_toml
 
 ROOT = Path(__file__).resolve().parents[1]
-TASKS = ROOT / "problems" / "tasks"
+TASKS = tasks_dir()
 SHARED = TASKS / "shared_control_panda.toml"
 HYBRID = TASKS / "hybrid_table_panda.toml"
 

@@ -91,7 +91,8 @@ def test_texture_file_is_what_the_generator_writes() -> None:
     spec.loader.exec_module(module)
     image = module.marker_image()
     assert image.shape == (360, 360) and image.dtype == np.uint8
-    assert module.OUT.read_bytes() == module._png(image), "models/textures is stale: run models/make_textures.py"
+    stale = "qprate/data/models/textures is stale: run models/make_textures.py"
+    assert module.OUT.read_bytes() == module._png(image), stale
     # The black square spans 0.08 m of the 0.12 m face: 240 of 360 px, centred.
     dark = np.flatnonzero((image < 128).any(axis=0))
     assert (dark.min(), dark.max()) == (60, 299)

@@ -41,17 +41,17 @@ import pinocchio as pin
 from .._checks import as_vector, nonnegative_vector
 from ..arm import Arm
 from ..errors import FrameError, InvalidParameterError
-from ..models import models_dir
+from ..resources import models_dir
 
 DeviceCoords = Literal["grip", "base"]
 
-#: A well-conditioned configuration of ``models/hand_controller.urdf`` [rad].
+#: A well-conditioned configuration of ``qprate/data/models/hand_controller.urdf`` [rad].
 HAND_CONTROLLER_HOME = np.array([0.0, 0.2, 0.3, 0.0, 0.3, 0.0])
 HAND_CONTROLLER_HOME.flags.writeable = False
 
 
 def hand_controller_path() -> Path:
-    """Path of the shipped hand-controller model ``models/hand_controller.urdf``."""
+    """Path of the shipped hand-controller model ``hand_controller.urdf`` (in :func:`qprate.resources.models_dir`)."""
     return models_dir() / "hand_controller.urdf"
 
 

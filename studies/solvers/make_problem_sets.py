@@ -1,4 +1,4 @@
-"""Generate the shipped QP problem sets in ``problems/qpsets/`` (deterministic, seeded).
+"""Generate the shipped QP problem sets in ``qprate/data/qpsets/`` (deterministic, seeded).
 
 Runs qprate's :class:`~qprate.resolvers.QPResolver` kinematically (no MuJoCo): a
 :class:`~qprate.RateController` steps each arm while a recording resolver captures the QP
@@ -20,7 +20,7 @@ Sets:
 
 Usage::
 
-    python studies/solvers/make_problem_sets.py [--out problems/qpsets] [--steps N]
+    python studies/solvers/make_problem_sets.py [--out qprate/data/qpsets] [--steps N]
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ from qprate.solvers import QPProblem
 from qprate.solvers.problemset import ProblemSetWriter
 
 ROOT = Path(__file__).resolve().parents[2]
+#: Where the shipped sets live: the package data of this checkout.
+DEFAULT_OUT = ROOT / "qprate" / "data" / "qpsets"
 DT = 0.01  # control period [s]
 SEED = 20240611
 PANDA_READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
@@ -223,7 +225,8 @@ def dual_panda_chain(out: Path, steps: int) -> Path:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=ROOT / "problems" / "qpsets")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help="output folder (default: qprate/data/qpsets of this checkout)")
     parser.add_argument("--steps", type=int, default=300, help="problems per set")
     args = parser.parse_args(argv)
     for make in (teleop_panda, singular_puma, dual_panda_chain):

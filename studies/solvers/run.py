@@ -6,7 +6,7 @@ Usage::
     python studies/solvers/run.py --quick --out /tmp/solvers   # a few problems per set
 
 For each backend of :func:`qprate.solvers.available_backends` and each set of
-``problems/qpsets/``, every problem is solved twice: *cold* (the backend's state reset
+``qprate/data/qpsets/``, every problem is solved twice: *cold* (the backend's state reset
 before each problem) and *warm* (the set's problems solved in order by one backend
 object, as the controller does). Runtime is the wall time of the ``backend.solve`` call.
 An answer is a success when the backend reports SOLVED, :func:`qprate.solvers.verify`
@@ -334,7 +334,7 @@ def main(argv: list[str] | None = None) -> Path:
     parser.add_argument("--quick", action="store_true", help="a few problems per set (for tests)")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default: studies/solvers; with --quick a new temporary folder)")
-    parser.add_argument("--sets", type=Path, default=ROOT / "problems" / "qpsets", help="problem-set folder")
+    parser.add_argument("--sets", type=Path, default=ROOT / "qprate" / "data" / "qpsets", help="problem-set folder")
     parser.add_argument("--backends", nargs="*", default=None, help="registry names (default: all working)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()

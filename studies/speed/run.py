@@ -749,7 +749,7 @@ def write_report(ctx: dict[str, object], path: Path) -> None:
     if tl:
         L.append("## 7 dof under fast teleoperation (`teleop_panda` workload)\n")
         L.append(
-            "The commanded twists of the shipped `problems/qpsets/teleop_panda.npz` (up to 0.8 m/s and 3 rad/s per "
+            "The commanded twists of the shipped `qprate/data/qpsets/teleop_panda.npz` (up to 0.8 m/s and 3 rad/s per "
             f"axis, same generator and seed), replayed through every method: {tl['active']:.0%} of the qprate QP "
             f"steps have an active bound (against {ctx['active'][7]:.0%} above); worst deviation of qprate QP "  # type: ignore[index]
             f"from an exact solve {tl['accuracy']:.1e} rad/s.\n"

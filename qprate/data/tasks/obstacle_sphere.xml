@@ -1,4 +1,4 @@
-<!-- Obstacle for problems/tasks/shared_control_panda.toml: a fixed sphere of radius 0.06 m
+<!-- Obstacle for shared_control_panda.toml (beside this file): a fixed sphere of radius 0.06 m
      centred at the frame origin (site `centre`). -->
 <mujoco model="obstacle_sphere">
   <compiler angle="radian"/>

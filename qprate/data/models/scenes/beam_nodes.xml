@@ -22,7 +22,7 @@
      (group 4, hidden). Marker ArUco DICT_4X4_50 id 1 (node A) and id 2 (node B), black square
      0.06 m, plate face 0.08 m x 0.08 m (0.01 m white margin), 0.008 m thick; textures
      ../textures/aruco_4x4_50_id1.png / _id2.png (320 x 320 px: 40 px per cell, one cell of
-     margin), written by problems/tasks/make_beam_insertion_assets.py.
+     margin), written by problems/make_beam_insertion_assets.py.
      Camera "scene" (body video_rig): a fixed view of the whole cell for the video. -->
 <mujoco model="beam_nodes">
   <compiler angle="radian" texturedir="../textures"/>
