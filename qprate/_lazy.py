@@ -1,8 +1,9 @@
 """Names of a package imported on first access (PEP 562), so that a light import stays light.
 
-``import qprate``, ``import qprate.multiarm`` and ``import qprate.sources`` load neither MuJoCo
-nor OpenCV: the names that need them are listed with their module and resolved here when first
-used (``docs/architecture.md``, "Layout").
+``import qprate`` (which loads only the exceptions), ``import qprate.multiarm``,
+``import qprate.sources`` and ``import qprate.sim`` load none of MuJoCo, OpenCV and matplotlib:
+the names that need them are listed with their module and resolved here when first used
+(``docs/architecture.md``, "Import rules").
 """
 
 from __future__ import annotations

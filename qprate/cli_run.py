@@ -1,14 +1,18 @@
-"""``qprate run SCENARIO``: run a scenario file against the MuJoCo plant.
+"""``qprate run SCENARIO``: run a scenario against the MuJoCo plant.
 
-Runs headless with a progress bar, then writes the run log (``log.npz``, format in
-:mod:`qprate.sim.log`) and the figures of :mod:`qprate.plotting` (PNG) to the output
-folder (``--out``, default ``out/<scenario name>``) and prints a summary. ``--view`` shows
-the run in MuJoCo's passive viewer, paced to real time; it needs a display.
+SCENARIO is the name of a shipped scenario (``qprate run --list`` prints them, e.g.
+``reach_panda``) or the path of a scenario file or single-arm task script (TOML; format in
+``problems/README.md``). Runs headless with a progress bar, then writes the run log
+(``log.npz``, format in :mod:`qprate.sim.log`) and the figures of :mod:`qprate.plotting`
+(PNG) to the output folder (``--out``, default ``out/<scenario name>``) and prints a summary.
+A task script writes one log per phase. ``--view`` shows the run in MuJoCo's passive viewer,
+paced to real time; it needs a display.
 
-Everything the run needs is checked before it starts: the output folder (a writable folder,
-or one that can be created), the file (:mod:`qprate.sim.scenario`, :mod:`qprate.tasks.script`:
-fields within the ranges of ``problems/README.md``), ``--duration`` (> 0, at most 600 s and
-10**6 control steps) and ``--view``. Every file is written inside the output folder.
+Everything the run needs is checked before it starts: the file (fields within the ranges of
+``problems/README.md``; a message names the file and the field), ``--mode``, ``--duration``
+(> 0, at most 600 s and 10**6 control steps), ``--view``, and the output folder: it must be
+writable (or creatable), and none of the files the run writes may exist already unless
+``--force`` is given. Every file is written inside the output folder.
 
 Exit codes: 0 success; 1 an error during the run; 2 invalid input (the scenario, an option,
 the output folder), or ``--view`` without a display (reported by :mod:`qprate.cli`).
@@ -23,24 +27,35 @@ import sys
 import time
 import traceback
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from tqdm import tqdm
-
+from .cli import add_output_arguments, claim_output, naming_file
 from .errors import QprateError, ScenarioError, UsageError, ViewerUnavailableError
-from .sim._gl import has_display
-from .sim.log import RunLog, check_output_folder, output_file, save
-from .sim.runner import RunState
-from .sim.scenario import ScenarioSetup, build, load_scenario
 from .toml_loader import DURATION_MAX, STEPS_MAX
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
+
+    from .sim.log import RunLog
+    from .sim.scenario import ScenarioSetup
+
+#: Resolver modes ``--mode`` may name (a scenario's ``controller.mode``).
+MODES = ("qp", "reference")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``qprate run``."""
-    parser.add_argument("scenario", type=Path, help="scenario file (TOML), e.g. problems/scenarios/reach_panda.toml")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: out/<scenario name>)")
+    parser.add_argument("scenario", nargs="?", default=None,
+                        help="a shipped scenario's name (see --list), or the path of a scenario file or task "
+                             "script (TOML)")
+    parser.add_argument("--list", action="store_true", help="print the shipped scenarios and exit")
+    add_output_arguments(parser, None, "output folder (default: out/<scenario name>)")
+    parser.add_argument("--mode", choices=MODES, default=None,
+                        help="resolver mode, replacing the file's controller.mode (default: the file's)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help=f"simulated time [s], > 0 and <= {DURATION_MAX:g}, replacing the scenario's "
+                             "(default: the file's; not for task scripts)")
     parser.add_argument("--view", action="store_true", help="show the run in the MuJoCo viewer (needs a display)")
-    parser.add_argument("--duration", type=float, default=None, help="override the scenario's duration [s]")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.add_argument("--record-qps", action="store_true",
                         help="record every step's QP into <out>/qps.npz (QP mode; format: qprate.solvers.problemset)")
@@ -49,8 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _check_record(args: argparse.Namespace, mode: str) -> None:
     """``--record-qps`` needs the QP resolver mode (checked before anything is built)."""
     if args.record_qps and mode != "qp":
-        raise ScenarioError(f"--record-qps needs the QP resolver mode (controller.mode = \"qp\"); the file has "
-                            f"mode {mode!r}", "controller.mode")
+        raise ScenarioError(f"--record-qps needs the QP resolver mode (controller.mode = \"qp\", or --mode qp); "
+                            f"the run has mode {mode!r}", "controller.mode")
 
 
 def _recorder(args: argparse.Namespace, controller: object, name: str, path: Path) -> object | None:
@@ -68,11 +83,12 @@ def _recorder(args: argparse.Namespace, controller: object, name: str, path: Pat
     return recorder
 
 
-def _output_folder(args: argparse.Namespace, name: str) -> Path:
-    """``--out``, or ``out/<name>``; checked writable before any work (:func:`~qprate.sim.log.check_output_folder`)."""
+def _outputs(args: argparse.Namespace, name: str, files: list[str]) -> list[Path]:
+    """Claim ``files`` in ``--out`` or ``out/<name>`` (:func:`claim_output`)."""
+    names = [*files, "qps.npz"] if args.record_qps else files
     if args.out is not None:
-        return Path(args.out)
-    return check_output_folder(Path("out") / name, "the output folder (default out/<name>)")
+        return claim_output(args.out, names, force=args.force)
+    return claim_output(Path("out") / name, names, force=args.force, option="the output folder (default out/<name>)")
 
 
 def _duration(value: float, rate: float) -> float:
@@ -83,6 +99,12 @@ def _duration(value: float, rate: float) -> float:
         raise UsageError(f"--duration {value:g} s at the scenario's {rate:g} Hz is more than {STEPS_MAX} control "
                          f"steps; at most {STEPS_MAX / rate:g} s", "--duration")
     return float(value)
+
+
+def _progress(args: argparse.Namespace, total: int, name: str) -> tqdm:
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="step", desc=name, disable=args.no_progress, file=sys.stderr)
 
 
 def _failed(args: argparse.Namespace, exc: QprateError, bar: tqdm) -> int:
@@ -101,6 +123,8 @@ def _save_recording(recorder: object | None) -> None:
 
 
 def _check_viewer() -> None:
+    from .sim._gl import has_display
+
     if not has_display():
         raise ViewerUnavailableError(
             "--view needs a display (DISPLAY or WAYLAND_DISPLAY is not set); run without --view to simulate "
@@ -108,34 +132,67 @@ def _check_viewer() -> None:
         )
 
 
+def list_scenarios() -> int:
+    """``qprate run --list``: print each shipped scenario's name and description."""
+    from .resources import shipped_scenarios
+    from .toml_loader import read_toml
+
+    shipped = shipped_scenarios()
+    width = max((len(n) for n in shipped), default=0)
+    for name, path in shipped.items():
+        try:
+            description = str(read_toml(path).get("description", ""))
+        except ScenarioError:
+            description = "(unreadable)"
+        print(f"{name:<{width}}  {description}")
+    return 0
+
+
 def main(args: argparse.Namespace) -> int:
     """``qprate run``; returns the exit code (a file with ``[[phase]]`` tables runs as a task script).
 
     Raises:
         QprateError: bad input (reported by :func:`qprate.cli.main`, exit status 2), all found
-            before the run: the output folder, the file, ``--duration``, ``--view``.
+            before the run: the scenario, the options, the output folder.
     """
-    from .plotting import FIGURES, save_figures
+    if args.list:
+        return list_scenarios()
+    if args.scenario is None:
+        raise UsageError("give a scenario: the name of a shipped one (qprate run --list) or the path of a TOML file",
+                         "scenario")
+    from .resources import scenario_file
+    from .sim.log import check_output_folder
     from .tasks.script import is_task_script, read_toml
 
     if args.out is not None:
         check_output_folder(args.out)
-    if is_task_script(read_toml(args.scenario, ScenarioError, "scenario file")):
-        return _main_task(args)
+    path = scenario_file(args.scenario)
+    with naming_file(path):
+        if is_task_script(read_toml(path, ScenarioError, "scenario file")):
+            return _main_task(args, path)
+        return _main_scenario(args, path)
+
+
+def _main_scenario(args: argparse.Namespace, path: Path) -> int:
+    """Run a scenario file (errors of the file are named by the caller's :func:`naming_file`)."""
+    import numpy as np
+
+    from .plotting import FIGURES, save_figures
+    from .sim.log import save
+    from .sim.scenario import build, load_scenario
+
     if args.view:
         _check_viewer()
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(path, mode=args.mode)
     if args.duration is not None:
         scenario = dataclasses.replace(scenario, duration=_duration(args.duration, scenario.rate))
     _check_record(args, scenario.mode)
-    out = _output_folder(args, scenario.name)
-    log_file = output_file(out, "log.npz")
-    for name in FIGURES:
-        output_file(out, f"{name}.png")
-    qps_file = output_file(out, "qps.npz") if args.record_qps else None
+    claimed = _outputs(args, scenario.name, ["log.npz", *(f"{n}.png" for n in FIGURES)])
+    log_file, out = claimed[0], claimed[0].parent
+    qps_file = claimed[-1] if args.record_qps else None
     setup = build(scenario)
     recorder = _recorder(args, setup.controller, scenario.name, qps_file) if qps_file is not None else None
-    bar = tqdm(total=setup.steps, unit="step", desc=scenario.name, disable=args.no_progress, file=sys.stderr)
+    bar = _progress(args, setup.steps, scenario.name)
     try:
         if args.view:
             log = _run_with_viewer(setup, bar)
@@ -157,8 +214,8 @@ def main(args: argparse.Namespace) -> int:
     print(f"  max Pinocchio vs MuJoCo MRF mismatch: {fk[0]:.2e} m, {fk[1]:.2e} rad")
     print(f"  median solve time {np.median(log['solve_time']) * 1e3:.3f} ms; paths {sorted(set(log['path'].tolist()))}")
     print(f"  wrote {log_path}")
-    for path in figures:
-        print(f"  wrote {path}")
+    for figure in figures:
+        print(f"  wrote {figure}")
     _save_recording(recorder)
     return 0
 
@@ -166,6 +223,8 @@ def main(args: argparse.Namespace) -> int:
 def _run_with_viewer(setup: ScenarioSetup, bar: tqdm) -> RunLog:
     """Run with MuJoCo's passive viewer, paced to real time; closing the viewer ends the run."""
     import mujoco.viewer
+
+    from .sim.runner import RunState
 
     plant = setup.plant
     with mujoco.viewer.launch_passive(plant.model, plant.data) as viewer:
@@ -183,21 +242,25 @@ def _run_with_viewer(setup: ScenarioSetup, bar: tqdm) -> RunLog:
         return setup.runner.run(setup.scenario.duration, until, progress=bar.update, on_step=sync)
 
 
-def _main_task(args: argparse.Namespace) -> int:
+def _main_task(args: argparse.Namespace, path: Path) -> int:
     """Run a task script phase by phase; print each phase's outcome and write one log per phase."""
+    from .sim.log import save
+    from .sim.scenario import with_mode
     from .tasks import build_task, load_task_script, run_task
 
     if args.view or args.duration is not None:
         raise UsageError("--view and --duration do not apply to task scripts (phases have timeouts)",
                          "--view" if args.view else "--duration")
-    script = load_task_script(args.scenario)
+    script: Any = load_task_script(path)
+    if args.mode is not None:
+        script = dataclasses.replace(script, scenario=with_mode(script.scenario, args.mode))
     _check_record(args, script.scenario.mode)
-    out = _output_folder(args, script.name)
-    files = [output_file(out, f"phase{i}_{p.name}.npz") for i, p in enumerate(script.phases)]
-    qps_file = output_file(out, "qps.npz") if args.record_qps else None
+    names = [f"phase{i}_{p.name}.npz" for i, p in enumerate(script.phases)]
+    claimed = _outputs(args, script.name, names)
+    files, qps_file = claimed[: len(names)], (claimed[-1] if args.record_qps else None)
     setup = build_task(script)
     recorder = _recorder(args, setup.controller, script.name, qps_file) if qps_file is not None else None
-    bar = tqdm(total=setup.steps, unit="step", desc=script.name, disable=args.no_progress, file=sys.stderr)
+    bar = _progress(args, setup.steps, script.name)
     try:
         outcomes = run_task(setup, progress=bar.update)
     except QprateError as exc:
@@ -205,8 +268,8 @@ def _main_task(args: argparse.Namespace) -> int:
     bar.close()
     print(f"task {script.name}: {len(outcomes)} phases ({script.scenario.model}, {script.scenario.mode} mode)")
     for o, file in zip(outcomes, files, strict=False):  # a run may stop before the last phase
-        path = save(o.log, file)
+        saved = save(o.log, file)
         print(f"  {o.summary()}")
-        print(f"    wrote {path}")
+        print(f"    wrote {saved}")
     _save_recording(recorder)
     return 0

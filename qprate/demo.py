@@ -1,7 +1,7 @@
 """Demo: the main job, a dual-arm beam insertion (paper section 4), and the single-arm comparison.
 
 ``qprate demo`` (default): two Pandas insert a grasped beam into two receptacle nodes at once
-in MuJoCo, headless, with the cell task script ``problems/tasks/beam_insertion.toml``
+in MuJoCo, headless, with the shipped cell task script ``beam_insertion`` (package data)
 (read by :func:`qprate.tasks.load_beam_task`, run by :class:`qprate.tasks.BeamInsertion`
 through the task system's phase machine on the beam cell of
 :mod:`qprate.multiarm.beam_insertion`): the position controller brings the beam near its
@@ -20,9 +20,11 @@ joint-limit margin, success) and writes to ``--out`` (default ``out/demo``):
 * ``beam_insertion.gif``: the scene camera's video of the run (Pillow);
 * ``beam_log.npz``: the per-step signals (:class:`~qprate.tasks.cell_report.InsertionLog`).
 
-The exit code is 0 when the insertion succeeds, 1 when a phase fails (the summary says which
-and why), 2 on a bad option, task script or ``--out`` (one line, checked before any work;
-ranges in ``problems/README.md``, "Ranges").
+``--task`` names a shipped task script (e.g. ``beam_insertion``) or a file. The exit code is
+0 when the insertion succeeds, 1 when a phase fails (the summary says which and why), 2 on a
+bad option, task script or ``--out`` (one line naming the file and field, checked before any
+work; ranges in ``problems/README.md``, "Ranges"). A file of an earlier run in ``--out`` is
+replaced only with ``--force``.
 
 ``qprate demo --single-arm``: one arm in both resolver modes, side by side, kinematically and
 in MuJoCo.
@@ -32,9 +34,10 @@ Part 1: the 7-dof Panda's MRF (its tool tip) is commanded a constant twist in th
 mode integrates its own commanded joint angles; every ``--every`` steps the demo prints
 the joint rates, the task error, the path taken and which bounds were active.
 
-Part 2 (skipped with ``--no-plant``): the scenario ``problems/scenarios/reach_panda.toml``
+Part 2 (skipped with ``--no-plant``): the shipped scenario ``reach_panda``
 closes the loop through the MuJoCo plant (PID joint servos, encoder feedback) in both
-modes; the summary and figures of each run are written to ``--out``.
+modes; the log and figures of each run are written to ``--out``/``reference`` and
+``--out``/``qp``.
 """
 
 from __future__ import annotations
@@ -46,36 +49,51 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import RateController, load_arm
-from .resolvers import QPResolver, ReferenceResolver
+from .cli import add_output_arguments, claim_output, naming_file
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from .tasks.cell_report import InsertionReport
+    from .tasks.cell_script import BeamTask
 
 _Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+
+#: Files the beam insertion writes into ``--out`` (module doc); the video only without ``--no-video``.
+BEAM_SUMMARY = "summary.txt"
+BEAM_LOG = "beam_log.npz"
+BEAM_FIGURES = ("beam_pose.png", "beam_vision.png", "beam_forces.png", "beam_margins.png")
+BEAM_VIDEO = "beam_insertion.gif"
+#: Sub-folders of ``--out`` the single-arm closed loop writes, one per resolver mode.
+PLANT_MODES = ("reference", "qp")
+
+
+def beam_outputs(video: bool = True) -> list[str]:
+    """Names of the files :func:`run_beam` writes into its output folder."""
+    return [BEAM_SUMMARY, BEAM_LOG, *BEAM_FIGURES, *([BEAM_VIDEO] if video else [])]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``qprate demo``."""
     parser.add_argument("--single-arm", action="store_true",
                         help="run the single-arm comparison of both resolver modes instead of the beam insertion")
-    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
+    add_output_arguments(parser, Path("out/demo"), "output folder")
     beam = parser.add_argument_group("beam insertion (default)")
-    beam.add_argument("--task", type=Path, default=None,
-                      help="task script (default problems/tasks/beam_insertion.toml)")
+    beam.add_argument("--task", default=None,
+                      help="a shipped task script's name or the path of a cell task script (TOML) "
+                           "(default: the shipped beam_insertion)")
     beam.add_argument("--resolver", choices=["qp", "reference"], default=None,
                       help="resolver mode (default: the task's, qp)")
-    beam.add_argument("--seed", type=int, default=None, help="seed of the start perturbation (default: the task's)")
+    beam.add_argument("--seed", type=int, default=None,
+                      help="seed of the start perturbation, an integer in [0, 2**32 - 1] (default: the task's)")
     beam.add_argument("--perturb", action="store_true",
                       help="perturb the start by +-3 cm / +-5 deg (seeded) instead of the task's perturbation")
     beam.add_argument("--no-video", action="store_true", help="skip the video")
     single = parser.add_argument_group("single arm (--single-arm)")
     single.add_argument("--model", default="panda", choices=["panda", "puma560"], help="shipped arm")
-    single.add_argument("--duration", type=float, default=3.0, help="simulated time [s]")
-    single.add_argument("--rate", type=float, default=500.0, help="control rate [Hz]")
-    single.add_argument("--every", type=int, default=150, help="print every N steps")
+    single.add_argument("--duration", type=float, default=3.0, help="simulated time [s], > 0 and <= 600")
+    single.add_argument("--rate", type=float, default=500.0, help="control rate [Hz], in [1, 10000]")
+    single.add_argument("--every", type=int, default=150, help="print every N steps, N >= 1")
     single.add_argument("--twist", type=float, nargs=6, default=[0.10, 0.0, 0.0, 0.0, 0.0, -0.9],
                         metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"),
                         help="commanded MRF twist in CRF=World [m/s, rad/s]")
@@ -85,6 +103,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(model: str = "panda", duration: float = 3.0, rate: float = 500.0, every: int = 150,
         twist: np.ndarray | None = None, echo: bool = True) -> dict[str, dict[str, float]]:
     """Run both modes; return per-mode summary figures (and print the table when ``echo``)."""
+    from . import RateController, load_arm
+    from .resolvers import QPResolver, ReferenceResolver
+
     xdot = np.array([0.10, 0.0, 0.0, 0.0, 0.0, -0.9] if twist is None else twist, dtype=float)
     dt = 1.0 / rate
     steps = round(duration * rate)
@@ -118,11 +139,11 @@ def run(model: str = "panda", duration: float = 3.0, rate: float = 500.0, every:
 
 def run_plant(out: Path) -> None:
     """Close the loop through MuJoCo on the shipped reach scenario, in both modes."""
-    from .models import models_dir
     from .plotting import save_figures
+    from .resources import scenario_file
     from .sim import build, load_scenario, save
 
-    scenario = load_scenario(models_dir().parent / "problems" / "scenarios" / "reach_panda.toml")
+    scenario = load_scenario(scenario_file("reach_panda"))
     print(f"\n== closed loop in MuJoCo, scenario {scenario.name}: position controller to a Cartesian target ==")
     for mode in ("reference", "qp"):
         setup = build(dataclasses.replace(scenario, mode=mode))
@@ -142,7 +163,8 @@ def check_arguments(args: argparse.Namespace) -> None:
 
     Raises:
         UsageError: an option out of range, naming it and its range.
-        OutputPathError: ``--out`` is a file, not writable, or cannot be created.
+        OutputPathError: ``--out`` is a file, not writable, or cannot be created, or (without
+            ``--force``) holds a file the demo would write.
     """
     from .errors import UsageError
     from .sim.log import check_output_folder
@@ -152,6 +174,7 @@ def check_arguments(args: argparse.Namespace) -> None:
     if args.seed is not None and not SEED_RANGE[0] <= args.seed <= SEED_RANGE[1]:
         raise UsageError(f"--seed must be an integer in [0, 2**32 - 1]; got {args.seed}", "--seed")
     if not args.single_arm:
+        claim_output(args.out, beam_outputs(not args.no_video), force=args.force)
         return
     if not (np.isfinite(args.duration) and 0.0 < args.duration <= DURATION_MAX):
         raise UsageError(f"--duration must be > 0 and <= {DURATION_MAX:g} [s]; got {args.duration}", "--duration")
@@ -164,6 +187,11 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise UsageError(f"--every must be a whole number of steps in [1, {STEPS_MAX}]; got {args.every}", "--every")
     if not np.all(np.isfinite(args.twist)):
         raise UsageError(f"--twist must be 6 finite numbers [m/s, rad/s]; got {list(args.twist)}", "--twist")
+    if not args.no_plant:
+        from .plotting import FIGURES
+
+        for mode in PLANT_MODES:
+            claim_output(args.out / mode, ["log.npz", *(f"{n}.png" for n in FIGURES)], force=args.force)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -171,9 +199,16 @@ def main(args: argparse.Namespace) -> int:
     check_arguments(args)
     if args.single_arm:
         return main_single_arm(args)
+    from .multiarm.beam_insertion import default_task_path
+    from .resources import task_file
+    from .tasks.cell_script import load_beam_task
+
+    path = task_file(args.task) if args.task is not None else default_task_path()
+    with naming_file(path):
+        spec = load_beam_task(path)
     perturbation = (0.03, np.deg2rad(5.0)) if args.perturb else None
-    report = run_beam(args.out, task=args.task, resolver=args.resolver, seed=args.seed,
-                      perturbation=perturbation, video=not args.no_video)
+    report = run_beam(args.out, task=spec, resolver=args.resolver, seed=args.seed,
+                      perturbation=perturbation, video=not args.no_video, source=path)
     return 0 if report.success else 1
 
 
@@ -188,14 +223,16 @@ def main_single_arm(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------- beam insertion
-def run_beam(out: Path, *, task: Path | None = None, resolver: str | None = None, seed: int | None = None,
-             perturbation: tuple[float, float] | None = None, video: bool = True,
-             echo: bool = True) -> InsertionReport:
+def run_beam(out: Path, *, task: BeamTask | str | Path | None = None, resolver: str | None = None,
+             seed: int | None = None, perturbation: tuple[float, float] | None = None, video: bool = True,
+             echo: bool = True, source: str | Path | None = None) -> InsertionReport:
     """Run the beam insertion headless and write its summary, figures, log and video to ``out``.
 
     Args:
-        out: output folder (created).
-        task: task script (default the shipped one).
+        out: output folder (created); files named by :func:`beam_outputs`.
+        task: the loaded task script, or its file (default the shipped one).
+        source: the task's file, to name it in an error of the task raised while building
+            the cell (default ``task`` when it is a file).
         resolver: ``"qp"`` / ``"reference"`` (default the task's).
         seed: seed of the start perturbation (default the task's).
         perturbation: ``(position [m], angle [rad])`` bounds (default the task's).
@@ -206,30 +243,33 @@ def run_beam(out: Path, *, task: Path | None = None, resolver: str | None = None
         The run's report.
     """
     from .tasks.cell import BeamInsertion
-    from .tasks.cell_script import load_beam_task
+    from .tasks.cell_script import BeamTask, load_beam_task
 
-    spec = load_beam_task(task)
+    spec = task if isinstance(task, BeamTask) else load_beam_task(task)
+    if source is None and not isinstance(task, BeamTask):
+        source = task
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if echo:
         print(f"== {spec.name} ({resolver or spec.resolver} mode), {len(spec.phases)} phases: "
               + ", ".join(p.name for p in spec.phases) + " ==", flush=True)
-    runner = BeamInsertion(spec, resolver=resolver, seed=seed, perturbation=perturbation, video=video)
+    with naming_file(source or f"task script {spec.name!r}"):
+        runner = BeamInsertion(spec, resolver=resolver, seed=seed, perturbation=perturbation, video=video)
     report = runner.run()
     text = (report.summary() + f"\nsimulated {report.simulated_time:.2f} s in {report.wall_time:.2f} s of wall time "
             f"after start-up: {report.real_time_factor:.2f}x real time")
-    (out / "summary.txt").write_text(text + "\n")
+    (out / BEAM_SUMMARY).write_text(text + "\n")
     log = report.log
     assert log is not None
-    np.savez_compressed(out / "beam_log.npz", **{k: log.view(k) for k in (
+    np.savez_compressed(out / BEAM_LOG, **{k: log.view(k) for k in (
         "time", "phase", "beam_pos_err", "beam_ang_err", "end_height", "contact", "insertion", "internal",
         "margin", "vision_err", "joystick")})
     written = save_beam_figures(report, out, spec)
     if video and runner.frames:
-        written.append(save_gif(runner.frames, out / "beam_insertion.gif", spec.video_fps))
+        written.append(save_gif(runner.frames, out / BEAM_VIDEO, spec.video_fps))
     if echo:
         print(text)
-        print("wrote " + ", ".join(str(p) for p in [out / "summary.txt", out / "beam_log.npz", *written]))
+        print("wrote " + ", ".join(str(p) for p in [out / BEAM_SUMMARY, out / BEAM_LOG, *written]))
     return report
 
 
@@ -294,7 +334,7 @@ def save_beam_figures(report: InsertionReport, out: Path, task: object = None) -
     ax[2].axhline(SOCKET_DEPTH_MM, color="0.5", lw=0.8, ls="--", label="socket entry")
     ax[2].set_ylabel("end above its seat [mm]")
     ax[2].legend(loc="upper right", fontsize=7)
-    paths.append(_save(fig, out / "beam_pose.png"))
+    paths.append(_save(fig, out / BEAM_FIGURES[0]))
 
     fig, ax = new(2)
     ve = log.view("vision_err")
@@ -304,7 +344,7 @@ def save_beam_figures(report: InsertionReport, out: Path, task: object = None) -
     ax[0].legend(loc="upper right", fontsize=7)
     ax[1].plot(t, log.view("joystick")[:, 2] * 1e3, color="C2")
     ax[1].set_ylabel("operator lift [mm/s]")
-    paths.append(_save(fig, out / "beam_vision.png"))
+    paths.append(_save(fig, out / BEAM_FIGURES[1]))
 
     fig, ax = new(3)
     ax[0].plot(t, log.view("contact"), color="C3")
@@ -318,12 +358,12 @@ def save_beam_figures(report: InsertionReport, out: Path, task: object = None) -
     ax[1].legend(loc="upper left", fontsize=7)
     ax[2].plot(t, log.view("internal"), color="C4")
     ax[2].set_ylabel("internal force [N]")
-    paths.append(_save(fig, out / "beam_forces.png"))
+    paths.append(_save(fig, out / BEAM_FIGURES[2]))
 
     fig, ax = new(1)
     ax[0].plot(t, np.rad2deg(log.view("margin")), color="C5")
     ax[0].set_ylabel("smallest joint-limit margin [deg]")
-    paths.append(_save(fig, out / "beam_margins.png"))
+    paths.append(_save(fig, out / BEAM_FIGURES[3]))
     return paths
 
 

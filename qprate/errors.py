@@ -104,7 +104,7 @@ class DeviceUnavailableError(QprateError, RuntimeError):
         reason: ``"missing_package"`` (the Python package that drives it is not installed;
             :attr:`hint` says how to install it) or ``"no_device"`` (the package is there
             but no such device is connected or it could not be opened).
-        hint: what to do about it (e.g. ``"pip install pygame"``).
+        hint: what to do about it (e.g. ``pip install "qprate[gamepad]"``).
     """
 
     def __init__(self, message: str, *, device: str, reason: str, hint: str = "") -> None:

@@ -5,7 +5,8 @@ methods), so this module imports nothing of :mod:`qprate.sim` at run time: the s
 may import it, it never imports the simulation.
 
 Figures are drawn on matplotlib's Agg canvas directly (no pyplot, no global backend
-change), so they work headless and inside other applications:
+change), so they work headless and inside other applications. matplotlib is imported when
+the first figure is drawn, not with this module (``docs/architecture.md``, "Import rules"):
 
 * ``joints.png``: measured and commanded joint angles [rad] against their limits;
 * ``pose_error.png``: distance [mm] and rotation angle [deg] from the MRF to the target,
@@ -21,16 +22,19 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from .sim.log import RunLog
 
 _AXES = ("x", "y", "z")
 
 
 def _new(rows: int, cols: int = 1, height: float = 2.2, width: float = 9.0) -> tuple[Figure, np.ndarray]:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width, max(2.5, height * rows)), layout="constrained")
     FigureCanvasAgg(fig)
     axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False)).ravel()

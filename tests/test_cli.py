@@ -1,31 +1,38 @@
 """The ``qprate`` command line under hostile input: one line on stderr, exit status 2, no traceback.
 
-Every reproduction goes through :func:`qprate.cli.main`. Bad input (a scenario or task field,
+Most reproductions go through :func:`qprate.cli.main`; the section "as a Unix tool" runs the
+console entry (``python -m qprate``) in a subprocess. Bad input (a scenario or task field,
 an option, the output folder, ``QPRATE_MODELS``) is refused before any work with exit status 2
-and one line ``qprate <command>: error: ...`` naming what is wrong and what is allowed; an
-unexpected internal error exits with status 1 and one line pointing to ``--debug``; files are
-written only inside the output folder. Runs are a few control steps long.
+and one line ``qprate <command>: error: ...`` naming the file, the field and what is allowed;
+an unexpected internal error exits with status 1 and one line pointing to ``--debug``; files
+are written only inside the output folder, and a file of an earlier run only with ``--force``.
+Runs are a few control steps long.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+from importlib import metadata
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import qprate.cli_run
-from qprate.cli import main
+import qprate.sim.scenario
+from qprate.cli import COMMANDS, claim_output, main
 from qprate.errors import ModelLoadError, OutputPathError, QprateError, ScenarioError, TaskScriptError
-from qprate.sim import load_scenario
+from qprate.resources import scenario_file, shipped_scenarios, task_file
+from qprate.sim import load, load_scenario
 from qprate.sim.log import check_output_folder, output_file
 from qprate.tasks import load_task_script
 from qprate.tasks.cell_script import load_beam_task
 
-ROOT = Path(__file__).resolve().parents[1]
-PUMA = ROOT / "problems" / "scenarios" / "reach_puma.toml"
-SHARED = ROOT / "problems" / "tasks" / "shared_control_panda.toml"
-BEAM = ROOT / "problems" / "tasks" / "beam_insertion.toml"
+PUMA = scenario_file("reach_puma")
+SHARED = task_file("shared_control_panda")
+BEAM = task_file("beam_insertion")
 
 
 def _error_line(capsys: pytest.CaptureFixture[str], rc: int, command: str, *needles: str) -> str:
@@ -146,7 +153,7 @@ def test_demo_bad_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 def test_demo_missing_task_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["demo", "--task", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")])
-    _error_line(capsys, rc, "demo", "nope.toml", "cannot be read")
+    _error_line(capsys, rc, "demo", "nope.toml", "does not exist", "shipped task scripts: beam_insertion")
     assert not (tmp_path / "o").exists()
 
 
@@ -240,13 +247,18 @@ def test_run_out_is_checked_before_any_work(tmp_path: Path, capsys: pytest.Captu
     def no_build(*_: object) -> None:
         raise AssertionError("built before the output folder was checked")
 
-    monkeypatch.setattr(qprate.cli_run, "build", no_build)
+    monkeypatch.setattr(qprate.sim.scenario, "build", no_build)
     afile = tmp_path / "afile"
     afile.write_text("keep\n")
-    for out, needle in ((afile, "is a file"), (afile / "sub", "cannot be created")):
+    earlier = tmp_path / "earlier"
+    earlier.mkdir()
+    (earlier / "wrench.png").write_text("keep\n")
+    for out, needle in ((afile, "is a file"), (afile / "sub", "cannot be created"),
+                        (Path("/proc/qprate-out"), "cannot be written"), (earlier, "already holds 'wrench.png'")):
         rc = main(["run", str(PUMA), "--out", str(out), "--no-progress"])
         _error_line(capsys, rc, "run", f"--out {str(out)!r}", needle)
-    assert afile.read_text() == "keep\n"
+    assert afile.read_text() == "keep\n" and (earlier / "wrench.png").read_text() == "keep\n"
+    assert sorted(p.name for p in earlier.iterdir()) == ["wrench.png"]
 
 
 def test_run_out_not_writable(tmp_path: Path, capsys: pytest.CaptureFixture[str],
@@ -320,3 +332,221 @@ def test_debug_shows_the_traceback_of_bad_input(tmp_path: Path, capsys: pytest.C
 def test_every_error_is_a_qprate_error() -> None:
     for cls in (OutputPathError, ModelLoadError, ScenarioError, TaskScriptError):
         assert issubclass(cls, QprateError)
+
+
+# ---------------------------------------------------------------------- as a Unix tool (subprocess)
+def _cli(*argv: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m qprate ARGV`` (the console entry) and return the finished process."""
+    return subprocess.run([sys.executable, "-m", "qprate", *map(str, argv)], capture_output=True, text=True,
+                          cwd=cwd, timeout=300, check=False)
+
+
+def _one_error_line(run: subprocess.CompletedProcess[str], command: str, *needles: str) -> str:
+    """Assert exit status 2, exactly one stderr line ``qprate <command>: error: ...`` holding ``needles``."""
+    lines = run.stderr.splitlines()
+    assert run.returncode == 2, run.stderr
+    assert len(lines) == 1, run.stderr
+    assert "Traceback" not in run.stderr
+    assert lines[0].startswith(f"qprate {command}: error: "), lines[0]
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    return lines[0]
+
+
+def _bad_files(folder: Path) -> dict[str, tuple[Path, tuple[str, ...]]]:
+    """Broken copies of the PUMA reach scenario: case -> (file, what its error line must name)."""
+    text = PUMA.read_text()
+    cases = {
+        "syntax": ('duration = 5.0', 'duration = 5.0 x', ("at line {line}, column 16", "not valid TOML")),
+        "unknown field": ('seed = 11', 'seed = 11\nspeed = 3', ("'speed'", "is unknown", "allowed", "'seed'")),
+        "unknown model": ('model = "puma560"', 'model = "puma9"', ("'robot.model'", "'puma9'", "puma560, panda")),
+        "bad value": ('duration = 5.0', 'duration = -1', ("'duration'", "must be > 0 and <= 600", "got -1")),
+    }
+    out = {}
+    for case, (old, new, needles) in cases.items():
+        assert old in text
+        path = folder / f"{case.replace(' ', '_')}.toml"
+        path.write_text(text.replace(old, new, 1))
+        line = text[: text.index(old)].count("\n") + 1
+        out[case] = (path, (str(path), *(n.format(line=line) for n in needles)))
+    return out
+
+
+def test_each_user_error_is_one_line_naming_file_and_field(tmp_path: Path) -> None:
+    for case, (path, needles) in _bad_files(tmp_path).items():
+        run = _cli("run", path, "--out", tmp_path / "o")
+        print(case, "->", _one_error_line(run, "run", *needles))
+    missing = tmp_path / "missing.toml"
+    shipped = ", ".join(shipped_scenarios())
+    assert {"reach_panda", "reach_puma"} <= set(shipped_scenarios())
+    _one_error_line(_cli("run", missing), "run", str(missing), "does not exist", f"shipped scenarios: {shipped}")
+    _one_error_line(_cli("run", "reach_pandaa"), "run", "'reach_pandaa'", f"shipped: {shipped}")
+    _one_error_line(_cli("demo", "--task", missing, "--out", tmp_path / "o"), "demo", str(missing),
+                    "does not exist", "beam_insertion")
+    _one_error_line(_cli("demo", "--seed", "-1", "--out", tmp_path / "o"), "demo", "--seed", "[0, 2**32 - 1]")
+    _one_error_line(_cli("run", "reach_puma", "--mode", "fast"), "run", "--mode", "'qp', 'reference'")
+    assert not (tmp_path / "o").exists()
+
+
+def test_output_folder_errors_are_one_line(tmp_path: Path) -> None:
+    afile = tmp_path / "afile"
+    afile.write_text("keep\n")
+    _one_error_line(_cli("run", "reach_puma", "--out", "/proc/qprate-out"), "run", "--out '/proc/qprate-out'",
+                    "cannot be written", "name a folder you can write to")
+    _one_error_line(_cli("run", "reach_puma", "--out", afile), "run", f"--out {str(afile)!r}", "is a file")
+    _one_error_line(_cli("demo", "--out", "/proc/qprate-out"), "demo", "--out '/proc/qprate-out'", "cannot be written")
+    assert afile.read_text() == "keep\n"
+
+
+def test_debug_prints_the_traceback(tmp_path: Path) -> None:
+    path, needles = _bad_files(tmp_path)["unknown field"]
+    run = _cli("--debug", "run", path, "--out", tmp_path / "o")
+    assert run.returncode == 2 and "Traceback (most recent call last)" in run.stderr
+    assert "ScenarioError" in run.stderr
+    last = run.stderr.splitlines()[-1]
+    assert last.startswith("qprate run: error: ") and all(n in last for n in needles)
+
+
+def test_existing_output_is_replaced_only_with_force(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine\n")  # a file the run does not write: no reason to refuse
+    run = _cli("run", "reach_puma", "--duration", "0.01", "--no-progress", "--out", out)
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    first = load(out / "log.npz")
+    assert first.steps == 5 and (out / "notes.txt").read_text() == "mine\n"
+    (out / "log.npz").write_bytes(b"an earlier run")
+    run = _cli("run", "reach_puma", "--duration", "0.01", "--no-progress", "--out", out)
+    _one_error_line(run, "run", f"--out {str(out)!r}", "already holds 'log.npz'", "--force")
+    assert (out / "log.npz").read_bytes() == b"an earlier run"
+    run = _cli("run", "reach_puma", "--duration", "0.01", "--no-progress", "--out", out, "--force")
+    assert run.returncode == 0, run.stderr
+    again = load(out / "log.npz")
+    np.testing.assert_array_equal(again["q"], first["q"])  # the same seeded run, written again
+    assert (out / "notes.txt").read_text() == "mine\n"
+
+
+def test_demo_refuses_to_overwrite_before_any_work(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "summary.txt").write_text("an earlier run\n")
+    _one_error_line(_cli("demo", "--out", out), "demo", f"--out {str(out)!r}", "already holds 'summary.txt'",
+                    "--force")
+    (out / "qp").mkdir()
+    (out / "qp" / "joints.png").write_text("an earlier run\n")
+    _one_error_line(_cli("demo", "--single-arm", "--out", out), "demo", "already holds 'joints.png'", "--force")
+    assert (out / "summary.txt").read_text() == (out / "qp" / "joints.png").read_text() == "an earlier run\n"
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*")) == ["qp", "qp/joints.png", "summary.txt"]
+
+
+def test_version() -> None:
+    run = _cli("--version")
+    assert run.returncode == 0 and run.stderr == ""
+    assert run.stdout == f"qprate {metadata.version('qprate')}\n"
+    assert qprate.__version__ == metadata.version("qprate")  # the source tree and the installed metadata agree
+
+
+def _installed_commands() -> list[str]:
+    import importlib.util
+
+    found = []
+    for name, (module, _) in COMMANDS.items():
+        try:
+            if importlib.util.find_spec(module) is not None:
+                found.append(name)
+        except ModuleNotFoundError:
+            pass
+    return found
+
+
+def test_help_of_every_command() -> None:
+    top = _cli("--help")
+    assert top.returncode == 0 and top.stderr == ""
+    installed = _installed_commands()
+    assert {"demo", "run"} <= set(installed)
+    for name in COMMANDS:
+        assert (f"    {name} " in top.stdout) == (name in installed), (name, top.stdout)
+    helps = {}
+    for name in installed:
+        run = _cli(name, "--help")
+        assert run.returncode == 0 and run.stderr == "", (name, run.stderr)
+        assert run.stdout.startswith(f"usage: qprate {name} "), run.stdout
+        assert "-h, --help" in run.stdout
+        helps[name] = " ".join(run.stdout.split())
+    demo, run = helps["demo"], helps["run"]
+    for needle in ("--out OUT", "(default: out/demo)", "--force", "--resolver {qp,reference}", "(default: 500.0)",
+                   "--model {panda,puma560}", "(default: panda)", "[0, 2**32 - 1]"):
+        assert needle in demo, needle
+    for needle in ("--list", "--force", "--mode {qp,reference}", "(default: out/<scenario name>)", "<= 600"):
+        assert needle in run, needle
+
+
+def test_run_list_prints_the_shipped_scenarios() -> None:
+    run = _cli("run", "--list")
+    assert run.returncode == 0 and run.stderr == ""
+    names = [line.split()[0] for line in run.stdout.splitlines()]
+    assert names == list(shipped_scenarios()) and {"reach_panda", "reach_puma"} <= set(names)
+    puma = next(line for line in run.stdout.splitlines() if line.startswith("reach_puma "))
+    assert puma.split(None, 1)[1] == "PUMA 560: random-ish start to a Cartesian target (reference mode)"
+
+
+def test_run_missing_scenario_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    _error_line(capsys, main(["run"]), "run", "give a scenario", "--list")
+
+
+# ---------------------------------------------------------------------- --mode, output claims, dispatcher
+def test_mode_option_replaces_the_files_mode(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert load_scenario(PUMA).mode == "reference"
+    rc = main(["run", "reach_puma", "--mode", "qp", "--record-qps", "--duration", "0.01", "--no-progress",
+               "--out", str(tmp_path / "qp")])
+    assert rc == 0
+    log = load(tmp_path / "qp" / "log.npz")
+    assert log.meta["mode"] == "qp" and set(log["path"].tolist()) <= {"qp", "interior"}
+    assert (tmp_path / "qp" / "qps.npz").is_file()
+    rc = main(["run", "reach_puma", "--record-qps", "--duration", "0.01", "--no-progress", "--out", str(tmp_path)])
+    _error_line(capsys, rc, "run", "--record-qps needs the QP resolver mode", "--mode qp")
+
+
+def test_claim_output_leaves_no_trace(tmp_path: Path) -> None:
+    nested = tmp_path / "a" / "b" / "c"
+    paths = claim_output(nested, ["log.npz", "x.png"], force=False)
+    assert paths == [nested / "log.npz", nested / "x.png"]
+    assert list(tmp_path.iterdir()) == []  # the folders made to test writing are removed again
+    nested.mkdir(parents=True)
+    (nested / "x.png").write_text("old")
+    with pytest.raises(OutputPathError, match=r"already holds 'x\.png'.*--force") as info:
+        claim_output(nested, ["log.npz", "x.png"], force=False)
+    assert info.value.path == str(nested / "x.png")
+    assert claim_output(nested, ["log.npz", "x.png"], force=True) == paths
+    assert sorted(p.name for p in nested.iterdir()) == ["x.png"]
+    with pytest.raises(OutputPathError, match="outside the output folder"):
+        claim_output(nested, ["../log.npz"], force=True)
+
+
+def test_file_errors_name_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = _task(tmp_path, 'name = "steer"', 'name = "../../steer"')
+    line = _error_line(capsys, main(["run", str(path), "--out", str(tmp_path / "o")]), "run",
+                       f"{path}: task script field 'phase[0].name'")
+    assert line.count(str(path)) == 1
+    beam = tmp_path / "beam.toml"
+    beam.write_text(BEAM.read_text().replace("seed = 0", "seed = -1", 1))
+    _error_line(capsys, main(["demo", "--task", str(beam), "--out", str(tmp_path / "o")]), "demo",
+                f"{beam}: task script field 'seed'")
+
+
+def test_missing_command_module_is_left_out_but_a_broken_one_is_reported(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "qprate_test_broken_cmd.py").write_text("import qprate_test_no_such_dependency\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(COMMANDS, "ghost", ("qprate.no_such_package.cli", "a command that is not installed"))
+    monkeypatch.setitem(COMMANDS, "broken", ("qprate_test_broken_cmd", "a command whose own import fails"))
+    assert main(["--help"]) == 0
+    listing = capsys.readouterr().out
+    assert "ghost" not in listing and "    broken " in listing and "    run " in listing
+    rc = main(["ghost"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("qprate: error: argument COMMAND: invalid choice: 'ghost'"), err
+    rc = main(["broken"])
+    err = capsys.readouterr().err
+    assert rc == 1 and err.count("\n") == 1, err
+    assert "ModuleNotFoundError" in err and "qprate_test_no_such_dependency" in err

@@ -1,8 +1,11 @@
 """The library's layout: light top-level imports, no import cycles, short files, self-contained docs.
 
-* ``import qprate`` and ``import qprate.multiarm`` must not load MuJoCo or OpenCV: the
-  plant and the camera are needed only by the simulation and the vision pipeline, which
-  are imported on first use.
+* ``import qprate``, ``import qprate.multiarm``, ``qprate.tasks``, ``qprate.sources``,
+  ``qprate.sim`` and ``qprate.plotting`` must not load MuJoCo, OpenCV or matplotlib: the
+  plant, the cameras, the vision pipeline and the figures are imported on first use.
+  ``import qprate`` itself loads only the exceptions (no Pinocchio, SciPy or QP solver), and
+  the device adapters import their optional package (pygame, pyspacemouse) only when a
+  device is opened; a missing one is a named error saying which extra to install.
 * The static import graph of ``qprate/`` has no cycle. An edge ``a -> b`` is an import of
   ``b`` executed when ``a`` is imported: a module-level import, or one in a module-level
   ``if`` / ``try`` / ``with`` block or a class body. Imports inside ``if TYPE_CHECKING:``
@@ -36,7 +39,11 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "qprate"
 VENDORED = PACKAGE / "_native" / "daqp"
 MAX_LINES = 600
-HEAVY = ("mujoco", "cv2")
+HEAVY = ("mujoco", "cv2", "matplotlib")
+#: Optional packages of the device adapters (extras ``gamepad``, ``spacemouse``).
+OPTIONAL = ("pygame", "pyspacemouse")
+#: What ``import qprate`` must not load either: the kinematics and the QP stack come on first use.
+STACK = ("pinocchio", "scipy", "casadi", "osqp", "qpsolvers", "proxsuite")
 
 
 # ---------------------------------------------------------------------- the static import graph
@@ -322,24 +329,72 @@ def test_no_import_cycles_between_packages() -> None:
     assert not cycles, "import cycles between qprate's packages (deferred imports counted):\n" + "\n".join(lines)
 
 
-@pytest.mark.parametrize(
-    "statement",
-    ["import qprate", "import qprate; import qprate.multiarm", "import qprate.sources", "import qprate.plotting"],
-)
-def test_top_level_imports_are_light(statement: str) -> None:
-    code = f"import sys; {statement}; print(' '.join(m for m in {HEAVY!r} if m in sys.modules))"
+def _loaded(statement: str, modules: tuple[str, ...]) -> list[str]:
+    """Which of ``modules`` a fresh interpreter has imported after running ``statement``."""
+    code = f"import sys; {statement}; print(' '.join(m for m in {modules!r} if m in sys.modules))"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=False)
     assert run.returncode == 0, f"{statement!r} failed:\n{run.stderr}"
-    loaded = run.stdout.split()
+    return run.stdout.split()
+
+
+@pytest.mark.parametrize(
+    "statement",
+    ["import qprate", "import qprate; import qprate.multiarm", "import qprate.tasks", "import qprate.sources",
+     "import qprate.sim", "import qprate.plotting", "import qprate.sources.devices", "import qprate.cli"],
+)
+def test_top_level_imports_are_light(statement: str) -> None:
+    loaded = _loaded(statement, HEAVY + OPTIONAL)
     assert not loaded, f"{statement!r} imports {', '.join(loaded)}"
+
+
+def test_import_qprate_loads_only_the_exceptions() -> None:
+    loaded = _loaded("import qprate", STACK)
+    assert not loaded, f"'import qprate' imports {', '.join(loaded)}"
+    assert _loaded("import qprate; qprate.Arm", STACK)[:1] == ["pinocchio"]  # the lazy name still resolves
+
+
+def test_heavy_parts_load_their_dependency_when_used() -> None:
+    assert _loaded("import qprate.sim; qprate.sim.Plant", HEAVY) == ["mujoco"]
+    assert _loaded("import qprate.sources; qprate.sources.MarkerDetector", HEAVY) == ["cv2"]
+    assert _loaded("from qprate.plotting import _new; _new(1)", HEAVY) == ["matplotlib"]
+
+
+@pytest.mark.parametrize(("adapter", "package", "extra"), [("Gamepad", "pygame", "gamepad"),
+                                                            ("SpaceMouse", "pyspacemouse", "spacemouse")])
+def test_missing_device_package_names_the_extra(monkeypatch: pytest.MonkeyPatch, adapter: str, package: str,
+                                                extra: str) -> None:
+    import qprate.sources.devices as devices
+    from qprate.errors import DeviceUnavailableError
+
+    cls = getattr(devices, adapter)
+    monkeypatch.setitem(sys.modules, package, None)  # makes "import <package>" fail as if not installed
+    with pytest.raises(DeviceUnavailableError) as info:
+        cls()
+    hint = f'pip install "qprate[{extra}]"'
+    assert info.value.reason == "missing_package" and info.value.hint == hint and info.value.device == extra
+    assert f"'{hint}'" in str(info.value) and f"'{package}'" in str(info.value) and "not installed" in str(info.value)
+
+
+def test_broken_device_package_is_not_reported_as_missing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from qprate.errors import DeviceUnavailableError
+    from qprate.sources.devices import Gamepad
+
+    (tmp_path / "pygame.py").write_text("import qprate_test_no_such_sdl_binding\n")  # installed, but broken
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "pygame", raising=False)
+    with pytest.raises(DeviceUnavailableError) as info:
+        Gamepad()
+    text = str(info.value)
+    assert "installed but cannot be imported" in text and "qprate_test_no_such_sdl_binding" in text
+    assert "not installed" not in text and info.value.hint == 'pip install "qprate[gamepad]"'
 
 
 def test_lazy_names_resolve() -> None:
     code = textwrap.dedent(
         """
         import sys
-        import qprate.multiarm, qprate.sources, qprate.sim
-        missing = [f"{m.__name__}.{n}" for m in (qprate.multiarm, qprate.sources, qprate.sim)
+        import qprate, qprate.multiarm, qprate.sources, qprate.sim
+        missing = [f"{m.__name__}.{n}" for m in (qprate, qprate.multiarm, qprate.sources, qprate.sim)
                    for n in m.__all__ if getattr(m, n, None) is None]
         print(" ".join(missing))
         from qprate.multiarm import BeamScene

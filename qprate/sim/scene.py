@@ -1,7 +1,7 @@
 """Scenes: MJCF files of contact objects, composed with an arm model by ``mujoco.MjSpec``.
 
-Scene objects live in their own MJCF files under ``models/scenes/`` (``table``, ``wall``,
-``peg_in_hole``, ``nodes``, ``target``; see ``models/scenes/README.md`` for each file's frame
+Scene objects live in their own MJCF files under ``qprate/data/models/scenes/`` (``table``, ``wall``,
+``peg_in_hole``, ``nodes``, ``target``; see ``README.md`` there for each file's frame
 and dimensions). A :class:`SceneItem` places one file in World at a pose; :func:`compose`
 loads the arm's MJCF with :meth:`mujoco.MjSpec.from_file` and attaches each item under a
 frame at that pose (:meth:`mujoco.MjSpec.attach`), prefixing every name of the item with
@@ -29,7 +29,7 @@ import numpy as np
 
 from .._checks import float_array
 from ..errors import PlantError
-from ..models import models_dir
+from ..resources import models_dir
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class SceneItem:
     """One scene file placed in World.
 
     Attributes:
-        file: a file name of ``models/scenes/`` (with or without ``.xml``) or a path.
+        file: a file name of :func:`scenes_dir` (with or without ``.xml``) or a path.
         pos: ``(3,)`` position of the item's frame in World [m].
         rpy: ``(3,)`` roll, pitch, yaw of the item's frame in World [rad].
         name: prefix of the item's element names (``"<name>/"``); default the file stem.
@@ -55,7 +55,7 @@ class SceneItem:
 
 
 def scenes_dir() -> Path:
-    """The folder of the shipped scene files (``models/scenes``)."""
+    """The folder of the shipped scene files (``scenes`` of :func:`qprate.resources.models_dir`)."""
     return models_dir() / "scenes"
 
 
@@ -73,7 +73,8 @@ def scene_path(file: str | Path) -> Path:
     if candidate.is_file():
         return candidate
     shipped = sorted(f.stem for f in scenes_dir().glob("*.xml")) if scenes_dir().is_dir() else []
-    raise PlantError(f"scene file {str(file)!r} not found (not a path, not in models/scenes); shipped: {shipped}")
+    raise PlantError(f"scene file {str(file)!r} not found (not a path, not in the shipped scenes folder "
+                     f"{str(scenes_dir())!r}); shipped: {shipped}")
 
 
 def rpy_to_quat(rpy: Sequence[float]) -> np.ndarray:

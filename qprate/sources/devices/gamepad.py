@@ -1,6 +1,7 @@
 """A gamepad or joystick read through ``pygame`` (SDL), as a joystick input provider.
 
-``pygame`` is an optional dependency (``pip install pygame``). Joystick state is refreshed
+``pygame`` is an optional dependency, the extra ``gamepad`` (``pip install "qprate[gamepad]"``);
+it is imported when a :class:`Gamepad` is opened, not with this module. Joystick state is refreshed
 by SDL's event pump, which needs SDL's video subsystem; when no display is available the
 adapter falls back to SDL's ``dummy`` video driver (no window is ever opened). Tests run
 with ``SDL_VIDEODRIVER=dummy``.
@@ -26,7 +27,10 @@ from ..base import Clock
 from ._mapping import AxisMap
 
 PACKAGE = "pygame"
-INSTALL_HINT = "pip install pygame"
+#: The extra of qprate that installs :data:`PACKAGE`.
+EXTRA = "gamepad"
+INSTALL_HINT = f'pip install "qprate[{EXTRA}]"'
+
 DEFAULT_AXES: tuple[int | None, ...] = (0, 1, 4, None, None, 3)
 DEFAULT_SIGNS: tuple[float, ...] = (1.0, -1.0, -1.0, 1.0, 1.0, -1.0)
 
@@ -37,9 +41,13 @@ def import_pygame() -> ModuleType:
     try:
         return importlib.import_module(PACKAGE)
     except ImportError as exc:
+        if isinstance(exc, ModuleNotFoundError) and exc.name == PACKAGE:
+            what = "which is not installed"
+        else:  # installed, but an import inside it failed
+            what = f"which is installed but cannot be imported ({type(exc).__name__}: {exc})"
         raise DeviceUnavailableError(
-            f"gamepad input needs the Python package 'pygame', which is not installed; install it with "
-            f"'{INSTALL_HINT}'",
+            f"gamepad input needs the Python package '{PACKAGE}' (the extra '{EXTRA}'), {what}; install it with "
+            f"'{INSTALL_HINT}' (or 'pip install {PACKAGE}')",
             device="gamepad", reason="missing_package", hint=INSTALL_HINT,
         ) from exc
 

@@ -1,6 +1,7 @@
 """A 3Dconnexion SpaceMouse read through ``pyspacemouse`` (raw HID), as a joystick input provider.
 
-``pyspacemouse`` is an optional dependency (``pip install pyspacemouse``); it needs the
+``pyspacemouse`` is an optional dependency, the extra ``spacemouse``
+(``pip install "qprate[spacemouse]"``), imported when a :class:`SpaceMouse` is opened; it needs the
 ``hidapi`` system library (Debian: ``apt-get install libhidapi-dev``) and read access to
 the device's ``/dev/hidraw*`` node.
 
@@ -23,7 +24,10 @@ from ..base import Clock
 from ._mapping import AxisMap
 
 PACKAGE = "pyspacemouse"
-INSTALL_HINT = "pip install pyspacemouse"
+#: The extra of qprate that installs :data:`PACKAGE`.
+EXTRA = "spacemouse"
+INSTALL_HINT = f'pip install "qprate[{EXTRA}]"'
+
 _FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
@@ -32,9 +36,14 @@ def import_pyspacemouse() -> ModuleType:
     try:
         return importlib.import_module(PACKAGE)
     except ImportError as exc:
+        if isinstance(exc, ModuleNotFoundError) and exc.name == PACKAGE:
+            what = "which is not installed"
+        else:  # installed, but an import inside it failed
+            what = f"which is installed but cannot be imported ({type(exc).__name__}: {exc})"
         raise DeviceUnavailableError(
-            f"SpaceMouse input needs the Python package 'pyspacemouse', which is not installed; install it "
-            f"with '{INSTALL_HINT}' (it also needs the hidapi system library, e.g. 'apt-get install libhidapi-dev')",
+            f"SpaceMouse input needs the Python package '{PACKAGE}' (the extra '{EXTRA}'), {what}; install it "
+            f"with '{INSTALL_HINT}' (or 'pip install {PACKAGE}'; it also needs the hidapi system library, e.g. "
+            "'apt-get install libhidapi-dev')",
             device="spacemouse", reason="missing_package", hint=INSTALL_HINT,
         ) from exc
     except (OSError, AttributeError) as exc:  # easyhid raises these when libhidapi is absent
