@@ -493,7 +493,7 @@ def test_gamepad_missing_package_says_how_to_install(monkeypatch: pytest.MonkeyP
     monkeypatch.setitem(sys.modules, "pygame", None)  # makes "import pygame" raise ImportError
     with pytest.raises(DeviceUnavailableError, match="pip install pygame") as info:
         Gamepad()
-    assert info.value.reason == "missing_package" and info.value.hint == "pip install pygame"
+    assert info.value.reason == "missing_package" and info.value.hint == 'pip install "qprate[gamepad]"'
     assert info.value.device == "gamepad" and isinstance(info.value, QprateError)
 
 
@@ -568,7 +568,7 @@ def test_spacemouse_missing_package_and_no_device(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setitem(sys.modules, "pyspacemouse", None)
     with pytest.raises(DeviceUnavailableError, match="pip install pyspacemouse") as info:
         SpaceMouse()
-    assert info.value.reason == "missing_package" and info.value.hint == "pip install pyspacemouse"
+    assert info.value.reason == "missing_package" and info.value.hint == 'pip install "qprate[spacemouse]"'
 
     fake = types.ModuleType("pyspacemouse")
     fake.open = lambda **_: None  # type: ignore[attr-defined]
