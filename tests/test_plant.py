@@ -21,6 +21,7 @@ import qprate
 import qprate.cli
 from qprate.errors import PlantError, ScenarioError
 from qprate.resolvers import QPResolver, ReferenceResolver
+from qprate.resources import scenarios_dir
 from qprate.sim import Camera, ClosedLoopRunner, ForceTorqueSensor, Plant, SceneItem
 from qprate.sim import log as runlog
 from qprate.sim.runner import RunState, converged
@@ -34,7 +35,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "problems" / "scenarios"
+SCENARIOS = scenarios_dir()
 SEED = 20240611
 NOMINAL = {
     "puma560": np.array([0.0, -0.6, 0.8, 0.0, 0.6, 0.0]),
@@ -158,7 +159,7 @@ def test_pressing_into_a_wall_gives_force_along_its_normal() -> None:
     arm.set_mrf("tool_tip")
     q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 3.3, 0.785])  # tool roughly horizontal, along +x
     wall_x = 0.66
-    # models/scenes/wall.xml: contact face in the local yz-plane at x = 0, outward normal -x.
+    # qprate/data/models/scenes/wall.xml: contact face in the local yz-plane at x = 0, outward normal -x.
     plant = Plant.from_shipped("panda", [SceneItem("wall", (wall_x, 0.0, 0.5))])
     normal = np.array([-1.0, 0.0, 0.0])
     sensor = ForceTorqueSensor(plant)
@@ -431,6 +432,9 @@ def test_shipped_scenarios_load() -> None:
     puma = load_scenario(SCENARIOS / "reach_puma.toml")
     assert (panda.model, panda.mode, puma.model, puma.mode) == ("panda", "qp", "puma560", "reference")
     assert panda.rate == 500.0 and panda.scene[0].label == "table"
+    robots = {path.stem: load_scenario(path).robot_name for path in sorted(SCENARIOS.glob("*.toml"))}
+    assert robots.items() >= {("reach_kinova", "kinova"), ("reach_panda", "panda"), ("reach_puma", "puma560"),
+                              ("reach_panda_urdf", "panda.urdf"), ("reach_ur5", "ur5_robot.urdf")}
 
 
 # ---------------------------------------------------------------------- command line

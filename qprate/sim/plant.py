@@ -31,6 +31,10 @@ Joints are identified by name. An arm of the plant is found by its F/T sensor si
 ``{prefix}ft_sensor``; its joints are the actuated joints on the path from the world to the
 body ``{prefix}tool``. :meth:`Plant.read_joints` maps them by name onto the joint order of a
 :class:`qprate.Arm`.
+
+The plant of a user's robot file (any URDF through MuJoCo's URDF import, or an MJCF file),
+with these servos, sites and sensors added, is built by :mod:`qprate.sim.urdf_plant`
+(``docs/plant.md``).
 """
 
 from __future__ import annotations
@@ -514,6 +518,10 @@ class Plant:
         out[:3, :3] = self.data.site_xmat[sid].reshape(3, 3)
         out[:3, 3] = self.data.site_xpos[sid]
         return out
+
+    def has_site(self, name: str) -> bool:
+        """Whether the model has a site called ``name``."""
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name) >= 0
 
     def site_id(self, name: str) -> int:
         """MuJoCo id of site ``name``; raises :class:`PlantError` when unknown."""

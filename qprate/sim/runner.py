@@ -17,7 +17,15 @@ Per control step ``k`` at plant time ``t_k`` [s]:
 5. hand the commanded angles to the servos and advance the plant one control period.
 
 Every source sees the plant time, so joystick watchdogs, scripted traces and F/T
-time-outs run on simulated time and a run is deterministic. The MuJoCo pose of the
+time-outs run on simulated time and a run is deterministic.
+
+Joint coordinates: the plant's encoders and servo references are joint angles ``(nv,)``
+[rad]; the controller's configurations are Pinocchio's ``(nq,)``. For an arm with
+continuous joints (``nq > nv``: ``(cos, sin)`` per continuous joint, an unlimited hinge in
+the plant) the runner converts both ways (:meth:`qprate.Arm.configuration`,
+:meth:`qprate.Arm.joint_coordinates`) and unwraps each commanded continuous angle to
+within pi of the previous servo reference, so the hinge never sees a 2 pi jump; the log
+holds joint angles. For every other arm ``nq == nv`` and nothing is converted. The MuJoCo pose of the
 MRF-equivalent site is logged beside the Pinocchio MRF pose, so a run checks the
 controller's kinematics against the plant's at every step.
 """
@@ -186,9 +194,35 @@ class ClosedLoopRunner:
         raise PlantError(f"no arm of the plant has exactly the joints of {self.arm.name!r}: {self.arm.joint_names}")
 
     def start(self, q0: np.ndarray) -> None:
-        """Reset the plant and the controller to ``q0`` [rad] (arm joint order), at rest."""
-        self.plant.reset(q0, self.arm)
-        self.controller.reset(q0)
+        """Reset the plant and the controller to ``q0``, at rest.
+
+        Args:
+            q0: joint angles ``(nv,)`` [rad] (arm joint order), or a configuration ``(nq,)``
+                of an arm with continuous joints.
+
+        Raises:
+            PlantError: another shape, or angles outside the plant's joint ranges.
+        """
+        arm = self.arm
+        if arm.nq == arm.nv:
+            theta, config = q0, q0
+        else:
+            q = np.asarray(q0, dtype=float)
+            if q.shape not in ((arm.nv,), (arm.nq,)):
+                raise PlantError(f"q0 must be ({arm.nv},) joint angles or an ({arm.nq},) configuration; "
+                                 f"got shape {q.shape}")
+            config = arm.configuration(q, "q0") if q.shape == (arm.nv,) else arm.check_configuration(q, "q0")
+            theta = arm.joint_coordinates(config) if q.shape == (arm.nq,) else q
+        self.plant.reset(theta, arm)
+        self.controller.reset(config)
+
+    def _servo_angles(self, q_cmd: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Joint angles ``(nv,)`` of a commanded configuration, continuous ones within pi of ``reference``."""
+        theta = self.arm.joint_coordinates(q_cmd)
+        cont = self.arm.continuous
+        step = theta[cont] - reference[cont]
+        theta[cont] = reference[cont] + (step + np.pi) % (2.0 * np.pi) - np.pi
+        return theta
 
     def _target(self) -> np.ndarray | None:
         found = [s for s in self.junction if isinstance(s, PositionSource)]
@@ -265,9 +299,12 @@ class ClosedLoopRunner:
         coords = junction.coords
         xdot = np.zeros(6)
         done = steps
+        plain = arm.nq == arm.nv
+        reference = plant.reference[self.index]  # servo reference of the arm's joints [rad]
         t_start = _time.perf_counter()
         for k in range(steps):
-            q = plant.read_joints(arm)
+            q_enc = plant.read_joints(arm)  # (nv,) joint angles
+            q = q_enc if plain else arm.configuration(q_enc)
             arm.update(q)
             t = plant.time
             for arr, sensor in wr_items:
@@ -290,13 +327,16 @@ class ClosedLoopRunner:
                 np.matmul(rec.total.reshape(2, 3), rot.T, out=xdot.reshape(2, 3))
             status_arr[k] = rec.status
             t_arr[k] = t
-            q_arr[k] = q
+            q_arr[k] = q_enc
             mrf_arr[k] = arm.world_T_mrf.homogeneous
             crf_arr[k] = arm.world_T_crf.homogeneous
             self._site_pose(site_arr[k])
             res = ctrl.step(xdot, "crf", q_measured=q)
             sol = res.solution
-            qc_arr[k] = res.q_cmd
+            if plain:
+                qc_arr[k] = res.q_cmd
+            else:
+                reference = qc_arr[k] = self._servo_angles(res.q_cmd, reference)
             qd_arr[k] = res.qdot
             xd_arr[k] = xdot
             a["path"][k] = sol.path.value
@@ -315,7 +355,7 @@ class ClosedLoopRunner:
                 if until(state):
                     done = k + 1
                     break
-            plant.command(res.q_cmd, arm)
+            plant.command(qc_arr[k], arm)
             plant.step()
             if on_step is not None:
                 on_step()

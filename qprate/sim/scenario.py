@@ -8,11 +8,16 @@ The format is documented in ``problems/README.md``. In short (units in brackets)
     seed = 7                    # optional, seeds the random start (default 0), 0 <= seed < 2**32
 
     [robot]
-    model = "panda"             # a shipped model (qprate.models.SHIPPED)
-    arm = ""                    # optional arm prefix ("left_", ...)
-    mrf = "tool_tip"            # optional MRF frame/site name without prefix
+    model = "panda"             # a shipped model (qprate.models.SHIPPED) or an external one (EXTERNAL)
+    arm = ""                    # optional arm prefix ("left_", ...), shipped models only
+    file = "robot.urdf"         # or a URDF / MJCF file (relative to this file, or package://PKG/...) with
+    base = "base_link"          # its Base and Wrist frames (docs/plant.md)
+    wrist = "tool0"
+    mrf = "tool_tip"            # optional MRF frame/site name without prefix (default "tool_tip", or the
+                                # Wrist of a file), or { position = [0, 0, 0.1], rpy = [0, 0, 0] } [m, rad]
     start = [ ... ]             # nominal start joint angles [rad], one per arm joint
     start_spread = 0.3          # optional uniform perturbation of the start, +- [rad]
+    velocity_limits = [ ... ]   # robot files only, default the file's [rad/s]
 
     [[scene]]                   # optional, repeatable: a file of models/scenes placed in World
     file = "wall"
@@ -20,9 +25,7 @@ The format is documented in ``problems/README.md``. In short (units in brackets)
     rpy = [0.0, 0.0, 0.0]       # optional [rad]
     name = "wall"               # optional prefix of its element names
 
-    [plant]                     # optional
-    encoder_resolution = 0.0    # [rad]
-    interpolate = true
+    [plant]                     # optional: encoder_resolution = 0.0 [rad], interpolate = true, and
     gains = { joint1 = [1500.0, 3000.0, 60.0] }   # optional per-joint (kp, ki, kd) overrides
 
     [controller]
@@ -38,19 +41,16 @@ The format is documented in ``problems/README.md``. In short (units in brackets)
     position = [0.5, 0.1, 0.4]  # [m]
     rpy = [3.14159, 0.0, 0.0]   # [rad], World_R_DES = Rz(yaw) Ry(pitch) Rx(roll)
 
-    [stop]                      # optional: end the run early once the target is held
-    position_tolerance = 0.001  # [m]
-    orientation_tolerance = 0.5 # [deg]
-    hold = 0.1                  # [s]
+    [stop]                      # optional: end the run early once the target is held within
+    position_tolerance = 0.001  # [m] and orientation_tolerance = 0.5 [deg] for hold = 0.1 [s]
 
-    [sensors]                   # optional F/T sensor model
-    ft_bias = [0, 0, 0, 0, 0, 0]   # [N, N m]
-    ft_noise = 0.0              # standard deviation, scalar or 6 numbers [N, N m]
+    [sensors]                   # optional F/T model: ft_bias = [6 numbers], ft_noise = std [N, N m]
 
 Every problem raises :class:`~qprate.errors.ScenarioError` whose ``field`` (and message)
 names the offending field: a missing required field, a field of the wrong type or shape,
 a value out of range (the ranges of ``problems/README.md``, "Ranges", constants in
-:mod:`qprate.toml_loader`), an unknown field, or an unknown model name.
+:mod:`qprate.toml_loader`), an unknown field or model, a robot file that is missing or does
+not parse, a frame it lacks. Robot files and external models run in :mod:`.urdf_plant`'s plant.
 """
 
 from __future__ import annotations
@@ -65,10 +65,11 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..arm import Arm
+from .._checks import unknown_frame_message
+from ..arm import Arm, load_model
 from ..control import RateController
 from ..errors import QprateError, ScenarioError
-from ..models import SHIPPED, load_arm
+from ..models import EXTERNAL, SHIPPED, load_arm, model_path
 from ..resolvers import QPResolver, ReferenceResolver
 from ..sources import PositionSource
 from ..toml_loader import DURATION_MAX, INT_RANGE, NAME_RULE, RATE_RANGE, SEED_RANGE, STEPS_MAX, check_name, valid_name
@@ -76,6 +77,7 @@ from .plant import Plant
 from .runner import ClosedLoopRunner, RunState, converged
 from .scene import SceneItem, scene_path
 from .sensors import ForceTorqueSensor
+from .urdf_plant import MRF_SITE, find_file, robot_plant
 
 _MISSING = object()
 
@@ -159,13 +161,10 @@ class _Table:
         return value
 
     def boolean(self, key: str, default: bool) -> bool:
-        value = self.raw(key, False)
-        if value is _MISSING:
-            return default
-        if not isinstance(value, bool):
-            raise ScenarioError(f"scenario field {self._name(key)!r} must be true or false; got {_kind(value)}",
-                                self._name(key))
-        return value
+        value, name = self.raw(key, False), self._name(key)
+        if value is not _MISSING and not isinstance(value, bool):
+            raise ScenarioError(f"scenario field {name!r} must be true or false; got {_kind(value)}", name)
+        return default if value is _MISSING else value
 
     def vector(self, key: str, n: int | None, default: Any = _MISSING, *, scalar_ok: bool = False) -> np.ndarray:
         value = self.raw(key, default is _MISSING)
@@ -181,10 +180,8 @@ class _Table:
         extra = [k for k in self.data if k not in self.seen]
         if extra:
             name = self._name(extra[0])
-            raise ScenarioError(
-                f"scenario field {name!r} is unknown; allowed in {self.path or 'the top level'}: {sorted(self.seen)}",
-                name,
-            )
+            where = self.path or "the top level"
+            raise ScenarioError(f"scenario field {name!r} is unknown; allowed in {where}: {sorted(self.seen)}", name)
 
 
 def _kind(value: Any) -> str:
@@ -258,17 +255,34 @@ class Scenario:
     ft_bias: np.ndarray = field(default_factory=lambda: np.zeros(6))
     ft_noise: np.ndarray = field(default_factory=lambda: np.zeros(6))
     source_file: str = ""
+    file: str = ""
+    base: str = ""
+    wrist: str = ""
+    mrf_offset: pin.SE3 | None = None  # Wrist_T_MRF when robot.mrf is a table
+    velocity_limits: np.ndarray | None = None
 
     @property
     def target(self) -> pin.SE3:
         """``CRF_T_DES`` (CRF = World)."""
         return pin.SE3(pin.rpy.rpyToMatrix(*self.target_rpy), self.target_position.copy())
 
+    @property
+    def robot_name(self) -> str:
+        """The robot for reports: the model name, else the robot file's name."""
+        return self.model or Path(self.file).name
+
+    @property
+    def wrist_T_mrf(self) -> pin.SE3 | str:
+        """The MRF as :meth:`qprate.Arm.set_mrf` takes it: ``Wrist_T_MRF`` [SE3, m] or a frame name."""
+        return f"{self.arm}{self.mrf}" if self.mrf_offset is None else self.mrf_offset.copy()
+
     def meta(self) -> dict[str, Any]:
         """JSON-serialisable description for the run log."""
         return {
             "scenario": self.name, "description": self.description, "source_file": self.source_file,
             "model": self.model, "arm_prefix": self.arm, "mrf": self.mrf, "mode": self.mode,
+            "robot_file": self.file, "base": self.base, "wrist": self.wrist,
+            "wrist_T_mrf": None if self.mrf_offset is None else self.mrf_offset.homogeneous.tolist(),
             "rate": self.rate, "duration": self.duration, "seed": self.seed,
             "gains": self.gains.tolist(), "target_position": self.target_position.tolist(),
             "target_rpy": self.target_rpy.tolist(),
@@ -277,8 +291,13 @@ class Scenario:
         }
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | Path, *, mode: str | None = None) -> Scenario:
     """Read and validate a scenario file.
+
+    Args:
+        path: the scenario file.
+        mode: None for the file's ``controller.mode``, or ``"qp"`` / ``"reference"`` to
+            override it (:func:`with_mode`).
 
     Raises:
         ScenarioError: unreadable file or TOML, or any invalid field (named in the error).
@@ -288,7 +307,14 @@ def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     data = read_toml(p, ScenarioError, "scenario file")
     scenario = parse_scenario(data, default_name=p.stem, base_dir=p.parent)
-    return dataclasses.replace(scenario, source_file=str(p))
+    return dataclasses.replace(scenario if mode is None else with_mode(scenario, mode), source_file=str(p))
+
+
+def with_mode(scenario: Scenario, mode: str) -> Scenario:
+    """``scenario`` resolved in ``mode`` (``"qp"`` or ``"reference"``, else :class:`ScenarioError`), not its own."""
+    if mode not in ("qp", "reference"):
+        raise ScenarioError(f"controller.mode override must be 'qp' or 'reference'; got {mode!r}", "controller.mode")
+    return dataclasses.replace(scenario, mode=mode)
 
 
 def parse_scenario(data: Mapping[str, Any], default_name: str = "scenario",
@@ -310,31 +336,14 @@ def parse_scenario(data: Mapping[str, Any], default_name: str = "scenario",
     duration = top.number("duration", positive=True, maximum=DURATION_MAX)
     seed = top.integer("seed", 0, SEED_RANGE)
 
-    robot = top.table("robot", True)
-    assert robot is not None
-    model = robot.string("model")
-    if model not in SHIPPED:
-        raise ScenarioError(
-            f"scenario field 'robot.model' names unknown model {model!r}; shipped models: {', '.join(SHIPPED)}",
-            "robot.model",
-        )
-    arm_prefix = robot.string("arm", SHIPPED[model][0])
-    if arm_prefix not in SHIPPED[model]:
-        raise ScenarioError(f"scenario field 'robot.arm' must be one of {list(SHIPPED[model])} for model {model!r}; "
-                            f"got {arm_prefix!r}", "robot.arm")
-    mrf = robot.string("mrf", "tool_tip")
-    nv = load_arm(model, arm_prefix).nv
-    start = robot.vector("start", nv)
-    spread = robot.number("start_spread", 0.0, nonnegative=True)
-    robot.finish()
+    robot = _parse_robot(top.table("robot", True), base_dir)
 
     items: list[SceneItem] = []
     raw_scene = top.raw("scene", False)
     if raw_scene is not _MISSING:
         if not isinstance(raw_scene, list):
-            raise ScenarioError(
-                f"scenario field 'scene' must be an array of tables ([[scene]]); got {_kind(raw_scene)}", "scene"
-            )
+            raise ScenarioError(f"scenario field 'scene' must be an array of tables ([[scene]]); got "
+                                f"{_kind(raw_scene)}", "scene")
         for i, entry in enumerate(raw_scene):
             t = _Table(entry, f"scene[{i}]")
             file = t.string("file")
@@ -388,8 +397,7 @@ def parse_scenario(data: Mapping[str, Any], default_name: str = "scenario",
     ctrl.finish()
 
     stop = top.table("stop", False)
-    stop_pos = stop_ori = None
-    hold = 0.1
+    stop_pos, stop_ori, hold = None, None, 0.1
     if stop is not None:
         stop_pos = stop.number("position_tolerance", positive=True)
         stop_ori = stop.number("orientation_tolerance", positive=True)
@@ -407,14 +415,88 @@ def parse_scenario(data: Mapping[str, Any], default_name: str = "scenario",
     top.finish()
 
     return Scenario(
-        name=name, description=description, duration=duration, seed=seed, model=model, arm=arm_prefix, mrf=mrf,
-        start=start, start_spread=spread, scene=tuple(items), mode=mode, rate=rate, gains=gains,
+        name=name, description=description, duration=duration, seed=seed, **robot, scene=tuple(items), mode=mode,
+        rate=rate, gains=gains,
         max_linear=max_linear, max_angular=max_angular, rho=rho, singular_threshold=singular_threshold,
         target_position=target_position, target_rpy=target_rpy, encoder_resolution=encoder_resolution,
         interpolate=interpolate, servo_gains=servo_gains, stop_position=stop_pos, stop_orientation_deg=stop_ori,
         stop_hold=hold, ft_bias=ft_bias, ft_noise=ft_noise,
     )
 
+
+def _parse_robot(robot: _Table | None, base_dir: str | Path | None) -> dict[str, Any]:
+    """The ``[robot]`` table's fields, as :class:`Scenario` keywords, checked against the robot's model."""
+    assert robot is not None  # a required table
+    if "file" in robot.data and "model" in robot.data:
+        raise ScenarioError("scenario fields 'robot.model' and 'robot.file' exclude each other; give one", "robot.file")
+    model = "" if "file" in robot.data else robot.string("model")
+    keys: dict[str, Any] = {"model": model, "file": "", "base": "", "wrist": "", "arm": "", "mrf_offset": None,
+                            "velocity_limits": None}
+    if "file" in robot.data:
+        arm = _file_arm(robot, base_dir, keys)
+    elif model in SHIPPED:
+        keys["arm"] = robot.string("arm", SHIPPED[model][0])
+        if keys["arm"] not in SHIPPED[model]:
+            raise ScenarioError(f"scenario field 'robot.arm' must be one of {list(SHIPPED[model])} for model "
+                                f"{model!r}; got {keys['arm']!r}", "robot.arm")
+        arm = load_arm(model, keys["arm"])
+    elif model in EXTERNAL:
+        try:
+            arm, keys["file"] = load_arm(model), str(model_path(model))
+        except QprateError as exc:
+            raise ScenarioError(f"scenario field 'robot.model': {exc}", "robot.model") from exc
+        keys.update(base=EXTERNAL[model].base_frame, wrist=EXTERNAL[model].wrist_frame)
+    else:
+        raise ScenarioError(f"scenario field 'robot.model' names unknown model {model!r}; shipped models: "
+                            f"{', '.join(SHIPPED)}; external models: {', '.join(EXTERNAL)}; or give robot.file",
+                            "robot.model")
+    raw = robot.raw("mrf", False)
+    if isinstance(raw, Mapping):
+        mrf_t = _Table(raw, "robot.mrf")
+        position = mrf_t.vector("position", 3)
+        keys["mrf_offset"] = pin.SE3(pin.rpy.rpyToMatrix(mrf_t.vector("rpy", 3, np.zeros(3))), position)
+        mrf_t.finish()
+        keys["mrf"] = ""  # the MRF is the offset
+    else:
+        keys["mrf"] = robot.string("mrf", "tool_tip" if model in SHIPPED else arm.wrist_frame)
+        try:  # a file's MRF frame is checked here, a shipped model's against the plant's sites by build()
+            if keys["file"]:
+                arm.mrf_pose(keys["mrf"])
+        except QprateError as exc:
+            raise ScenarioError(f"scenario field 'robot.mrf' ({keys['file']}): {exc}", "robot.mrf") from exc
+    keys.update(start=robot.vector("start", arm.nv), start_spread=robot.number("start_spread", 0.0, nonnegative=True))
+    if keys["file"]:  # an MJCF file has no velocity limits of its own
+        keys["velocity_limits"] = v_max = robot.vector("velocity_limits", arm.nv, arm.v_max)
+        if not np.all((v_max > 0.0) & np.isfinite(v_max)):
+            raise ScenarioError(f"scenario field 'robot.velocity_limits' must be {arm.nv} finite numbers > 0 [rad/s] "
+                                f"(robot file {keys['file']!r} has {arm.v_max.tolist()})", "robot.velocity_limits")
+    robot.finish()
+    return keys
+
+
+def _file_arm(robot: _Table, base_dir: str | Path | None, keys: dict[str, Any]) -> Arm:
+    """The Arm of ``robot.file`` from ``robot.base`` to ``robot.wrist``; errors name the field and the file."""
+    folder = Path(base_dir) if base_dir is not None else Path.cwd()
+    found = find_file(given := robot.string("file"), folder)
+    if found is None or found.suffix.lower() not in (".urdf", ".xml", ".mjcf"):
+        raise ScenarioError(f"scenario field 'robot.file' names {given!r}, which is no .urdf, .xml or .mjcf file (a "
+                            f"path relative to the scenario's folder {str(folder)!r}, an absolute path or "
+                            "package://PKG/...)", "robot.file")
+    try:
+        model = load_model(found)
+        for role in ("base", "wrist"):
+            keys[role] = robot.string(role)
+            if not model.existFrame(keys[role]):
+                raise ScenarioError(f"scenario field 'robot.{role}': {unknown_frame_message(model, role, keys[role])}"
+                                    f" (robot file {str(found)!r})", f"robot.{role}")
+        arm = Arm(model, keys["base"], keys["wrist"], name=found.stem)
+    except ScenarioError:
+        raise
+    except QprateError as exc:
+        label = "robot.file" if keys["wrist"] == "" else "robot.wrist"
+        raise ScenarioError(f"scenario field {label!r} (robot file {str(found)!r}): {exc}", label) from exc
+    keys["file"] = str(found)
+    return arm
 
 # ---------------------------------------------------------------------- building the run
 @dataclass
@@ -449,6 +531,40 @@ def shipped_plant(s: Scenario) -> Plant:
                               interpolate=s.interpolate, gains=s.servo_gains or None)
 
 
+def scenario_arm(s: Scenario) -> Arm:
+    """The Arm of ``s`` (a shipped or external model, a file's Base to Wrist), MRF set; else ScenarioError."""
+    try:
+        arm = load_arm(s.model, s.arm) if not s.file else Arm.from_file(
+            s.file, s.base, s.wrist, name=s.model or Path(s.file).stem, velocity_limits=s.velocity_limits)
+    except QprateError as exc:
+        label = "robot.file" if s.file and not s.model else "robot.model"
+        raise ScenarioError(f"scenario field {label!r}: {exc}", label) from exc
+    try:
+        arm.set_mrf(s.wrist_T_mrf)
+    except QprateError as exc:
+        raise ScenarioError(f"scenario field 'robot.mrf': {exc}", "robot.mrf") from exc
+    return arm
+
+
+def scenario_plant(s: Scenario, arm: Arm) -> Plant:
+    """The plant of ``s``: the shipped model's, else the robot file's for ``arm`` (:mod:`qprate.sim.urdf_plant`).
+
+    A robot file's plant servos ``arm``'s joints (:func:`scenario_arm`) and has the site ``mrf`` at
+    its MRF. Raises :class:`ScenarioError` naming the field whose value the plant rejects.
+    """
+    try:
+        if not s.file:
+            return shipped_plant(s)
+        return robot_plant(s.file, arm, s.scene, wrist_T_mrf=arm.wrist_T_mrf, control_rate=s.rate,
+                           encoder_resolution=s.encoder_resolution, interpolate=s.interpolate,
+                           gains=s.servo_gains or None)
+    except QprateError as exc:
+        text = str(exc)
+        label = ("controller.rate" if "control_rate" in text else "plant.gains" if "gains" in text
+                 else "scene" if "scene" in text or not s.file else "robot.file" if not s.model else "robot.model")
+        raise ScenarioError(f"scenario field {label!r}: {text}", label) from exc
+
+
 def build(scenario: Scenario) -> ScenarioSetup:
     """Build plant, arm, controller, source, sensor and runner of ``scenario``, reset at its start.
 
@@ -457,15 +573,7 @@ def build(scenario: Scenario) -> ScenarioSetup:
     """
     s = scenario
     prefix = s.arm
-    try:
-        arm = load_arm(s.model, prefix)
-    except QprateError as exc:
-        raise ScenarioError(f"scenario field 'robot.model': {exc}", "robot.model") from exc
-    mrf = f"{prefix}{s.mrf}"
-    try:
-        arm.set_mrf(mrf)
-    except QprateError as exc:
-        raise ScenarioError(f"scenario field 'robot.mrf': {exc}", "robot.mrf") from exc
+    arm = scenario_arm(s)
     outside = (s.start < arm.q_min) | (s.start > arm.q_max)
     if np.any(outside):
         i = int(np.flatnonzero(outside)[0])
@@ -473,23 +581,17 @@ def build(scenario: Scenario) -> ScenarioSetup:
             f"scenario field 'robot.start' puts joint {arm.joint_names[i]!r} at {s.start[i]:.6g} rad, outside "
             f"[{arm.q_min[i]:.6g}, {arm.q_max[i]:.6g}]", "robot.start")
     q0 = seeded_start(s, arm)
-    try:
-        plant = shipped_plant(s)
-    except QprateError as exc:
-        text = str(exc)
-        label = "controller.rate" if "control_rate" in text else "plant.gains" if "gains" in text else "scene"
-        raise ScenarioError(f"scenario field {label!r}: {text}", label) from exc
-    try:
-        plant.site_id(mrf)
-    except QprateError as exc:
-        raise ScenarioError(f"scenario field 'robot.mrf': the plant has no site {mrf!r}", "robot.mrf") from exc
+    plant = scenario_plant(s, arm)
+    mrf_site = MRF_SITE if s.file else None if s.mrf_offset is not None else f"{prefix}{s.mrf}"
+    if mrf_site is not None and not plant.has_site(mrf_site):
+        raise ScenarioError(f"scenario field 'robot.mrf': the plant has no site {mrf_site!r}", "robot.mrf")
     resolver = (QPResolver(rho=s.rho, singular_threshold=s.singular_threshold) if s.mode == "qp"
                 else ReferenceResolver(s.singular_threshold))
-    controller = RateController(arm, resolver, plant.control_period, q0)
+    controller = RateController(arm, resolver, plant.control_period, arm.configuration(q0, "robot.start"))
     source = PositionSource(s.target, s.gains, max_linear=s.max_linear, max_angular=s.max_angular)
     sensor = ForceTorqueSensor(plant, prefix, bias=s.ft_bias, noise_std=s.ft_noise, seed=s.seed)
     label = f"{prefix}ft"
-    runner = ClosedLoopRunner(plant, controller, [source], sensors={label: sensor}, mrf_site=mrf, meta=s.meta())
+    runner = ClosedLoopRunner(plant, controller, [source], sensors={label: sensor}, mrf_site=mrf_site, meta=s.meta())
     runner.start(q0)
     until = None
     if s.stop_position is not None and s.stop_orientation_deg is not None:
