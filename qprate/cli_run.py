@@ -209,7 +209,7 @@ def _main_scenario(args: argparse.Namespace, path: Path) -> int:
     err = log.pose_error()[-1]
     fk = log.fk_mismatch().max(axis=0)
     print(f"scenario {scenario.name}: {log.steps} steps, {log['time'][-1]:.3f} s simulated in "
-          f"{log.meta['wall_time']:.2f} s ({scenario.model}, {scenario.mode} mode)")
+          f"{log.meta['wall_time']:.2f} s ({scenario.robot_name}, {scenario.mode} mode)")
     print(f"  final error to target: {err[0] * 1e3:.3f} mm, {np.rad2deg(err[1]):.3f} deg")
     print(f"  max Pinocchio vs MuJoCo MRF mismatch: {fk[0]:.2e} m, {fk[1]:.2e} rad")
     print(f"  median solve time {np.median(log['solve_time']) * 1e3:.3f} ms; paths {sorted(set(log['path'].tolist()))}")
@@ -266,7 +266,7 @@ def _main_task(args: argparse.Namespace, path: Path) -> int:
     except QprateError as exc:
         return _failed(args, exc, bar)
     bar.close()
-    print(f"task {script.name}: {len(outcomes)} phases ({script.scenario.model}, {script.scenario.mode} mode)")
+    print(f"task {script.name}: {len(outcomes)} phases ({script.scenario.robot_name}, {script.scenario.mode} mode)")
     for o, file in zip(outcomes, files, strict=False):  # a run may stop before the last phase
         saved = save(o.log, file)
         print(f"  {o.summary()}")

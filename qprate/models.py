@@ -56,6 +56,8 @@ EXTERNAL: dict[str, ExternalModel] = {
     "kinova": ExternalModel(
         "example-robot-data", "kinova_description/robots/kinova.urdf", "j2s6s200_link_base", "j2s6s200_link_6"
     ),
+    # Universal Robots UR5: six revolute joints, limits +-2 pi; Wrist is tool0 (the flange).
+    "ur5": ExternalModel("example-robot-data", "ur_description/urdf/ur5_robot.urdf", "base_link", "tool0"),
 }
 
 

@@ -319,14 +319,12 @@ def test_a_scenario_runs_an_mjcf_file_by_path() -> None:
     assert log.pose_error()[-1, 0] <= 2e-4 and log.fk_mismatch().max() < FK_TOL
 
 
-def test_an_external_model_entry_gives_its_urdf_plant(monkeypatch: pytest.MonkeyPatch) -> None:
-    """An entry of qprate.models.EXTERNAL (here a UR5 one, added for the test) is run as its URDF file."""
-    monkeypatch.setitem(qprate.models.EXTERNAL, "ur5_test", qprate.models.ExternalModel(
-        "example-robot-data", "ur_description/urdf/ur5_robot.urdf", "base_link", "tool0"))
-    data = {"duration": 1.0, "robot": {"model": "ur5_test", "start": ROBOTS["ur5"][3]},
+def test_an_external_model_gives_its_urdf_plant() -> None:
+    """An entry of qprate.models.EXTERNAL (the UR5 of example-robot-data) is run as its URDF file."""
+    data = {"duration": 1.0, "robot": {"model": "ur5", "start": ROBOTS["ur5"][3]},
             "controller": {"mode": "qp", "gains": 1.0, "target": {"position": [0.4, 0.1, 0.3], "rpy": [0.0] * 3}}}
     s = parse_scenario(data)
-    assert (s.model, Path(s.file), s.base, s.wrist, s.mrf) == ("ur5_test", _file("ur5"), "base_link", "tool0", "tool0")
+    assert (s.model, Path(s.file), s.base, s.wrist, s.mrf) == ("ur5", _file("ur5"), "base_link", "tool0", "tool0")
     setup = build(s)
     assert setup.plant.arm("").joints == setup.controller.arm.joint_names
     with pytest.raises(ScenarioError, match=r"robot\.base.*unknown"):
@@ -413,3 +411,46 @@ def test_example_scenarios_reach_their_targets_in_both_modes(name: str, mode: st
     if name == "reach_kinova":  # joint 6 turned on through pi: the hinge angle, unwrapped
         assert s.start[5] < np.pi < log["q"][-1, 5]
         assert np.abs(np.diff(log["q_cmd"][:, 5])).max() < 0.01
+
+
+KINOVA_TASK = """
+name = "kinova_task"
+seed = 2
+
+[robot]
+model = "kinova"
+mrf = "j2s6s200_end_effector"
+start = [0.4, 2.6, 1.6, -0.6, 2.2, 2.9]
+
+[controller]
+mode = "{mode}"
+rate = 500.0
+
+[sources.position]
+gains = 3.0
+orientation = "log"
+max_linear = 0.3
+max_angular = 1.0
+
+[[phase]]
+name = "reach"
+sources = ["position"]
+timeout = 4.0
+target.position = {{ position = [0.0341, 0.198, 1.06], rpy = [-0.5884, -0.9939, 1.6773] }}
+end = [{{ kind = "pose", position_tolerance = 0.0005, orientation_tolerance = 0.25, hold = 0.1 }}]
+"""
+
+
+@pytest.mark.parametrize("mode", ["qp", "reference"])
+def test_task_script_drives_an_external_urdf_robot(tmp_path: Path, mode: str) -> None:
+    """A task script naming the Kinova (continuous joints, URDF plant) reaches its target in both modes."""
+    from qprate.tasks import build_task, load_task_script, run_task
+
+    path = tmp_path / "kinova_task.toml"
+    path.write_text(KINOVA_TASK.format(mode=mode))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshFallbackWarning)
+        setup = build_task(load_task_script(path))
+    (outcome,) = run_task(setup)
+    assert outcome.ended_by.endswith(":pose")
+    assert outcome.position_error < 5e-4 and outcome.orientation_error < math.radians(0.25)

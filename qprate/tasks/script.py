@@ -57,8 +57,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import QprateError, TaskScriptError
-from ..models import load_arm
-from ..sim.scenario import _MISSING, Scenario, _Table, parse_scenario
+from ..sim.scenario import _MISSING, Scenario, _Table, parse_scenario, scenario_arm
 from ..sources import TraceInput
 from ..sources.base import COORDS
 from ..sources.joystick import trace_from_segments
@@ -246,7 +245,8 @@ def parse_task_script(data: Mapping[str, Any], default_name: str = "task",
     rest["duration"] = 1.0
     with _as_task_error():
         scenario = parse_scenario(rest, default_name=default_name, base_dir=base_dir)
-    arm = load_arm(scenario.model, scenario.arm)
+    with _as_task_error():
+        arm = scenario_arm(scenario)
     prefix = scenario.arm
     has_ft = arm.has_frame(f"{prefix}ft_sensor")
 

@@ -22,14 +22,13 @@ import numpy as np
 import pinocchio as pin
 
 from .. import RateController
-from ..errors import QprateError, TaskScriptError
-from ..models import load_arm
+from ..errors import QprateError
 from ..resolvers import QPResolver, ReferenceResolver
 from ..sim.camera import Camera
 from ..sim.log import RunLog
 from ..sim.plant import Plant
 from ..sim.runner import ClosedLoopRunner, RunState
-from ..sim.scenario import seeded_start, shipped_plant
+from ..sim.scenario import scenario_arm, scenario_plant, seeded_start
 from ..sim.sensors import ForceTorqueSensor
 from ..sources import ForceSource, JoystickSource, PositionSource, SummingJunction
 from ..sources.base import RateSource
@@ -107,24 +106,18 @@ def build_task(script: TaskScript) -> TaskSetup:
     """
     s = script.scenario
     prefix = s.arm
-    arm = load_arm(s.model, prefix)
     with _as_task_error():
-        try:
-            arm.set_mrf(f"{prefix}{s.mrf}")
-        except QprateError as exc:
-            raise TaskScriptError(f"task script field 'robot.mrf': {exc}", "robot.mrf") from exc
+        arm = scenario_arm(s)  # a shipped or external model, or a robot file; its MRF set
     outside = (s.start < arm.q_min) | (s.start > arm.q_max)
     if np.any(outside):
         j = int(np.flatnonzero(outside)[0])
         raise _error("robot.start", f"puts joint {arm.joint_names[j]!r} at {s.start[j]:.6g} rad, outside its limits")
     q0 = seeded_start(s, arm)
-    try:
-        plant = shipped_plant(s)
-    except QprateError as exc:
-        raise _error("scene", f"cannot be built into a plant: {exc}") from exc
+    with _as_task_error():
+        plant = scenario_plant(s, arm)  # the shipped model's plant, or the robot file's (docs/plant.md)
     resolver = (QPResolver(rho=s.rho, singular_threshold=s.singular_threshold) if s.mode == "qp"
                 else ReferenceResolver(s.singular_threshold))
-    controller = RateController(arm, resolver, plant.control_period, q0)
+    controller = RateController(arm, resolver, plant.control_period, arm.configuration(q0, "robot.start"))
     sensor = sensor_name = None
     if arm.has_frame(f"{prefix}ft_sensor") and f"{prefix}ft_sensor" in _site_names(plant):
         sensor = ForceTorqueSensor(plant, prefix, bias=s.ft_bias, noise_std=s.ft_noise, seed=s.seed)
@@ -230,12 +223,12 @@ def _run_phase(setup: TaskSetup, phase: Phase, progress: Callable[[int], None] |
     """Phase kind ``"sources"``: switch, set gains, frames and targets, step until an end condition holds."""
     script, runner, junction, arm, plant = setup.script, setup.runner, setup.junction, setup.runner.arm, setup.plant
     period = plant.control_period
-    arm.update(plant.read_joints(arm))
+    arm.update(arm.configuration(plant.read_joints(arm), "encoder readings"))
     if phase.mrf is not None:
         arm.set_mrf(phase.mrf)
     if phase.crf is not None:
         arm.set_crf(phase.crf)
-    arm.update(plant.read_joints(arm))
+    arm.update(arm.configuration(plant.read_joints(arm), "encoder readings"))
     t0 = plant.time
     junction.only(*phase.sources)
     if "position" in junction and phase.target is not None:
