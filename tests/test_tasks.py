@@ -232,7 +232,7 @@ def test_other_fields_are_named() -> None:
         (lambda d: d["phase"][0].pop("timeout"), "phase[0].timeout"),
         (lambda d: d["phase"][0].update(colour="red"), "phase[0].colour"),
         (lambda d: d["controller"].update(gains=1.0), "controller.gains"),
-        (lambda d: d["robot"].update(model="ur5"), "robot.model"),
+        (lambda d: d["robot"].update(model="no_such_robot"), "robot.model"),
         (lambda d: d["phase"][1]["target"].update(force=[1.0, 2.0]), "phase[1].target.force"),
         (lambda d: d["phase"][1].update(mrf="no_such_frame"), "phase[1].mrf"),
         (lambda d: d["phase"][1]["target"].update(joystick={"segments": [[1.0, [0.0] * 6]]}),

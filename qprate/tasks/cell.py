@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from ..errors import InvalidParameterError
 from ..models import load_arm
 from ..multiarm.beam_insertion import (
     ASSEMBLED,
@@ -96,20 +97,40 @@ class BeamInsertion:
             (:class:`~qprate.safety.SafeCellController` with its defaults: singularity filter
             and 250 mm/s speed cap on both arms' tool tips and flanges, no heartbeat watchdog,
             zero-command hold); the step's record is ``loop.last_safety``.
+        scene: a prebuilt beam cell with the receptacle nodes (element names of
+            :func:`~qprate.multiarm.beam_insertion.build_scene`, e.g. sockets on springs), at
+            the task's control rate; default ``build_scene(task.control_rate)``.
+        grasp_error: ``B_T_B'``, a grasp calibration error [SE3, m]: the plant's beam is held
+            at ``start_pose * grasp_error`` while the controller's model (its MRF on the beam)
+            assumes the nominal grasp ``start_pose``; default none.
+        sensor_bias: ``(2, 6)`` per arm (left, right) a constant offset of its F/T readings
+            (S axes, about S) [N, N m] (:attr:`~qprate.sim.sensors.ForceTorqueSensor.bias`);
+            default: the scene's sensors as they are (no bias).
 
     Raises:
         TaskScriptError: a missing reference image, or one that shows no marker.
         PlantError: a start pose out of reach.
+        InvalidParameterError: a ``scene`` at another control rate than the task's, or a
+            ``sensor_bias`` that is not ``(2, 6)`` finite numbers (before anything is built).
     """
 
     def __init__(self, task: BeamTask, *, resolver: str | None = None, seed: int | None = None,
                  perturbation: tuple[float, float] | None = None, occlude: Sequence[str] = (),
-                 video: bool = False, safety: bool = True) -> None:
+                 video: bool = False, safety: bool = True, scene: BeamScene | None = None,
+                 grasp_error: pin.SE3 | None = None, sensor_bias: np.ndarray | None = None) -> None:
+        bias = None if sensor_bias is None else _sensor_bias(sensor_bias)
+        if scene is not None and abs(scene.plant.control_period * task.control_rate - 1.0) > 1e-9:
+            raise InvalidParameterError(f"scene runs at {1.0 / scene.plant.control_period:g} Hz but the task at "
+                                        f"control_rate = {task.control_rate:g} Hz; build the scene at the task's rate")
         self.task = task
         self.resolver = task.resolver if resolver is None else resolver
         self.seed = task.seed if seed is None else int(seed)
         pert = task.perturbation if perturbation is None else perturbation
-        self.scene = build_scene(task.control_rate)
+        self.grasp_error = pin.SE3.Identity() if grasp_error is None else grasp_error.copy()
+        self.scene = build_scene(task.control_rate) if scene is None else scene
+        if bias is not None:
+            for sensor, b in zip(self.scene.sensors, bias, strict=True):
+                sensor.bias = b.copy()
         for node in occlude:
             occlude_marker(self.scene, node)
         self.plant = self.scene.plant
@@ -161,7 +182,7 @@ class BeamInsertion:
         loop, scene = self.loop, self.scene
         loop.start()
         scene.release()
-        scene.place_beam(self.start_pose)
+        scene.place_beam(self.start_pose * self.grasp_error)  # the plant's beam; the controller assumes start_pose
         scene.grasp()
         # The MRF the start() defined (tips' midpoint, z World-up made orthogonal to x) is
         # replaced by the beam-aligned one seen through the controller's kinematics.
@@ -337,6 +358,18 @@ class BeamInsertion:
     def hold_steps(self, spec: PhaseSpec) -> int:
         """Control steps the end condition of ``spec`` must hold (``hold`` [s], at least one)."""
         return max(1, round(spec.hold / self.dt))
+
+
+def _sensor_bias(value: np.ndarray) -> np.ndarray:
+    """``(2, 6)`` F/T biases [N, N m], checked."""
+    try:
+        bias = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"sensor_bias must be (2, 6) numbers [N, N m]; got {value!r}") from exc
+    if bias.shape != (2, 6) or not np.all(np.isfinite(bias)):
+        raise InvalidParameterError(f"sensor_bias must be (2, 6) finite numbers (per arm f, m in S axes) [N, N m]; "
+                                    f"got shape {bias.shape}")
+    return bias
 
 
 def run_beam_task(task: BeamTask | str | Path | None = None, **kwargs: Any) -> InsertionReport:
