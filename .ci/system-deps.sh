@@ -4,10 +4,11 @@
 #   compiler:                           gcc
 #   EGL (the default headless backend): libegl1 libegl-mesa0 libgl1-mesa-dri (Mesa's software rasteriser)
 #   OSMesa (the fallback backend):      libosmesa6
+#   browser tests of the operator page: chromium (headless, driven by Playwright; docs/operator.md)
 # Idempotent and quiet: installs only the packages that are missing, after 'apt-get update'.
 set -euo pipefail
 
-PACKAGES=(gcc libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6)
+PACKAGES=(gcc libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 chromium)
 
 missing=()
 for pkg in "${PACKAGES[@]}"; do

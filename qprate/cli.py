@@ -1,4 +1,4 @@
-"""The ``qprate`` command line: ``qprate demo``, ``qprate run SCENARIO``, ``qprate campaign``.
+"""The ``qprate`` command line: ``qprate demo``, ``qprate run SCENARIO``, ``qprate campaign``, ``qprate operator``.
 
 Errors: bad input (a :class:`~qprate.errors.QprateError`, or an option argparse rejects) is
 reported as one line ``qprate <command>: error: <what is wrong and what is allowed>`` on
@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("qprate.demo", "run the richest working demo headless and print its summary"),
     "run": ("qprate.cli_run", "run a scenario (a shipped name or a TOML file) against the MuJoCo plant"),
     "campaign": ("qprate.campaigns.cli", "run a Monte Carlo campaign of closed-loop runs (Dask)"),
+    "operator": ("qprate.operator.cli", "serve the browser operator station for shared control (viser)"),
 }
 
 #: Exit status of bad input (a :class:`~qprate.errors.QprateError` or a rejected option).
