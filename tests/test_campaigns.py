@@ -475,3 +475,24 @@ def test_imports_stay_light(statement: str, heavy: tuple[str, ...]) -> None:
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=False)
     assert run.returncode == 0, run.stderr
     assert run.stdout.split() == []
+
+
+def test_another_spec_in_the_same_out_is_refused_unless_forced(tmp_path: Path, cluster: Any) -> None:
+    """A folder holding one spec's results is not mixed with another's: refused, or replaced with force."""
+    from qprate.errors import OutputPathError
+
+    out = tmp_path / "out"
+    first = load_spec(write_spec(tmp_path, FAKE_SPEC))
+    run_campaign(first, out, scheduler=cluster.scheduler_address, progress=False, report=False,
+                 run_fn=FakeRun(tmp_path / "calls"))
+    other_dir = tmp_path / "other"
+    other_dir.mkdir()
+    other = load_spec(write_spec(other_dir, FAKE_SPEC.replace("range = [0, 6]", "range = [10, 12]")))
+    with pytest.raises(OutputPathError, match="another campaign.*--force"):
+        run_campaign(other, out, scheduler=cluster.scheduler_address, progress=False, report=False,
+                     run_fn=FakeRun(tmp_path / "calls2"))
+    assert ResultStore(out / "results.parquet").row_count() == 6  # nothing of the first campaign lost
+    res = run_campaign(other, out, scheduler=cluster.scheduler_address, progress=False, report=False,
+                       run_fn=FakeRun(tmp_path / "calls2"), force=True)
+    assert (res.skipped, res.finished) == (0, 2)
+    assert sorted(r["seed"] for r in ResultStore(out / "results.parquet").read().to_pylist()) == [10, 11]

@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report-only", type=Path, default=None, metavar="DIR",
                         help="write DIR/REPORT.md and the plots again from DIR's results; run nothing")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the results of another spec in --out (the same spec resumes without it)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -74,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     print(f"campaign {spec.name}: {spec.run_count} runs of task {spec.task_name!r} -> {args.out}", flush=True)
     res = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, force=args.force)
     print(f"{res.finished} runs recorded ({res.ok} succeeded, {res.failed} failed, {res.errors} raised), "
           f"{res.skipped} already recorded, {res.retried} retried after a worker died; {res.wall_time:.1f} s on "
           f"{res.scheduler} ({res.workers} workers)")

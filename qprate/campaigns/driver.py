@@ -41,7 +41,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from ..errors import InvalidParameterError
+from ..errors import InvalidParameterError, OutputPathError
 from ..sim.log import check_output_folder, output_file
 from .meta import append_session, write_meta
 from .run import RunFunction, error_row, execute, run_beam
@@ -157,7 +157,8 @@ def _key(p: RunParams, attempt: int) -> str:
 
 def run_campaign(spec: CampaignSpec | str | Path, out: str | Path, workers: int | None = None,
                  scheduler: str | None = None, *, run_fn: RunFunction | None = None, progress: bool = True,
-                 report: bool = True, on_row: Callable[[dict[str, Any]], None] | None = None) -> CampaignResult:
+                 report: bool = True, on_row: Callable[[dict[str, Any]], None] | None = None,
+                 force: bool = False) -> CampaignResult:
     """Run a campaign on Dask (module doc).
 
     Args:
@@ -170,11 +171,14 @@ def run_campaign(spec: CampaignSpec | str | Path, out: str | Path, workers: int 
         progress: show the progress bar (standard error).
         report: write ``REPORT.md`` and the plots at the end.
         on_row: called on the driver with every recorded row, in order of completion.
+        force: when ``out`` holds the results of another spec (its ``spec.toml`` differs),
+            delete them and start afresh; without it that is refused.
 
     Raises:
         ScenarioError: an invalid spec file (named with the field).
         InvalidParameterError: bad ``workers`` / ``scheduler``.
-        OutputPathError: ``out`` is not a writable folder (checked before anything runs).
+        OutputPathError: ``out`` is not a writable folder, or (without ``force``) holds the
+            results of another spec (checked before anything runs).
     """
     wall = time.perf_counter()
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
@@ -182,6 +186,7 @@ def run_campaign(spec: CampaignSpec | str | Path, out: str | Path, workers: int 
     _check_args(workers, scheduler)
     out = check_output_folder(Path(out))
     out.mkdir(parents=True, exist_ok=True)
+    _claim(out, spec, force)
     if spec.text:
         output_file(out, SPEC_COPY).write_text(spec.text, encoding="utf-8")
     store = ResultStore(out / RESULTS_NAME, schema_columns([g.name for g in spec.gains], [n for n, _ in spec.phases]))
@@ -215,6 +220,31 @@ def run_campaign(spec: CampaignSpec | str | Path, out: str | Path, workers: int 
         report_path = write_report(out)
     return CampaignResult(out, len(planned), len(planned) - len(todo), len(rows), ok, failed, errors, retried,
                           time.perf_counter() - wall, where, n_workers, store.folder, report_path)
+
+
+def _claim(out: Path, spec: CampaignSpec, force: bool) -> None:
+    """Refuse (or, with ``force``, clear) an output folder that holds another spec's campaign.
+
+    The same spec (same ``spec.toml`` text) resumes: its recorded runs are skipped and the
+    report is written again from all of them (it is derived from the results, never edited).
+    """
+    previous = out / SPEC_COPY
+    store = out / RESULTS_NAME
+    if not previous.is_file() and not store.exists():
+        return
+    if previous.is_file() and spec.text and previous.read_text(encoding="utf-8") == spec.text:
+        return
+    if not force:
+        raise OutputPathError(
+            f"output folder {str(out)!r} holds the results of another campaign ({str(previous)!r} differs from "
+            f"the spec given); use a new --out to keep them, --force to replace them, or the same spec to resume")
+    import shutil
+
+    shutil.rmtree(store, ignore_errors=True)
+    for name in (SPEC_COPY, "campaign.json", "REPORT.md"):
+        (out / name).unlink(missing_ok=True)
+    for png in out.glob("*.png"):
+        png.unlink()
 
 
 def _submit(spec: CampaignSpec, todo: list[RunParams], store: ResultStore, workers: int | None,
