@@ -488,7 +488,7 @@ def test_another_spec_in_the_same_out_is_refused_unless_forced(tmp_path: Path, c
     other_dir = tmp_path / "other"
     other_dir.mkdir()
     other = load_spec(write_spec(other_dir, FAKE_SPEC.replace("range = [0, 6]", "range = [10, 12]")))
-    with pytest.raises(OutputPathError, match="another campaign.*--force"):
+    with pytest.raises(OutputPathError, match=r"another campaign.*--force"):
         run_campaign(other, out, scheduler=cluster.scheduler_address, progress=False, report=False,
                      run_fn=FakeRun(tmp_path / "calls2"))
     assert ResultStore(out / "results.parquet").row_count() == 6  # nothing of the first campaign lost
