@@ -309,6 +309,7 @@ class Arm:
             self._crf_frame_id, self._crf_fixed = fid, None
         else:
             self._crf_fixed, self._crf_frame_id = as_se3(crf, "CRF pose World_T_CRF"), None
+            self._world_T_crf = self._crf_fixed  # a fixed CRF needs no refresh by update_trusted
         self._definition_version += 1
         if self._q is not None:
             self._refresh_crf()
@@ -445,13 +446,16 @@ class Arm:
             q: ``(nq,)`` float64 configuration, finite, unit ``(cos, sin)`` pairs, already
                 validated by the caller (copied; the caller may overwrite it afterwards).
         """
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        if self._q is None or self._q is q:
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        mine = self._q
+        if mine is None or mine is q or mine.shape != q.shape:
             self._q = q.copy()
         else:
-            np.copyto(self._q, q)
-        self._refresh_crf()
+            mine[:] = q
+        if self._crf_frame_id is not None:
+            self._world_T_crf = data.oMf[self._crf_frame_id].copy()
 
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:

@@ -492,7 +492,7 @@ static PyObject *kernel_equalities(RateKernel *self, PyObject *Py_UNUSED(arg)) {
 
 static PyMethodDef kernel_methods[] = {
     {"step", (PyCFunction)(void (*)(void))kernel_step, METH_FASTCALL,
-     "step(Js, Rs, R_wrists, t_mrfs, xdots, zs, q, dt, qdot_prev, q_out, coupled, p_wrists) -> int: one step."},
+     "step(Js, Rs, R_wrists, t_mrfs, xdots, zs, q, dt, qdot_prev, q_out, coupled, p_wrists) -> int: one step (xdots: a tuple of (6,) twists or one (nb, 6) array)."},
     {"exact_sigma_min", (PyCFunction)kernel_exact_sigma_min, METH_O,
      "exact_sigma_min(b): smallest singular value of block b's last task Jacobian."},
     {"target", (PyCFunction)kernel_target, METH_O, "target(b): block b's last task twist X [m/s, rad/s]."},

@@ -41,7 +41,13 @@ int read_task(RateKernel *self, PyObject *const *args, int b, int *bad_arg) {
     if (orr == NULL || (orr != Py_None && get_in(orr, 3, 3, &ar))) { *bad_arg = A_R; return K_ERR_SHAPE; }
     if (ot == NULL || (ot != Py_None && get_in(ot, 3, 0, &at))) { *bad_arg = A_T; return K_ERR_SHAPE; }
     if (orw == NULL || (ot != Py_None && get_in(orw, 3, 3, &arw))) { *bad_arg = A_RW; return K_ERR_SHAPE; }
-    if (ox == NULL || get_in(ox, 6, 0, &ax)) { *bad_arg = A_XDOT; return K_ERR_SHAPE; }
+    if (ox == NULL && get_in(args[A_XDOT], nb, 6, &ax) == 0) { /* one (nb, 6) array: its row b */
+        ax.base += b * ax.s0;
+        ax.s0 = ax.s1;
+    } else if (ox == NULL || get_in(ox, 6, 0, &ax)) {
+        *bad_arg = A_XDOT;
+        return K_ERR_SHAPE;
+    }
     const int have_r = orr != Py_None, have_t = ot != Py_None;
     double *target = self->target + 6 * b;
     for (int i = 0; i < 6; i++) {

@@ -27,7 +27,7 @@ from ..control import checked_configuration, checked_coords, checked_twist
 from ..control.protocols import Resolver
 from ..errors import CellSizeError, InputShapeError, InvalidParameterError, PhaseError
 from ..qp.compiled import CompiledEngine, kernel_available, kernel_module
-from ..qp.step import RatePlan, StepResult
+from ..qp.step import RatePlan, StepBatch, StepResult
 from ..resolvers import Path, QPResolver, ReferenceResolver
 from .cell import Cell, mrf_jacobian
 from .result import CellStepResult, StepSolutions
@@ -138,7 +138,6 @@ class CellControllerBase:
         self.resolvers = tuple(resolvers[0] for _ in cell.arms) if len(resolvers) == 1 else tuple(resolvers)
         self.plan = CellPlan([self._engines[e].plans[b] for e, b in self._blocks], self.method)
         self._fused = len(self._engines) == 1 and isinstance(self._engines[0], CompiledEngine)
-        self._jac = [np.empty((6, a.nv)) for a in cell.arms]
         self._t = 0.0
 
     @property
@@ -184,10 +183,10 @@ class CellControllerBase:
             for eng, q in zip(self._engines, qm, strict=True):
                 eng.update((q,))
 
-    def _twists(self, xdot_mrf: Any) -> tuple[np.ndarray, ...]:
+    def _twists(self, xdot_mrf: Any) -> Sequence[np.ndarray]:
         n = self.cell.n
-        if _K is not None and _K.finite_matrix(xdot_mrf, n, 6):  # a valid (n, 6) array: its rows, unchecked
-            return tuple(xdot_mrf)
+        if _K is not None and _K.finite_matrix(xdot_mrf, n, 6):  # a valid (n, 6) array: as it is (its rows)
+            return xdot_mrf
         if self.cell.mode == "joint" and np.ndim(xdot_mrf) == 2:  # one twist of the shared MRF per arm
             xs = as_array(xdot_mrf, (self.cell.n, 6), f"xdot_mrf (joint mode: one shared twist, or one per arm, "
                                                       f"({self.cell.n}, 6))")
@@ -244,7 +243,7 @@ class CellControllerBase:
         else:
             for i, eng in enumerate(self._engines):
                 results += eng.commit(None if qdot is None else (qdot[i],))
-        return self._finish(results)
+        return self._finish(StepBatch.of(results))
 
     def step(self, xdot_mrf: Any, coords: Coords = "crf",
              q_measured: Sequence[np.ndarray] | None = None) -> CellStepResult:
@@ -270,7 +269,7 @@ class CellControllerBase:
             eng.solve(xs, coords, coupled)
             eng.integrate()
             self.plan.method = self._method_of_step()
-            results = [eng.snapshot(b) for b in range(self.cell.n)]
+            return self._finish(StepBatch.of([eng.snapshot(b) for b in range(self.cell.n)]))
         else:
             results = []
             for i, (eng, x) in enumerate(zip(self._engines, xs, strict=True)):
@@ -278,14 +277,13 @@ class CellControllerBase:
                 eng.solve((x,), coords)
                 eng.integrate()
                 results.append(eng.snapshot(0))
-        return self._finish(results)
+        return self._finish(StepBatch.of(results))
 
-    def _finish(self, results: Sequence[StepResult]) -> CellStepResult:
+    def _finish(self, results: StepBatch) -> CellStepResult:
         self._t += self.dt
         method = self.plan.method
         failure = self.plan.failure if method != self.method else ""
-        return finish_step(self.cell, self._jac, results, tuple([r.qdot for r in results]), method, failure,
-                           self.auto_reestimate, self._t)
+        return finish_step(self.cell, results, method, failure, self.auto_reestimate, self._t)
 
 
 class DistributedCellController(CellControllerBase):
@@ -312,20 +310,20 @@ class DistributedCellController(CellControllerBase):
         super().__init__(cell, resolver, dt, q0, auto_reestimate)
 
 
-def finish_step(cell: Cell, jac: Sequence[np.ndarray], results: Sequence[Any], qdot: tuple[np.ndarray, ...],
-                method: str, failure: str, auto_reestimate: bool, t: float) -> CellStepResult:
+def finish_step(cell: Cell, results: StepBatch, method: str, failure: str, auto_reestimate: bool,
+                t: float) -> CellStepResult:
     """Divergence, equality residual and optional re-estimation after a step (both controllers)."""
     if cell.mode == "joint":
         div = cell.divergence()
-        mismatch = _mrf_twist_mismatch(cell, qdot)
+        mismatch = _mrf_twist_mismatch(cell, results.qdot)
         # reestimate acts only above the tolerances, judged on the same poses as div: skip it below them
         exceeds = div.exceeds(cell.position_tolerance, cell.angle_tolerance)
         rec = cell.reestimate(t) if auto_reestimate and exceeds else None
     else:
         div, mismatch, rec = None, _NAN, None
     return CellStepResult(
-        q_cmd=tuple([r.q_cmd for r in results]),
-        qdot=qdot,
+        q_cmd=results.q_cmd,
+        qdot=results.qdot,
         solutions=StepSolutions(results),
         method=method,
         divergence=div,

@@ -18,7 +18,7 @@ class StepSolutions(Sequence):
     __slots__ = ("_results",)
 
     def __init__(self, results: Sequence[Any]) -> None:
-        self._results = tuple(results)
+        self._results = results  # a StepBatch or a sequence of StepResult; read on access only
 
     def __len__(self) -> int:
         return len(self._results)
@@ -29,7 +29,7 @@ class StepSolutions(Sequence):
     def __getitem__(self, i: slice) -> tuple[RateSolution, ...]: ...
     def __getitem__(self, i: int | slice) -> RateSolution | tuple[RateSolution, ...]:
         if isinstance(i, slice):
-            return tuple(r.solution for r in self._results[i])
+            return tuple(self._results[j].solution for j in range(len(self._results))[i])
         return self._results[i].solution
 
     def __repr__(self) -> str:

@@ -14,6 +14,7 @@ depend on the kernel alone. See ``docs/qp.md``.
 
 from __future__ import annotations
 
+import operator
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -24,7 +25,7 @@ from ..arm import Arm, Coords
 from ..errors import QprateError
 from ..objectives import combined_gradient
 from .engine import StepEngine
-from .step import SIGMA, StepResult
+from .step import SIGMA, StepBatch, StepResult
 
 try:
     from .._native import _kernel
@@ -35,6 +36,7 @@ else:
     _IMPORT_ERROR = None
 
 _perf = time.perf_counter
+_VERSION = operator.attrgetter("definition_version")
 
 
 class KernelUnavailableError(QprateError, ImportError):
@@ -123,7 +125,8 @@ class CompiledEngine(StepEngine):
         # origin; the kernel shifts the former to the wrist (no Jacobian copy per step)
         self._jac_world = tuple(a.data.J for a in self.arms)
         self._wrist_pos = tuple(a.data.oMf[a.wrist_id].translation for a in self.arms)
-        self._rot_key: tuple | None = None
+        self._rot_coords: str | None = None
+        self._rot_versions: tuple = ()
         self._rot_src: tuple = ()
         self._rot_fixed: tuple | None = None
         self._objectives = tuple(resolver.objectives)
@@ -131,25 +134,19 @@ class CompiledEngine(StepEngine):
 
     def _rotations(self, coords: str) -> tuple:
         """Each arm's ``k_R_World`` for this step (views and constants cached per definition)."""
-        key = self._rot_key
-        if key is not None and key[0] == coords and self._versions_unchanged(key[1]):
-            if self._rot_fixed is not None:
-                return self._rot_fixed
+        if coords == self._rot_coords and tuple(map(_VERSION, self.arms)) == self._rot_versions:
+            fixed = self._rot_fixed
+            if fixed is not None:
+                return fixed
             return tuple(s[1] if s[0] == 0 else (s[1] @ s[2]).T for s in self._rot_src)
         srcs = tuple(rotation_source(a, coords) for a in self.arms)
         self._rot_src = srcs
-        self._rot_key = (coords, tuple(a.definition_version for a in self.arms))
+        self._rot_coords = coords
+        self._rot_versions = tuple(map(_VERSION, self.arms))
         self._rot_fixed = tuple(s[1] for s in srcs) if all(s[0] == 0 for s in srcs) else None
         if self._rot_fixed is not None:
             return self._rot_fixed
         return tuple(s[1] if s[0] == 0 else (s[1] @ s[2]).T for s in self._rot_src)
-
-    def _versions_unchanged(self, versions: tuple) -> bool:
-        arms = self.arms
-        for i in range(len(arms)):
-            if arms[i].definition_version != versions[i]:
-                return False
-        return True
 
     def solve(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False,
               q_out: np.ndarray | None = None) -> None:
@@ -216,27 +213,27 @@ class CompiledEngine(StepEngine):
                 None, None, self.solve_time)
         return StepResult(q.copy(), self.qdot.copy(), snap)
 
-    def step_all(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool) -> list[StepResult]:
+    def step_all(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool) -> StepBatch:
         """:meth:`step` for every block (kinematics updated), returning one :class:`StepResult` per arm."""
         if not self.same_q:
             self.solve(xdots, coords, coupled)
             self.integrate()
             state = self._state.tobytes()
-            return [self.snapshot(b, None, state) for b in range(len(self.arms))]
+            return StepBatch.of([self.snapshot(b, None, state) for b in range(len(self.arms))])
         z = tuple(combined_gradient(self._objectives, a) for a in self.arms) if self._objectives else None
         q = self.qstack
         t0 = _perf()
-        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, tuple(xdots),
+        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, xdots,
                                 z, q, self.dt, self.qdot if self._accel else None, q, coupled, self._wrist_pos)
-        self.solve_time = _perf() - t0
+        st = self.solve_time = _perf() - t0
         self.last_code = code
+        base = self.base
         if code == 0:
             self.coupled = coupled and self.kernel.n_eq > 0
-            base = self.base
             if base[0] is not None or base[-1] is not None or len(base) > 2:
                 for b in range(len(base)):
                     base[b] = None
-            if self.resolver.recorder is not None if self.mode == "qp" else False:
+            if self._recording:
                 self._record()
         else:
             if code < 0:
@@ -246,12 +243,18 @@ class CompiledEngine(StepEngine):
             self.integrate()
         self.solved = False
         state = self._state.tobytes()
-        bits, thr, layout, st = self.kernel.deferred_bits, self.threshold, self._layout, self.solve_time
-        base = self.base
+        bits, thr, layout, sl = self.kernel.deferred_bits, self.threshold, self._layout, self.slices
         q_all, qd_all = q.copy(), self.qdot.copy()  # one copy each; the results hold views of them
-        return [StepResult(q_all[sl], qd_all[sl], (state, layout, b, sl.start, sl.stop,
-                                                   base[b] is None and bool(bits >> b & 1), thr, base[b], None, st))
-                for b, sl in enumerate(self.slices)]
+        if len(sl) == 2:  # the dual-arm cell, unrolled
+            s0, s1 = sl
+            return StepBatch((q_all[s0], q_all[s1]), (qd_all[s0], qd_all[s1]),
+                             ((state, layout, 0, s0.start, s0.stop, base[0] is None and bool(bits & 1), thr, base[0],
+                               None, st),
+                              (state, layout, 1, s1.start, s1.stop, base[1] is None and bool(bits & 2), thr, base[1],
+                               None, st)))
+        return StepBatch(tuple([q_all[s] for s in sl]), tuple([qd_all[s] for s in sl]),
+                         tuple([(state, layout, b, s.start, s.stop, base[b] is None and bool(bits >> b & 1), thr,
+                                 base[b], None, st) for b, s in enumerate(sl)]))
 
     @property
     def _recording(self) -> bool:

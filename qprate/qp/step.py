@@ -1,4 +1,4 @@
-"""What one control step exposes between its phases: :class:`RatePlan`, :class:`StepResult`.
+"""What one control step exposes between its phases: :class:`RatePlan`, :class:`StepResult`, :class:`StepBatch`.
 
 Both are views of a step engine's buffers (:mod:`qprate.qp.engine`): a plan is refreshed in
 place by every ``solve``, and a result snapshots what it reports at ``commit``, so a control
@@ -8,7 +8,8 @@ three phases (update, solve, commit).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, overload
 
 import numpy as np
 
@@ -144,3 +145,45 @@ def solution_from_snapshot(qdot: np.ndarray, snap: tuple | None) -> RateSolution
         task_error=float(info[TASK_ERROR]), active_lower=flags[0].copy(), active_upper=flags[1].copy(),
         solve_time=solve_time, qp=qp, bounds=BoundsReport(flags[2].copy(), flags[3].copy()),
     )
+
+
+class StepBatch(Sequence):
+    """The committed step of every block of one engine call: one :class:`StepResult` per arm, built on access.
+
+    A cell step commits every arm in one kernel call; the batch holds what every arm's result
+    needs (the configurations and rates as views of one copy each, and one snapshot of the
+    engine's report buffer), so the control loop allocates no per-arm result it does not read.
+
+    Attributes:
+        q_cmd: per arm, ``(nq_i,)`` commanded configuration after the step [rad or m].
+        qdot: per arm, ``(nv_i,)`` committed joint rates [rad/s or m/s].
+    """
+
+    __slots__ = ("_results", "_snaps", "q_cmd", "qdot")
+
+    def __init__(self, q_cmd: tuple[np.ndarray, ...], qdot: tuple[np.ndarray, ...], snaps: tuple[tuple, ...]) -> None:
+        self.q_cmd = q_cmd
+        self.qdot = qdot
+        self._snaps = snaps
+        self._results: tuple[StepResult, ...] | None = None
+
+    @classmethod
+    def of(cls, results: Sequence[StepResult]) -> StepBatch:
+        """The batch of results already built (e.g. one engine per arm)."""
+        batch = cls(tuple([r.q_cmd for r in results]), tuple([r.qdot for r in results]), ())
+        batch._results = tuple(results)
+        return batch
+
+    def __len__(self) -> int:
+        return len(self.qdot)
+
+    @overload
+    def __getitem__(self, b: int) -> StepResult: ...
+    @overload
+    def __getitem__(self, b: slice) -> list[StepResult]: ...
+    def __getitem__(self, b: int | slice) -> StepResult | list[StepResult]:
+        if isinstance(b, slice):
+            return [self[i] for i in range(len(self))[b]]
+        if self._results is not None:
+            return self._results[b]
+        return StepResult(self.q_cmd[b], self.qdot[b], self._snaps[b])
