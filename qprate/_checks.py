@@ -17,6 +17,12 @@ import pinocchio as pin
 
 from .errors import InputShapeError, InvalidParameterError, ModelLoadError, NonFiniteInputError
 
+try:  # the compiled kernel's finiteness checks (one C call instead of a numpy reduction)
+    from ._native._kernel import finite_matrix as _finite_matrix
+    from ._native._kernel import finite_vector as _finite_vector
+except ImportError:  # pragma: no cover - only without a compiled build
+    _finite_matrix = _finite_vector = None
+
 #: numpy dtype kinds read as numbers: signed and unsigned integers, floats.
 _NUMERIC_KINDS = frozenset("iuf")
 
@@ -61,6 +67,11 @@ def as_array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
         NonFiniteInputError: contains NaN or inf.
     """
     if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == shape:
+        if _finite_vector is not None:  # native, aligned and finite: a copy, nothing else to check
+            if len(shape) == 1 and _finite_vector(value, shape[0]):
+                return value.copy()
+            if len(shape) == 2 and _finite_matrix(value, shape[0], shape[1]):
+                return value.copy()
         arr = value.copy()
         if math.isfinite(arr.sum()):  # a finite sum has no NaN or inf term
             return arr
@@ -270,6 +281,8 @@ def ranged_scalar(value: Any, name: str, lo: float, hi: float, *, lo_open: bool 
 
 
 def _real_scalar(value: Any, name: str) -> float:
+    if type(value) is float and value - value == 0.0:  # a finite Python float
+        return value
     try:
         arr = float_array(value)
         if arr.size != 1:

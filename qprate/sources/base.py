@@ -76,6 +76,8 @@ def check_time(t: object, name: str = "t") -> float:
             several values...; see :func:`qprate._checks.float_array`).
         NonFiniteInputError: NaN or inf.
     """
+    if type(t) is float and t - t == 0.0:  # a finite Python float (inf - inf and NaN - NaN are NaN)
+        return t
     try:
         arr = float_array(t)
         if arr.size != 1:
