@@ -53,6 +53,16 @@ def float_array(value: Any) -> np.ndarray:
     return np.array(raw, dtype=np.float64)
 
 
+def finite_values(arr: np.ndarray) -> bool:
+    """Whether every entry of a 1-D or 2-D float64 array is finite (one C call when the kernel is built)."""
+    if _finite_vector is not None:
+        if arr.ndim == 1 and _finite_vector(arr, arr.shape[0]):
+            return True
+        if arr.ndim == 2 and _finite_matrix(arr, arr.shape[0], arr.shape[1]):
+            return True
+    return bool(np.isfinite(arr).all())
+
+
 def _describe(value: Any) -> str:
     """A short description of a malformed value for error messages."""
     text = repr(value)

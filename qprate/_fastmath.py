@@ -52,3 +52,8 @@ def max_abs_difference(a: np.ndarray, b: np.ndarray) -> float:
     if not math.isfinite(math.fsum(d)):
         return float(np.max(np.abs(a - b)))
     return max(map(abs, d))
+
+
+def largest_difference(twists: Sequence[np.ndarray]) -> float:
+    """``max_i max |twists[i] - twists[0]|`` over equal-shape float arrays (0 for fewer than two)."""
+    return max(max_abs_difference(w, twists[0]) for w in twists[1:]) if len(twists) > 1 else 0.0

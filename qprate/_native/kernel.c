@@ -331,6 +331,42 @@ static int solve_coupled(RateKernel *self) {
 
 /* ------------------------------------------------------------------ the step */
 
+/* q_out = q + qdot dt from the rates in the caller's qdot buffer (as solved, or changed by rate
+ * filters); in QP mode a joint that is not recovering (flags row 2) is clamped into its limits
+ * exactly (the box keeps it inside up to rounding). The rates are copied to the committed buffer. */
+static void integrate_rates(RateKernel *self, const double *q, double dt, double *qout) {
+    const int n = self->n;
+    const double *qd = self->qdot;
+    const unsigned char *recov = self->flags + 2 * n;
+    for (int i = 0; i < n; i++) {
+        double v = q[i] + qd[i] * dt;
+        if (self->mode == MODE_QP && !recov[i]) {
+            v = v > self->q_min[i] ? v : self->q_min[i];
+            v = v < self->q_max[i] ? v : self->q_max[i];
+        }
+        qout[i] = v;
+    }
+    if (self->committed != NULL) memcpy(self->committed, qd, sizeof(double) * n);
+}
+
+/* integrate(q, dt): q (the stacked configuration, a native writable float64 (n,) array) becomes
+ * q + qdot dt (integrate_rates); returns 0, or -1 for a malformed argument (nothing written). */
+static PyObject *kernel_integrate(RateKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) { PyErr_SetString(PyExc_TypeError, "integrate(q, dt)"); return NULL; }
+    if (self->jt == NULL) { PyErr_SetString(PyExc_RuntimeError, "kernel not initialised"); return NULL; }
+    double dt = PyFloat_AsDouble(args[1]);
+    if (dt == -1.0 && PyErr_Occurred()) return NULL;
+    PyObject *o = args[0];
+    if (!(dt > 0.0) || !isfinite(dt) || !PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_DOUBLE ||
+        !PyArray_ISNOTSWAPPED((PyArrayObject *)o) || PyArray_NDIM((PyArrayObject *)o) != 1 ||
+        PyArray_DIMS((PyArrayObject *)o)[0] != self->n || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)o) ||
+        !PyArray_ISALIGNED((PyArrayObject *)o) || !PyArray_ISWRITEABLE((PyArrayObject *)o))
+        return PyLong_FromLong(-1);
+    double *q = (double *)PyArray_DATA((PyArrayObject *)o);
+    integrate_rates(self, q, dt, q); /* element by element: q_out may alias q */
+    return PyLong_FromLong(0);
+}
+
 static PyObject *kernel_step(RateKernel *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != N_ARGS) {
         PyErr_Format(PyExc_TypeError,
@@ -425,18 +461,7 @@ static PyObject *kernel_step(RateKernel *self, PyObject *const *args, Py_ssize_t
         if (code != K_OK) goto done;
     }
     write_outputs(self, self->x);
-    if (have_qo) {
-        const double *qd = self->qdot;
-        for (int i = 0; i < n; i++) {
-            double v = q[i] + qd[i] * dt;
-            if (self->mode == MODE_QP && !self->rec[i]) { /* the box keeps q inside; make it exact */
-                v = v > self->q_min[i] ? v : self->q_min[i];
-                v = v < self->q_max[i] ? v : self->q_max[i];
-            }
-            qout[i] = v;
-        }
-        if (self->committed != NULL) memcpy(self->committed, qd, sizeof(double) * n);
-    }
+    if (have_qo) integrate_rates(self, q, dt, qout);
     code = K_OK;
 #undef BAD
 done:
@@ -493,6 +518,9 @@ static PyObject *kernel_equalities(RateKernel *self, PyObject *Py_UNUSED(arg)) {
 static PyMethodDef kernel_methods[] = {
     {"step", (PyCFunction)(void (*)(void))kernel_step, METH_FASTCALL,
      "step(Js, Rs, R_wrists, t_mrfs, xdots, zs, q, dt, qdot_prev, q_out, coupled, p_wrists) -> int: one step (xdots: a tuple of (6,) twists or one (nb, 6) array)."},
+    {"integrate", (PyCFunction)(void (*)(void))kernel_integrate, METH_FASTCALL,
+     "integrate(q, dt) -> int: q += qdot dt in place from the rates buffer (QP mode: clamped into the limits "
+     "where not recovering), rates copied to the committed buffer; 0, or -1 for a malformed q or dt."},
     {"exact_sigma_min", (PyCFunction)kernel_exact_sigma_min, METH_O,
      "exact_sigma_min(b): smallest singular value of block b's last task Jacobian."},
     {"target", (PyCFunction)kernel_target, METH_O, "target(b): block b's last task twist X [m/s, rad/s]."},
@@ -541,6 +569,10 @@ static PyMethodDef module_methods[] = {
      "finite_matrix(x, rows, cols) -> bool: x is a native float64 array of shape (rows, cols), finite."},
     {"finite_vector", (PyCFunction)(void (*)(void))finite_vector, METH_FASTCALL,
      "finite_vector(x, n) -> bool: x is a native float64 array of shape (n,) with finite entries."},
+    {"sigma_above", (PyCFunction)(void (*)(void))sigma_above, METH_FASTCALL,
+     "sigma_above(J, t2, relative) -> int: 1 if chol(J J^T - t2 I) exists (t2 scaled by trace(J J^T) when "
+     "relative), proving sigma_min(J) above the threshold; 0 if not (or fewer than 6 columns); -1 for no native "
+     "float64 (6, m) array."},
     {"first_bad_twist", (PyCFunction)first_bad_twist, METH_O,
      "first_bad_twist(x) -> int: -1 if x (array or tuple of arrays) holds only finite native float64 (6,) arrays."},
     {NULL, NULL, 0, NULL},

@@ -157,6 +157,7 @@ int bind_lapack(void);
 PyObject *first_bad_twist(PyObject *mod, PyObject *o);
 PyObject *finite_vector(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
 PyObject *finite_matrix(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
+PyObject *sigma_above(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
 
 /* task.c */
 int parse_blocks(RateKernel *self, PyObject *sizes_o, PyObject *cols_o, int *maxb_out);

@@ -118,16 +118,20 @@ def se3_mean(poses: Sequence[pin.SE3], iterations: int = 8, tol: float = 1e-14) 
     return mean
 
 
+def pair_divergence(dp: np.ndarray, dr: np.ndarray) -> Divergence:
+    """:class:`Divergence` of two poses from ``dp = p_0 - p_1`` ``(3,)`` [m] and ``dr = R_0 - R_1`` ``(3, 3)``."""
+    d = dr.ravel()
+    fro = math.sqrt(float(np.dot(d, d))) / (2.0 * math.sqrt(2.0))
+    return Divergence(norm3(dp), 2.0 * math.asin(min(max(fro, 0.0), 1.0)))
+
+
 def pose_divergence(poses: Sequence[pin.SE3]) -> Divergence:
     """:class:`Divergence` of a set of poses (vectorised over all pairs).
 
     Angles use ``2 asin(|R_i - R_j|_F / (2 sqrt 2))``, exact and well-conditioned near 0.
     """
     if len(poses) == 2:
-        dp = poses[0].translation - poses[1].translation
-        dr = poses[0].rotation - poses[1].rotation
-        fro = math.sqrt(float(np.dot(dr.ravel(), dr.ravel()))) / (2.0 * math.sqrt(2.0))
-        return Divergence(norm3(dp), 2.0 * math.asin(min(max(fro, 0.0), 1.0)))
+        return pair_divergence(poses[0].translation - poses[1].translation, poses[0].rotation - poses[1].rotation)
     pos = np.array([p.translation for p in poses])
     rot = np.array([p.rotation for p in poses])
     dp = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
@@ -314,6 +318,9 @@ class Cell:
             CellModeError: in separate mode (there is no shared MRF).
         """
         self._require_joint("divergence")
+        if self.n == 2:  # from the arms' MRF poses of this update (no SE3 products)
+            a, b = self.arms
+            return pair_divergence(a.world_p_mrf - b.world_p_mrf, a.world_R_mrf - b.world_R_mrf)
         return pose_divergence(self.mrf_poses())
 
     def reestimate(self, t: float | None = None, *, force: bool = False) -> ReestimateRecord | None:

@@ -21,7 +21,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .._checks import as_array, as_vector, positive_scalar
-from .._fastmath import max_abs_difference, shift_twist
+from .._fastmath import largest_difference
 from ..arm import _COORDS, Coords
 from ..control import checked_configuration, checked_coords, checked_twist
 from ..control.protocols import Resolver
@@ -237,12 +237,11 @@ class CellControllerBase:
             if len(qdot) != self.cell.n:
                 raise CellSizeError(f"qdot must give one rate vector per arm ({self.cell.n}); got {len(qdot)}")
             qdot = [as_vector(q, a.nv, f"qdot[{i}]") for i, (a, q) in enumerate(zip(self.cell.arms, qdot, strict=True))]
-        results: list[StepResult] = []
         if len(self._engines) == 1:
-            results = self._engines[0].commit(qdot)
-        else:
-            for i, eng in enumerate(self._engines):
-                results += eng.commit(None if qdot is None else (qdot[i],))
+            return self._finish(self._engines[0].commit_batch(qdot))
+        results: list[StepResult] = []
+        for i, eng in enumerate(self._engines):
+            results += eng.commit(None if qdot is None else (qdot[i],))
         return self._finish(StepBatch.of(results))
 
     def step(self, xdot_mrf: Any, coords: Coords = "crf",
@@ -312,31 +311,18 @@ class DistributedCellController(CellControllerBase):
 
 def finish_step(cell: Cell, results: StepBatch, method: str, failure: str, auto_reestimate: bool,
                 t: float) -> CellStepResult:
-    """Divergence, equality residual and optional re-estimation after a step (both controllers)."""
+    """Divergence, equality residual and optional re-estimation after a step (both controllers).
+
+    The residual ``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` takes each arm's wrist twist
+    shifted by Eq. 1 (:meth:`qprate.Arm.mrf_twist`, no MRF Jacobian).
+    """
     if cell.mode == "joint":
         div = cell.divergence()
-        mismatch = _mrf_twist_mismatch(cell, results.qdot)
+        mismatch = largest_difference([a.mrf_twist(qd) for a, qd in zip(cell.arms, results.qdot, strict=True)])
         # reestimate acts only above the tolerances, judged on the same poses as div: skip it below them
-        exceeds = div.exceeds(cell.position_tolerance, cell.angle_tolerance)
+        exceeds = div.position > cell.position_tolerance or div.angle > cell.angle_tolerance
         rec = cell.reestimate(t) if auto_reestimate and exceeds else None
     else:
         div, mismatch, rec = None, _NAN, None
-    return CellStepResult(
-        q_cmd=results.q_cmd,
-        qdot=results.qdot,
-        solutions=StepSolutions(results),
-        method=method,
-        divergence=div,
-        twist_mismatch=mismatch,
-        failure=failure,
-        reestimated=rec is not None,
-    )
-
-
-def _mrf_twist_mismatch(cell: Cell, qdot: Sequence[np.ndarray]) -> float:
-    """:func:`twist_mismatch` from the wrist Jacobians: ``J_MRF,i qdot_i`` is the wrist twist shifted by Eq. 1."""
-    tw = []
-    for arm, qd in zip(cell.arms, qdot, strict=True):
-        x = np.dot(arm.jacobian("world"), qd)
-        tw.append(shift_twist(x, arm.data.oMf[arm.wrist_id].rotation @ arm.mrf_offset))
-    return max(max_abs_difference(w, tw[0]) for w in tw[1:]) if len(tw) > 1 else 0.0
+    return CellStepResult(results.q_cmd, results.qdot, StepSolutions(results), method, div, mismatch, failure,
+                          rec is not None)

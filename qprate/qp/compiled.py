@@ -174,6 +174,17 @@ class CompiledEngine(StepEngine):
         if q_out is not None:
             self.integrate()
 
+    def integrate(self) -> None:
+        """:meth:`StepEngine.integrate <qprate.qp.engine.StepEngine.integrate>` in the kernel (``nq == nv`` arms).
+
+        The kernel's integration of a fused step, applied to the rates in the plan buffer (as solved,
+        or as the rate filters left them).
+        """
+        if self.same_q and self.kernel.integrate(self.qstack, self.dt) == 0:
+            self.solved = False
+            return
+        super().integrate()
+
     def step(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False) -> bool:
         """Solve and integrate in one call (nq == nv arms); returns whether the kernel integrated."""
         if not self.same_q:

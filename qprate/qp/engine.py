@@ -27,7 +27,7 @@ from ..solvers.base import checked_solve
 from ..solvers.polish import polish_active_set
 from . import spec
 from .result import Path, RateSolution
-from .step import DAMPING, N_INFO, PATH, PATHS, SCALING, SIGMA, TASK_ERROR, RatePlan, StepResult
+from .step import DAMPING, N_INFO, PATH, PATHS, SCALING, SIGMA, TASK_ERROR, RatePlan, StepBatch, StepResult
 
 _PATH_CODE = {p: i for i, p in enumerate(PATHS)}
 
@@ -202,6 +202,19 @@ class StepEngine:
     # ------------------------------------------------------------------ commit
     def commit(self, qdots: Sequence[np.ndarray] | None = None) -> list[StepResult]:
         """Integrate the solved rates (or ``qdots``, clipped into the box) into the commanded angles."""
+        scales = self._commit_rates(qdots)
+        self.integrate()
+        state = self._state.tobytes()
+        return [self.snapshot(b, scales[b], state) for b in range(len(self.arms))]
+
+    def commit_batch(self, qdots: Sequence[np.ndarray] | None = None) -> StepBatch:
+        """:meth:`commit`, every block's result in one :class:`~qprate.qp.step.StepBatch` (built on access)."""
+        scales = self._commit_rates(qdots)
+        self.integrate()
+        return self.batch(scales)
+
+    def _commit_rates(self, qdots: Sequence[np.ndarray] | None) -> list[float | None]:
+        """Write ``qdots`` (clipped into the box) over the solved rates; per block, 1.0 where that changed them."""
         scales: list[float | None] = [None] * len(self.arms)
         if qdots is not None:
             for b, (sl, qd) in enumerate(zip(self.slices, qdots, strict=True)):
@@ -209,9 +222,20 @@ class StepEngine:
                 if not np.array_equal(new, self.plan_qdot[sl]):
                     scales[b] = 1.0
                 self.plan_qdot[sl] = new
-        self.integrate()
-        state = self._state.tobytes()
-        return [self.snapshot(b, scales[b], state) for b in range(len(self.arms))]
+        return scales
+
+    def batch(self, scales: Sequence[float | None] | None = None) -> StepBatch:
+        """Every block's committed step: one copy of the configurations, the rates and the report buffer."""
+        state, sl = self._state.tobytes(), self.slices
+        qd_all = self.qdot.copy()
+        if self.same_q:
+            q_all = self.qstack.copy()
+            qs = tuple([q_all[s] for s in sl])
+        else:
+            qs = tuple([q.copy() for q in self.q])
+        snaps = tuple([(state, self._layout, b, s.start, s.stop, self.deferred(b), self.threshold, self.base[b],
+                        None if scales is None else scales[b], self.solve_time) for b, s in enumerate(sl)])
+        return StepBatch(qs, tuple([qd_all[s] for s in sl]), snaps)
 
     def integrate(self) -> None:
         """``q+ = q (+) qdot dt`` for every arm; joints that started inside stay inside exactly (QP mode)."""

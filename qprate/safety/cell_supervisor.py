@@ -57,13 +57,14 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_array, as_vector
-from .._fastmath import max_abs_difference, shift_twist
+from .._checks import as_array, as_vector, finite_values
+from .._fastmath import largest_difference
 from ..arm import _COORDS
 from ..errors import CellSizeError, FrameError, PhaseError
+from ..multiarm.result import CellStepResult
 from ..sources.base import Clock
 from .checks import DEFAULT, cell_configurations, check_cell_controller, step_time
-from .filters import finite_rates, twist_rows
+from .filters import twist_rows
 from .layer import SafetyLayer
 from .singularity import SingularityMonitor, SingularityStatus
 from .speed import SpeedCap
@@ -104,8 +105,6 @@ class SafeCellController(SafetyLayer):
         self._stopped = False
         self._updated = False
         self._q_updated: list[np.ndarray] | None = None
-        self._mrf_current = False  # whether self._kin holds this step's wrist Jacobians and MRF offsets
-        self._kin: list[tuple[np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ commands
     def halt(self) -> None:
@@ -201,7 +200,6 @@ class SafeCellController(SafetyLayer):
         cell, ctl = self.cell, self.controller
         joint = cell.mode == "joint"
         self._t_last = t
-        self._mrf_current = False
         if self.latch.halted:
             if not self.latch.hold_set:
                 self.latch.hold(ctl, ctl.q_cmd if qm is None else qm)
@@ -245,8 +243,6 @@ class SafeCellController(SafetyLayer):
                 res = ctl.commit(first)
         else:
             res = ctl.commit()
-        if getattr(res, "reestimated", True):
-            self._mrf_current = False  # the commit redefined the MRF: the report takes the new offsets
         statuses = sf.statuses if sf is not None else (None,) * cell.n
         return self._report(res, command, coords, statuses, report, replaced, blocked, before, t, command_scale)
 
@@ -280,23 +276,11 @@ class SafeCellController(SafetyLayer):
         """``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` at the arms' last update [m/s, rad/s] (inf if non-finite).
 
         ``J_MRF,i qdot_i`` is arm ``i``'s wrist twist (World axes) shifted to the MRF origin by
-        Eq. 1 (:func:`~qprate.multiarm.cell.mrf_jacobian`); the wrist Jacobians and offsets are
-        taken once per step.
+        Eq. 1 (:meth:`qprate.Arm.mrf_twist`; the wrist Jacobians and offsets are the arms' of this update).
         """
-        if not all(finite_rates(q) for q in qdots):
+        if not all(finite_values(q) for q in qdots):
             return float("inf")
-        tw = [shift_twist(np.dot(j, q), r) for (j, r), q in zip(self._kinematics(), qdots, strict=True)]
-        return max(max_abs_difference(w, tw[0]) for w in tw[1:]) if len(tw) > 1 else 0.0
-
-    def _kinematics(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per arm, ``(J_Wrist (6, nv) World axes, r (3,) wrist to MRF origin in World [m])``, taken once per step.
-
-        Valid from the controller's ``update`` to its ``commit`` (which may re-estimate the MRF).
-        """
-        if not self._mrf_current:
-            self._kin = [(a.jacobian("world"), a.data.oMf[a.wrist_id].rotation @ a.mrf_offset) for a in self.cell.arms]
-            self._mrf_current = True
-        return self._kin
+        return largest_difference([a.mrf_twist(q) for a, q in zip(self.cell.arms, qdots, strict=True)])
 
     def _holding(self, state: SafetyState, t: float) -> SafeCellStep:
         n = self.cell.n
@@ -309,10 +293,15 @@ class SafeCellController(SafetyLayer):
         """The step's record: each arm's solution after the safety layer (scaling, task error), states, factors."""
         applied = tuple(0.0 if b else s for b, s in zip(blocked, report.applied, strict=True))
         rows = twist_rows(command, self.cell.n)
-        kin = self._kinematics()
-        tasks = [ArmTask(arm, row, coords, jac, r)
-                 for arm, row, (jac, r) in zip(self.cell.arms, rows, kin, strict=True)]
-        res = dataclasses.replace(res, solutions=SafeSolutions(res.solutions, res.qdot, applied, replaced, tasks))
+        # the arms' wrist Jacobians and MRF offsets of this update (after a re-estimation: the new offsets)
+        tasks = [ArmTask(arm, row, coords, arm.world_jacobian, arm.mrf_lever)
+                 for arm, row in zip(self.cell.arms, rows, strict=True)]
+        solutions = SafeSolutions(res.solutions, res.qdot, applied, replaced, tasks)
+        if type(res) is CellStepResult:
+            res = CellStepResult(res.q_cmd, res.qdot, solutions, res.method, res.divergence, res.twist_mismatch,
+                                 res.failure, res.reestimated)
+        else:
+            res = dataclasses.replace(res, solutions=solutions)
         states = tuple(singularity_state(st) for st in statuses)
         top = report.top if self.speed_filter is not None else (float("nan"),) * self.cell.n
         return SafeCellStep(res, max(states), states, tuple(statuses), applied, report.needed, report.limiting,

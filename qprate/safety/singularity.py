@@ -47,8 +47,10 @@ from scipy.linalg.lapack import dpotrf as _dpotrf
 from .._checks import positive_scalar
 from ..arm import Arm
 from ..errors import InvalidParameterError
+from ..qp.compiled import kernel_available, kernel_module
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_K = kernel_module() if kernel_available() else None
 
 
 class SingularityLevel(enum.IntEnum):
@@ -242,8 +244,12 @@ class SingularityMonitor:
         """
         if jac.shape[0] > jac.shape[1]:
             return False
-        gram = np.dot(jac, jac.T)
         t2 = (self._h_dec * (1.0 + 1e-6)) ** 2
+        if _K is not None:  # the kernel's Cholesky proof, the one of its own singular threshold
+            proven = _K.sigma_above(jac, t2, self.measure != "sigma_min")
+            if proven >= 0:
+                return proven == 1
+        gram = np.dot(jac, jac.T)
         if self.measure != "sigma_min":
             t2 *= float(np.trace(gram))
         gram.flat[:: gram.shape[0] + 1] -= t2

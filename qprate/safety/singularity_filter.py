@@ -40,7 +40,7 @@ def wrist_to_mrf_twist(arm: Any, wrist_twist: np.ndarray, coords: str) -> np.nda
         wrist_twist: ``(6,)`` twist of the Wrist origin relative to Base [m/s, rad/s].
         coords: the axes of both twists.
     """
-    r = arm.rotation_to(coords) @ (arm.world_T_wrist.rotation @ arm.wrist_T_mrf.translation)
+    r = arm.rotation_to(coords) @ arm.mrf_lever
     out = np.array(wrist_twist, dtype=float)
     out[:3] += np.cross(out[3:], r)
     return out
@@ -87,7 +87,7 @@ class SingularityFilter:
             if is_zero(row):
                 statuses.append(None)
                 continue
-            jac = arm.jacobian("world")  # a new array; its singular values are those of the task's
+            jac = arm.world_jacobian  # this update's (never changed); its singular values are those of the task's
             if self.monitor.proves_normal(jac):  # outside the bands: nothing to filter, no task, no SVD
                 statuses.append(SingularityStatus.deferred(jac, self.monitor.measure))
                 continue

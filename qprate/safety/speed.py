@@ -94,6 +94,8 @@ class SpeedCap:
         self.points = pts
         self._resolved: dict[int, tuple[tuple[int, np.ndarray], ...]] = {}
         self._reach: dict[int, float | None] = {}
+        self._levers: dict[int, np.ndarray | None] = {}
+        self._world_levers: dict[int, tuple[Arm, int, list[list[float]]]] = {}
         self._jac = np.empty(0)
         self._data: dict[int, tuple[pin.Data, pin.Data]] = {}
 
@@ -125,6 +127,7 @@ class SpeedCap:
                 out.append((arm.wrist_id, np.zeros(3)))
             got = self._resolved[key] = tuple(out)
             self._reach[key] = _reach(arm.model, got)
+            self._levers[key] = _wrist_levers(arm, got)
         return got
 
     def chord_bound(self, arm: Arm, q: np.ndarray, qdot: np.ndarray, dt: float, top: float) -> float:
@@ -146,7 +149,7 @@ class SpeedCap:
             return float("inf")
         # |x|_1 <= sqrt(nv) |x|_2 (one dot product each, no reduction over absolute values)
         rate = math.sqrt(qdot.shape[0] * float(np.dot(qdot, qdot)))
-        d = q - arm.q
+        d = q - arm.q_view
         offset = math.sqrt(d.shape[0] * float(np.dot(d, d)))
         return top + reach * rate * (offset + 0.5 * rate * dt)
 
@@ -171,8 +174,28 @@ class SpeedCap:
 
     def speeds(self, arm: Arm, qdot: np.ndarray) -> np.ndarray:
         """``(k,)`` point speeds ``|J_P qdot|`` [m/s] at the arm's last update."""
-        v = np.dot(self.point_jacobians(arm), qdot)  # (k, 3)
-        return np.array([norm3(row) for row in v.tolist()])
+        return np.array(self.speed_list(arm, qdot))
+
+    def speed_list(self, arm: Arm, qdot: np.ndarray) -> list[float]:
+        """:meth:`speeds` as a list.
+
+        Points rigid with the wrist take the wrist twist ``(v, w) = J_W qdot`` shifted by their lever
+        arms ``r_P`` (World axes, once per update): ``v_P = v + w x r_P``.
+        """
+        self.points_for(arm)
+        levers = self._levers[id(arm.model)]
+        if levers is None:
+            v = np.dot(self.point_jacobians(arm), qdot)  # (k, 3)
+            return [norm3(row) for row in v.tolist()]
+        got = self._world_levers.get(id(arm))
+        if got is None or got[0] is not arm or got[1] != arm.update_count:
+            got = self._world_levers[id(arm)] = (arm, arm.update_count, np.dot(levers, arm.world_R_wrist.T).tolist())
+        vx, vy, vz, wx, wy, wz = np.dot(arm.world_jacobian, qdot).tolist()
+        out = []
+        for rx, ry, rz in got[2]:
+            ux, uy, uz = vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)
+            out.append(math.sqrt(ux * ux + uy * uy + uz * uz))
+        return out
 
     def scale(self, arm: Arm, qdot: np.ndarray, q: np.ndarray | None = None,
               dt: float | None = None) -> tuple[float, np.ndarray]:
@@ -183,8 +206,14 @@ class SpeedCap:
         every point are also within ``v_max`` (the chord and the instantaneous speed differ
         by second-order terms; at most three corrections, each by the ratio of the excess).
         """
-        sp = self.speeds(arm, qdot)
-        top = max(sp.tolist())
+        s, sp = self.scale_list(arm, qdot, q, dt)
+        return s, np.array(sp)
+
+    def scale_list(self, arm: Arm, qdot: np.ndarray, q: np.ndarray | None = None,
+                   dt: float | None = None) -> tuple[float, list[float]]:
+        """:meth:`scale` with the speeds as a list."""
+        sp = self.speed_list(arm, qdot)
+        top = max(sp)
         s = 1.0 if top <= self.v_max else self.v_max / top
         if q is None or dt is None or top == 0.0:
             return s, sp
@@ -231,6 +260,15 @@ def _reach(model: pin.Model, points: Sequence[tuple[int, np.ndarray]]) -> float 
             j = model.parents[j]
         reach = max(reach, total)
     return reach
+
+
+def _wrist_levers(arm: Arm, points: Sequence[tuple[int, np.ndarray]]) -> np.ndarray | None:
+    """``(k, 3)`` each point's position from the wrist origin in Wrist axes [m]; None unless all are rigid with it."""
+    model = arm.model
+    wrist = model.frames[arm.wrist_id]
+    if any(model.frames[fid].parentJoint != wrist.parentJoint for fid, _ in points):
+        return None
+    return np.array([wrist.placement.actInv(model.frames[fid].placement).act(off) for fid, off in points])
 
 
 def _prefixed_frame(arm: Arm, frame: str) -> str | None:

@@ -68,8 +68,8 @@ class SpeedCapFilter:
         needed, top = [1.0] * n, [0.0] * n
         for i, (arm, p) in enumerate(zip(arms, plans, strict=True)):
             if not is_zero(p.qdot):
-                needed[i], speeds = cap.scale(arm, p.qdot, starts[i], dt)
-                top[i] = max(speeds.tolist())
+                needed[i], speeds = cap.scale_list(arm, p.qdot, starts[i], dt)
+                top[i] = max(speeds)
         limiting: int | None = None
         if joint:
             s = min(needed)

@@ -136,19 +136,18 @@ class ArmTask:
         row: ``(6,)`` commanded MRF twist in ``coords`` axes [m/s, rad/s] (copied).
         coords: its axes.
         jac: the arm's ``(6, nv)`` wrist Jacobian in World axes at this update (kept, not copied;
-            default taken from the arm).
-        r: ``(3,)`` wrist origin to MRF origin in World axes [m] (default taken from the arm).
+            default :attr:`qprate.Arm.world_jacobian`).
+        r: ``(3,)`` wrist origin to MRF origin in World axes [m] (kept; default :attr:`qprate.Arm.mrf_lever`).
     """
 
-    __slots__ = ("_jac", "_p", "_rot", "_row")
+    __slots__ = ("_jac", "_r", "_rot", "_row")
 
     def __init__(self, arm: Any, row: np.ndarray, coords: str, jac: np.ndarray | None = None,
                  r: np.ndarray | None = None) -> None:
-        self._jac = arm.jacobian("world") if jac is None else jac
+        # jac, r and the rotation are arrays the arm never changes afterwards (its per-update values)
+        self._jac = arm.world_jacobian if jac is None else jac
         self._rot = arm.rotation_to(coords)
-        if r is None:
-            r = arm.data.oMf[arm.wrist_id].rotation @ arm.mrf_offset
-        self._p = self._rot @ r
+        self._r = arm.mrf_lever if r is None else r
         self._row = np.array(row, dtype=float)
 
     def error(self, qdot: np.ndarray) -> float:
@@ -158,7 +157,7 @@ class ArmTask:
         res = np.empty(6)
         res[:3] = rot @ tw[:3] - row[:3]
         res[3:] = rot @ tw[3:] - row[3:]
-        res[:3] -= cross3(self._p, row[3:], np.empty(3))
+        res[:3] -= cross3(rot @ self._r, row[3:], np.empty(3))
         return float(np.sqrt(res @ res))
 
 

@@ -32,7 +32,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .._checks import float_array, nonnegative_vector
+from .._checks import finite_values, float_array, nonnegative_vector
 from ..arm import _COORDS, Arm
 from ..errors import FrameError, InvalidParameterError, NonFiniteInputError
 
@@ -98,7 +98,9 @@ def rotation_between(arm: Arm, coords_in: str, coords_out: str) -> np.ndarray:
     """
     if coords_in == coords_out:
         return np.eye(3)
-    return arm.rotation_to(coords_out) @ arm.rotation_to(coords_in).T  # type: ignore[arg-type]
+    if coords_out == "world":
+        return arm.rotation_to(coords_in).T.copy()  # type: ignore[arg-type]
+    return np.dot(arm.rotation_to(coords_out), arm.rotation_to(coords_in).T)  # type: ignore[arg-type]
 
 
 def change_coords(arm: Arm, vec: np.ndarray, coords_in: str, coords_out: str) -> np.ndarray:
@@ -121,11 +123,8 @@ def change_coords(arm: Arm, vec: np.ndarray, coords_in: str, coords_out: str) ->
     if coords_in == coords_out:
         return np.array(vec, dtype=float)
     rot = rotation_between(arm, coords_in, coords_out)
-    v = np.asarray(vec, dtype=float)
-    out = np.empty(6)
-    np.matmul(rot, v[:3], out=out[:3])
-    np.matmul(rot, v[3:], out=out[3:])
-    return out
+    v = np.asarray(vec, dtype=float).reshape(2, 3)
+    return np.dot(v, rot.T).reshape(6)  # row k: out_R_in applied to half k
 
 
 @dataclass(frozen=True)
@@ -271,7 +270,7 @@ class RateSource(ABC):
             self._on_invalid(t)
             return SourceOutput.zero(self._coords, status)
         rate = self._gains * raw
-        if not math.isfinite(rate.sum()) and not np.isfinite(rate).all():  # a finite sum has no NaN or inf term
+        if not finite_values(rate):
             self._on_invalid(t)
             return SourceOutput.zero(self._coords, STATUS_NON_FINITE)
         self._shape(rate, t)

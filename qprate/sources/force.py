@@ -43,14 +43,12 @@ makes it contribute zero (status ``"stale"``); before the first reading the stat
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_vector, float_array, positive_scalar
-from .._fastmath import cross3
+from .._checks import as_vector, finite_values, float_array, positive_scalar
 from ..arm import Arm
 from ..errors import FrameError, InputShapeError, InvalidParameterError
 from .base import (
@@ -116,20 +114,21 @@ class ForceSource(RateSource):
         tmo = None if timeout is None else positive_scalar(timeout, "timeout")
         super().__init__(name, gains, coords="mrf", enabled=enabled, clock=clock)
         self._sensor = sensor_spec
-        self.tool_mass = mass
-        self.tool_com = com
-        self.gravity = grav
+        self._tool_version = 0
+        self._tool_mass, self._tool_com, self._gravity = mass, _frozen(com), _frozen(grav)
         self._desired = des
         self.timeout = tmo
         self.bad_samples = 0
         self._reading = np.zeros(6)
-        self._readings = 0  # counts accepted readings (the key of the contact-wrench cache)
+        self._readings = 0  # counts accepted readings (a key of the contact-wrench cache)
         self._contact_key: tuple | None = None
         self._contact = np.zeros(6)
         self._t_reading = -np.inf
         self._has_reading = False
         self._bad = False
         self._sensor_cache: tuple[pin.Model, pin.SE3] | None = None
+        self._maps_key: tuple | None = None
+        self._maps: tuple[np.ndarray, np.ndarray] = (np.zeros((6, 6)), np.zeros((6, 3)))
 
     # ------------------------------------------------------------------ configuration
     @classmethod
@@ -148,7 +147,36 @@ class ForceSource(RateSource):
         """Replace the tool's mass [kg] and centre of mass in S [m] (validated first)."""
         m = positive_scalar(mass, "tool_mass", allow_zero=True)
         c = as_vector(com, 3, "tool_com")
-        self.tool_mass, self.tool_com = m, c
+        self._tool_mass, self._tool_com = m, _frozen(c)
+        self._tool_version += 1
+
+    @property
+    def tool_mass(self) -> float:
+        """Mass of the tool outboard of the sensor [kg], >= 0 (assignment is validated)."""
+        return self._tool_mass
+
+    @tool_mass.setter
+    def tool_mass(self, mass: float) -> None:
+        self.set_tool(mass, self._tool_com)
+
+    @property
+    def tool_com(self) -> np.ndarray:
+        """(3,) read-only centre of mass of the tool in S [m] (assignment is validated)."""
+        return self._tool_com
+
+    @tool_com.setter
+    def tool_com(self, com: np.ndarray) -> None:
+        self.set_tool(self._tool_mass, com)
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """(3,) read-only gravity in World [m/s^2] (assignment is validated)."""
+        return self._gravity
+
+    @gravity.setter
+    def gravity(self, value: np.ndarray) -> None:
+        self._gravity = _frozen(as_vector(value, 3, "gravity"))
+        self._tool_version += 1
 
     @property
     def desired(self) -> np.ndarray:
@@ -174,14 +202,17 @@ class ForceSource(RateSource):
         Raises:
             InputShapeError: not 6 numbers (state unchanged).
         """
-        try:
-            arr = float_array(wrench_S)
-        except (TypeError, ValueError) as exc:
-            raise InputShapeError(f"wrench_S of source {self.name!r} must be 6 numbers") from exc
-        if arr.shape != (6,):
-            raise InputShapeError(f"wrench_S of source {self.name!r} must have shape (6,); got {arr.shape}")
+        if type(wrench_S) is np.ndarray and wrench_S.dtype == np.float64 and wrench_S.shape == (6,):
+            arr = wrench_S  # a native reading: read below, not kept
+        else:
+            try:
+                arr = float_array(wrench_S)
+            except (TypeError, ValueError) as exc:
+                raise InputShapeError(f"wrench_S of source {self.name!r} must be 6 numbers") from exc
+            if arr.shape != (6,):
+                raise InputShapeError(f"wrench_S of source {self.name!r} must have shape (6,); got {arr.shape}")
         t = self.now(t)
-        if not math.isfinite(arr.sum()) and not np.isfinite(arr).all():
+        if not finite_values(arr):
             self.bad_samples += 1
             self._bad = True
             return False
@@ -222,19 +253,30 @@ class ForceSource(RateSource):
         """``MRF_T_S = inv(Wrist_T_MRF) Wrist_T_S``."""
         return arm.wrist_T_mrf.actInv(self._wrist_T_sensor(arm))
 
+    def _wrench_maps(self, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+        """``(X, G)``, kept per MRF definition and tool.
+
+        ``X`` (6, 6): the action of ``MRF_T_S`` on a wrench (``toDualActionMatrix``); ``G`` (6, 3): the
+        tool's weight in S from gravity in Wrist axes, ``(m W_R_S^T, m [c]_x W_R_S^T)``.
+        """
+        key = (arm, arm.definition_version, self._tool_version)
+        if key != self._maps_key:
+            w_T_s = self._wrist_T_sensor(arm)
+            s_R_w = w_T_s.rotation.T
+            gmap = np.empty((6, 3))
+            gmap[:3] = self._tool_mass * s_R_w
+            gmap[3:] = np.cross(self._tool_com, gmap[:3], axisb=0, axisc=0)
+            self._maps = (self.mrf_T_sensor(arm).toDualActionMatrix(), gmap)
+            self._maps_key = key
+        return self._maps
+
     def gravity_wrench(self, arm: Arm) -> np.ndarray:
         """(6,) the tool's weight as a wrench on the tool in S axes about the S origin [N, N m].
 
-        ``f_g = m S_R_World g``, ``m_g = c x f_g``, computed as
-        ``pin.SE3(I, c).act(pin.Force(f_g, 0))`` at the arm's last update.
+        ``f_g = m S_R_World g``, ``m_g = c x f_g`` (``pin.SE3(I, c).act(pin.Force(f_g, 0))``) at the
+        arm's last update, as ``G (World_R_Wrist^T g)`` with the constant ``G`` of the tool.
         """
-        world_R_s = arm.world_T_wrist.rotation @ self._wrist_T_sensor(arm).rotation
-        out = np.empty(6)
-        f_g = out[:3]
-        np.matmul(world_R_s.T, self.gravity, out=f_g)
-        f_g *= self.tool_mass
-        cross3(self.tool_com, f_g, out[3:])
-        return out
+        return np.dot(self._wrench_maps(arm)[1], np.dot(self._gravity, arm.world_R_wrist))
 
     def compensated(self, arm: Arm, wrench_S: np.ndarray | None = None) -> np.ndarray:
         """(6,) contact wrench on the tool in S: a reading minus the tool's weight [N, N m].
@@ -250,24 +292,24 @@ class ForceSource(RateSource):
         """Eq. 5: (6,) the environment's wrench on the tool, in MRF axes about the MRF origin [N, N m].
 
         ``MRF_T_S.act(pin.Force(F_S - F_g))``: ``f_M = M_R_S f_S``,
-        ``m_M = M_R_S m_S + r x f_M``, ``r`` from the MRF origin to the S origin in MRF axes.
+        ``m_M = M_R_S m_S + r x f_M``, ``r`` from the MRF origin to the S origin in MRF axes (the
+        action matrix of ``MRF_T_S``, kept per MRF definition, applied to :meth:`compensated`).
 
         For the last reading (``wrench_S`` None) the wrench is kept until the reading, the
-        arm's configuration or MRF, or the tool changes (a control step asks for it twice: for
-        the log and for FMA); the answer is a new array either way.
+        arm's configuration (:attr:`~qprate.Arm.update_count`) or MRF, or the tool changes (a
+        control step asks for it twice: for the log and for FMA); the answer is a new array either way.
         """
-        key = None
         if wrench_S is None:
-            key = (arm, self._readings, arm.definition_version, arm.q.tobytes(),
-                   self.tool_mass, self.tool_com.tobytes(), self.gravity.tobytes())
-            if key == self._contact_key:
-                return self._contact.copy()
-        comp = self.compensated(arm, wrench_S)
-        out = self.mrf_T_sensor(arm).act(pin.Force(comp)).vector
-        if key is not None:
-            self._contact[:] = out
+            return self._last_contact(arm).copy()
+        return np.dot(self._wrench_maps(arm)[0], self.compensated(arm, wrench_S))
+
+    def _last_contact(self, arm: Arm) -> np.ndarray:
+        """:meth:`contact_wrench` of the last reading, the cached array itself (not to be modified)."""
+        key = (arm, self._readings, arm.update_count, arm.definition_version, self._tool_version)
+        if key != self._contact_key:
+            np.dot(self._wrench_maps(arm)[0], self.compensated(arm), out=self._contact)
             self._contact_key = key
-        return out
+        return self._contact
 
     def applied_wrench(self, arm: Arm, wrench_S: np.ndarray | None = None) -> np.ndarray:
         """``F_MRF``: (6,) the tool's wrench on the environment, ``-contact_wrench`` [N, N m]."""
@@ -285,8 +327,14 @@ class ForceSource(RateSource):
             return STATUS_NO_INPUT
         if self.timeout is not None and t - self._t_reading > self.timeout:
             return STATUS_STALE
-        np.add(self._desired, self.contact_wrench(arm), out=out)
+        np.add(self._desired, self._last_contact(arm), out=out)
         return STATUS_OK
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
 
 
 def _sensor_spec(sensor: pin.SE3 | str | None) -> pin.SE3 | str | None:
