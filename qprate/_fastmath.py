@@ -54,6 +54,15 @@ def max_abs_difference(a: np.ndarray, b: np.ndarray) -> float:
     return max(map(abs, d))
 
 
-def largest_difference(twists: Sequence[np.ndarray]) -> float:
-    """``max_i max |twists[i] - twists[0]|`` over equal-shape float arrays (0 for fewer than two)."""
-    return max(max_abs_difference(w, twists[0]) for w in twists[1:]) if len(twists) > 1 else 0.0
+def largest_difference(rows: list[tuple[float, ...]]) -> float:
+    """``max_i max_k |rows[i][k] - rows[0][k]|`` over rows of floats (0 for fewer than two; NaN if any is NaN)."""
+    first = rows[0]
+    worst = 0.0
+    for row in rows[1:]:
+        for x, y in zip(row, first, strict=True):
+            d = abs(x - y)
+            if not d <= worst:  # larger, or NaN
+                if math.isnan(d):
+                    return d
+                worst = d
+    return worst

@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
+from ._arm_kinematics import UpdatedKinematics, read_only
 from ._checks import (
     as_bound_vector,
     as_se3,
@@ -39,7 +40,6 @@ from ._checks import (
     normalise_unit_pairs,
     unknown_frame_message,
 )
-from ._fastmath import shift_twist
 from .errors import FrameError, InputShapeError, JointLimitError, KinematicsNotUpdatedError, ModelLoadError
 
 __all__ = ["Arm", "Coords", "TwistTask", "as_se3", "load_model"]
@@ -84,15 +84,10 @@ def load_model(path: str | Path) -> pin.Model:
     raise ModelLoadError(f"model file {str(p)!r} has extension {suffix!r}; allowed: .urdf, .xml, .mjcf")
 
 
-def _read_only(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
-    return a
+_IDENTITY3 = read_only(np.eye(3))
 
 
-_IDENTITY3 = _read_only(np.eye(3))
-
-
-class Arm:
+class Arm(UpdatedKinematics):
     """A serial manipulator from ``base_frame`` to ``wrist_frame`` of a Pinocchio model.
 
     Joints of the model that are not on the path from the base frame to the wrist
@@ -220,7 +215,7 @@ class Arm:
             arr.flags.writeable = False
 
         self._wrist_T_mrf = pin.SE3.Identity()
-        self._wrist_R_mrf = _read_only(np.array(self._wrist_T_mrf.rotation))
+        self._wrist_R_mrf = read_only(np.array(self._wrist_T_mrf.rotation))
         self._mrf_offset = np.zeros(3)
         self._mrf_offset_view = self._mrf_offset.view()
         self._mrf_offset_view.flags.writeable = False
@@ -228,18 +223,9 @@ class Arm:
         self._crf_frame_id: int | None = None
         self._definition_version = 0
         self._q: np.ndarray | None = None
-        self._q_view: np.ndarray | None = None
         self._world_T_crf = pin.SE3.Identity()
         self._crf_R_world: np.ndarray = _IDENTITY3
-        # live views of the wrist pose in self.data (refreshed by every update), and what is derived
-        # from them once per update on first use (None: not yet; see update_count)
-        wrist = self.data.oMf[self._wrist_id]
-        self._world_R_wrist = wrist.rotation
-        self._world_p_wrist = wrist.translation
-        self._updates = 0
-        self._jac_world: np.ndarray | None = None
-        self._world_R_mrf: np.ndarray | None = None
-        self._mrf_lever: np.ndarray | None = None
+        self._init_derived()
 
     def _setup_coordinates(self) -> None:
         """Index arrays mapping configuration entries to joint coordinates (once, at construction)."""
@@ -300,10 +286,10 @@ class Arm:
         """
         new = self.mrf_pose(mrf)
         self._wrist_T_mrf = new
-        self._wrist_R_mrf = _read_only(np.array(new.rotation))
+        self._wrist_R_mrf = read_only(np.array(new.rotation))
         np.copyto(self._mrf_offset, new.translation)
         self._definition_version += 1
-        self._world_R_mrf = self._mrf_lever = None
+        self._mrf_redefined()
 
     def mrf_pose(self, mrf: pin.SE3 | str) -> pin.SE3:
         """``Wrist_T_MRF`` [SE3, m] of an MRF given as :meth:`set_mrf` takes it, validated; nothing changes."""
@@ -333,7 +319,7 @@ class Arm:
         else:
             self._crf_fixed, self._crf_frame_id = as_se3(crf, "CRF pose World_T_CRF"), None
             self._world_T_crf = self._crf_fixed  # a fixed CRF needs no refresh by update_trusted
-            self._crf_R_world = _read_only(np.array(self._crf_fixed.rotation.T))
+            self._crf_R_world = read_only(np.array(self._crf_fixed.rotation.T))
         self._definition_version += 1
         if self._q is not None:
             self._refresh_crf()
@@ -461,10 +447,8 @@ class Arm:
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
         self._q = q
-        self._q_view = None
         self._refresh_crf()
-        self._updates += 1
-        self._jac_world = self._world_R_mrf = self._mrf_lever = None
+        self._updated()
 
     def update_trusted(self, q: np.ndarray) -> None:
         """:meth:`update` without validating ``q``, for a controller's own commanded configuration.
@@ -479,22 +463,20 @@ class Arm:
         mine = self._q
         if mine is None or mine is q or mine.shape != q.shape:
             self._q = q.copy()
-            self._q_view = None
         else:
             mine[:] = q
         if self._crf_frame_id is not None:
             self._refresh_crf()
-        self._updates += 1
-        self._jac_world = self._world_R_mrf = self._mrf_lever = None
+        self._updated()
 
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:
             self._world_T_crf = self.data.oMf[self._crf_frame_id].copy()
-            self._crf_R_world = _read_only(np.array(self._world_T_crf.rotation.T))
+            self._crf_R_world = read_only(np.array(self._world_T_crf.rotation.T))
         else:
             assert self._crf_fixed is not None  # invariant: exactly one of the two is set
             self._world_T_crf = self._crf_fixed
-            self._crf_R_world = _read_only(np.array(self._crf_fixed.rotation.T))
+            self._crf_R_world = read_only(np.array(self._crf_fixed.rotation.T))
 
     def require_updated(self) -> None:
         """Raise :class:`KinematicsNotUpdatedError` unless :meth:`update` has been called."""
@@ -507,85 +489,6 @@ class Arm:
         self.require_updated()
         assert self._q is not None
         return self._q.copy()
-
-    @property
-    def q_view(self) -> np.ndarray:
-        """``(nq,)`` configuration of the last :meth:`update` as a read-only view (changed by the next update)."""
-        self.require_updated()
-        view = self._q_view
-        if view is None:
-            assert self._q is not None
-            view = self._q_view = self._q.view()
-            view.flags.writeable = False
-        return view
-
-    @property
-    def update_count(self) -> int:
-        """How many times :meth:`update` (or :meth:`update_trusted`) has run: the key of per-update caches."""
-        return self._updates
-
-    @property
-    def world_jacobian(self) -> np.ndarray:
-        """``(6, nv)`` read-only Jacobian of the Wrist origin relative to Base in World axes, at the last update.
-
-        The value of :meth:`jacobian` ``("world")``, computed once per update and shared (never changed
-        afterwards: the next update makes a new array).
-        """
-        jac = self._jac_world
-        if jac is None:
-            self.require_updated()
-            jac = self._jac_world = _read_only(pin.getFrameJacobian(self.model, self.data, self._wrist_id, _LWA))
-        return jac
-
-    @property
-    def world_R_mrf(self) -> np.ndarray:
-        """``(3, 3)`` read-only ``World_R_MRF = World_R_Wrist Wrist_R_MRF`` at the last update (once per update)."""
-        rot = self._world_R_mrf
-        if rot is None:
-            self.require_updated()
-            rot = self._world_R_mrf = _read_only(np.dot(self._world_R_wrist, self._wrist_R_mrf))
-        return rot
-
-    @property
-    def mrf_lever(self) -> np.ndarray:
-        """``(3,)`` read-only ``r = World_R_Wrist Wrist_p_MRF``: wrist origin to MRF origin in World axes [m].
-
-        The lever arm of Eq. 1 (``docs/equations.md``) at the last update, computed once per update.
-        """
-        r = self._mrf_lever
-        if r is None:
-            self.require_updated()
-            r = self._mrf_lever = _read_only(np.dot(self._world_R_wrist, self._mrf_offset))
-        return r
-
-    @property
-    def world_p_mrf(self) -> np.ndarray:
-        """``(3,)`` read-only MRF origin in World [m] at the last update (wrist origin plus :attr:`mrf_lever`)."""
-        return _read_only(np.add(self._world_p_wrist, self.mrf_lever))
-
-    def mrf_twist(self, qdot: np.ndarray) -> np.ndarray:
-        """``(6,)`` ``J_MRF qdot``: the twist of the MRF origin relative to Base, World axes [m/s, rad/s].
-
-        The wrist twist of the ``(nv,)`` float64 rates ``qdot`` (:attr:`world_jacobian`) shifted to the
-        MRF origin by Eq. 1 inverted, ``v_M = v_W + w x r`` (:attr:`mrf_lever`), at the last update; a new array.
-        """
-        return shift_twist(np.dot(self.world_jacobian, qdot), self.mrf_lever)
-
-    @property
-    def world_R_wrist(self) -> np.ndarray:
-        """``(3, 3)`` ``World_R_Wrist`` at the last update: a read-only view, refreshed in place by every update."""
-        self.require_updated()
-        view = self._world_R_wrist.view()
-        view.flags.writeable = False
-        return view
-
-    @property
-    def world_p_wrist(self) -> np.ndarray:
-        """``(3,)`` Wrist origin in World [m] at the last update: a read-only view, refreshed by every update."""
-        self.require_updated()
-        view = self._world_p_wrist.view()
-        view.flags.writeable = False
-        return view
 
     def frame_pose(self, name: str) -> pin.SE3:
         """``World_T_frame`` at the last updated configuration."""

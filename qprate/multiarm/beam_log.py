@@ -105,23 +105,30 @@ def record_step(log: BeamLog, scene: BeamScene, k: int, t: float, res: CellStepR
     log.time[k] = t
     log.f_des[k] = f_des
     d = scene.plant.data
-    beam_R = d.xmat[scene.beam_body].reshape(3, 3)
-    for i, s in enumerate(scene.sensors):
-        world_R_s = d.site_xmat[s.site_id].reshape(3, 3)
-        # Force part of the compensated reading (ToolLoad.compensate), then in World axes on the beam.
-        f = log.wrench_S[k, i, :3] - s.tool.mass * (world_R_s.T @ _GRAVITY)
-        np.negative(world_R_s @ f, out=log.force_world[k, i])
-    fb = log.force_world[k] @ beam_R  # (2, 3) beam axes
-    log.internal[k] = 0.5 * (fb[0] - fb[1])
-    log.squeeze[k] = 0.5 * (fb[1, 0] - fb[0, 0])
+    sensors = scene.sensors
+    # Force part of the compensated reading (ToolLoad.compensate) in World axes on the beam:
+    # -World_R_S (f_S - m S_R_World g) = m g - World_R_S f_S.
+    xmat = d.site_xmat
+    fw = log.force_world[k]
+    for i, s in enumerate(sensors):
+        np.dot(xmat[s.site_id].reshape(3, 3), log.wrench_S[k, i, :3], out=fw[i])
+        np.subtract(s.tool.mass * _GRAVITY, fw[i], out=fw[i])
+    (f1x, f1y, f1z), (f2x, f2y, f2z) = np.dot(fw, d.xmat[scene.beam_body].reshape(3, 3)).tolist()  # beam axes
+    log.internal[k] = (0.5 * (f1x - f2x), 0.5 * (f1y - f2y), 0.5 * (f1z - f2z))
+    log.squeeze[k] = 0.5 * (f2x - f1x)
     div = res.divergence
-    log.divergence[k] = (np.nan, np.nan) if div is None else (div.position, div.angle)
+    row = log.divergence[k]
+    if div is None:
+        row[0] = row[1] = np.nan
+    else:
+        row[0], row[1] = div.position, div.angle
     if isinstance(shared, SharedMotion):
         log.mrf_error[k] = shared.error
     elif isinstance(shared, SeparateMotion):
         log.arm_error[k] = shared.errors
-    for i, qd in enumerate(res.qdot):
-        log.qdot[k, i] = qd
+    qd = log.qdot[k]
+    for i, q in enumerate(res.qdot):
+        qd[i] = q
     log.joint[k] = joint
     log.welded[k] = scene.grasped
     log.load_scale[k] = load_scale

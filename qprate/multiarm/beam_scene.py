@@ -225,7 +225,8 @@ class BeamScene:
     @property
     def grasped(self) -> bool:
         """Whether both welds are active."""
-        return bool(np.all(self.plant.data.eq_active[list(self.welds)]))
+        active = self.plant.data.eq_active
+        return all(bool(active[w]) for w in self.welds)
 
     def beam_pose(self) -> pin.SE3:
         """Plant-side ``World_T_beam`` (the beam's body frame, origin at its centre) [SE3, m]."""

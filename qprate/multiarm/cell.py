@@ -32,11 +32,11 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import positive_scalar
-from .._fastmath import norm3
 from ..arm import Arm, as_se3
 from ..errors import CellModeError, CellSizeError, DuplicateArmError, InputShapeError
 
 Mode = Literal["joint", "separate"]
+_TWO_SQRT2 = 2.0 * math.sqrt(2.0)
 logger = logging.getLogger("qprate.multiarm")
 
 
@@ -108,11 +108,11 @@ def se3_mean(poses: Sequence[pin.SE3], iterations: int = 8, tol: float = 1e-14) 
         # stationary point of the iteration below (its first iterate).
         half = pin.log6(poses[0].actInv(poses[1])).vector
         half *= 0.5
-        return poses[0] * pin.exp6(pin.Motion(half))
+        return poses[0] * pin.exp6(half)
     mean = poses[0].copy()
     for _ in range(iterations):
         step = np.mean([pin.log6(mean.actInv(p)).vector for p in poses], axis=0)
-        mean = mean * pin.exp6(pin.Motion(step))
+        mean = mean * pin.exp6(step)
         if np.linalg.norm(step) < tol:
             break
     return mean
@@ -120,9 +120,10 @@ def se3_mean(poses: Sequence[pin.SE3], iterations: int = 8, tol: float = 1e-14) 
 
 def pair_divergence(dp: np.ndarray, dr: np.ndarray) -> Divergence:
     """:class:`Divergence` of two poses from ``dp = p_0 - p_1`` ``(3,)`` [m] and ``dr = R_0 - R_1`` ``(3, 3)``."""
+    x, y, z = dp.tolist()
     d = dr.ravel()
-    fro = math.sqrt(float(np.dot(d, d))) / (2.0 * math.sqrt(2.0))
-    return Divergence(norm3(dp), 2.0 * math.asin(min(max(fro, 0.0), 1.0)))
+    fro = math.sqrt(float(np.dot(d, d))) / _TWO_SQRT2
+    return Divergence(math.sqrt(x * x + y * y + z * z), 2.0 * math.asin(min(fro, 1.0)))
 
 
 def pose_divergence(poses: Sequence[pin.SE3]) -> Divergence:

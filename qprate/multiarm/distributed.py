@@ -183,6 +183,14 @@ class CellControllerBase:
             for eng, q in zip(self._engines, qm, strict=True):
                 eng.update((q,))
 
+    def update_trusted(self, q_measured: Sequence[np.ndarray]) -> None:
+        """:meth:`update` for one ``(nq_i,)`` configuration per arm the caller has validated (native float64)."""
+        if len(self._engines) == 1:
+            self._engines[0].update(q_measured)
+        else:
+            for eng, q in zip(self._engines, q_measured, strict=True):
+                eng.update((q,))
+
     def _twists(self, xdot_mrf: Any) -> Sequence[np.ndarray]:
         n = self.cell.n
         if _K is not None and _K.finite_matrix(xdot_mrf, n, 6):  # a valid (n, 6) array: as it is (its rows)
@@ -314,11 +322,11 @@ def finish_step(cell: Cell, results: StepBatch, method: str, failure: str, auto_
     """Divergence, equality residual and optional re-estimation after a step (both controllers).
 
     The residual ``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` takes each arm's wrist twist
-    shifted by Eq. 1 (:meth:`qprate.Arm.mrf_twist`, no MRF Jacobian).
+    shifted by Eq. 1 (:meth:`qprate.Arm.mrf_twist_values`, no MRF Jacobian).
     """
     if cell.mode == "joint":
         div = cell.divergence()
-        mismatch = largest_difference([a.mrf_twist(qd) for a, qd in zip(cell.arms, results.qdot, strict=True)])
+        mismatch = largest_difference([a.mrf_twist_values(qd) for a, qd in zip(cell.arms, results.qdot, strict=True)])
         # reestimate acts only above the tolerances, judged on the same poses as div: skip it below them
         exceeds = div.position > cell.position_tolerance or div.angle > cell.angle_tolerance
         rec = cell.reestimate(t) if auto_reestimate and exceeds else None

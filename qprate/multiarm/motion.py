@@ -64,14 +64,27 @@ class SharedMotion:
         self._w = pin.log3(goal.rotation @ start.rotation.T)
         self.error = np.zeros(6)
         self._out = np.zeros(6)
+        self._rot0, self._pos0 = np.array(start.rotation), np.array(start.translation)
+        self._profile: tuple[float, float] | None = None  # (s, ds) of the path pose below
+        self._des_rot, self._des_pos, self._ff = np.eye(3), np.zeros(3), np.zeros(6)
+
+    def _path(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(World_R_DES, p_DES, twist)`` of :meth:`pose` at ``t`` as arrays (kept while the profile is constant)."""
+        s, ds = minimum_jerk((t - self.t0) / self.duration)
+        if (s, ds) != self._profile:
+            self._des_rot = pin.exp3(s * self._w) @ self._rot0
+            self._des_pos = self._pos0 + s * self._dp
+            rate = ds / self.duration
+            ff = self._ff
+            np.multiply(rate, self._dp, out=ff[:3])
+            np.multiply(rate, self._w, out=ff[3:])
+            self._profile = (s, ds)
+        return self._des_rot, self._des_pos, self._ff
 
     def pose(self, t: float) -> tuple[pin.SE3, np.ndarray]:
         """Path pose ``World_T_DES(t)`` and its twist (World axes, of the MRF origin) [m, m/s, rad/s]."""
-        s, ds = minimum_jerk((t - self.t0) / self.duration)
-        rot = pin.exp3(s * self._w) @ self.start.rotation
-        pose = pin.SE3(rot, self.start.translation + s * self._dp)
-        rate = ds / self.duration
-        return pose, np.concatenate([rate * self._dp, rate * self._w])
+        rot, pos, ff = self._path(t)
+        return pin.SE3(rot.copy(), pos.copy()), ff.copy()
 
     def twist(self, t: float, current: pin.SE3) -> np.ndarray:
         """The twist at ``t`` for an MRF at ``current`` (``World_T_MRF``) [m/s, rad/s].
@@ -79,10 +92,14 @@ class SharedMotion:
         Also sets :attr:`error`, ``(6,)``: the pose error to the path pose (World axes) [m, rad].
         The returned array is reused by the next call.
         """
-        des, ff = self.pose(t)
+        return self.twist_at(t, current.rotation, current.translation)
+
+    def twist_at(self, t: float, rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
+        """:meth:`twist` for an MRF at ``World_R_MRF`` ``(3, 3)`` and ``p_MRF`` ``(3,)`` [m] (World)."""
+        des_rot, des_pos, ff = self._path(t)
         e = self.error
-        e[:3] = des.translation - current.translation
-        e[3:] = current.rotation @ pin.log3(current.rotation.T @ des.rotation)
+        np.subtract(des_pos, position, out=e[:3])
+        np.dot(rotation, pin.log3(np.dot(rotation.T, des_rot)), out=e[3:])
         np.multiply(self.gains, e, out=self._out)
         self._out += ff
         return self._out

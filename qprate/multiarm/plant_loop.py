@@ -90,6 +90,7 @@ servos and the F/T readings change gradually instead of in one step.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from time import perf_counter
 from typing import Any
@@ -97,7 +98,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .._checks import positive_scalar
+from .._checks import finite_values, positive_scalar
 from ..arm import Arm
 from ..control.protocols import CellController
 from ..errors import CellModeError, CellSizeError, InvalidParameterError
@@ -248,6 +249,11 @@ class BeamCellLoop:
         self.dt = self.plant.control_period
         self.log = BeamLog(steps)
         self._idx = [self.plant.joint_index(a) for a in self.arms]
+        self._idx_all = np.concatenate(self._idx)
+        edges = np.cumsum([0, *(len(i) for i in self._idx)])
+        self._arm_slices = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges))
+        self._delta_all = self._delta.reshape(-1)  # a view: the offsets as the calibration holds them
+        self._rows = np.zeros((2, 6))
         self._twists = np.zeros((2, 6))
         self._corrections = np.zeros((2, 6))
         self._f_p = np.zeros(6)
@@ -507,41 +513,47 @@ class BeamCellLoop:
         """
         assert self.controller is not None, "call start() first"
         wall = perf_counter()
-        plant, cell, log = self.plant, self.cell, self.log
+        plant, cell, log, arms = self.plant, self.cell, self.log, self.arms
         t = plant.time
-        qs = [plant.read_joints(a) + d for a, d in zip(self.arms, self._delta, strict=True)]
+        q_all = plant.read_joints().take(self._idx_all)
+        q_all += self._delta_all
+        qs = [q_all[sl] for sl in self._arm_slices]  # views of one new array
         safety = self.safety
         phased = safety is None or self._phased
         if phased:  # phase 1 once: the sources below and the solve use the same kinematics
             (self.controller if safety is None else safety).update(qs)
         else:
-            for arm, q in zip(self.arms, qs, strict=True):
+            for arm, q in zip(arms, qs, strict=True):
                 arm.update_trusted(q)  # encoder readings: finite floats; the supervisor checks them again
-        xs = check_twists(cell, shared(t, cell))  # (2, 6): the shared twist repeated, or one per arm
+        joint = cell.mode == "joint"
+        xs = self._shared_rows(shared(t, cell), joint)  # (2, 6): the shared twist repeated, or one per arm
         k = log.count
         wrench = log.wrench_S[k]
-        for i, (s, fs) in enumerate(zip(self.scene.sensors, self.forces, strict=True)):
+        forces = self.forces
+        for i, s in enumerate(self.scene.sensors):
             s.read(out=wrench[i])
-            fs.set_wrench(wrench[i], t)
-        if cell.mode == "joint":
+            forces[i].set_wrench(wrench[i], t)
+        fdes = self._fdes
+        if joint:
             # Load balancing: F_p in MRF axes for the current orientation, F_DES,i = map_i F_p.
-            world_R_mrf = cell.arms[0].world_T_mrf.rotation
-            weight_wrench(BEAM_MASS, self.mrf_com, world_R_mrf, out=self._f_p)
-            self._f_p *= self.load_scale
-            self._f_p += self.task_wrench
-            np.matmul(self._share_map, self._f_p, out=self._fdes)
+            f_p = weight_wrench(BEAM_MASS, self.mrf_com, arms[0].world_R_mrf, out=self._f_p)
+            f_p *= self.load_scale
+            f_p += self.task_wrench
+            np.matmul(self._share_map, f_p, out=fdes)
         else:
-            self._fdes[:] = 0.0  # nothing to carry: FMA only yields to contact
+            fdes[:] = 0.0  # nothing to carry: FMA only yields to contact
         corr = self._corrections
-        corr[:] = 0.0
-        for i, (arm, fs) in enumerate(zip(self.arms, self.forces, strict=True)):
-            fs.set_desired(self._fdes[i])
-            np.negative(fs.contact_wrench(arm), out=log.f_mrf[k, i])  # F_MRF,i = -contact (applied_wrench)
+        f_mrf = log.f_mrf[k]
+        for i, (arm, fs) in enumerate(zip(arms, forces, strict=True)):
+            fs.set_desired(fdes[i])
+            np.negative(fs.contact_wrench(arm), out=f_mrf[i])  # F_MRF,i = -contact (applied_wrench)
             if self.fma:
                 out = fs.contribution(arm, t)
                 corr[i] = change_coords(arm, out.rate, out.coords, "crf")
+            else:
+                corr[i] = 0.0
         np.add(xs, corr, out=self._twists)
-        if cell.mode == "joint" and not self._per_arm:
+        if joint and not self._per_arm:
             command = xs[0] + corr.mean(axis=0)  # the common part of the corrections (module doc)
         else:
             command = self._twists
@@ -557,15 +569,23 @@ class BeamCellLoop:
         if res.reestimated:
             self._payload_T_grasps = self._grasps_after_reestimate()
             self._rebalance()
-        for i, arm in enumerate(self.arms):
+        for i, arm in enumerate(arms):
             plant.command(res.q_cmd[i] - self._delta[i], arm)
-        record_step(log, self.scene, k, t, res, shared, self._fdes, self.load_scale, cell.mode == "joint")
+        record_step(log, self.scene, k, t, res, shared, fdes, self.load_scale, joint)
         log.cycle_time[k] = perf_counter() - wall
         wall = perf_counter()
         plant.step()
         log.physics_time[k] = perf_counter() - wall
         self.last = res
         return res
+
+    def _shared_rows(self, x: Any, joint: bool) -> np.ndarray:
+        """``(2, 6)`` per-arm twists of a command (:func:`check_twists`): a valid ``(6,)`` array into a buffer."""
+        if joint and type(x) is np.ndarray and x.shape == (6,) and x.dtype == np.float64 and finite_values(x):
+            rows = self._rows
+            rows[:] = x
+            return rows
+        return check_twists(self.cell, x)
 
     def _grasps_after_reestimate(self) -> list[pin.SE3]:
         mrf = self.cell.world_T_mrf()

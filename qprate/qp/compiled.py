@@ -236,7 +236,7 @@ class CompiledEngine(StepEngine):
         t0 = _perf()
         code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, xdots,
                                 z, q, self.dt, self.qdot if self._accel else None, q, coupled, self._wrist_pos)
-        st = self.solve_time = _perf() - t0
+        self.solve_time = _perf() - t0
         self.last_code = code
         base = self.base
         if code == 0:
@@ -253,19 +253,27 @@ class CompiledEngine(StepEngine):
             self.solve_general(xdots, coords, coupled, backend=self.resolver.fallback_backend(code == 2))
             self.integrate()
         self.solved = False
+        return self.batch()
+
+    def batch(self, scales: Sequence[float | None] | None = None) -> StepBatch:
+        """:meth:`StepEngine.batch <qprate.qp.engine.StepEngine.batch>` for ``nq == nv`` arms (two arms unrolled)."""
+        if not self.same_q:
+            return super().batch(scales)
         state = self._state.tobytes()
+        base, st = self.base, self.solve_time
         bits, thr, layout, sl = self.kernel.deferred_bits, self.threshold, self._layout, self.slices
-        q_all, qd_all = q.copy(), self.qdot.copy()  # one copy each; the results hold views of them
-        if len(sl) == 2:  # the dual-arm cell, unrolled
+        q_all, qd_all = self.qstack.copy(), self.qdot.copy()  # one copy each; the results hold views of them
+        if len(sl) == 2:
             s0, s1 = sl
+            sc0, sc1 = (None, None) if scales is None else scales
             return StepBatch((q_all[s0], q_all[s1]), (qd_all[s0], qd_all[s1]),
                              ((state, layout, 0, s0.start, s0.stop, base[0] is None and bool(bits & 1), thr, base[0],
-                               None, st),
+                               sc0, st),
                               (state, layout, 1, s1.start, s1.stop, base[1] is None and bool(bits & 2), thr, base[1],
-                               None, st)))
+                               sc1, st)))
         return StepBatch(tuple([q_all[s] for s in sl]), tuple([qd_all[s] for s in sl]),
                          tuple([(state, layout, b, s.start, s.stop, base[b] is None and bool(bits >> b & 1), thr,
-                                 base[b], None, st) for b, s in enumerate(sl)]))
+                                 base[b], None if scales is None else scales[b], st) for b, s in enumerate(sl)]))
 
     @property
     def _recording(self) -> bool:

@@ -61,6 +61,7 @@ from .._checks import as_array, as_vector, finite_values
 from .._fastmath import largest_difference
 from ..arm import _COORDS
 from ..errors import CellSizeError, FrameError, PhaseError
+from ..multiarm.distributed import CellControllerBase
 from ..multiarm.result import CellStepResult
 from ..sources.base import Clock
 from .checks import DEFAULT, cell_configurations, check_cell_controller, step_time
@@ -102,6 +103,8 @@ class SafeCellController(SafetyLayer):
         self._configure(controller, controller.cell.arms, singularity, speed_cap, heartbeat_timeout, resume_time,
                         zero_command_holds, clock, filters)
         self.cell = controller.cell
+        # the library's cell controllers take validated readings without checking them again
+        self._update_trusted = controller.update_trusted if isinstance(controller, CellControllerBase) else None
         self._stopped = False
         self._updated = False
         self._q_updated: list[np.ndarray] | None = None
@@ -156,7 +159,7 @@ class SafeCellController(SafetyLayer):
             CellSizeError / InputShapeError / NonFiniteInputError: before any state changes.
         """
         qm = None if q_measured is None else self._check_measured(q_measured)  # copies
-        self.controller.update(qm)
+        self._update_controller(qm)
         self._q_updated = qm
         self._updated = True
 
@@ -179,6 +182,13 @@ class SafeCellController(SafetyLayer):
         t = step_time(t, self.clock, self._t_last)
         self._updated = False
         return self._step(x, coords, self._q_updated, t, False)
+
+    def _update_controller(self, qm: list[np.ndarray] | None) -> None:
+        """The controller's ``update`` at validated readings (the library's own controllers do not check them again)."""
+        if qm is not None and self._update_trusted is not None:
+            self._update_trusted(qm)
+        else:
+            self.controller.update(qm)
 
     def _check_command(self, xdot_mrf: Any, coords: str) -> np.ndarray:
         """The validated command of a step (module doc, 1.)."""
@@ -213,7 +223,7 @@ class SafeCellController(SafetyLayer):
         self._stopped = False
         self.ramp.advance()
         if update:
-            ctl.update(qm)
+            self._update_controller(qm)
         command = self.zero_hold.filter_twist(ctl, self.ramp.filter_twist(ctl, x, coords), coords)
         sf = self.singularity_filter
         if sf is not None:
@@ -280,7 +290,7 @@ class SafeCellController(SafetyLayer):
         """
         if not all(finite_values(q) for q in qdots):
             return float("inf")
-        return largest_difference([a.mrf_twist(q) for a, q in zip(self.cell.arms, qdots, strict=True)])
+        return largest_difference([a.mrf_twist_values(q) for a, q in zip(self.cell.arms, qdots, strict=True)])
 
     def _holding(self, state: SafetyState, t: float) -> SafeCellStep:
         n = self.cell.n

@@ -35,11 +35,13 @@ def finite_rates(qdot: np.ndarray) -> bool:
 
 
 def is_zero(x: np.ndarray) -> bool:
-    """Whether every entry of an array is zero (a twist or a rate)."""
+    """Whether every entry of an array is zero (a twist or a rate; NaN counts as nonzero)."""
+    if x.ndim == 1:
+        return not any(x.tolist())
     return np.count_nonzero(x) == 0
 
 
-def arms_of(controller: Any) -> tuple[list[Any], bool]:
+def arms_of(controller: Any) -> tuple[Sequence[Any], bool]:
     """``(arms, joint)``: the arms a controller drives and whether they share one MRF twist.
 
     A cell controller's arms are those of its ``cell`` (``joint`` when the cell is in joint
@@ -47,14 +49,14 @@ def arms_of(controller: Any) -> tuple[list[Any], bool]:
     """
     cell = getattr(controller, "cell", None)
     if cell is not None:
-        return list(cell.arms), cell.mode == "joint"
-    return [controller.arm], False
+        return cell.arms, cell.mode == "joint"
+    return (controller.arm,), False
 
 
-def plans_of(plan: Any) -> list[Any]:
+def plans_of(plan: Any) -> Sequence[Any]:
     """The per-arm rate plans of a plan: a cell plan's ``plans``, or the one-arm plan itself."""
     plans = getattr(plan, "plans", None)
-    return [plan] if plans is None else list(plans)
+    return (plan,) if plans is None else plans
 
 
 def twist_rows(xdot_mrf: np.ndarray, n: int) -> np.ndarray:
@@ -107,8 +109,13 @@ class ZeroCommandHold:
     def filter_twist(self, controller: Any, xdot_mrf: np.ndarray, coords: str) -> np.ndarray:
         """The command unchanged; notes the arms whose twist is zero."""
         arms, _joint = arms_of(controller)
-        rows = twist_rows(xdot_mrf, len(arms))
-        self._zero = tuple(self.enabled and is_zero(r) for r in rows)
+        n = len(arms)
+        if not self.enabled:
+            self._zero = (False,) * n
+        elif np.ndim(xdot_mrf) == 1:  # one twist for every arm
+            self._zero = (is_zero(np.asarray(xdot_mrf, dtype=float)),) * n
+        else:
+            self._zero = tuple([is_zero(r) for r in twist_rows(xdot_mrf, n)])
         return xdot_mrf
 
     def filter_rates(self, controller: Any, plan: Any) -> None:
@@ -137,10 +144,9 @@ class FiniteGuard:
 
     def filter_rates(self, controller: Any, plan: Any) -> None:
         """Replace every arm's non-finite rates."""
-        out = []
-        for p in plans_of(plan):
-            bad = not finite_rates(p.qdot)
-            if bad:
-                hold_rates(p)
-            out.append(bad)
-        self.replaced = tuple(out)
+        bad = tuple([not finite_rates(p.qdot) for p in plans_of(plan)])
+        if any(bad):
+            for p, b in zip(plans_of(plan), bad, strict=True):
+                if b:
+                    hold_rates(p)
+        self.replaced = bad

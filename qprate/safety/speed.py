@@ -94,7 +94,8 @@ class SpeedCap:
         self.points = pts
         self._resolved: dict[int, tuple[tuple[int, np.ndarray], ...]] = {}
         self._reach: dict[int, float | None] = {}
-        self._levers: dict[int, np.ndarray | None] = {}
+        # per model: (reach, the points' wrist-axes levers or None); per arm: (arm, update, World levers)
+        self._model_info: dict[int, tuple[float | None, np.ndarray | None]] = {}
         self._world_levers: dict[int, tuple[Arm, int, list[list[float]]]] = {}
         self._jac = np.empty(0)
         self._data: dict[int, tuple[pin.Data, pin.Data]] = {}
@@ -127,7 +128,7 @@ class SpeedCap:
                 out.append((arm.wrist_id, np.zeros(3)))
             got = self._resolved[key] = tuple(out)
             self._reach[key] = _reach(arm.model, got)
-            self._levers[key] = _wrist_levers(arm, got)
+            self._model_info[key] = (self._reach[key], _wrist_levers(arm, got))
         return got
 
     def chord_bound(self, arm: Arm, q: np.ndarray, qdot: np.ndarray, dt: float, top: float) -> float:
@@ -144,14 +145,7 @@ class SpeedCap:
             The bound, or inf when the chain is not one of revolute joints.
         """
         self.points_for(arm)
-        reach = self._reach[id(arm.model)]
-        if reach is None:
-            return float("inf")
-        # |x|_1 <= sqrt(nv) |x|_2 (one dot product each, no reduction over absolute values)
-        rate = math.sqrt(qdot.shape[0] * float(np.dot(qdot, qdot)))
-        d = q - arm.q_view
-        offset = math.sqrt(d.shape[0] * float(np.dot(d, d)))
-        return top + reach * rate * (offset + 0.5 * rate * dt)
+        return _chord_bound(self._reach[id(arm.model)], arm, q, qdot, dt, top)
 
     def point_jacobians(self, arm: Arm) -> np.ndarray:
         """``(k, 3, nv)`` linear-velocity Jacobians of the points, World axes, at the arm's last update."""
@@ -182,8 +176,13 @@ class SpeedCap:
         Points rigid with the wrist take the wrist twist ``(v, w) = J_W qdot`` shifted by their lever
         arms ``r_P`` (World axes, once per update): ``v_P = v + w x r_P``.
         """
-        self.points_for(arm)
-        levers = self._levers[id(arm.model)]
+        info = self._model_info.get(id(arm.model))
+        if info is None:
+            self.points_for(arm)
+            info = self._model_info[id(arm.model)]
+        return self._speed_list(arm, qdot, info[1])
+
+    def _speed_list(self, arm: Arm, qdot: np.ndarray, levers: np.ndarray | None) -> list[float]:
         if levers is None:
             v = np.dot(self.point_jacobians(arm), qdot)  # (k, 3)
             return [norm3(row) for row in v.tolist()]
@@ -212,12 +211,16 @@ class SpeedCap:
     def scale_list(self, arm: Arm, qdot: np.ndarray, q: np.ndarray | None = None,
                    dt: float | None = None) -> tuple[float, list[float]]:
         """:meth:`scale` with the speeds as a list."""
-        sp = self.speed_list(arm, qdot)
+        info = self._model_info.get(id(arm.model))
+        if info is None:
+            self.points_for(arm)
+            info = self._model_info[id(arm.model)]
+        sp = self._speed_list(arm, qdot, info[1])
         top = max(sp)
         s = 1.0 if top <= self.v_max else self.v_max / top
         if q is None or dt is None or top == 0.0:
             return s, sp
-        if self.chord_bound(arm, q, s * qdot, dt, s * top) <= self.v_max * (1.0 - 1e-9):
+        if _chord_bound(info[0], arm, q, s * qdot if s < 1.0 else qdot, dt, s * top) <= self.v_max * (1.0 - 1e-9):
             return s, sp  # the chord is within the cap: the loop below would not change s
         for _ in range(3):
             chord = self.chord_speed(arm, q, s * qdot, dt)
@@ -240,6 +243,17 @@ class SpeedCap:
             delta = d1.oMf[fid].act(off) - d0.oMf[fid].act(off)
             top = max(top, float(np.sqrt(delta @ delta)) / dt)
         return top
+
+
+def _chord_bound(reach: float | None, arm: Arm, q: np.ndarray, qdot: np.ndarray, dt: float, top: float) -> float:
+    """:meth:`SpeedCap.chord_bound` for a chain of reach ``reach`` [m] (None: not all revolute, inf)."""
+    if reach is None:
+        return float("inf")
+    # |x|_1 <= sqrt(nv) |x|_2 (one dot product each, no reduction over absolute values)
+    rate = math.sqrt(qdot.shape[0] * float(np.dot(qdot, qdot)))
+    d = q - arm.q_view
+    offset = math.sqrt(d.shape[0] * float(np.dot(d, d)))
+    return top + reach * rate * (offset + 0.5 * rate * dt)
 
 
 def _reach(model: pin.Model, points: Sequence[tuple[int, np.ndarray]]) -> float | None:

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from .._checks import float_array, positive_scalar
+from .._checks import finite_values, float_array, positive_scalar
 from ..errors import PlantError
 from ..models import SHIPPED, model_path
 from .scene import SceneItem, compose
@@ -208,6 +208,7 @@ class Plant:
 
         self.arms: dict[str, PlantArm] = self._find_arms()
         self._arm_index: dict[tuple[str, ...], np.ndarray] = {}
+        self._arm_seen: dict[int, tuple[Arm, np.ndarray]] = {}
 
         # Servo state (plant order), preallocated.
         self._ref_start = np.zeros(self.n)
@@ -331,6 +332,9 @@ class Plant:
             return np.arange(self.n)
         if isinstance(arm, str):
             return self.arm(arm).index
+        seen = self._arm_seen.get(id(arm))
+        if seen is not None and seen[0] is arm:  # the same Arm object as before (its joints do not change)
+            return seen[1]
         key = tuple(arm.joint_names)
         if key not in self._arm_index:
             missing = [j for j in arm.joint_names if j not in self.joint_names]
@@ -340,6 +344,7 @@ class Plant:
                     f"servo joints: {', '.join(self.joint_names)}"
                 )
             self._arm_index[key] = np.array([self.joint_names.index(j) for j in arm.joint_names], dtype=int)
+        self._arm_seen[id(arm)] = (arm, self._arm_index[key])
         return self._arm_index[key]
 
     def _vector(self, value: object, idx: np.ndarray, name: str) -> np.ndarray:
@@ -349,7 +354,7 @@ class Plant:
             raise PlantError(f"{name} must be numeric of shape ({idx.size},)") from exc
         if arr.shape != (idx.size,):
             raise PlantError(f"{name} must have shape ({idx.size},); got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
+        if not finite_values(arr):
             raise PlantError(f"{name} must be finite")
         return arr
 

@@ -113,6 +113,8 @@ class ForceTorqueSensor:
         if np.any(self.noise_std < 0.0):
             raise PlantError(f"noise_std must be >= 0; got {self.noise_std.tolist()}")
         self._rng = np.random.default_rng(seed)
+        self._std_seen: np.ndarray | None = None
+        self._noisy = False
         self.tool = self._tool_load(prefix)
 
     def _tool_load(self, prefix: str) -> ToolLoad:
@@ -139,12 +141,17 @@ class ForceTorqueSensor:
         fa, ta = self._adr
         if out is None:
             out = np.empty(6)
-        out[:3] = sd[fa : fa + 3]
-        out[3:] = sd[ta : ta + 3]
-        np.negative(out, out=out)
-        out += self.bias
-        if np.any(self.noise_std):
-            out += self.noise_std * self._rng.standard_normal(6)
+        if ta == fa + 3:  # the usual layout: force then torque, one bias - reading
+            np.subtract(self.bias, sd[fa : fa + 6], out=out)
+        else:
+            out[:3] = sd[fa : fa + 3]
+            out[3:] = sd[ta : ta + 3]
+            np.subtract(self.bias, out, out=out)
+        std = self.noise_std
+        if std is not self._std_seen:  # noise_std replaced: is it zero?
+            self._std_seen, self._noisy = std, bool(np.any(std))
+        if self._noisy:
+            out += std * self._rng.standard_normal(6)
         return out
 
     def world_R_sensor(self) -> np.ndarray:

@@ -33,6 +33,7 @@ every step (:class:`TraceInput`, :class:`~qprate.sources.devices.gamepad.Gamepad
 
 from __future__ import annotations
 
+import bisect
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -129,6 +130,7 @@ class TraceInput:
         ss.flags.writeable = False
         self.times = tt
         self.samples = ss
+        self._time_list = tt.tolist()  # the same times as Python floats, for bisect
         self.interpolation: Interpolation = interpolation
         self._buf = np.zeros(6)
 
@@ -146,7 +148,7 @@ class TraceInput:
         """(6,) deflection at ``t`` [s], clamped to the first / last sample outside the trace."""
         out = self._buf if out is None else out
         tt, ss = self.times, self.samples
-        i = int(np.searchsorted(tt, t, side="right")) - 1
+        i = bisect.bisect_right(self._time_list, t) - 1  # np.searchsorted(tt, t, side="right") - 1
         if i < 0:
             out[:] = ss[0]
         elif i >= tt.size - 1 or self.interpolation == "hold":
@@ -167,9 +169,10 @@ class TraceInput:
 
     def poll(self, t: float) -> tuple[np.ndarray, float] | None:
         """The sample at ``t`` and its stamp (see the class doc), or None before the trace starts."""
-        if t < self.times[0]:
+        times = self._time_list
+        if t < times[0]:
             return None
-        if t <= self.times[-1]:
+        if t <= times[-1]:
             return self.value(t), float(t)
         return self.samples[-1], float(self.times[-1])
 
@@ -304,7 +307,10 @@ class JoystickSource(RateSource):
         self.mode: JoystickMode = mode
         self.pose_mode: PoseMode = pose_mode
         self.input_coords = input_coords
+        deadband_v.flags.writeable = False
         self.deadband = deadband_v
+        self._deadband_seen: np.ndarray | None = None
+        self._deadband_zero = False
         self.pose_scale = scale_v
         self.timeout = timeout_v
         self.max_rate_change = slew
@@ -390,7 +396,14 @@ class JoystickSource(RateSource):
         if resumed:
             self._live = True
             self._prev_rate[:] = 0.0
-        u = apply_deadband(self._sample, self.deadband, out=self._u)
+        db = self.deadband
+        if db is not self._deadband_seen:  # a new deadband: is it zero on every axis?
+            self._deadband_seen, self._deadband_zero = db, not np.any(db)
+        if self._deadband_zero:  # sign(s) max(|s| - 0, 0) is s itself
+            u = self._u
+            u[:] = self._sample
+        else:
+            u = apply_deadband(self._sample, db, out=self._u)
         if self.mode == "rate":
             out[:] = u
         else:
@@ -435,8 +448,11 @@ class JoystickSource(RateSource):
         if self.max_rate_change is not None:
             dt = 0.0 if self._t_prev is None else max(t - self._t_prev, 0.0)
             lim = self.max_rate_change * dt
-            np.clip(rate - self._prev_rate, -lim, lim, out=self._step)
-            np.add(self._prev_rate, self._step, out=rate)
+            step = self._step
+            np.subtract(rate, self._prev_rate, out=step)  # clipped into [-lim, lim] (lim >= 0) below
+            np.maximum(step, np.negative(lim), out=step)
+            np.minimum(step, lim, out=step)
+            np.add(self._prev_rate, step, out=rate)
         self._prev_rate[:] = rate
         self._t_prev = t
 

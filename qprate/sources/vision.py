@@ -62,6 +62,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_array, positive_scalar
+from .._fastmath import norm3
 from ..arm import Arm
 from ..errors import FrameError, InvalidParameterError, TargetNotFoundError
 from .base import STATUS_NO_INPUT, STATUS_NO_TARGET, STATUS_OK, STATUS_STALE, Clock, RateSource
@@ -166,6 +167,10 @@ class VisionSource(RateSource):
         self._lost = False
         self._lens_cache: tuple[pin.Model, pin.SE3] | None = None
         self._transform = pin.SE3.Identity()  # MRF_T_L SE3(L_R_T, 0) of the current step
+        self._poses = 0  # counts stored references and measurements (a key of the per-step cache)
+        self._step_key: tuple | None = None
+        self._step_error = np.zeros(6)
+        self._action = np.eye(6)  # the action matrix of _transform
 
     # ------------------------------------------------------------------ reference
     def set_reference(self, image: np.ndarray, intrinsics: Intrinsics | np.ndarray | None = None) -> pin.SE3:
@@ -190,11 +195,13 @@ class VisionSource(RateSource):
                 "take it where the whole marker is in view"
             )
         self._target_T_view = found.lens_T_target.inverse()
+        self._poses += 1
         return found.lens_T_target.copy()
 
     def set_reference_pose(self, view_T_target: pin.SE3 | np.ndarray) -> None:
         """Store the desired view as a pose ``V_T_T`` [m] (e.g. a ground-truth pose)."""
         self._target_T_view = checked_pose(view_T_target, "reference pose V_T_T").inverse()
+        self._poses += 1
 
     @property
     def reference(self) -> pin.SE3 | None:
@@ -260,6 +267,7 @@ class VisionSource(RateSource):
 
     def _store(self, pose: pin.SE3, t: float) -> None:
         self._lens_T_target = pose
+        self._poses += 1
         self._t_measure = t
         self._measured = True
         self._lost = False
@@ -347,19 +355,24 @@ class VisionSource(RateSource):
             return STATUS_NO_INPUT
         if self.timeout is not None and t - self._t_measure > self.timeout:
             return STATUS_STALE
-        lens_T_target = self._lens_T_target
-        out[:] = pose_error(lens_T_target.inverse(), self._target_T_view)
-        self._transform = self.mrf_T_lens(arm) * pin.SE3(lens_T_target.rotation, np.zeros(3))
+        key = (self._poses, arm, arm.definition_version)
+        if key != self._step_key:  # the error and the transform change with a new pose or MRF only
+            lens_T_target = self._lens_T_target
+            self._step_error[:] = pose_error(lens_T_target.inverse(), self._target_T_view)
+            self._transform = self.mrf_T_lens(arm) * pin.SE3(lens_T_target.rotation, np.zeros(3))
+            self._action = self._transform.toActionMatrix()
+            self._step_key = key
+        out[:] = self._step_error
         return STATUS_OK
 
     def _shape(self, rate: np.ndarray, t: float) -> None:
         """Saturate ``K_V * e`` (lens twist, T axes), then apply Eq. 1 to the MRF in MRF axes."""
         for part, bound in ((slice(0, 3), self.max_linear), (slice(3, 6), self.max_angular)):
             if bound is not None:
-                norm = float(np.linalg.norm(rate[part]))
+                norm = norm3(rate[part])
                 if norm > bound:
                     rate[part] *= bound / norm
-        rate[:] = self._transform.act(pin.Motion(rate)).vector
+        rate[:] = np.dot(self._action, rate)  # self._transform.act(pin.Motion(rate)).vector
 
     def _intrinsics(self, intrinsics: Intrinsics | np.ndarray | None) -> Intrinsics | np.ndarray:
         k = self.intrinsics if intrinsics is None else intrinsics

@@ -1,0 +1,156 @@
+"""What an :class:`~qprate.arm.Arm` derives from its kinematics once per update (the control loop's hot path).
+
+After every :meth:`~qprate.arm.Arm.update` (or ``update_trusted``) the quantities below are
+computed on first use and kept until the next update, or until the MRF is redefined: the wrist
+Jacobian in World axes, ``World_R_MRF``, the MRF lever arm of Eq. 1 and the MRF origin
+(``docs/equations.md``, "Frames" and Eq. 1). Each is a read-only array that is never changed
+afterwards (the next update makes new ones), so a caller may keep it for the step's records.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def read_only(a: np.ndarray) -> np.ndarray:
+    """``a`` with its write flag cleared (returned)."""
+    a.flags.writeable = False
+    return a
+
+
+class UpdatedKinematics:
+    """The per-update quantities of an arm (mixed into :class:`~qprate.arm.Arm`; see the module doc)."""
+
+    model: pin.Model
+    data: pin.Data
+    _wrist_id: int
+    _q: np.ndarray | None
+    _wrist_R_mrf: np.ndarray
+    _mrf_offset: np.ndarray
+
+    def _init_derived(self) -> None:
+        """Live views of the wrist pose in ``data`` (refreshed in place by every update), no derived values yet."""
+        wrist = self.data.oMf[self._wrist_id]
+        self._world_R_wrist = wrist.rotation
+        self._world_p_wrist = wrist.translation
+        self._R_wrist_view = read_only(self._world_R_wrist.view())
+        self._p_wrist_view = read_only(self._world_p_wrist.view())
+        self._updates = 0
+        self._q_view: np.ndarray | None = None
+        self._jac_world: np.ndarray | None = None
+        self._mrf_redefined()
+
+    def _updated(self) -> None:
+        """Called by every update: forget what was derived from the previous kinematics."""
+        self._updates += 1
+        self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._twist_key = None
+
+    def _mrf_redefined(self) -> None:
+        """Called by every MRF definition: forget what depends on ``Wrist_T_MRF``."""
+        self._world_R_mrf: np.ndarray | None = None
+        self._mrf_lever: np.ndarray | None = None
+        self._lever: tuple[float, float, float] | None = None
+        self._p_mrf: np.ndarray | None = None
+        self._twist_key: bytes | None = None  # the rates of the kept mrf_twist_values answer
+        self._twist: tuple[float, ...] = ()
+
+    def require_updated(self) -> None:  # pragma: no cover - Arm's own
+        raise NotImplementedError
+
+    @property
+    def update_count(self) -> int:
+        """How many times the arm has been updated: the key of per-update caches."""
+        return self._updates
+
+    @property
+    def q_view(self) -> np.ndarray:
+        """``(nq,)`` configuration of the last update as a read-only view (changed by the next update)."""
+        self.require_updated()
+        view = self._q_view
+        if view is None or view.base is not self._q:
+            assert self._q is not None
+            view = self._q_view = read_only(self._q.view())
+        return view
+
+    @property
+    def world_jacobian(self) -> np.ndarray:
+        """``(6, nv)`` read-only Jacobian of the Wrist origin relative to Base, World axes, at the last update.
+
+        The value of :meth:`~qprate.arm.Arm.jacobian` ``("world")``, computed once per update.
+        """
+        jac = self._jac_world
+        if jac is None:
+            self.require_updated()
+            jac = self._jac_world = read_only(pin.getFrameJacobian(self.model, self.data, self._wrist_id, _LWA))
+        return jac
+
+    @property
+    def world_R_wrist(self) -> np.ndarray:
+        """``(3, 3)`` ``World_R_Wrist`` at the last update: a read-only view, refreshed in place by every update."""
+        self.require_updated()
+        return self._R_wrist_view
+
+    @property
+    def world_p_wrist(self) -> np.ndarray:
+        """``(3,)`` Wrist origin in World [m] at the last update: a read-only view, refreshed by every update."""
+        self.require_updated()
+        return self._p_wrist_view
+
+    @property
+    def world_R_mrf(self) -> np.ndarray:
+        """``(3, 3)`` read-only ``World_R_MRF = World_R_Wrist Wrist_R_MRF`` at the last update."""
+        rot = self._world_R_mrf
+        if rot is None:
+            self.require_updated()
+            rot = self._world_R_mrf = read_only(np.dot(self._world_R_wrist, self._wrist_R_mrf))
+        return rot
+
+    @property
+    def mrf_lever(self) -> np.ndarray:
+        """``(3,)`` read-only ``r = World_R_Wrist Wrist_p_MRF``: wrist origin to MRF origin, World axes [m].
+
+        The lever arm of Eq. 1 (``docs/equations.md``) at the last update.
+        """
+        r = self._mrf_lever
+        if r is None:
+            self.require_updated()
+            r = self._mrf_lever = read_only(np.dot(self._world_R_wrist, self._mrf_offset))
+        return r
+
+    @property
+    def world_p_mrf(self) -> np.ndarray:
+        """``(3,)`` read-only MRF origin in World [m] at the last update (wrist origin plus :attr:`mrf_lever`)."""
+        p = self._p_mrf
+        if p is None:
+            p = self._p_mrf = read_only(np.add(self._world_p_wrist, self.mrf_lever))
+        return p
+
+    def mrf_twist(self, qdot: np.ndarray) -> np.ndarray:
+        """``(6,)`` ``J_MRF qdot``: the twist of the MRF origin relative to Base, World axes [m/s, rad/s].
+
+        The wrist twist of the ``(nv,)`` float64 rates ``qdot`` (:attr:`world_jacobian`) shifted to the
+        MRF origin by Eq. 1 inverted, ``v_M = v_W + w x r`` (:attr:`mrf_lever`), at the last update; a new array.
+        """
+        return np.array(self.mrf_twist_values(qdot))
+
+    def mrf_twist_values(self, qdot: np.ndarray) -> tuple[float, ...]:
+        """:meth:`mrf_twist` as six floats ``(v_x, v_y, v_z, w_x, w_y, w_z)``.
+
+        The last answer is kept for the same rates (a step asks for the rates' twist before and
+        after the safety layer, usually unchanged) until the next update or MRF definition.
+        """
+        key = qdot.tobytes()
+        if key == self._twist_key:
+            return self._twist
+        vx, vy, vz, wx, wy, wz = np.dot(self.world_jacobian, qdot).tolist()
+        lever = self._lever
+        if lever is None:
+            lever = self._lever = tuple(self.mrf_lever.tolist())
+        rx, ry, rz = lever
+        out = vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx), wx, wy, wz
+        self._twist_key, self._twist = key, out
+        return out
+
