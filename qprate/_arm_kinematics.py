@@ -17,7 +17,7 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 def read_only(a: np.ndarray) -> np.ndarray:
     """``a`` with its write flag cleared (returned)."""
-    a.flags.writeable = False
+    a.setflags(write=False)
     return a
 
 
@@ -41,21 +41,22 @@ class UpdatedKinematics:
         self._updates = 0
         self._q_view: np.ndarray | None = None
         self._jac_world: np.ndarray | None = None
+        self._wrist_key: bytes | None = None  # the rates of the kept wrist_twist_values answer
+        self._wrist_twist: tuple[float, ...] = ()
         self._mrf_redefined()
 
     def _updated(self) -> None:
         """Called by every update: forget what was derived from the previous kinematics."""
         self._updates += 1
-        self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._twist_key = None
+        self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
 
     def _mrf_redefined(self) -> None:
         """Called by every MRF definition: forget what depends on ``Wrist_T_MRF``."""
+        self._wrist_M_mrf = np.column_stack([self._wrist_R_mrf, self._mrf_offset])
         self._world_R_mrf: np.ndarray | None = None
         self._mrf_lever: np.ndarray | None = None
         self._lever: tuple[float, float, float] | None = None
         self._p_mrf: np.ndarray | None = None
-        self._twist_key: bytes | None = None  # the rates of the kept mrf_twist_values answer
-        self._twist: tuple[float, ...] = ()
 
     def require_updated(self) -> None:  # pragma: no cover - Arm's own
         raise NotImplementedError
@@ -68,7 +69,8 @@ class UpdatedKinematics:
     @property
     def q_view(self) -> np.ndarray:
         """``(nq,)`` configuration of the last update as a read-only view (changed by the next update)."""
-        self.require_updated()
+        if self._q is None:
+            self.require_updated()
         view = self._q_view
         if view is None or view.base is not self._q:
             assert self._q is not None
@@ -83,20 +85,23 @@ class UpdatedKinematics:
         """
         jac = self._jac_world
         if jac is None:
-            self.require_updated()
+            if self._q is None:
+                self.require_updated()
             jac = self._jac_world = read_only(pin.getFrameJacobian(self.model, self.data, self._wrist_id, _LWA))
         return jac
 
     @property
     def world_R_wrist(self) -> np.ndarray:
         """``(3, 3)`` ``World_R_Wrist`` at the last update: a read-only view, refreshed in place by every update."""
-        self.require_updated()
+        if self._q is None:
+            self.require_updated()
         return self._R_wrist_view
 
     @property
     def world_p_wrist(self) -> np.ndarray:
         """``(3,)`` Wrist origin in World [m] at the last update: a read-only view, refreshed by every update."""
-        self.require_updated()
+        if self._q is None:
+            self.require_updated()
         return self._p_wrist_view
 
     @property
@@ -104,8 +109,7 @@ class UpdatedKinematics:
         """``(3, 3)`` read-only ``World_R_MRF = World_R_Wrist Wrist_R_MRF`` at the last update."""
         rot = self._world_R_mrf
         if rot is None:
-            self.require_updated()
-            rot = self._world_R_mrf = read_only(np.dot(self._world_R_wrist, self._wrist_R_mrf))
+            rot = self._mrf_frame()[0]
         return rot
 
     @property
@@ -116,9 +120,16 @@ class UpdatedKinematics:
         """
         r = self._mrf_lever
         if r is None:
-            self.require_updated()
-            r = self._mrf_lever = read_only(np.dot(self._world_R_wrist, self._mrf_offset))
+            r = self._mrf_frame()[1]
         return r
+
+    def _mrf_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """``World_R_MRF`` and the lever arm from one product ``World_R_Wrist [Wrist_R_MRF | Wrist_p_MRF]``."""
+        if self._q is None:
+            self.require_updated()
+        both = read_only(np.dot(self._world_R_wrist, self._wrist_M_mrf))  # (3, 4); its views are read-only too
+        self._world_R_mrf, self._mrf_lever = both[:, :3], both[:, 3]
+        return self._world_R_mrf, self._mrf_lever
 
     @property
     def world_p_mrf(self) -> np.ndarray:
@@ -136,21 +147,25 @@ class UpdatedKinematics:
         """
         return np.array(self.mrf_twist_values(qdot))
 
-    def mrf_twist_values(self, qdot: np.ndarray) -> tuple[float, ...]:
-        """:meth:`mrf_twist` as six floats ``(v_x, v_y, v_z, w_x, w_y, w_z)``.
+    def wrist_twist_values(self, qdot: np.ndarray) -> tuple[float, ...]:
+        """``J_W qdot`` as six floats: the wrist twist of ``(nv,)`` float64 rates, World axes [m/s, rad/s].
 
-        The last answer is kept for the same rates (a step asks for the rates' twist before and
-        after the safety layer, usually unchanged) until the next update or MRF definition.
+        The last answer is kept for the same rates (a step asks for the twist of its rates several
+        times: the safety layer's checks before and after its filters, the speed cap) until the
+        next update.
         """
         key = qdot.tobytes()
-        if key == self._twist_key:
-            return self._twist
-        vx, vy, vz, wx, wy, wz = np.dot(self.world_jacobian, qdot).tolist()
+        if key == self._wrist_key:
+            return self._wrist_twist
+        out = tuple(np.dot(self.world_jacobian, qdot).tolist())
+        self._wrist_key, self._wrist_twist = key, out
+        return out
+
+    def mrf_twist_values(self, qdot: np.ndarray) -> tuple[float, ...]:
+        """:meth:`mrf_twist` as six floats ``(v_x, v_y, v_z, w_x, w_y, w_z)``."""
+        vx, vy, vz, wx, wy, wz = self.wrist_twist_values(qdot)
         lever = self._lever
         if lever is None:
             lever = self._lever = tuple(self.mrf_lever.tolist())
         rx, ry, rz = lever
-        out = vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx), wx, wy, wz
-        self._twist_key, self._twist = key, out
-        return out
-
+        return vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx), wx, wy, wz

@@ -84,7 +84,16 @@ def load_model(path: str | Path) -> pin.Model:
     raise ModelLoadError(f"model file {str(p)!r} has extension {suffix!r}; allowed: .urdf, .xml, .mjcf")
 
 
-_IDENTITY3 = read_only(np.eye(3))
+#: The read-only ``(3, 3)`` identity :meth:`Arm.rotation_to` returns for World axes (and for a CRF
+#: whose axes are World's), so that callers may skip a product with it.
+IDENTITY3 = read_only(np.eye(3))
+_IDENTITY3 = IDENTITY3
+
+
+def _crf_rotation(world_T_crf: pin.SE3) -> np.ndarray:
+    """``CRF_R_World`` as a read-only array (:data:`IDENTITY3` itself for World-aligned axes)."""
+    rot = world_T_crf.rotation
+    return IDENTITY3 if np.array_equal(rot, IDENTITY3) else read_only(np.array(rot.T))
 
 
 class Arm(UpdatedKinematics):
@@ -319,7 +328,7 @@ class Arm(UpdatedKinematics):
         else:
             self._crf_fixed, self._crf_frame_id = as_se3(crf, "CRF pose World_T_CRF"), None
             self._world_T_crf = self._crf_fixed  # a fixed CRF needs no refresh by update_trusted
-            self._crf_R_world = read_only(np.array(self._crf_fixed.rotation.T))
+            self._crf_R_world = _crf_rotation(self._crf_fixed)
         self._definition_version += 1
         if self._q is not None:
             self._refresh_crf()
@@ -472,11 +481,11 @@ class Arm(UpdatedKinematics):
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:
             self._world_T_crf = self.data.oMf[self._crf_frame_id].copy()
-            self._crf_R_world = read_only(np.array(self._world_T_crf.rotation.T))
+            self._crf_R_world = _crf_rotation(self._world_T_crf)
         else:
             assert self._crf_fixed is not None  # invariant: exactly one of the two is set
             self._world_T_crf = self._crf_fixed
-            self._crf_R_world = read_only(np.array(self._crf_fixed.rotation.T))
+            self._crf_R_world = _crf_rotation(self._crf_fixed)
 
     def require_updated(self) -> None:
         """Raise :class:`KinematicsNotUpdatedError` unless :meth:`update` has been called."""
@@ -531,7 +540,8 @@ class Arm(UpdatedKinematics):
 
         Not changed by later updates (a new array, or one kept until the next update or definition).
         """
-        self.require_updated()
+        if self._q is None:
+            self.require_updated()
         if coords == "crf":
             return self._crf_R_world
         if coords == "mrf":

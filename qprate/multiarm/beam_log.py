@@ -18,6 +18,8 @@ from .result import CellStepResult
 if TYPE_CHECKING:
     from .beam_scene import BeamScene
 
+_G = tuple(_GRAVITY.tolist())
+
 
 
 
@@ -105,15 +107,18 @@ def record_step(log: BeamLog, scene: BeamScene, k: int, t: float, res: CellStepR
     log.time[k] = t
     log.f_des[k] = f_des
     d = scene.plant.data
-    sensors = scene.sensors
-    # Force part of the compensated reading (ToolLoad.compensate) in World axes on the beam:
-    # -World_R_S (f_S - m S_R_World g) = m g - World_R_S f_S.
+    (s1, s2) = scene.sensors
     xmat = d.site_xmat
-    fw = log.force_world[k]
-    for i, s in enumerate(sensors):
-        np.dot(xmat[s.site_id].reshape(3, 3), log.wrench_S[k, i, :3], out=fw[i])
-        np.subtract(s.tool.mass * _GRAVITY, fw[i], out=fw[i])
-    (f1x, f1y, f1z), (f2x, f2y, f2z) = np.dot(fw, d.xmat[scene.beam_body].reshape(3, 3)).tolist()  # beam axes
+    # Force part of the compensated reading (ToolLoad.compensate) in World axes on the beam:
+    # -World_R_S (f_S - m S_R_World g) = m g - World_R_S f_S (one arm's force_world row each).
+    fw1 = _applied_force(xmat[s1.site_id].tolist(), log.wrench_S[k, 0, :3].tolist(), s1.tool.mass)
+    fw2 = _applied_force(xmat[s2.site_id].tolist(), log.wrench_S[k, 1, :3].tolist(), s2.tool.mass)
+    log.force_world[k] = (fw1, fw2)
+    b = d.xmat[scene.beam_body].tolist()  # World_R_beam, row-major: beam axes are its columns
+    f1x, f1y, f1z = (fw1[0] * b[0] + fw1[1] * b[3] + fw1[2] * b[6], fw1[0] * b[1] + fw1[1] * b[4] + fw1[2] * b[7],
+                     fw1[0] * b[2] + fw1[1] * b[5] + fw1[2] * b[8])
+    f2x, f2y, f2z = (fw2[0] * b[0] + fw2[1] * b[3] + fw2[2] * b[6], fw2[0] * b[1] + fw2[1] * b[4] + fw2[2] * b[7],
+                     fw2[0] * b[2] + fw2[1] * b[5] + fw2[2] * b[8])
     log.internal[k] = (0.5 * (f1x - f2x), 0.5 * (f1y - f2y), 0.5 * (f1z - f2z))
     log.squeeze[k] = 0.5 * (f2x - f1x)
     div = res.divergence
@@ -126,9 +131,7 @@ def record_step(log: BeamLog, scene: BeamScene, k: int, t: float, res: CellStepR
         log.mrf_error[k] = shared.error
     elif isinstance(shared, SeparateMotion):
         log.arm_error[k] = shared.errors
-    qd = log.qdot[k]
-    for i, q in enumerate(res.qdot):
-        qd[i] = q
+    log.qdot[k] = res.qdot
     log.joint[k] = joint
     log.welded[k] = scene.grasped
     log.load_scale[k] = load_scale
@@ -136,3 +139,11 @@ def record_step(log: BeamLog, scene: BeamScene, k: int, t: float, res: CellStepR
     log.twist_mismatch[k] = res.twist_mismatch
     log.reestimated[k] = res.reestimated
     log.count = k + 1
+
+
+def _applied_force(r: list[float], f: list[float], mass: float) -> tuple[float, float, float]:
+    """``m g - World_R_S f`` for ``World_R_S`` row-major ``r`` (9 floats) and the sensed force ``f`` [N]."""
+    gx, gy, gz = _G
+    return (mass * gx - (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]),
+            mass * gy - (r[3] * f[0] + r[4] * f[1] + r[5] * f[2]),
+            mass * gz - (r[6] * f[0] + r[7] * f[1] + r[8] * f[2]))

@@ -226,7 +226,10 @@ class BeamScene:
     def grasped(self) -> bool:
         """Whether both welds are active."""
         active = self.plant.data.eq_active
-        return all(bool(active[w]) for w in self.welds)
+        for w in self.welds:
+            if not active[w]:
+                return False
+        return True
 
     def beam_pose(self) -> pin.SE3:
         """Plant-side ``World_T_beam`` (the beam's body frame, origin at its centre) [SE3, m]."""

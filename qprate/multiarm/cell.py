@@ -319,9 +319,17 @@ class Cell:
             CellModeError: in separate mode (there is no shared MRF).
         """
         self._require_joint("divergence")
-        if self.n == 2:  # from the arms' MRF poses of this update (no SE3 products)
+        if self.n == 2:  # from the arms' MRF poses of this update, in floats (no SE3 products)
             a, b = self.arms
-            return pair_divergence(a.world_p_mrf - b.world_p_mrf, a.world_R_mrf - b.world_R_mrf)
+            (ax, ay, az), (bx, by, bz) = a.world_p_mrf.tolist(), b.world_p_mrf.tolist()
+            (r0, r1, r2), (s0, s1, s2) = a.world_R_mrf.tolist(), b.world_R_mrf.tolist()
+            fro = 0.0
+            for u, v in ((r0, s0), (r1, s1), (r2, s2)):
+                dx, dy, dz = u[0] - v[0], u[1] - v[1], u[2] - v[2]
+                fro += dx * dx + dy * dy + dz * dz
+            dx, dy, dz = ax - bx, ay - by, az - bz
+            return Divergence(math.sqrt(dx * dx + dy * dy + dz * dz),
+                              2.0 * math.asin(min(math.sqrt(fro) / _TWO_SQRT2, 1.0)))
         return pose_divergence(self.mrf_poses())
 
     def reestimate(self, t: float | None = None, *, force: bool = False) -> ReestimateRecord | None:

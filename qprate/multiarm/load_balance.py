@@ -42,7 +42,6 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_array, as_bound_vector, as_vector, float_array, positive_scalar
-from .._fastmath import cross3
 from ..errors import (
     CellSizeError,
     InfeasibleWrenchError,
@@ -104,10 +103,10 @@ def weight_wrench(mass: float, com: np.ndarray, world_R_payload: np.ndarray, out
         world_R_payload: ``(3, 3)`` rotation of P in World.
         out: ``(6,)`` float64 array written in place (returned).
     """
-    f_g = world_R_payload.T @ GRAVITY
-    f_g *= mass
-    np.negative(f_g, out=out[:3])
-    cross3(com, f_g, out[3:], -1.0)
+    gx, gy, gz = np.dot(GRAVITY, world_R_payload).tolist()  # P_R_World g
+    fx, fy, fz = gx * mass, gy * mass, gz * mass
+    cx, cy, cz = com.tolist()
+    out[:] = (-fx, -fy, -fz, -(cy * fz - cz * fy), -(cz * fx - cx * fz), -(cx * fy - cy * fx))
     return out
 
 

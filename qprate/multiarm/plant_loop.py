@@ -254,6 +254,7 @@ class BeamCellLoop:
         self._arm_slices = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges))
         self._delta_all = self._delta.reshape(-1)  # a view: the offsets as the calibration holds them
         self._rows = np.zeros((2, 6))
+        self._all_servos = bool(np.array_equal(self._idx_all, np.arange(self.plant.n)))
         self._twists = np.zeros((2, 6))
         self._corrections = np.zeros((2, 6))
         self._f_p = np.zeros(6)
@@ -569,8 +570,13 @@ class BeamCellLoop:
         if res.reestimated:
             self._payload_T_grasps = self._grasps_after_reestimate()
             self._rebalance()
-        for i, arm in enumerate(arms):
-            plant.command(res.q_cmd[i] - self._delta[i], arm)
+        if self._all_servos:  # the arms' joints are the plant's servo joints, in plant order: one command
+            q_ref = np.concatenate(res.q_cmd)
+            q_ref -= self._delta_all
+            plant.command(q_ref)
+        else:
+            for i, arm in enumerate(arms):
+                plant.command(res.q_cmd[i] - self._delta[i], arm)
         record_step(log, self.scene, k, t, res, shared, fdes, self.load_scale, joint)
         log.cycle_time[k] = perf_counter() - wall
         wall = perf_counter()

@@ -194,6 +194,9 @@ class SafeCellController(SafetyLayer):
         """The validated command of a step (module doc, 1.)."""
         cell = self.cell
         joint = cell.mode == "joint"
+        if type(xdot_mrf) is np.ndarray and xdot_mrf.dtype == np.float64 and xdot_mrf.shape == (cell.n, 6) \
+                and finite_values(xdot_mrf) and coords in _COORDS:
+            return xdot_mrf.copy()  # one twist per arm, native and finite (the common case, either mode)
         if joint and np.ndim(xdot_mrf) == 2:  # one twist of the shared MRF per arm (e.g. with its FMA)
             x = as_array(xdot_mrf, (cell.n, 6), f"xdot_mrf (joint mode: one shared MRF twist, or one per arm, "
                                                 f"({cell.n}, 6))")
@@ -279,7 +282,7 @@ class SafeCellController(SafetyLayer):
             report = SpeedReport((1.0,) * n, (1.0,) * n, None, (float("nan"),) * n)
         for f in self.filters:
             f.filter_rates(ctl, plan)
-        replaced = tuple(g or z for g, z in zip(self.guard.replaced, self.zero_hold.held, strict=True))
+        replaced = tuple([g or z for g, z in zip(self.guard.replaced, self.zero_hold.held, strict=True)])
         return report, replaced, blocked
 
     def _mismatch(self, qdots: Sequence[np.ndarray]) -> float:
@@ -288,8 +291,9 @@ class SafeCellController(SafetyLayer):
         ``J_MRF,i qdot_i`` is arm ``i``'s wrist twist (World axes) shifted to the MRF origin by
         Eq. 1 (:meth:`qprate.Arm.mrf_twist`; the wrist Jacobians and offsets are the arms' of this update).
         """
-        if not all(finite_values(q) for q in qdots):
-            return float("inf")
+        for q in qdots:
+            if not finite_values(q):
+                return float("inf")
         return largest_difference([a.mrf_twist_values(q) for a, q in zip(self.cell.arms, qdots, strict=True)])
 
     def _holding(self, state: SafetyState, t: float) -> SafeCellStep:
@@ -301,7 +305,8 @@ class SafeCellController(SafetyLayer):
                 report: SpeedReport, replaced: Sequence[bool], blocked: Sequence[bool], before: float, t: float,
                 command_scale: float) -> SafeCellStep:
         """The step's record: each arm's solution after the safety layer (scaling, task error), states, factors."""
-        applied = tuple(0.0 if b else s for b, s in zip(blocked, report.applied, strict=True))
+        applied = tuple([0.0 if b else s for b, s in zip(blocked, report.applied, strict=True)]) if any(blocked) \
+            else report.applied
         rows = twist_rows(command, self.cell.n)
         # the arms' wrist Jacobians and MRF offsets of this update (after a re-estimation: the new offsets)
         tasks = [ArmTask(arm, row, coords, arm.world_jacobian, arm.mrf_lever)
@@ -312,7 +317,7 @@ class SafeCellController(SafetyLayer):
                                  res.failure, res.reestimated)
         else:
             res = dataclasses.replace(res, solutions=solutions)
-        states = tuple(singularity_state(st) for st in statuses)
+        states = tuple([singularity_state(st) for st in statuses])
         top = report.top if self.speed_filter is not None else (float("nan"),) * self.cell.n
         return SafeCellStep(res, max(states), states, tuple(statuses), applied, report.needed, report.limiting,
                             tuple(top), before, self.ramp.factor, t, command_scale)

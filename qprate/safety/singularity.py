@@ -246,7 +246,7 @@ class SingularityMonitor:
             return False
         t2 = (self._h_dec * (1.0 + 1e-6)) ** 2
         if _K is not None:  # the kernel's Cholesky proof, the one of its own singular threshold
-            proven = _K.sigma_above(jac, t2, self.measure != "sigma_min")
+            proven = _K.sigma_above(jac, t2, self.measure == "condition")
             if proven >= 0:
                 return proven == 1
         gram = np.dot(jac, jac.T)

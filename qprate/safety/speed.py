@@ -189,7 +189,7 @@ class SpeedCap:
         got = self._world_levers.get(id(arm))
         if got is None or got[0] is not arm or got[1] != arm.update_count:
             got = self._world_levers[id(arm)] = (arm, arm.update_count, np.dot(levers, arm.world_R_wrist.T).tolist())
-        vx, vy, vz, wx, wy, wz = np.dot(arm.world_jacobian, qdot).tolist()
+        vx, vy, vz, wx, wy, wz = arm.wrist_twist_values(qdot)
         out = []
         for rx, ry, rz in got[2]:
             ux, uy, uz = vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)

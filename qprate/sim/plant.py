@@ -209,6 +209,8 @@ class Plant:
         self.arms: dict[str, PlantArm] = self._find_arms()
         self._arm_index: dict[tuple[str, ...], np.ndarray] = {}
         self._arm_seen: dict[int, tuple[Arm, np.ndarray]] = {}
+        self._all_index = np.arange(self.n)
+        self._all_index.flags.writeable = False
 
         # Servo state (plant order), preallocated.
         self._ref_start = np.zeros(self.n)
@@ -329,7 +331,7 @@ class Plant:
             PlantError: a joint of the Arm has no servo in the plant.
         """
         if arm is None:
-            return np.arange(self.n)
+            return self._all_index
         if isinstance(arm, str):
             return self.arm(arm).index
         seen = self._arm_seen.get(id(arm))
@@ -432,6 +434,8 @@ class Plant:
         Returns:
             A new ``(n_arm,)`` array [rad].
         """
+        if arm is None:
+            return self._encoders()  # a new array in plant order
         return self._encoders()[self.joint_index(arm)]
 
     def command(self, q_cmd: np.ndarray, arm: Arm | str | None = None) -> None:

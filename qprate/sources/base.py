@@ -33,7 +33,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from .._checks import finite_values, float_array, nonnegative_vector
-from ..arm import _COORDS, Arm
+from ..arm import _COORDS, IDENTITY3, Arm
 from ..errors import FrameError, InvalidParameterError, NonFiniteInputError
 
 #: Coordinate frames a contribution may be expressed in (those of :meth:`qprate.Arm.rotation_to`).
@@ -94,13 +94,14 @@ def rotation_between(arm: Arm, coords_in: str, coords_out: str) -> np.ndarray:
     """``out_R_in`` (3, 3): rotation from the axes of ``coords_in`` to those of ``coords_out``.
 
     Taken from the arm's last :meth:`~qprate.Arm.update` as
-    ``out_R_World @ in_R_World^T``.
+    ``out_R_World @ in_R_World^T`` (read-only when one of them is the identity).
     """
     if coords_in == coords_out:
         return np.eye(3)
-    if coords_out == "world":
-        return arm.rotation_to(coords_in).T.copy()  # type: ignore[arg-type]
-    return np.dot(arm.rotation_to(coords_out), arm.rotation_to(coords_in).T)  # type: ignore[arg-type]
+    out_R = arm.rotation_to(coords_out)  # type: ignore[arg-type]
+    if out_R is IDENTITY3:  # World axes (or a CRF with World's axes)
+        return arm.rotation_to(coords_in).T  # type: ignore[arg-type]
+    return np.dot(out_R, arm.rotation_to(coords_in).T)  # type: ignore[arg-type]
 
 
 def change_coords(arm: Arm, vec: np.ndarray, coords_in: str, coords_out: str) -> np.ndarray:

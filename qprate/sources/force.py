@@ -128,7 +128,7 @@ class ForceSource(RateSource):
         self._bad = False
         self._sensor_cache: tuple[pin.Model, pin.SE3] | None = None
         self._maps_key: tuple | None = None
-        self._maps: tuple[np.ndarray, np.ndarray] = (np.zeros((6, 6)), np.zeros((6, 3)))
+        self._maps: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros((6, 6)), np.zeros((6, 3)), np.zeros((6, 3)))
 
     # ------------------------------------------------------------------ configuration
     @classmethod
@@ -253,8 +253,8 @@ class ForceSource(RateSource):
         """``MRF_T_S = inv(Wrist_T_MRF) Wrist_T_S``."""
         return arm.wrist_T_mrf.actInv(self._wrist_T_sensor(arm))
 
-    def _wrench_maps(self, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
-        """``(X, G)``, kept per MRF definition and tool.
+    def _wrench_maps(self, arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(X, G, X G)``, kept per MRF definition and tool.
 
         ``X`` (6, 6): the action of ``MRF_T_S`` on a wrench (``toDualActionMatrix``); ``G`` (6, 3): the
         tool's weight in S from gravity in Wrist axes, ``(m W_R_S^T, m [c]_x W_R_S^T)``.
@@ -266,7 +266,8 @@ class ForceSource(RateSource):
             gmap = np.empty((6, 3))
             gmap[:3] = self._tool_mass * s_R_w
             gmap[3:] = np.cross(self._tool_com, gmap[:3], axisb=0, axisc=0)
-            self._maps = (self.mrf_T_sensor(arm).toDualActionMatrix(), gmap)
+            action = self.mrf_T_sensor(arm).toDualActionMatrix()
+            self._maps = (action, gmap, np.dot(action, gmap))
             self._maps_key = key
         return self._maps
 
@@ -306,8 +307,10 @@ class ForceSource(RateSource):
     def _last_contact(self, arm: Arm) -> np.ndarray:
         """:meth:`contact_wrench` of the last reading, the cached array itself (not to be modified)."""
         key = (arm, self._readings, arm.update_count, arm.definition_version, self._tool_version)
-        if key != self._contact_key:
-            np.dot(self._wrench_maps(arm)[0], self.compensated(arm), out=self._contact)
+        if key != self._contact_key:  # X (F_S - G g_W) = X F_S - (X G) g_W, g_W = World_R_Wrist^T g
+            action, _, xg = self._wrench_maps(arm)
+            out = np.dot(action, self._reading, out=self._contact)
+            out -= np.dot(xg, np.dot(self._gravity, arm.world_R_wrist))
             self._contact_key = key
         return self._contact
 

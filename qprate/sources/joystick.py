@@ -42,7 +42,7 @@ from typing import Literal, Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_vector, nonnegative_vector, positive_scalar
+from .._checks import as_vector, finite_values, nonnegative_vector, positive_scalar
 from ..arm import Arm
 from ..errors import InputShapeError, InvalidParameterError, NonFiniteInputError, TraceFormatError
 from .base import (
@@ -344,7 +344,10 @@ class JoystickSource(RateSource):
         Raises:
             InputShapeError / NonFiniteInputError: malformed sample (state unchanged).
         """
-        u = as_vector(sample, 6, f"joystick sample of source {self.name!r}")
+        if type(sample) is np.ndarray and sample.shape == (6,) and sample.dtype == np.float64 and finite_values(sample):
+            u = sample  # native and finite: copied below
+        else:
+            u = as_vector(sample, 6, f"joystick sample of source {self.name!r}")
         t = self.now(t)
         if self._has_sample and t < self._t_sample:
             return False
