@@ -1,16 +1,26 @@
-"""What an :class:`~qprate.arm.Arm` derives from its kinematics once per update (the control loop's hot path).
+"""An :class:`~qprate.arm.Arm`'s kinematics at its last update: what it derives once per update, and Eq. 1.
 
 After every :meth:`~qprate.arm.Arm.update` (or ``update_trusted``) the quantities below are
 computed on first use and kept until the next update, or until the MRF is redefined: the wrist
 Jacobian in World axes, ``World_R_MRF``, the MRF lever arm of Eq. 1 and the MRF origin
 (``docs/equations.md``, "Frames" and Eq. 1). Each is a read-only array that is never changed
 afterwards (the next update makes new ones), so a caller may keep it for the step's records.
+Eq. 1 itself maps a commanded MRF twist to the wrist twist of the resolver's task
+(:meth:`UpdatedKinematics.mrf_twist_to_wrist`, :meth:`UpdatedKinematics.task`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pinocchio as pin
+
+from ._checks import as_vector
+
+if TYPE_CHECKING:
+    from .arm import Coords
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -19,6 +29,32 @@ def read_only(a: np.ndarray) -> np.ndarray:
     """``a`` with its write flag cleared (returned)."""
     a.setflags(write=False)
     return a
+
+
+@dataclass(frozen=True)
+class TwistTask:
+    """A wrist-twist tracking task ``J qdot ~= target`` for the resolvers.
+
+    Attributes:
+        jacobian: ``(6, nv)`` Jacobian of the Wrist origin relative to Base, in ``coords``.
+        target: ``(6,)`` commanded wrist twist in ``coords`` [m/s, rad/s] (from Eq. 1).
+        coords: name of the frame whose axes both halves are expressed in.
+    """
+
+    jacobian: np.ndarray
+    target: np.ndarray
+    coords: str
+
+
+#: The read-only ``(3, 3)`` identity that :meth:`~qprate.arm.Arm.rotation_to` returns for World axes (and
+#: for a CRF whose axes are World's), so that callers may skip a product with it.
+IDENTITY3 = read_only(np.eye(3))
+
+
+def crf_rotation(world_T_crf: pin.SE3) -> np.ndarray:
+    """``CRF_R_World`` as a read-only array (:data:`IDENTITY3` itself for World-aligned axes)."""
+    rot = world_T_crf.rotation
+    return IDENTITY3 if np.array_equal(rot, IDENTITY3) else read_only(np.array(rot.T))
 
 
 class UpdatedKinematics:
@@ -59,6 +95,12 @@ class UpdatedKinematics:
         self._p_mrf: np.ndarray | None = None
 
     def require_updated(self) -> None:  # pragma: no cover - Arm's own
+        raise NotImplementedError
+
+    def rotation_to(self, coords: Coords) -> np.ndarray:  # pragma: no cover - Arm's own
+        raise NotImplementedError
+
+    def jacobian(self, coords: Coords = "world", frame: str | None = None) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
     @property
@@ -169,3 +211,30 @@ class UpdatedKinematics:
             lever = self._lever = tuple(self.mrf_lever.tolist())
         rx, ry, rz = lever
         return vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx), wx, wy, wz
+
+    def mrf_twist_to_wrist(
+        self, xdot_mrf: np.ndarray, coords_in: Coords = "crf", coords_out: Coords = "world"
+    ) -> np.ndarray:
+        """Eq. 1: the wrist twist that produces a commanded MRF twist.
+
+        Args:
+            xdot_mrf: ``(6,)`` twist of the MRF origin relative to Base, in ``coords_in``
+                [m/s, rad/s].
+            coords_in: axes of ``xdot_mrf``.
+            coords_out: axes of the returned wrist twist.
+
+        Returns:
+            ``(6,)`` twist of the Wrist origin: ``w_W = w_M``, ``v_W = v_M - w_M x r`` with
+            ``r`` from the wrist origin to the MRF origin, rotated into ``coords_out``.
+        """
+        self.require_updated()
+        x = as_vector(xdot_mrf, 6, "xdot_mrf")
+        out_R_in = self.rotation_to(coords_out) @ self.rotation_to(coords_in).T
+        # SE3(R, p).act((v, w)) = (R v + p x R w, R w); with p = r in out axes this is Eq. 1.
+        shift = pin.SE3(out_R_in, self.rotation_to(coords_out) @ self.mrf_lever)
+        return shift.act(pin.Motion(x)).vector
+
+    def task(self, xdot_mrf: np.ndarray, coords: Coords = "crf") -> TwistTask:
+        """Build the resolver's task from a commanded MRF twist expressed in ``coords``."""
+        target = self.mrf_twist_to_wrist(xdot_mrf, coords_in=coords, coords_out=coords)
+        return TwistTask(self.jacobian(coords), target, coords)

@@ -23,14 +23,13 @@ limits refer to (``q`` itself when ``nq == nv``), :meth:`Arm.configuration` the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import pinocchio as pin
 
-from ._arm_kinematics import UpdatedKinematics, read_only
+from ._arm_kinematics import IDENTITY3, TwistTask, UpdatedKinematics, crf_rotation, read_only
 from ._checks import (
     as_bound_vector,
     as_se3,
@@ -47,21 +46,6 @@ __all__ = ["Arm", "Coords", "TwistTask", "as_se3", "load_model"]
 Coords = Literal["world", "base", "wrist", "crf", "mrf"]
 _COORDS: tuple[str, ...] = ("world", "base", "wrist", "crf", "mrf")
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-@dataclass(frozen=True)
-class TwistTask:
-    """A wrist-twist tracking task ``J qdot ~= target`` for the resolvers.
-
-    Attributes:
-        jacobian: ``(6, nv)`` Jacobian of the Wrist origin relative to Base, in ``coords``.
-        target: ``(6,)`` commanded wrist twist in ``coords`` [m/s, rad/s] (from Eq. 1).
-        coords: name of the frame whose axes both halves are expressed in.
-    """
-
-    jacobian: np.ndarray
-    target: np.ndarray
-    coords: str
 
 
 def load_model(path: str | Path) -> pin.Model:
@@ -82,18 +66,6 @@ def load_model(path: str | Path) -> pin.Model:
     except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError on parse errors
         raise ModelLoadError(f"model file {str(p)!r} could not be parsed: {exc}") from exc
     raise ModelLoadError(f"model file {str(p)!r} has extension {suffix!r}; allowed: .urdf, .xml, .mjcf")
-
-
-#: The read-only ``(3, 3)`` identity :meth:`Arm.rotation_to` returns for World axes (and for a CRF
-#: whose axes are World's), so that callers may skip a product with it.
-IDENTITY3 = read_only(np.eye(3))
-_IDENTITY3 = IDENTITY3
-
-
-def _crf_rotation(world_T_crf: pin.SE3) -> np.ndarray:
-    """``CRF_R_World`` as a read-only array (:data:`IDENTITY3` itself for World-aligned axes)."""
-    rot = world_T_crf.rotation
-    return IDENTITY3 if np.array_equal(rot, IDENTITY3) else read_only(np.array(rot.T))
 
 
 class Arm(UpdatedKinematics):
@@ -233,7 +205,7 @@ class Arm(UpdatedKinematics):
         self._definition_version = 0
         self._q: np.ndarray | None = None
         self._world_T_crf = pin.SE3.Identity()
-        self._crf_R_world: np.ndarray = _IDENTITY3
+        self._crf_R_world: np.ndarray = IDENTITY3
         self._init_derived()
 
     def _setup_coordinates(self) -> None:
@@ -328,7 +300,7 @@ class Arm(UpdatedKinematics):
         else:
             self._crf_fixed, self._crf_frame_id = as_se3(crf, "CRF pose World_T_CRF"), None
             self._world_T_crf = self._crf_fixed  # a fixed CRF needs no refresh by update_trusted
-            self._crf_R_world = _crf_rotation(self._crf_fixed)
+            self._crf_R_world = crf_rotation(self._crf_fixed)
         self._definition_version += 1
         if self._q is not None:
             self._refresh_crf()
@@ -481,11 +453,10 @@ class Arm(UpdatedKinematics):
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:
             self._world_T_crf = self.data.oMf[self._crf_frame_id].copy()
-            self._crf_R_world = _crf_rotation(self._world_T_crf)
-        else:
+            self._crf_R_world = crf_rotation(self._world_T_crf)
+        else:  # CRF_R_World was set with the fixed pose
             assert self._crf_fixed is not None  # invariant: exactly one of the two is set
             self._world_T_crf = self._crf_fixed
-            self._crf_R_world = _crf_rotation(self._crf_fixed)
 
     def require_updated(self) -> None:
         """Raise :class:`KinematicsNotUpdatedError` unless :meth:`update` has been called."""
@@ -536,10 +507,7 @@ class Arm(UpdatedKinematics):
         return self._world_T_crf.actInv(world_T_base * base_T_wrist * self._wrist_T_mrf)
 
     def rotation_to(self, coords: Coords) -> np.ndarray:
-        """``k_R_World``: rotation from World axes to the axes of frame ``coords`` (read-only ``(3, 3)``).
-
-        Not changed by later updates (a new array, or one kept until the next update or definition).
-        """
+        """``k_R_World`` ``(3, 3)``: rotation from World axes to those of ``coords`` (never changed afterwards)."""
         if self._q is None:
             self.require_updated()
         if coords == "crf":
@@ -547,7 +515,7 @@ class Arm(UpdatedKinematics):
         if coords == "mrf":
             return self.world_R_mrf.T
         if coords == "world":
-            return _IDENTITY3
+            return IDENTITY3
         if coords == "base":
             return self.data.oMf[self._base_id].rotation.T.copy()
         if coords == "wrist":
@@ -571,34 +539,6 @@ class Arm(UpdatedKinematics):
             return j_world
         rot = pin.SE3(self.rotation_to(coords), np.zeros(3))
         return rot.toActionMatrix() @ j_world
-
-    def mrf_twist_to_wrist(
-        self, xdot_mrf: np.ndarray, coords_in: Coords = "crf", coords_out: Coords = "world"
-    ) -> np.ndarray:
-        """Eq. 1: the wrist twist that produces a commanded MRF twist.
-
-        Args:
-            xdot_mrf: ``(6,)`` twist of the MRF origin relative to Base, in ``coords_in``
-                [m/s, rad/s].
-            coords_in: axes of ``xdot_mrf``.
-            coords_out: axes of the returned wrist twist.
-
-        Returns:
-            ``(6,)`` twist of the Wrist origin: ``w_W = w_M``, ``v_W = v_M - w_M x r`` with
-            ``r`` from the wrist origin to the MRF origin, rotated into ``coords_out``.
-        """
-        self.require_updated()
-        x = as_vector(xdot_mrf, 6, "xdot_mrf")
-        out_R_in = self.rotation_to(coords_out) @ self.rotation_to(coords_in).T
-        world_r = self.data.oMf[self._wrist_id].rotation @ self._wrist_T_mrf.translation
-        # SE3(R, p).act((v, w)) = (R v + p x R w, R w); with p = r in out axes this is Eq. 1.
-        shift = pin.SE3(out_R_in, self.rotation_to(coords_out) @ world_r)
-        return shift.act(pin.Motion(x)).vector
-
-    def task(self, xdot_mrf: np.ndarray, coords: Coords = "crf") -> TwistTask:
-        """Build the resolver's task from a commanded MRF twist expressed in ``coords``."""
-        target = self.mrf_twist_to_wrist(xdot_mrf, coords_in=coords, coords_out=coords)
-        return TwistTask(self.jacobian(coords), target, coords)
 
     def integrate(self, q: np.ndarray, qdot: np.ndarray, dt: float) -> np.ndarray:
         """``(nq,)`` configuration after ``dt`` [s] at ``(nv,)`` rates ``qdot``: ``pinocchio.integrate``."""

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._checks import as_array, as_vector, positive_scalar
+from .._checks import as_array, as_vector, finite_values, positive_scalar
 from .._fastmath import largest_difference
 from ..arm import _COORDS, Coords
 from ..control import checked_configuration, checked_coords, checked_twist
@@ -62,13 +62,24 @@ def make_resolvers(spec: Any, n: int) -> list[Any]:
     return out
 
 
-def check_twists(cell: Cell, xdot: Any) -> np.ndarray:
+def check_twists(cell: Cell, xdot: Any, out: np.ndarray | None = None) -> np.ndarray:
     """``(n, 6)`` per-arm twists: the one ``(6,)`` twist repeated (joint mode), or ``(n, 6)`` (separate).
+
+    Args:
+        cell: the cell (its mode decides the shape).
+        xdot: the command [m/s, rad/s].
+        out: optional ``(n, 6)`` float64 buffer for a joint-mode twist (written and returned).
 
     Raises:
         InputShapeError / NonFiniteInputError: wrong shape for the cell's mode.
     """
     if cell.mode == "joint":
+        if out is not None:
+            if not (type(xdot) is np.ndarray and xdot.shape == (6,) and xdot.dtype == np.float64
+                    and finite_values(xdot)):
+                xdot = as_vector(xdot, 6, "xdot_mrf (joint mode: one shared MRF twist)")
+            out[:] = xdot
+            return out
         x = as_vector(xdot, 6, "xdot_mrf (joint mode: one shared MRF twist)")
         return np.broadcast_to(x, (cell.n, 6))
     return as_array(xdot, (cell.n, 6), f"xdot_mrf (separate mode: one twist per arm, ({cell.n}, 6))")

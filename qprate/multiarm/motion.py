@@ -20,7 +20,6 @@ import pinocchio as pin
 
 from .._checks import as_array, positive_scalar
 from ..errors import CellModeError, CellSizeError, InputShapeError, InvalidParameterError
-from ..sources.base import change_coords
 from ..sources.joystick import JoystickSource
 from .cell import Cell
 
@@ -186,8 +185,7 @@ class SeparateMotion:
             self._out[i] = m.twist(t, arm.world_T_mrf)
             self.errors[i] = m.error
             if js is not None:
-                out = js.contribution(arm, t)
-                self.joystick_rates[i] = change_coords(arm, out.rate, out.coords, "crf") if out.valid else 0.0
+                js.contribution_into(arm, t, "crf", self.joystick_rates[i])  # zero when the stick gives nothing
                 self._out[i] += self.joystick_rates[i]
         return self._out
 

@@ -90,7 +90,6 @@ servos and the F/T readings change gradually instead of in one step.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable, Sequence
 from time import perf_counter
 from typing import Any
@@ -98,12 +97,11 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .._checks import finite_values, positive_scalar
+from .._checks import positive_scalar
 from ..arm import Arm
 from ..control.protocols import CellController
 from ..errors import CellModeError, CellSizeError, InvalidParameterError
 from ..models import load_arm
-from ..sources.base import change_coords
 from ..sources.force import ForceSource
 from .beam_log import BeamLog, held_result, record_step
 from .beam_scene import BEAM_GRASPS, BEAM_MASS, PREFIXES, BeamScene
@@ -250,13 +248,10 @@ class BeamCellLoop:
         self.log = BeamLog(steps)
         self._idx = [self.plant.joint_index(a) for a in self.arms]
         self._idx_all = np.concatenate(self._idx)
-        edges = np.cumsum([0, *(len(i) for i in self._idx)])
-        self._arm_slices = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges))
+        self._arm_slices = (slice(0, len(self._idx[0])), slice(len(self._idx[0]), len(self._idx_all)))
         self._delta_all = self._delta.reshape(-1)  # a view: the offsets as the calibration holds them
-        self._rows = np.zeros((2, 6))
         self._all_servos = bool(np.array_equal(self._idx_all, np.arange(self.plant.n)))
-        self._twists = np.zeros((2, 6))
-        self._corrections = np.zeros((2, 6))
+        self._rows, self._twists, self._corrections = np.zeros((3, 2, 6))  # per-step (2, 6) buffers
         self._f_p = np.zeros(6)
         self._fdes = np.zeros((2, 6))
         #: ``(6,)`` extra wrench the arms are to apply to the beam on top of carrying it (MRF
@@ -527,7 +522,7 @@ class BeamCellLoop:
             for arm, q in zip(arms, qs, strict=True):
                 arm.update_trusted(q)  # encoder readings: finite floats; the supervisor checks them again
         joint = cell.mode == "joint"
-        xs = self._shared_rows(shared(t, cell), joint)  # (2, 6): the shared twist repeated, or one per arm
+        xs = check_twists(cell, shared(t, cell), self._rows)  # (2, 6): the shared twist repeated, or one per arm
         k = log.count
         wrench = log.wrench_S[k]
         forces = self.forces
@@ -549,8 +544,7 @@ class BeamCellLoop:
             fs.set_desired(fdes[i])
             np.negative(fs.contact_wrench(arm), out=f_mrf[i])  # F_MRF,i = -contact (applied_wrench)
             if self.fma:
-                out = fs.contribution(arm, t)
-                corr[i] = change_coords(arm, out.rate, out.coords, "crf")
+                fs.contribution_into(arm, t, "crf", corr[i])
             else:
                 corr[i] = 0.0
         np.add(xs, corr, out=self._twists)
@@ -584,14 +578,6 @@ class BeamCellLoop:
         log.physics_time[k] = perf_counter() - wall
         self.last = res
         return res
-
-    def _shared_rows(self, x: Any, joint: bool) -> np.ndarray:
-        """``(2, 6)`` per-arm twists of a command (:func:`check_twists`): a valid ``(6,)`` array into a buffer."""
-        if joint and type(x) is np.ndarray and x.shape == (6,) and x.dtype == np.float64 and finite_values(x):
-            rows = self._rows
-            rows[:] = x
-            return rows
-        return check_twists(self.cell, x)
 
     def _grasps_after_reestimate(self) -> list[pin.SE3]:
         mrf = self.cell.world_T_mrf()

@@ -40,12 +40,17 @@ same step with phase 1 taken first, so that a control loop computes each arm's k
 and its input sources (e.g. FMA, which needs the MRF poses) use them before the command is
 formed (``docs/architecture.md``, the three-phase step).
 
-**Cost.** Within a step the kinematics do not change, so each arm's wrist Jacobian and MRF
-offset are taken once (the closed-chain residual is the wrist twist shifted by Eq. 1, no MRF
-Jacobian); the singularity filter takes an SVD only inside the decelerate band
-(:meth:`~qprate.safety.SingularityMonitor.proves_normal`), the speed cap evaluates the chord
-only when its bound does not prove it within the cap (:meth:`~qprate.safety.SpeedCap.chord_bound`),
-and the step's per-arm reports are built on first access (:class:`~qprate.safety.state.SafeSolutions`).
+**Cost.** Within a step the kinematics do not change: each arm's wrist Jacobian, MRF lever arm
+and ``World_R_MRF`` are computed once per update by the arm (:attr:`qprate.Arm.world_jacobian`,
+:attr:`qprate.Arm.mrf_lever`), and so is the wrist twist of a rate vector
+(:meth:`qprate.Arm.wrist_twist_values`), which the closed-chain residuals before and after the
+filters (the wrist twist shifted by Eq. 1, no MRF Jacobian) and the speed cap's tool-point speeds
+share. The library's cell controllers take the validated readings without checking them again.
+The singularity filter takes an SVD only inside the decelerate band
+(:meth:`~qprate.safety.SingularityMonitor.proves_normal`, the compiled kernel's Cholesky test), the
+speed cap evaluates the chord only when its bound does not prove it within the cap
+(:meth:`~qprate.safety.SpeedCap.chord_bound`), and the step's per-arm reports are built on first
+access (:class:`~qprate.safety.state.SafeSolutions`).
 """
 
 from __future__ import annotations
@@ -260,8 +265,8 @@ class SafeCellController(SafetyLayer):
         return self._report(res, command, coords, statuses, report, replaced, blocked, before, t, command_scale)
 
     def _check_measured(self, q_measured: Any) -> list[np.ndarray]:
-        if isinstance(q_measured, (str, bytes)) or not hasattr(q_measured, "__len__") \
-                or not hasattr(q_measured, "__iter__"):
+        if type(q_measured) is not list and (isinstance(q_measured, (str, bytes)) or not hasattr(q_measured, "__len__")
+                                             or not hasattr(q_measured, "__iter__")):
             raise CellSizeError(f"q_measured must hold one configuration per arm ({self.cell.n}); "
                                 f"got {type(q_measured).__name__}")
         return cell_configurations(self.cell, q_measured)
@@ -307,9 +312,9 @@ class SafeCellController(SafetyLayer):
         """The step's record: each arm's solution after the safety layer (scaling, task error), states, factors."""
         applied = tuple([0.0 if b else s for b, s in zip(blocked, report.applied, strict=True)]) if any(blocked) \
             else report.applied
-        rows = twist_rows(command, self.cell.n)
+        rows = twist_rows(np.array(command, dtype=float), self.cell.n)  # one copy, rows kept by the tasks
         # the arms' wrist Jacobians and MRF offsets of this update (after a re-estimation: the new offsets)
-        tasks = [ArmTask(arm, row, coords, arm.world_jacobian, arm.mrf_lever)
+        tasks = [ArmTask(arm, row, coords, arm.world_jacobian, arm.mrf_lever, copy=False)
                  for arm, row in zip(self.cell.arms, rows, strict=True)]
         solutions = SafeSolutions(res.solutions, res.qdot, applied, replaced, tasks)
         if type(res) is CellStepResult:

@@ -101,7 +101,11 @@ def cell_configurations(cell: Any, q: Any) -> list[np.ndarray]:
         CellSizeError / InputShapeError / NonFiniteInputError: a malformed argument (named).
     """
     if _K is not None and isinstance(q, (list, tuple)) and len(q) == cell.n:
-        arms = cell.arms
-        if all(a.nq == a.nv and _K.finite_vector(qi, a.nq) for a, qi in zip(arms, q, strict=True)):
-            return [qi.copy() for qi in q]
+        out = []
+        for a, qi in zip(cell.arms, q, strict=True):
+            if a.nq != a.nv or not _K.finite_vector(qi, a.nq):
+                break
+            out.append(qi.copy())
+        else:
+            return out
     return cell.check_configurations(q, "q_measured")

@@ -94,15 +94,10 @@ class SingularityStatus:
     @classmethod
     def deferred(cls, jac: np.ndarray, measure: str) -> SingularityStatus:
         """A NORMAL status whose measures are computed from ``jac`` (``(6, nv)``, kept) on first access."""
-        st = cls.__new__(cls)
-        _set = object.__setattr__
-        _set(st, "level", SingularityLevel.NORMAL)
-        _set(st, "_sv", None)
-        _set(st, "_jac", jac)
-        _set(st, "_measure", measure)
-        _set(st, "scale", 1.0)
-        _set(st, "reducing", False)
-        _set(st, "removed", 0.0)
+        st = _SET_NEW(_DeferredStatus)
+        _SET(st, "_sv", None)
+        _SET(st, "_jac", jac)
+        _SET(st, "_measure", measure)
         return st
 
     def _values(self) -> tuple[float, float, float]:
@@ -151,6 +146,20 @@ class SingularityStatus:
         lv, smin, cond, health, scale, red, rem = self._key()
         return (f"SingularityStatus(level={lv!r}, sigma_min={smin!r}, condition={cond!r}, health={health!r}, "
                 f"scale={scale!r}, reducing={red!r}, removed={rem!r})")
+
+
+class _DeferredStatus(SingularityStatus):
+    """A NORMAL :class:`SingularityStatus` proven without an SVD (:meth:`SingularityStatus.deferred`)."""
+
+    __slots__ = ()
+    level = SingularityLevel.NORMAL  # type: ignore[assignment]
+    scale = 1.0  # type: ignore[assignment]
+    reducing = False  # type: ignore[assignment]
+    removed = 0.0  # type: ignore[assignment]
+
+
+_SET = object.__setattr__
+_SET_NEW = object.__new__
 
 
 class SingularityMonitor:

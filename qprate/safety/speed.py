@@ -249,11 +249,14 @@ def _chord_bound(reach: float | None, arm: Arm, q: np.ndarray, qdot: np.ndarray,
     """:meth:`SpeedCap.chord_bound` for a chain of reach ``reach`` [m] (None: not all revolute, inf)."""
     if reach is None:
         return float("inf")
-    # |x|_1 <= sqrt(nv) |x|_2 (one dot product each, no reduction over absolute values)
-    rate = math.sqrt(qdot.shape[0] * float(np.dot(qdot, qdot)))
-    d = q - arm.q_view
-    offset = math.sqrt(d.shape[0] * float(np.dot(d, d)))
-    return top + reach * rate * (offset + 0.5 * rate * dt)
+    # |x|_1 <= sqrt(nv) |x|_2 (sums of squares, no reduction over absolute values)
+    rate2 = off2 = 0.0
+    for x, a, b in zip(qdot.tolist(), q.tolist(), arm.q_view.tolist(), strict=True):
+        rate2 += x * x
+        off2 += (a - b) * (a - b)
+    n = qdot.shape[0]
+    rate = math.sqrt(n * rate2)
+    return top + reach * rate * (math.sqrt(n * off2) + 0.5 * rate * dt)
 
 
 def _reach(model: pin.Model, points: Sequence[tuple[int, np.ndarray]]) -> float | None:

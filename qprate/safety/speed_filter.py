@@ -67,9 +67,8 @@ class SpeedCapFilter:
         cap, dt, n = self.cap, float(controller.dt), len(plans)
         needed, top = [1.0] * n, [0.0] * n
         for i, (arm, p) in enumerate(zip(arms, plans, strict=True)):
-            if not is_zero(p.qdot):
-                needed[i], speeds = cap.scale_list(arm, p.qdot, starts[i], dt)
-                top[i] = max(speeds)
+            needed[i], speeds = cap.scale_list(arm, p.qdot, starts[i], dt)  # zero rates: (1, zero speeds)
+            top[i] = max(speeds)
         limiting: int | None = None
         if joint:
             s = min(needed)

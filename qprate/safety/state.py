@@ -138,17 +138,18 @@ class ArmTask:
         jac: the arm's ``(6, nv)`` wrist Jacobian in World axes at this update (kept, not copied;
             default :attr:`qprate.Arm.world_jacobian`).
         r: ``(3,)`` wrist origin to MRF origin in World axes [m] (kept; default :attr:`qprate.Arm.mrf_lever`).
+        copy: copy ``row`` (False: the caller hands over a float64 array it no longer changes).
     """
 
     __slots__ = ("_jac", "_r", "_rot", "_row")
 
     def __init__(self, arm: Any, row: np.ndarray, coords: str, jac: np.ndarray | None = None,
-                 r: np.ndarray | None = None) -> None:
+                 r: np.ndarray | None = None, *, copy: bool = True) -> None:
         # jac, r and the rotation are arrays the arm never changes afterwards (its per-update values)
         self._jac = arm.world_jacobian if jac is None else jac
         self._rot = arm.rotation_to(coords)
         self._r = arm.mrf_lever if r is None else r
-        self._row = np.array(row, dtype=float)
+        self._row = np.array(row, dtype=float) if copy else row
 
     def error(self, qdot: np.ndarray) -> float:
         """``|J qdot - X|`` [mixed m/s, rad/s] for ``(nv,)`` rates [rad/s]."""

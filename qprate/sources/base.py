@@ -32,8 +32,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .._arm_kinematics import IDENTITY3
 from .._checks import finite_values, float_array, nonnegative_vector
-from ..arm import _COORDS, IDENTITY3, Arm
+from ..arm import _COORDS, Arm
 from ..errors import FrameError, InvalidParameterError, NonFiniteInputError
 
 #: Coordinate frames a contribution may be expressed in (those of :meth:`qprate.Arm.rotation_to`).
@@ -260,23 +261,50 @@ class RateSource(ABC):
         Returns:
             A :class:`SourceOutput` in :attr:`coords`; zero when disabled or invalid.
         """
-        t = self.now(t)
+        rate, status = self._evaluate(arm, self.now(t))
+        if rate is None:
+            return SourceOutput.zero(self._coords, status)
+        rate.flags.writeable = False
+        return SourceOutput(rate, self._coords, True, STATUS_OK)
+
+    def contribution_into(self, arm: Arm, t: float | None, coords: str, out: np.ndarray) -> str:
+        """:meth:`contribution` re-expressed in ``coords`` (:func:`change_coords`), written into ``out``.
+
+        Args:
+            arm: as :meth:`contribution`.
+            t: as :meth:`contribution`.
+            coords: the axes of the result, one of :data:`COORDS`.
+            out: ``(6,)`` float64 array, C-contiguous: the contribution in ``coords`` (zero when invalid).
+
+        Returns:
+            The status (``"ok"`` when valid).
+        """
+        rate, status = self._evaluate(arm, self.now(t))
+        if rate is None:
+            out[:] = 0.0
+        elif coords == self._coords:
+            out[:] = rate
+        else:
+            np.dot(rate.reshape(2, 3), rotation_between(arm, self._coords, coords).T, out=out.reshape(2, 3))
+        return status
+
+    def _evaluate(self, arm: Arm, t: float) -> tuple[np.ndarray | None, str]:
+        """``(K_s * u, "ok")`` at the validated time ``t``, or ``(None, status)`` when the source contributes zero."""
         if not self._enabled:
             self._on_invalid(t)
-            return SourceOutput.zero(self._coords, STATUS_DISABLED)
+            return None, STATUS_DISABLED
         raw = self._raw
         raw[:] = 0.0
         status = self._command(arm, t, raw)
         if status != STATUS_OK:
             self._on_invalid(t)
-            return SourceOutput.zero(self._coords, status)
+            return None, status
         rate = self._gains * raw
         if not finite_values(rate):
             self._on_invalid(t)
-            return SourceOutput.zero(self._coords, STATUS_NON_FINITE)
+            return None, STATUS_NON_FINITE
         self._shape(rate, t)
-        rate.flags.writeable = False
-        return SourceOutput(rate, self._coords, True, STATUS_OK)
+        return rate, STATUS_OK
 
     def rate(self, arm: Arm) -> np.ndarray:
         """(6,) contribution in CRF coordinates at the clock's time (the runner's ``Source`` protocol)."""

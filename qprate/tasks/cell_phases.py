@@ -55,7 +55,6 @@ from ..multiarm.beam_insertion import ARM_NAMES, MARKER_LENGTH, load_image
 from ..multiarm.beam_scene import PREFIXES, GraspError
 from ..multiarm.plant_loop import SeparateMotion, SharedMotion, hold, minimum_jerk
 from ..sim.camera import Camera
-from ..sources.base import change_coords
 from ..sources.joystick import JoystickSource, trace_from_segments
 from ..sources.vision import MarkerDetector, VisionSource
 from .cell_report import PhaseReport
@@ -84,8 +83,7 @@ def position_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport
     def shared(t: float, c: Any) -> np.ndarray:
         np.copyto(shared_buf, motion(t, c))
         if joy is not None:
-            out = joy.contribution(arm0, t)
-            joy_rate[:] = change_coords(arm0, out.rate, out.coords, "crf") if out.valid else 0.0
+            joy.contribution_into(arm0, t, "crf", joy_rate)  # zero when the stick gives nothing
             np.add(shared_buf, joy_rate, out=shared_buf)
         return shared_buf
 
@@ -278,11 +276,7 @@ def vision_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) 
     err = [np.nan, np.nan]
 
     def shared(t: float, c: Any) -> np.ndarray:
-        out = source.contribution(arm, t)
-        if out.valid:
-            shared_buf[:] = change_coords(arm, out.rate, out.coords, "crf")
-        else:
-            shared_buf[:] = 0.0
+        source.contribution_into(arm, t, "crf", shared_buf)  # zero without a valid measurement
         return shared_buf
 
     held_images = Hold(round(spec.hold / period))
