@@ -82,7 +82,7 @@ class UpdatedKinematics:
         self._mrf_redefined()
 
     def _updated(self) -> None:
-        """Called by every update: forget what was derived from the previous kinematics."""
+        """Every update: forget what was derived from the previous kinematics (inline in ``update_trusted``)."""
         self._updates += 1
         self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
 

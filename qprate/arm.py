@@ -448,7 +448,8 @@ class Arm(UpdatedKinematics):
             mine[:] = q
         if self._crf_frame_id is not None:
             self._refresh_crf()
-        self._updated()
+        self._updates += 1  # UpdatedKinematics._updated, inline on this hot path
+        self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
 
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:

@@ -331,24 +331,6 @@ static int solve_coupled(RateKernel *self) {
 
 /* ------------------------------------------------------------------ the step */
 
-/* q_out = q + qdot dt from the rates in the caller's qdot buffer (as solved, or changed by rate
- * filters); in QP mode a joint that is not recovering (flags row 2) is clamped into its limits
- * exactly (the box keeps it inside up to rounding). The rates are copied to the committed buffer. */
-static void integrate_rates(RateKernel *self, const double *q, double dt, double *qout) {
-    const int n = self->n;
-    const double *qd = self->qdot;
-    const unsigned char *recov = self->flags + 2 * n;
-    for (int i = 0; i < n; i++) {
-        double v = q[i] + qd[i] * dt;
-        if (self->mode == MODE_QP && !recov[i]) {
-            v = v > self->q_min[i] ? v : self->q_min[i];
-            v = v < self->q_max[i] ? v : self->q_max[i];
-        }
-        qout[i] = v;
-    }
-    if (self->committed != NULL) memcpy(self->committed, qd, sizeof(double) * n);
-}
-
 /* integrate(q, dt): q (the stacked configuration, a native writable float64 (n,) array) becomes
  * q + qdot dt (integrate_rates); returns 0, or -1 for a malformed argument (nothing written). */
 static PyObject *kernel_integrate(RateKernel *self, PyObject *const *args, Py_ssize_t nargs) {

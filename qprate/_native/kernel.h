@@ -157,7 +157,7 @@ int bind_lapack(void);
 PyObject *first_bad_twist(PyObject *mod, PyObject *o);
 PyObject *finite_vector(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
 PyObject *finite_matrix(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
-PyObject *sigma_above(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
+PyObject *sigma_above(PyObject *mod, PyObject *const *args, Py_ssize_t nargs); /* linalg.c */
 
 /* task.c */
 int parse_blocks(RateKernel *self, PyObject *sizes_o, PyObject *cols_o, int *maxb_out);
@@ -168,5 +168,6 @@ void reference_block(RateKernel *self, int b, int z_nonzero);
 void closed_chain_rows(RateKernel *self);
 int verify_blocks(RateKernel *self, const double *x, const double *lam_eq);
 void write_outputs(RateKernel *self, const double *x);
+void integrate_rates(RateKernel *self, const double *q, double dt, double *qout);
 
 #endif

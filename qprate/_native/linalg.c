@@ -230,3 +230,31 @@ int bind_lapack(void) {
     return 0;
 }
 
+
+/* sigma_above(J, t2, relative): 1 when the Cholesky factorisation of J J^T - t2 I (t2 times
+ * trace(J J^T) when relative) exists, which proves sigma_min(J) > sqrt(t2) (relative: sigma_min^2 >
+ * t2 trace(J J^T) >= t2 sigma_max^2); 0 when it does not (nothing proven, also for fewer than 6
+ * columns); -1 when J is no native float64 (6, m) array. The proof assemble_block makes for the
+ * singular threshold. */
+PyObject *sigma_above(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) { PyErr_SetString(PyExc_TypeError, "sigma_above(J, t2, relative)"); return NULL; }
+    double t2 = PyFloat_AsDouble(args[1]);
+    if (t2 == -1.0 && PyErr_Occurred()) return NULL;
+    const int relative = PyObject_IsTrue(args[2]);
+    if (relative < 0) return NULL;
+    if (!PyArray_Check(args[0]) || PyArray_NDIM((PyArrayObject *)args[0]) != 2) return PyLong_FromLong(-1);
+    const Py_ssize_t m = PyArray_DIMS((PyArrayObject *)args[0])[1];
+    In2 a;
+    if (get_in(args[0], 6, m, &a)) return PyLong_FromLong(-1);
+    if (m < 6) return PyLong_FromLong(0);
+    double g[36], inv[6];
+    for (int r = 0; r < 6; r++)
+        for (int c = r; c < 6; c++) {
+            double acc = 0.0;
+            for (Py_ssize_t j = 0; j < m; j++) acc += at2(&a, r, j) * at2(&a, c, j);
+            g[r + 6 * c] = g[c + 6 * r] = acc;
+        }
+    if (relative) t2 *= g[0] + g[7] + g[14] + g[21] + g[28] + g[35];
+    for (int r = 0; r < 6; r++) g[7 * r] -= t2;
+    return PyLong_FromLong(chol6(g, inv) == 0 ? 1 : 0);
+}

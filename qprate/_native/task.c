@@ -2,7 +2,8 @@
  * One step's problem, block by block (see kernel.h and docs/qp.md): the task in the requested
  * axes with Eq. 1, the joint-rate box, conditioning, the Hessian and linear term of the
  * specification in qprate/qp/spec.py, the reference mode's rates (Eq. 2 / Eq. 7), the coupled
- * cell's closed-chain rows, the verification of an answer and the outputs.
+ * cell's closed-chain rows, the verification of an answer and the outputs (rates, and the
+ * integrated angles of a fused step or a commit).
  */
 #include "kernel.h"
 
@@ -496,35 +497,6 @@ PyObject *finite_vector(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssiz
 }
 
 
-/* sigma_above(J, t2, relative): 1 when the Cholesky factorisation of J J^T - t2 I (t2 times
- * trace(J J^T) when relative) exists, which proves sigma_min(J) > sqrt(t2) (relative: sigma_min^2 >
- * t2 trace(J J^T) >= t2 sigma_max^2); 0 when it does not (nothing proven, also for fewer than 6
- * columns); -1 when J is no native float64 (6, m) array. The proof assemble_block makes for the
- * singular threshold. */
-PyObject *sigma_above(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 3) { PyErr_SetString(PyExc_TypeError, "sigma_above(J, t2, relative)"); return NULL; }
-    double t2 = PyFloat_AsDouble(args[1]);
-    if (t2 == -1.0 && PyErr_Occurred()) return NULL;
-    const int relative = PyObject_IsTrue(args[2]);
-    if (relative < 0) return NULL;
-    if (!PyArray_Check(args[0]) || PyArray_NDIM((PyArrayObject *)args[0]) != 2) return PyLong_FromLong(-1);
-    const Py_ssize_t m = PyArray_DIMS((PyArrayObject *)args[0])[1];
-    In2 a;
-    if (get_in(args[0], 6, m, &a)) return PyLong_FromLong(-1);
-    if (m < 6) return PyLong_FromLong(0);
-    double g[36], inv[6];
-    for (int r = 0; r < 6; r++)
-        for (int c = r; c < 6; c++) {
-            double acc = 0.0;
-            for (Py_ssize_t j = 0; j < m; j++) acc += at2(&a, r, j) * at2(&a, c, j);
-            g[r + 6 * c] = g[c + 6 * r] = acc;
-        }
-    if (relative) t2 *= g[0] + g[7] + g[14] + g[21] + g[28] + g[35];
-    for (int r = 0; r < 6; r++) g[7 * r] -= t2;
-    return PyLong_FromLong(chol6(g, inv) == 0 ? 1 : 0);
-}
-
-
 /* Block layout of a kernel: sizes (one per arm) and, optionally, the Jacobian columns of each. */
 int parse_blocks(RateKernel *self, PyObject *sizes_o, PyObject *cols_o, int *maxb_out) {
     if (!PyTuple_Check(sizes_o) || PyTuple_GET_SIZE(sizes_o) < 1 || PyTuple_GET_SIZE(sizes_o) > MAX_BLOCKS) {
@@ -589,3 +561,21 @@ int parse_blocks(RateKernel *self, PyObject *sizes_o, PyObject *cols_o, int *max
     return 0;
 }
 
+
+/* q_out = q + qdot dt from the rates in the caller's qdot buffer (as solved, or changed by rate
+ * filters); in QP mode a joint that is not recovering (flags row 2) is clamped into its limits
+ * exactly (the box keeps it inside up to rounding). The rates are copied to the committed buffer. */
+void integrate_rates(RateKernel *self, const double *q, double dt, double *qout) {
+    const int n = self->n;
+    const double *qd = self->qdot;
+    const unsigned char *recov = self->flags + 2 * n;
+    for (int i = 0; i < n; i++) {
+        double v = q[i] + qd[i] * dt;
+        if (self->mode == MODE_QP && !recov[i]) {
+            v = v > self->q_min[i] ? v : self->q_min[i];
+            v = v < self->q_max[i] ? v : self->q_max[i];
+        }
+        qout[i] = v;
+    }
+    if (self->committed != NULL) memcpy(self->committed, qd, sizeof(double) * n);
+}
