@@ -23,13 +23,13 @@ limits refer to (``q`` itself when ``nq == nv``), :meth:`Arm.configuration` the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import pinocchio as pin
 
+from ._arm_kinematics import IDENTITY3, TwistTask, UpdatedKinematics, crf_rotation, read_only
 from ._checks import (
     as_bound_vector,
     as_se3,
@@ -46,21 +46,6 @@ __all__ = ["Arm", "Coords", "TwistTask", "as_se3", "load_model"]
 Coords = Literal["world", "base", "wrist", "crf", "mrf"]
 _COORDS: tuple[str, ...] = ("world", "base", "wrist", "crf", "mrf")
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-@dataclass(frozen=True)
-class TwistTask:
-    """A wrist-twist tracking task ``J qdot ~= target`` for the resolvers.
-
-    Attributes:
-        jacobian: ``(6, nv)`` Jacobian of the Wrist origin relative to Base, in ``coords``.
-        target: ``(6,)`` commanded wrist twist in ``coords`` [m/s, rad/s] (from Eq. 1).
-        coords: name of the frame whose axes both halves are expressed in.
-    """
-
-    jacobian: np.ndarray
-    target: np.ndarray
-    coords: str
 
 
 def load_model(path: str | Path) -> pin.Model:
@@ -83,7 +68,7 @@ def load_model(path: str | Path) -> pin.Model:
     raise ModelLoadError(f"model file {str(p)!r} has extension {suffix!r}; allowed: .urdf, .xml, .mjcf")
 
 
-class Arm:
+class Arm(UpdatedKinematics):
     """A serial manipulator from ``base_frame`` to ``wrist_frame`` of a Pinocchio model.
 
     Joints of the model that are not on the path from the base frame to the wrist
@@ -211,6 +196,7 @@ class Arm:
             arr.flags.writeable = False
 
         self._wrist_T_mrf = pin.SE3.Identity()
+        self._wrist_R_mrf = read_only(np.array(self._wrist_T_mrf.rotation))
         self._mrf_offset = np.zeros(3)
         self._mrf_offset_view = self._mrf_offset.view()
         self._mrf_offset_view.flags.writeable = False
@@ -219,6 +205,8 @@ class Arm:
         self._definition_version = 0
         self._q: np.ndarray | None = None
         self._world_T_crf = pin.SE3.Identity()
+        self._crf_R_world: np.ndarray = IDENTITY3
+        self._init_derived()
 
     def _setup_coordinates(self) -> None:
         """Index arrays mapping configuration entries to joint coordinates (once, at construction)."""
@@ -279,8 +267,10 @@ class Arm:
         """
         new = self.mrf_pose(mrf)
         self._wrist_T_mrf = new
+        self._wrist_R_mrf = read_only(np.array(new.rotation))
         np.copyto(self._mrf_offset, new.translation)
         self._definition_version += 1
+        self._mrf_redefined()
 
     def mrf_pose(self, mrf: pin.SE3 | str) -> pin.SE3:
         """``Wrist_T_MRF`` [SE3, m] of an MRF given as :meth:`set_mrf` takes it, validated; nothing changes."""
@@ -309,6 +299,8 @@ class Arm:
             self._crf_frame_id, self._crf_fixed = fid, None
         else:
             self._crf_fixed, self._crf_frame_id = as_se3(crf, "CRF pose World_T_CRF"), None
+            self._world_T_crf = self._crf_fixed  # a fixed CRF needs no refresh by update_trusted
+            self._crf_R_world = crf_rotation(self._crf_fixed)
         self._definition_version += 1
         if self._q is not None:
             self._refresh_crf()
@@ -437,6 +429,7 @@ class Arm:
         pin.updateFramePlacements(self.model, self.data)
         self._q = q
         self._refresh_crf()
+        self._updated()
 
     def update_trusted(self, q: np.ndarray) -> None:
         """:meth:`update` without validating ``q``, for a controller's own commanded configuration.
@@ -445,18 +438,24 @@ class Arm:
             q: ``(nq,)`` float64 configuration, finite, unit ``(cos, sin)`` pairs, already
                 validated by the caller (copied; the caller may overwrite it afterwards).
         """
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        if self._q is None or self._q is q:
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        mine = self._q
+        if mine is None or mine is q or mine.shape != q.shape:
             self._q = q.copy()
         else:
-            np.copyto(self._q, q)
-        self._refresh_crf()
+            mine[:] = q
+        if self._crf_frame_id is not None:
+            self._refresh_crf()
+        self._updates += 1  # UpdatedKinematics._updated, inline on this hot path
+        self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
 
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:
             self._world_T_crf = self.data.oMf[self._crf_frame_id].copy()
-        else:
+            self._crf_R_world = crf_rotation(self._world_T_crf)
+        else:  # CRF_R_World was set with the fixed pose
             assert self._crf_fixed is not None  # invariant: exactly one of the two is set
             self._world_T_crf = self._crf_fixed
 
@@ -509,18 +508,19 @@ class Arm:
         return self._world_T_crf.actInv(world_T_base * base_T_wrist * self._wrist_T_mrf)
 
     def rotation_to(self, coords: Coords) -> np.ndarray:
-        """``k_R_World``: rotation from World axes to the axes of frame ``coords``."""
-        self.require_updated()
-        if coords == "world":
-            return np.eye(3)
-        if coords == "base":
-            return self.data.oMf[self._base_id].rotation.T
-        if coords == "wrist":
-            return self.data.oMf[self._wrist_id].rotation.T
+        """``k_R_World`` ``(3, 3)``: rotation from World axes to those of ``coords`` (never changed afterwards)."""
+        if self._q is None:
+            self.require_updated()
         if coords == "crf":
-            return self._world_T_crf.rotation.T
+            return self._crf_R_world
         if coords == "mrf":
-            return (self.data.oMf[self._wrist_id].rotation @ self._wrist_T_mrf.rotation).T
+            return self.world_R_mrf.T
+        if coords == "world":
+            return IDENTITY3
+        if coords == "base":
+            return self.data.oMf[self._base_id].rotation.T.copy()
+        if coords == "wrist":
+            return self._world_R_wrist.T.copy()
         raise FrameError(f"coordinates {coords!r} unknown; allowed: {', '.join(_COORDS)}")
 
     def jacobian(self, coords: Coords = "world", frame: str | None = None) -> np.ndarray:
@@ -540,34 +540,6 @@ class Arm:
             return j_world
         rot = pin.SE3(self.rotation_to(coords), np.zeros(3))
         return rot.toActionMatrix() @ j_world
-
-    def mrf_twist_to_wrist(
-        self, xdot_mrf: np.ndarray, coords_in: Coords = "crf", coords_out: Coords = "world"
-    ) -> np.ndarray:
-        """Eq. 1: the wrist twist that produces a commanded MRF twist.
-
-        Args:
-            xdot_mrf: ``(6,)`` twist of the MRF origin relative to Base, in ``coords_in``
-                [m/s, rad/s].
-            coords_in: axes of ``xdot_mrf``.
-            coords_out: axes of the returned wrist twist.
-
-        Returns:
-            ``(6,)`` twist of the Wrist origin: ``w_W = w_M``, ``v_W = v_M - w_M x r`` with
-            ``r`` from the wrist origin to the MRF origin, rotated into ``coords_out``.
-        """
-        self.require_updated()
-        x = as_vector(xdot_mrf, 6, "xdot_mrf")
-        out_R_in = self.rotation_to(coords_out) @ self.rotation_to(coords_in).T
-        world_r = self.data.oMf[self._wrist_id].rotation @ self._wrist_T_mrf.translation
-        # SE3(R, p).act((v, w)) = (R v + p x R w, R w); with p = r in out axes this is Eq. 1.
-        shift = pin.SE3(out_R_in, self.rotation_to(coords_out) @ world_r)
-        return shift.act(pin.Motion(x)).vector
-
-    def task(self, xdot_mrf: np.ndarray, coords: Coords = "crf") -> TwistTask:
-        """Build the resolver's task from a commanded MRF twist expressed in ``coords``."""
-        target = self.mrf_twist_to_wrist(xdot_mrf, coords_in=coords, coords_out=coords)
-        return TwistTask(self.jacobian(coords), target, coords)
 
     def integrate(self, q: np.ndarray, qdot: np.ndarray, dt: float) -> np.ndarray:
         """``(nq,)`` configuration after ``dt`` [s] at ``(nv,)`` rates ``qdot``: ``pinocchio.integrate``."""

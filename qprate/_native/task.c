@@ -2,7 +2,8 @@
  * One step's problem, block by block (see kernel.h and docs/qp.md): the task in the requested
  * axes with Eq. 1, the joint-rate box, conditioning, the Hessian and linear term of the
  * specification in qprate/qp/spec.py, the reference mode's rates (Eq. 2 / Eq. 7), the coupled
- * cell's closed-chain rows, the verification of an answer and the outputs.
+ * cell's closed-chain rows, the verification of an answer and the outputs (rates, and the
+ * integrated angles of a fused step or a commit).
  */
 #include "kernel.h"
 
@@ -41,7 +42,13 @@ int read_task(RateKernel *self, PyObject *const *args, int b, int *bad_arg) {
     if (orr == NULL || (orr != Py_None && get_in(orr, 3, 3, &ar))) { *bad_arg = A_R; return K_ERR_SHAPE; }
     if (ot == NULL || (ot != Py_None && get_in(ot, 3, 0, &at))) { *bad_arg = A_T; return K_ERR_SHAPE; }
     if (orw == NULL || (ot != Py_None && get_in(orw, 3, 3, &arw))) { *bad_arg = A_RW; return K_ERR_SHAPE; }
-    if (ox == NULL || get_in(ox, 6, 0, &ax)) { *bad_arg = A_XDOT; return K_ERR_SHAPE; }
+    if (ox == NULL && get_in(args[A_XDOT], nb, 6, &ax) == 0) { /* one (nb, 6) array: its row b */
+        ax.base += b * ax.s0;
+        ax.s0 = ax.s1;
+    } else if (ox == NULL || get_in(ox, 6, 0, &ax)) {
+        *bad_arg = A_XDOT;
+        return K_ERR_SHAPE;
+    }
     const int have_r = orr != Py_None, have_t = ot != Py_None;
     double *target = self->target + 6 * b;
     for (int i = 0; i < 6; i++) {
@@ -554,3 +561,21 @@ int parse_blocks(RateKernel *self, PyObject *sizes_o, PyObject *cols_o, int *max
     return 0;
 }
 
+
+/* q_out = q + qdot dt from the rates in the caller's qdot buffer (as solved, or changed by rate
+ * filters); in QP mode a joint that is not recovering (flags row 2) is clamped into its limits
+ * exactly (the box keeps it inside up to rounding). The rates are copied to the committed buffer. */
+void integrate_rates(RateKernel *self, const double *q, double dt, double *qout) {
+    const int n = self->n;
+    const double *qd = self->qdot;
+    const unsigned char *recov = self->flags + 2 * n;
+    for (int i = 0; i < n; i++) {
+        double v = q[i] + qd[i] * dt;
+        if (self->mode == MODE_QP && !recov[i]) {
+            v = v > self->q_min[i] ? v : self->q_min[i];
+            v = v < self->q_max[i] ? v : self->q_max[i];
+        }
+        qout[i] = v;
+    }
+    if (self->committed != NULL) memcpy(self->committed, qd, sizeof(double) * n);
+}

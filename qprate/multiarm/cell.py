@@ -32,11 +32,11 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import positive_scalar
-from .._fastmath import norm3
 from ..arm import Arm, as_se3
 from ..errors import CellModeError, CellSizeError, DuplicateArmError, InputShapeError
 
 Mode = Literal["joint", "separate"]
+_TWO_SQRT2 = 2.0 * math.sqrt(2.0)
 logger = logging.getLogger("qprate.multiarm")
 
 
@@ -108,14 +108,22 @@ def se3_mean(poses: Sequence[pin.SE3], iterations: int = 8, tol: float = 1e-14) 
         # stationary point of the iteration below (its first iterate).
         half = pin.log6(poses[0].actInv(poses[1])).vector
         half *= 0.5
-        return poses[0] * pin.exp6(pin.Motion(half))
+        return poses[0] * pin.exp6(half)
     mean = poses[0].copy()
     for _ in range(iterations):
         step = np.mean([pin.log6(mean.actInv(p)).vector for p in poses], axis=0)
-        mean = mean * pin.exp6(pin.Motion(step))
+        mean = mean * pin.exp6(step)
         if np.linalg.norm(step) < tol:
             break
     return mean
+
+
+def pair_divergence(dp: np.ndarray, dr: np.ndarray) -> Divergence:
+    """:class:`Divergence` of two poses from ``dp = p_0 - p_1`` ``(3,)`` [m] and ``dr = R_0 - R_1`` ``(3, 3)``."""
+    x, y, z = dp.tolist()
+    d = dr.ravel()
+    fro = math.sqrt(float(np.dot(d, d))) / _TWO_SQRT2
+    return Divergence(math.sqrt(x * x + y * y + z * z), 2.0 * math.asin(min(fro, 1.0)))
 
 
 def pose_divergence(poses: Sequence[pin.SE3]) -> Divergence:
@@ -124,10 +132,7 @@ def pose_divergence(poses: Sequence[pin.SE3]) -> Divergence:
     Angles use ``2 asin(|R_i - R_j|_F / (2 sqrt 2))``, exact and well-conditioned near 0.
     """
     if len(poses) == 2:
-        dp = poses[0].translation - poses[1].translation
-        dr = poses[0].rotation - poses[1].rotation
-        fro = math.sqrt(float(np.dot(dr.ravel(), dr.ravel()))) / (2.0 * math.sqrt(2.0))
-        return Divergence(norm3(dp), 2.0 * math.asin(min(max(fro, 0.0), 1.0)))
+        return pair_divergence(poses[0].translation - poses[1].translation, poses[0].rotation - poses[1].rotation)
     pos = np.array([p.translation for p in poses])
     rot = np.array([p.rotation for p in poses])
     dp = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
@@ -314,6 +319,17 @@ class Cell:
             CellModeError: in separate mode (there is no shared MRF).
         """
         self._require_joint("divergence")
+        if self.n == 2:  # from the arms' MRF poses of this update, in floats (no SE3 products)
+            a, b = self.arms
+            (ax, ay, az), (bx, by, bz) = a.world_p_mrf.tolist(), b.world_p_mrf.tolist()
+            (r0, r1, r2), (s0, s1, s2) = a.world_R_mrf.tolist(), b.world_R_mrf.tolist()
+            fro = 0.0
+            for u, v in ((r0, s0), (r1, s1), (r2, s2)):
+                dx, dy, dz = u[0] - v[0], u[1] - v[1], u[2] - v[2]
+                fro += dx * dx + dy * dy + dz * dz
+            dx, dy, dz = ax - bx, ay - by, az - bz
+            return Divergence(math.sqrt(dx * dx + dy * dy + dz * dz),
+                              2.0 * math.asin(min(math.sqrt(fro) / _TWO_SQRT2, 1.0)))
         return pose_divergence(self.mrf_poses())
 
     def reestimate(self, t: float | None = None, *, force: bool = False) -> ReestimateRecord | None:

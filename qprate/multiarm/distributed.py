@@ -20,14 +20,14 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._checks import as_array, as_vector, positive_scalar
-from .._fastmath import max_abs_difference, shift_twist
+from .._checks import as_array, as_vector, finite_values, positive_scalar
+from .._fastmath import largest_difference
 from ..arm import _COORDS, Coords
 from ..control import checked_configuration, checked_coords, checked_twist
 from ..control.protocols import Resolver
 from ..errors import CellSizeError, InputShapeError, InvalidParameterError, PhaseError
 from ..qp.compiled import CompiledEngine, kernel_available, kernel_module
-from ..qp.step import RatePlan, StepResult
+from ..qp.step import RatePlan, StepBatch, StepResult
 from ..resolvers import Path, QPResolver, ReferenceResolver
 from .cell import Cell, mrf_jacobian
 from .result import CellStepResult, StepSolutions
@@ -62,13 +62,24 @@ def make_resolvers(spec: Any, n: int) -> list[Any]:
     return out
 
 
-def check_twists(cell: Cell, xdot: Any) -> np.ndarray:
+def check_twists(cell: Cell, xdot: Any, out: np.ndarray | None = None) -> np.ndarray:
     """``(n, 6)`` per-arm twists: the one ``(6,)`` twist repeated (joint mode), or ``(n, 6)`` (separate).
+
+    Args:
+        cell: the cell (its mode decides the shape).
+        xdot: the command [m/s, rad/s].
+        out: optional ``(n, 6)`` float64 buffer for a joint-mode twist (written and returned).
 
     Raises:
         InputShapeError / NonFiniteInputError: wrong shape for the cell's mode.
     """
     if cell.mode == "joint":
+        if out is not None:
+            if not (type(xdot) is np.ndarray and xdot.shape == (6,) and xdot.dtype == np.float64
+                    and finite_values(xdot)):
+                xdot = as_vector(xdot, 6, "xdot_mrf (joint mode: one shared MRF twist)")
+            out[:] = xdot
+            return out
         x = as_vector(xdot, 6, "xdot_mrf (joint mode: one shared MRF twist)")
         return np.broadcast_to(x, (cell.n, 6))
     return as_array(xdot, (cell.n, 6), f"xdot_mrf (separate mode: one twist per arm, ({cell.n}, 6))")
@@ -138,7 +149,6 @@ class CellControllerBase:
         self.resolvers = tuple(resolvers[0] for _ in cell.arms) if len(resolvers) == 1 else tuple(resolvers)
         self.plan = CellPlan([self._engines[e].plans[b] for e, b in self._blocks], self.method)
         self._fused = len(self._engines) == 1 and isinstance(self._engines[0], CompiledEngine)
-        self._jac = [np.empty((6, a.nv)) for a in cell.arms]
         self._t = 0.0
 
     @property
@@ -184,10 +194,18 @@ class CellControllerBase:
             for eng, q in zip(self._engines, qm, strict=True):
                 eng.update((q,))
 
-    def _twists(self, xdot_mrf: Any) -> tuple[np.ndarray, ...]:
+    def update_trusted(self, q_measured: Sequence[np.ndarray]) -> None:
+        """:meth:`update` for one ``(nq_i,)`` configuration per arm the caller has validated (native float64)."""
+        if len(self._engines) == 1:
+            self._engines[0].update(q_measured)
+        else:
+            for eng, q in zip(self._engines, q_measured, strict=True):
+                eng.update((q,))
+
+    def _twists(self, xdot_mrf: Any) -> Sequence[np.ndarray]:
         n = self.cell.n
-        if _K is not None and _K.finite_matrix(xdot_mrf, n, 6):  # a valid (n, 6) array: its rows, unchecked
-            return tuple(xdot_mrf)
+        if _K is not None and _K.finite_matrix(xdot_mrf, n, 6):  # a valid (n, 6) array: as it is (its rows)
+            return xdot_mrf
         if self.cell.mode == "joint" and np.ndim(xdot_mrf) == 2:  # one twist of the shared MRF per arm
             xs = as_array(xdot_mrf, (self.cell.n, 6), f"xdot_mrf (joint mode: one shared twist, or one per arm, "
                                                       f"({self.cell.n}, 6))")
@@ -238,13 +256,12 @@ class CellControllerBase:
             if len(qdot) != self.cell.n:
                 raise CellSizeError(f"qdot must give one rate vector per arm ({self.cell.n}); got {len(qdot)}")
             qdot = [as_vector(q, a.nv, f"qdot[{i}]") for i, (a, q) in enumerate(zip(self.cell.arms, qdot, strict=True))]
-        results: list[StepResult] = []
         if len(self._engines) == 1:
-            results = self._engines[0].commit(qdot)
-        else:
-            for i, eng in enumerate(self._engines):
-                results += eng.commit(None if qdot is None else (qdot[i],))
-        return self._finish(results)
+            return self._finish(self._engines[0].commit_batch(qdot))
+        results: list[StepResult] = []
+        for i, eng in enumerate(self._engines):
+            results += eng.commit(None if qdot is None else (qdot[i],))
+        return self._finish(StepBatch.of(results))
 
     def step(self, xdot_mrf: Any, coords: Coords = "crf",
              q_measured: Sequence[np.ndarray] | None = None) -> CellStepResult:
@@ -270,7 +287,7 @@ class CellControllerBase:
             eng.solve(xs, coords, coupled)
             eng.integrate()
             self.plan.method = self._method_of_step()
-            results = [eng.snapshot(b) for b in range(self.cell.n)]
+            return self._finish(StepBatch.of([eng.snapshot(b) for b in range(self.cell.n)]))
         else:
             results = []
             for i, (eng, x) in enumerate(zip(self._engines, xs, strict=True)):
@@ -278,14 +295,13 @@ class CellControllerBase:
                 eng.solve((x,), coords)
                 eng.integrate()
                 results.append(eng.snapshot(0))
-        return self._finish(results)
+        return self._finish(StepBatch.of(results))
 
-    def _finish(self, results: Sequence[StepResult]) -> CellStepResult:
+    def _finish(self, results: StepBatch) -> CellStepResult:
         self._t += self.dt
         method = self.plan.method
         failure = self.plan.failure if method != self.method else ""
-        return finish_step(self.cell, self._jac, results, tuple([r.qdot for r in results]), method, failure,
-                           self.auto_reestimate, self._t)
+        return finish_step(self.cell, results, method, failure, self.auto_reestimate, self._t)
 
 
 class DistributedCellController(CellControllerBase):
@@ -312,33 +328,20 @@ class DistributedCellController(CellControllerBase):
         super().__init__(cell, resolver, dt, q0, auto_reestimate)
 
 
-def finish_step(cell: Cell, jac: Sequence[np.ndarray], results: Sequence[Any], qdot: tuple[np.ndarray, ...],
-                method: str, failure: str, auto_reestimate: bool, t: float) -> CellStepResult:
-    """Divergence, equality residual and optional re-estimation after a step (both controllers)."""
+def finish_step(cell: Cell, results: StepBatch, method: str, failure: str, auto_reestimate: bool,
+                t: float) -> CellStepResult:
+    """Divergence, equality residual and optional re-estimation after a step (both controllers).
+
+    The residual ``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` takes each arm's wrist twist
+    shifted by Eq. 1 (:meth:`qprate.Arm.mrf_twist_values`, no MRF Jacobian).
+    """
     if cell.mode == "joint":
         div = cell.divergence()
-        mismatch = _mrf_twist_mismatch(cell, qdot)
+        mismatch = largest_difference([a.mrf_twist_values(qd) for a, qd in zip(cell.arms, results.qdot, strict=True)])
         # reestimate acts only above the tolerances, judged on the same poses as div: skip it below them
-        exceeds = div.exceeds(cell.position_tolerance, cell.angle_tolerance)
+        exceeds = div.position > cell.position_tolerance or div.angle > cell.angle_tolerance
         rec = cell.reestimate(t) if auto_reestimate and exceeds else None
     else:
         div, mismatch, rec = None, _NAN, None
-    return CellStepResult(
-        q_cmd=tuple([r.q_cmd for r in results]),
-        qdot=qdot,
-        solutions=StepSolutions(results),
-        method=method,
-        divergence=div,
-        twist_mismatch=mismatch,
-        failure=failure,
-        reestimated=rec is not None,
-    )
-
-
-def _mrf_twist_mismatch(cell: Cell, qdot: Sequence[np.ndarray]) -> float:
-    """:func:`twist_mismatch` from the wrist Jacobians: ``J_MRF,i qdot_i`` is the wrist twist shifted by Eq. 1."""
-    tw = []
-    for arm, qd in zip(cell.arms, qdot, strict=True):
-        x = np.dot(arm.jacobian("world"), qd)
-        tw.append(shift_twist(x, arm.data.oMf[arm.wrist_id].rotation @ arm.mrf_offset))
-    return max(max_abs_difference(w, tw[0]) for w in tw[1:]) if len(tw) > 1 else 0.0
+    return CellStepResult(results.q_cmd, results.qdot, StepSolutions(results), method, div, mismatch, failure,
+                          rec is not None)

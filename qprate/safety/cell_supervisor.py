@@ -40,12 +40,17 @@ same step with phase 1 taken first, so that a control loop computes each arm's k
 and its input sources (e.g. FMA, which needs the MRF poses) use them before the command is
 formed (``docs/architecture.md``, the three-phase step).
 
-**Cost.** Within a step the kinematics do not change, so each arm's wrist Jacobian and MRF
-offset are taken once (the closed-chain residual is the wrist twist shifted by Eq. 1, no MRF
-Jacobian); the singularity filter takes an SVD only inside the decelerate band
-(:meth:`~qprate.safety.SingularityMonitor.proves_normal`), the speed cap evaluates the chord
-only when its bound does not prove it within the cap (:meth:`~qprate.safety.SpeedCap.chord_bound`),
-and the step's per-arm reports are built on first access (:class:`~qprate.safety.state.SafeSolutions`).
+**Cost.** Within a step the kinematics do not change: each arm's wrist Jacobian, MRF lever arm
+and ``World_R_MRF`` are computed once per update by the arm (:attr:`qprate.Arm.world_jacobian`,
+:attr:`qprate.Arm.mrf_lever`), and so is the wrist twist of a rate vector
+(:meth:`qprate.Arm.wrist_twist_values`), which the closed-chain residuals before and after the
+filters (the wrist twist shifted by Eq. 1, no MRF Jacobian) and the speed cap's tool-point speeds
+share. The library's cell controllers take the validated readings without checking them again.
+The singularity filter takes an SVD only inside the decelerate band
+(:meth:`~qprate.safety.SingularityMonitor.proves_normal`, the compiled kernel's Cholesky test), the
+speed cap evaluates the chord only when its bound does not prove it within the cap
+(:meth:`~qprate.safety.SpeedCap.chord_bound`), and the step's per-arm reports are built on first
+access (:class:`~qprate.safety.state.SafeSolutions`).
 """
 
 from __future__ import annotations
@@ -57,13 +62,15 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_array, as_vector
-from .._fastmath import max_abs_difference, shift_twist
+from .._checks import as_array, as_vector, finite_values
+from .._fastmath import largest_difference
 from ..arm import _COORDS
 from ..errors import CellSizeError, FrameError, PhaseError
+from ..multiarm.distributed import CellControllerBase
+from ..multiarm.result import CellStepResult
 from ..sources.base import Clock
 from .checks import DEFAULT, cell_configurations, check_cell_controller, step_time
-from .filters import finite_rates, twist_rows
+from .filters import twist_rows
 from .layer import SafetyLayer
 from .singularity import SingularityMonitor, SingularityStatus
 from .speed import SpeedCap
@@ -101,11 +108,11 @@ class SafeCellController(SafetyLayer):
         self._configure(controller, controller.cell.arms, singularity, speed_cap, heartbeat_timeout, resume_time,
                         zero_command_holds, clock, filters)
         self.cell = controller.cell
+        # the library's cell controllers take validated readings without checking them again
+        self._update_trusted = controller.update_trusted if isinstance(controller, CellControllerBase) else None
         self._stopped = False
         self._updated = False
         self._q_updated: list[np.ndarray] | None = None
-        self._mrf_current = False  # whether self._kin holds this step's wrist Jacobians and MRF offsets
-        self._kin: list[tuple[np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ commands
     def halt(self) -> None:
@@ -157,7 +164,7 @@ class SafeCellController(SafetyLayer):
             CellSizeError / InputShapeError / NonFiniteInputError: before any state changes.
         """
         qm = None if q_measured is None else self._check_measured(q_measured)  # copies
-        self.controller.update(qm)
+        self._update_controller(qm)
         self._q_updated = qm
         self._updated = True
 
@@ -181,10 +188,20 @@ class SafeCellController(SafetyLayer):
         self._updated = False
         return self._step(x, coords, self._q_updated, t, False)
 
+    def _update_controller(self, qm: list[np.ndarray] | None) -> None:
+        """The controller's ``update`` at validated readings (the library's own controllers do not check them again)."""
+        if qm is not None and self._update_trusted is not None:
+            self._update_trusted(qm)
+        else:
+            self.controller.update(qm)
+
     def _check_command(self, xdot_mrf: Any, coords: str) -> np.ndarray:
         """The validated command of a step (module doc, 1.)."""
         cell = self.cell
         joint = cell.mode == "joint"
+        if type(xdot_mrf) is np.ndarray and xdot_mrf.dtype == np.float64 and xdot_mrf.shape == (cell.n, 6) \
+                and finite_values(xdot_mrf) and coords in _COORDS:
+            return xdot_mrf.copy()  # one twist per arm, native and finite (the common case, either mode)
         if joint and np.ndim(xdot_mrf) == 2:  # one twist of the shared MRF per arm (e.g. with its FMA)
             x = as_array(xdot_mrf, (cell.n, 6), f"xdot_mrf (joint mode: one shared MRF twist, or one per arm, "
                                                 f"({cell.n}, 6))")
@@ -201,7 +218,6 @@ class SafeCellController(SafetyLayer):
         cell, ctl = self.cell, self.controller
         joint = cell.mode == "joint"
         self._t_last = t
-        self._mrf_current = False
         if self.latch.halted:
             if not self.latch.hold_set:
                 self.latch.hold(ctl, ctl.q_cmd if qm is None else qm)
@@ -215,7 +231,7 @@ class SafeCellController(SafetyLayer):
         self._stopped = False
         self.ramp.advance()
         if update:
-            ctl.update(qm)
+            self._update_controller(qm)
         command = self.zero_hold.filter_twist(ctl, self.ramp.filter_twist(ctl, x, coords), coords)
         sf = self.singularity_filter
         if sf is not None:
@@ -245,14 +261,12 @@ class SafeCellController(SafetyLayer):
                 res = ctl.commit(first)
         else:
             res = ctl.commit()
-        if getattr(res, "reestimated", True):
-            self._mrf_current = False  # the commit redefined the MRF: the report takes the new offsets
         statuses = sf.statuses if sf is not None else (None,) * cell.n
         return self._report(res, command, coords, statuses, report, replaced, blocked, before, t, command_scale)
 
     def _check_measured(self, q_measured: Any) -> list[np.ndarray]:
-        if isinstance(q_measured, (str, bytes)) or not hasattr(q_measured, "__len__") \
-                or not hasattr(q_measured, "__iter__"):
+        if type(q_measured) is not list and (isinstance(q_measured, (str, bytes)) or not hasattr(q_measured, "__len__")
+                                             or not hasattr(q_measured, "__iter__")):
             raise CellSizeError(f"q_measured must hold one configuration per arm ({self.cell.n}); "
                                 f"got {type(q_measured).__name__}")
         return cell_configurations(self.cell, q_measured)
@@ -273,30 +287,19 @@ class SafeCellController(SafetyLayer):
             report = SpeedReport((1.0,) * n, (1.0,) * n, None, (float("nan"),) * n)
         for f in self.filters:
             f.filter_rates(ctl, plan)
-        replaced = tuple(g or z for g, z in zip(self.guard.replaced, self.zero_hold.held, strict=True))
+        replaced = tuple([g or z for g, z in zip(self.guard.replaced, self.zero_hold.held, strict=True)])
         return report, replaced, blocked
 
     def _mismatch(self, qdots: Sequence[np.ndarray]) -> float:
         """``max_i |J_MRF,i qdot_i - J_MRF,1 qdot_1|_inf`` at the arms' last update [m/s, rad/s] (inf if non-finite).
 
         ``J_MRF,i qdot_i`` is arm ``i``'s wrist twist (World axes) shifted to the MRF origin by
-        Eq. 1 (:func:`~qprate.multiarm.cell.mrf_jacobian`); the wrist Jacobians and offsets are
-        taken once per step.
+        Eq. 1 (:meth:`qprate.Arm.mrf_twist`; the wrist Jacobians and offsets are the arms' of this update).
         """
-        if not all(finite_rates(q) for q in qdots):
-            return float("inf")
-        tw = [shift_twist(np.dot(j, q), r) for (j, r), q in zip(self._kinematics(), qdots, strict=True)]
-        return max(max_abs_difference(w, tw[0]) for w in tw[1:]) if len(tw) > 1 else 0.0
-
-    def _kinematics(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per arm, ``(J_Wrist (6, nv) World axes, r (3,) wrist to MRF origin in World [m])``, taken once per step.
-
-        Valid from the controller's ``update`` to its ``commit`` (which may re-estimate the MRF).
-        """
-        if not self._mrf_current:
-            self._kin = [(a.jacobian("world"), a.data.oMf[a.wrist_id].rotation @ a.mrf_offset) for a in self.cell.arms]
-            self._mrf_current = True
-        return self._kin
+        for q in qdots:
+            if not finite_values(q):
+                return float("inf")
+        return largest_difference([a.mrf_twist_values(q) for a, q in zip(self.cell.arms, qdots, strict=True)])
 
     def _holding(self, state: SafetyState, t: float) -> SafeCellStep:
         n = self.cell.n
@@ -307,13 +310,19 @@ class SafeCellController(SafetyLayer):
                 report: SpeedReport, replaced: Sequence[bool], blocked: Sequence[bool], before: float, t: float,
                 command_scale: float) -> SafeCellStep:
         """The step's record: each arm's solution after the safety layer (scaling, task error), states, factors."""
-        applied = tuple(0.0 if b else s for b, s in zip(blocked, report.applied, strict=True))
-        rows = twist_rows(command, self.cell.n)
-        kin = self._kinematics()
-        tasks = [ArmTask(arm, row, coords, jac, r)
-                 for arm, row, (jac, r) in zip(self.cell.arms, rows, kin, strict=True)]
-        res = dataclasses.replace(res, solutions=SafeSolutions(res.solutions, res.qdot, applied, replaced, tasks))
-        states = tuple(singularity_state(st) for st in statuses)
+        applied = tuple([0.0 if b else s for b, s in zip(blocked, report.applied, strict=True)]) if any(blocked) \
+            else report.applied
+        rows = twist_rows(np.array(command, dtype=float), self.cell.n)  # one copy, rows kept by the tasks
+        # the arms' wrist Jacobians and MRF offsets of this update (after a re-estimation: the new offsets)
+        tasks = [ArmTask(arm, row, coords, arm.world_jacobian, arm.mrf_lever, copy=False)
+                 for arm, row in zip(self.cell.arms, rows, strict=True)]
+        solutions = SafeSolutions(res.solutions, res.qdot, applied, replaced, tasks)
+        if type(res) is CellStepResult:
+            res = CellStepResult(res.q_cmd, res.qdot, solutions, res.method, res.divergence, res.twist_mismatch,
+                                 res.failure, res.reestimated)
+        else:
+            res = dataclasses.replace(res, solutions=solutions)
+        states = tuple([singularity_state(st) for st in statuses])
         top = report.top if self.speed_filter is not None else (float("nan"),) * self.cell.n
         return SafeCellStep(res, max(states), states, tuple(statuses), applied, report.needed, report.limiting,
                             tuple(top), before, self.ramp.factor, t, command_scale)

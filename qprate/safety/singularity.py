@@ -47,8 +47,10 @@ from scipy.linalg.lapack import dpotrf as _dpotrf
 from .._checks import positive_scalar
 from ..arm import Arm
 from ..errors import InvalidParameterError
+from ..qp.compiled import kernel_available, kernel_module
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_K = kernel_module() if kernel_available() else None
 
 
 class SingularityLevel(enum.IntEnum):
@@ -92,15 +94,10 @@ class SingularityStatus:
     @classmethod
     def deferred(cls, jac: np.ndarray, measure: str) -> SingularityStatus:
         """A NORMAL status whose measures are computed from ``jac`` (``(6, nv)``, kept) on first access."""
-        st = cls.__new__(cls)
-        _set = object.__setattr__
-        _set(st, "level", SingularityLevel.NORMAL)
-        _set(st, "_sv", None)
-        _set(st, "_jac", jac)
-        _set(st, "_measure", measure)
-        _set(st, "scale", 1.0)
-        _set(st, "reducing", False)
-        _set(st, "removed", 0.0)
+        st = _SET_NEW(_DeferredStatus)
+        _SET(st, "_sv", None)
+        _SET(st, "_jac", jac)
+        _SET(st, "_measure", measure)
         return st
 
     def _values(self) -> tuple[float, float, float]:
@@ -149,6 +146,20 @@ class SingularityStatus:
         lv, smin, cond, health, scale, red, rem = self._key()
         return (f"SingularityStatus(level={lv!r}, sigma_min={smin!r}, condition={cond!r}, health={health!r}, "
                 f"scale={scale!r}, reducing={red!r}, removed={rem!r})")
+
+
+class _DeferredStatus(SingularityStatus):
+    """A NORMAL :class:`SingularityStatus` proven without an SVD (:meth:`SingularityStatus.deferred`)."""
+
+    __slots__ = ()
+    level = SingularityLevel.NORMAL  # type: ignore[assignment]
+    scale = 1.0  # type: ignore[assignment]
+    reducing = False  # type: ignore[assignment]
+    removed = 0.0  # type: ignore[assignment]
+
+
+_SET = object.__setattr__
+_SET_NEW = object.__new__
 
 
 class SingularityMonitor:
@@ -242,8 +253,12 @@ class SingularityMonitor:
         """
         if jac.shape[0] > jac.shape[1]:
             return False
-        gram = np.dot(jac, jac.T)
         t2 = (self._h_dec * (1.0 + 1e-6)) ** 2
+        if _K is not None:  # the kernel's Cholesky proof, the one of its own singular threshold
+            proven = _K.sigma_above(jac, t2, self.measure == "condition")
+            if proven >= 0:
+                return proven == 1
+        gram = np.dot(jac, jac.T)
         if self.measure != "sigma_min":
             t2 *= float(np.trace(gram))
         gram.flat[:: gram.shape[0] + 1] -= t2

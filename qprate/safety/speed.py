@@ -94,6 +94,9 @@ class SpeedCap:
         self.points = pts
         self._resolved: dict[int, tuple[tuple[int, np.ndarray], ...]] = {}
         self._reach: dict[int, float | None] = {}
+        # per model: (reach, the points' wrist-axes levers or None); per arm: (arm, update, World levers)
+        self._model_info: dict[int, tuple[float | None, np.ndarray | None]] = {}
+        self._world_levers: dict[int, tuple[Arm, int, list[list[float]]]] = {}
         self._jac = np.empty(0)
         self._data: dict[int, tuple[pin.Data, pin.Data]] = {}
 
@@ -125,6 +128,7 @@ class SpeedCap:
                 out.append((arm.wrist_id, np.zeros(3)))
             got = self._resolved[key] = tuple(out)
             self._reach[key] = _reach(arm.model, got)
+            self._model_info[key] = (self._reach[key], _wrist_levers(arm, got))
         return got
 
     def chord_bound(self, arm: Arm, q: np.ndarray, qdot: np.ndarray, dt: float, top: float) -> float:
@@ -141,14 +145,7 @@ class SpeedCap:
             The bound, or inf when the chain is not one of revolute joints.
         """
         self.points_for(arm)
-        reach = self._reach[id(arm.model)]
-        if reach is None:
-            return float("inf")
-        # |x|_1 <= sqrt(nv) |x|_2 (one dot product each, no reduction over absolute values)
-        rate = math.sqrt(qdot.shape[0] * float(np.dot(qdot, qdot)))
-        d = q - arm.q
-        offset = math.sqrt(d.shape[0] * float(np.dot(d, d)))
-        return top + reach * rate * (offset + 0.5 * rate * dt)
+        return _chord_bound(self._reach[id(arm.model)], arm, q, qdot, dt, top)
 
     def point_jacobians(self, arm: Arm) -> np.ndarray:
         """``(k, 3, nv)`` linear-velocity Jacobians of the points, World axes, at the arm's last update."""
@@ -171,8 +168,33 @@ class SpeedCap:
 
     def speeds(self, arm: Arm, qdot: np.ndarray) -> np.ndarray:
         """``(k,)`` point speeds ``|J_P qdot|`` [m/s] at the arm's last update."""
-        v = np.dot(self.point_jacobians(arm), qdot)  # (k, 3)
-        return np.array([norm3(row) for row in v.tolist()])
+        return np.array(self.speed_list(arm, qdot))
+
+    def speed_list(self, arm: Arm, qdot: np.ndarray) -> list[float]:
+        """:meth:`speeds` as a list.
+
+        Points rigid with the wrist take the wrist twist ``(v, w) = J_W qdot`` shifted by their lever
+        arms ``r_P`` (World axes, once per update): ``v_P = v + w x r_P``.
+        """
+        info = self._model_info.get(id(arm.model))
+        if info is None:
+            self.points_for(arm)
+            info = self._model_info[id(arm.model)]
+        return self._speed_list(arm, qdot, info[1])
+
+    def _speed_list(self, arm: Arm, qdot: np.ndarray, levers: np.ndarray | None) -> list[float]:
+        if levers is None:
+            v = np.dot(self.point_jacobians(arm), qdot)  # (k, 3)
+            return [norm3(row) for row in v.tolist()]
+        got = self._world_levers.get(id(arm))
+        if got is None or got[0] is not arm or got[1] != arm.update_count:
+            got = self._world_levers[id(arm)] = (arm, arm.update_count, np.dot(levers, arm.world_R_wrist.T).tolist())
+        vx, vy, vz, wx, wy, wz = arm.wrist_twist_values(qdot)
+        out = []
+        for rx, ry, rz in got[2]:
+            ux, uy, uz = vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)
+            out.append(math.sqrt(ux * ux + uy * uy + uz * uz))
+        return out
 
     def scale(self, arm: Arm, qdot: np.ndarray, q: np.ndarray | None = None,
               dt: float | None = None) -> tuple[float, np.ndarray]:
@@ -183,12 +205,22 @@ class SpeedCap:
         every point are also within ``v_max`` (the chord and the instantaneous speed differ
         by second-order terms; at most three corrections, each by the ratio of the excess).
         """
-        sp = self.speeds(arm, qdot)
-        top = max(sp.tolist())
+        s, sp = self.scale_list(arm, qdot, q, dt)
+        return s, np.array(sp)
+
+    def scale_list(self, arm: Arm, qdot: np.ndarray, q: np.ndarray | None = None,
+                   dt: float | None = None) -> tuple[float, list[float]]:
+        """:meth:`scale` with the speeds as a list."""
+        info = self._model_info.get(id(arm.model))
+        if info is None:
+            self.points_for(arm)
+            info = self._model_info[id(arm.model)]
+        sp = self._speed_list(arm, qdot, info[1])
+        top = max(sp)
         s = 1.0 if top <= self.v_max else self.v_max / top
         if q is None or dt is None or top == 0.0:
             return s, sp
-        if self.chord_bound(arm, q, s * qdot, dt, s * top) <= self.v_max * (1.0 - 1e-9):
+        if _chord_bound(info[0], arm, q, s * qdot if s < 1.0 else qdot, dt, s * top) <= self.v_max * (1.0 - 1e-9):
             return s, sp  # the chord is within the cap: the loop below would not change s
         for _ in range(3):
             chord = self.chord_speed(arm, q, s * qdot, dt)
@@ -213,6 +245,20 @@ class SpeedCap:
         return top
 
 
+def _chord_bound(reach: float | None, arm: Arm, q: np.ndarray, qdot: np.ndarray, dt: float, top: float) -> float:
+    """:meth:`SpeedCap.chord_bound` for a chain of reach ``reach`` [m] (None: not all revolute, inf)."""
+    if reach is None:
+        return float("inf")
+    # |x|_1 <= sqrt(nv) |x|_2 (sums of squares, no reduction over absolute values)
+    rate2 = off2 = 0.0
+    for x, a, b in zip(qdot.tolist(), q.tolist(), arm.q_view.tolist(), strict=True):
+        rate2 += x * x
+        off2 += (a - b) * (a - b)
+    n = qdot.shape[0]
+    rate = math.sqrt(n * rate2)
+    return top + reach * rate * (math.sqrt(n * off2) + 0.5 * rate * dt)
+
+
 def _reach(model: pin.Model, points: Sequence[tuple[int, np.ndarray]]) -> float | None:
     """The reach ``R`` of the module doc over ``points`` [m], or None unless every joint of their chains is revolute."""
     if model.nq != model.nv:
@@ -231,6 +277,15 @@ def _reach(model: pin.Model, points: Sequence[tuple[int, np.ndarray]]) -> float 
             j = model.parents[j]
         reach = max(reach, total)
     return reach
+
+
+def _wrist_levers(arm: Arm, points: Sequence[tuple[int, np.ndarray]]) -> np.ndarray | None:
+    """``(k, 3)`` each point's position from the wrist origin in Wrist axes [m]; None unless all are rigid with it."""
+    model = arm.model
+    wrist = model.frames[arm.wrist_id]
+    if any(model.frames[fid].parentJoint != wrist.parentJoint for fid, _ in points):
+        return None
+    return np.array([wrist.placement.actInv(model.frames[fid].placement).act(off) for fid, off in points])
 
 
 def _prefixed_frame(arm: Arm, frame: str) -> str | None:

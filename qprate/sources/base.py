@@ -32,7 +32,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .._checks import float_array, nonnegative_vector
+from .._arm_kinematics import IDENTITY3
+from .._checks import finite_values, float_array, nonnegative_vector
 from ..arm import _COORDS, Arm
 from ..errors import FrameError, InvalidParameterError, NonFiniteInputError
 
@@ -76,6 +77,8 @@ def check_time(t: object, name: str = "t") -> float:
             several values...; see :func:`qprate._checks.float_array`).
         NonFiniteInputError: NaN or inf.
     """
+    if type(t) is float and t - t == 0.0:  # a finite Python float (inf - inf and NaN - NaN are NaN)
+        return t
     try:
         arr = float_array(t)
         if arr.size != 1:
@@ -92,11 +95,14 @@ def rotation_between(arm: Arm, coords_in: str, coords_out: str) -> np.ndarray:
     """``out_R_in`` (3, 3): rotation from the axes of ``coords_in`` to those of ``coords_out``.
 
     Taken from the arm's last :meth:`~qprate.Arm.update` as
-    ``out_R_World @ in_R_World^T``.
+    ``out_R_World @ in_R_World^T`` (read-only when one of them is the identity).
     """
     if coords_in == coords_out:
         return np.eye(3)
-    return arm.rotation_to(coords_out) @ arm.rotation_to(coords_in).T  # type: ignore[arg-type]
+    out_R = arm.rotation_to(coords_out)  # type: ignore[arg-type]
+    if out_R is IDENTITY3:  # World axes (or a CRF with World's axes)
+        return arm.rotation_to(coords_in).T  # type: ignore[arg-type]
+    return np.dot(out_R, arm.rotation_to(coords_in).T)  # type: ignore[arg-type]
 
 
 def change_coords(arm: Arm, vec: np.ndarray, coords_in: str, coords_out: str) -> np.ndarray:
@@ -119,11 +125,8 @@ def change_coords(arm: Arm, vec: np.ndarray, coords_in: str, coords_out: str) ->
     if coords_in == coords_out:
         return np.array(vec, dtype=float)
     rot = rotation_between(arm, coords_in, coords_out)
-    v = np.asarray(vec, dtype=float)
-    out = np.empty(6)
-    np.matmul(rot, v[:3], out=out[:3])
-    np.matmul(rot, v[3:], out=out[3:])
-    return out
+    v = np.asarray(vec, dtype=float).reshape(2, 3)
+    return np.dot(v, rot.T).reshape(6)  # row k: out_R_in applied to half k
 
 
 @dataclass(frozen=True)
@@ -258,23 +261,50 @@ class RateSource(ABC):
         Returns:
             A :class:`SourceOutput` in :attr:`coords`; zero when disabled or invalid.
         """
-        t = self.now(t)
+        rate, status = self._evaluate(arm, self.now(t))
+        if rate is None:
+            return SourceOutput.zero(self._coords, status)
+        rate.flags.writeable = False
+        return SourceOutput(rate, self._coords, True, STATUS_OK)
+
+    def contribution_into(self, arm: Arm, t: float | None, coords: str, out: np.ndarray) -> str:
+        """:meth:`contribution` re-expressed in ``coords`` (:func:`change_coords`), written into ``out``.
+
+        Args:
+            arm: as :meth:`contribution`.
+            t: as :meth:`contribution`.
+            coords: the axes of the result, one of :data:`COORDS`.
+            out: ``(6,)`` float64 array, C-contiguous: the contribution in ``coords`` (zero when invalid).
+
+        Returns:
+            The status (``"ok"`` when valid).
+        """
+        rate, status = self._evaluate(arm, self.now(t))
+        if rate is None:
+            out[:] = 0.0
+        elif coords == self._coords:
+            out[:] = rate
+        else:
+            np.dot(rate.reshape(2, 3), rotation_between(arm, self._coords, coords).T, out=out.reshape(2, 3))
+        return status
+
+    def _evaluate(self, arm: Arm, t: float) -> tuple[np.ndarray | None, str]:
+        """``(K_s * u, "ok")`` at the validated time ``t``, or ``(None, status)`` when the source contributes zero."""
         if not self._enabled:
             self._on_invalid(t)
-            return SourceOutput.zero(self._coords, STATUS_DISABLED)
+            return None, STATUS_DISABLED
         raw = self._raw
         raw[:] = 0.0
         status = self._command(arm, t, raw)
         if status != STATUS_OK:
             self._on_invalid(t)
-            return SourceOutput.zero(self._coords, status)
+            return None, status
         rate = self._gains * raw
-        if not math.isfinite(rate.sum()) and not np.isfinite(rate).all():  # a finite sum has no NaN or inf term
+        if not finite_values(rate):
             self._on_invalid(t)
-            return SourceOutput.zero(self._coords, STATUS_NON_FINITE)
+            return None, STATUS_NON_FINITE
         self._shape(rate, t)
-        rate.flags.writeable = False
-        return SourceOutput(rate, self._coords, True, STATUS_OK)
+        return rate, STATUS_OK
 
     def rate(self, arm: Arm) -> np.ndarray:
         """(6,) contribution in CRF coordinates at the clock's time (the runner's ``Source`` protocol)."""

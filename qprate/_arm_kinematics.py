@@ -1,0 +1,240 @@
+"""An :class:`~qprate.arm.Arm`'s kinematics at its last update: what it derives once per update, and Eq. 1.
+
+After every :meth:`~qprate.arm.Arm.update` (or ``update_trusted``) the quantities below are
+computed on first use and kept until the next update, or until the MRF is redefined: the wrist
+Jacobian in World axes, ``World_R_MRF``, the MRF lever arm of Eq. 1 and the MRF origin
+(``docs/equations.md``, "Frames" and Eq. 1). Each is a read-only array that is never changed
+afterwards (the next update makes new ones), so a caller may keep it for the step's records.
+Eq. 1 itself maps a commanded MRF twist to the wrist twist of the resolver's task
+(:meth:`UpdatedKinematics.mrf_twist_to_wrist`, :meth:`UpdatedKinematics.task`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from ._checks import as_vector
+
+if TYPE_CHECKING:
+    from .arm import Coords
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def read_only(a: np.ndarray) -> np.ndarray:
+    """``a`` with its write flag cleared (returned)."""
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class TwistTask:
+    """A wrist-twist tracking task ``J qdot ~= target`` for the resolvers.
+
+    Attributes:
+        jacobian: ``(6, nv)`` Jacobian of the Wrist origin relative to Base, in ``coords``.
+        target: ``(6,)`` commanded wrist twist in ``coords`` [m/s, rad/s] (from Eq. 1).
+        coords: name of the frame whose axes both halves are expressed in.
+    """
+
+    jacobian: np.ndarray
+    target: np.ndarray
+    coords: str
+
+
+#: The read-only ``(3, 3)`` identity that :meth:`~qprate.arm.Arm.rotation_to` returns for World axes (and
+#: for a CRF whose axes are World's), so that callers may skip a product with it.
+IDENTITY3 = read_only(np.eye(3))
+
+
+def crf_rotation(world_T_crf: pin.SE3) -> np.ndarray:
+    """``CRF_R_World`` as a read-only array (:data:`IDENTITY3` itself for World-aligned axes)."""
+    rot = world_T_crf.rotation
+    return IDENTITY3 if np.array_equal(rot, IDENTITY3) else read_only(np.array(rot.T))
+
+
+class UpdatedKinematics:
+    """The per-update quantities of an arm (mixed into :class:`~qprate.arm.Arm`; see the module doc)."""
+
+    model: pin.Model
+    data: pin.Data
+    _wrist_id: int
+    _q: np.ndarray | None
+    _wrist_R_mrf: np.ndarray
+    _mrf_offset: np.ndarray
+
+    def _init_derived(self) -> None:
+        """Live views of the wrist pose in ``data`` (refreshed in place by every update), no derived values yet."""
+        wrist = self.data.oMf[self._wrist_id]
+        self._world_R_wrist = wrist.rotation
+        self._world_p_wrist = wrist.translation
+        self._R_wrist_view = read_only(self._world_R_wrist.view())
+        self._p_wrist_view = read_only(self._world_p_wrist.view())
+        self._updates = 0
+        self._q_view: np.ndarray | None = None
+        self._jac_world: np.ndarray | None = None
+        self._wrist_key: bytes | None = None  # the rates of the kept wrist_twist_values answer
+        self._wrist_twist: tuple[float, ...] = ()
+        self._mrf_redefined()
+
+    def _updated(self) -> None:
+        """Every update: forget what was derived from the previous kinematics (inline in ``update_trusted``)."""
+        self._updates += 1
+        self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
+
+    def _mrf_redefined(self) -> None:
+        """Called by every MRF definition: forget what depends on ``Wrist_T_MRF``."""
+        self._wrist_M_mrf = np.column_stack([self._wrist_R_mrf, self._mrf_offset])
+        self._world_R_mrf: np.ndarray | None = None
+        self._mrf_lever: np.ndarray | None = None
+        self._lever: tuple[float, float, float] | None = None
+        self._p_mrf: np.ndarray | None = None
+
+    def require_updated(self) -> None:  # pragma: no cover - Arm's own
+        raise NotImplementedError
+
+    def rotation_to(self, coords: Coords) -> np.ndarray:  # pragma: no cover - Arm's own
+        raise NotImplementedError
+
+    def jacobian(self, coords: Coords = "world", frame: str | None = None) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    @property
+    def update_count(self) -> int:
+        """How many times the arm has been updated: the key of per-update caches."""
+        return self._updates
+
+    @property
+    def q_view(self) -> np.ndarray:
+        """``(nq,)`` configuration of the last update as a read-only view (changed by the next update)."""
+        if self._q is None:
+            self.require_updated()
+        view = self._q_view
+        if view is None or view.base is not self._q:
+            assert self._q is not None
+            view = self._q_view = read_only(self._q.view())
+        return view
+
+    @property
+    def world_jacobian(self) -> np.ndarray:
+        """``(6, nv)`` read-only Jacobian of the Wrist origin relative to Base, World axes, at the last update.
+
+        The value of :meth:`~qprate.arm.Arm.jacobian` ``("world")``, computed once per update.
+        """
+        jac = self._jac_world
+        if jac is None:
+            if self._q is None:
+                self.require_updated()
+            jac = self._jac_world = read_only(pin.getFrameJacobian(self.model, self.data, self._wrist_id, _LWA))
+        return jac
+
+    @property
+    def world_R_wrist(self) -> np.ndarray:
+        """``(3, 3)`` ``World_R_Wrist`` at the last update: a read-only view, refreshed in place by every update."""
+        if self._q is None:
+            self.require_updated()
+        return self._R_wrist_view
+
+    @property
+    def world_p_wrist(self) -> np.ndarray:
+        """``(3,)`` Wrist origin in World [m] at the last update: a read-only view, refreshed by every update."""
+        if self._q is None:
+            self.require_updated()
+        return self._p_wrist_view
+
+    @property
+    def world_R_mrf(self) -> np.ndarray:
+        """``(3, 3)`` read-only ``World_R_MRF = World_R_Wrist Wrist_R_MRF`` at the last update."""
+        rot = self._world_R_mrf
+        if rot is None:
+            rot = self._mrf_frame()[0]
+        return rot
+
+    @property
+    def mrf_lever(self) -> np.ndarray:
+        """``(3,)`` read-only ``r = World_R_Wrist Wrist_p_MRF``: wrist origin to MRF origin, World axes [m].
+
+        The lever arm of Eq. 1 (``docs/equations.md``) at the last update.
+        """
+        r = self._mrf_lever
+        if r is None:
+            r = self._mrf_frame()[1]
+        return r
+
+    def _mrf_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """``World_R_MRF`` and the lever arm from one product ``World_R_Wrist [Wrist_R_MRF | Wrist_p_MRF]``."""
+        if self._q is None:
+            self.require_updated()
+        both = read_only(np.dot(self._world_R_wrist, self._wrist_M_mrf))  # (3, 4); its views are read-only too
+        self._world_R_mrf, self._mrf_lever = both[:, :3], both[:, 3]
+        return self._world_R_mrf, self._mrf_lever
+
+    @property
+    def world_p_mrf(self) -> np.ndarray:
+        """``(3,)`` read-only MRF origin in World [m] at the last update (wrist origin plus :attr:`mrf_lever`)."""
+        p = self._p_mrf
+        if p is None:
+            p = self._p_mrf = read_only(np.add(self._world_p_wrist, self.mrf_lever))
+        return p
+
+    def mrf_twist(self, qdot: np.ndarray) -> np.ndarray:
+        """``(6,)`` ``J_MRF qdot``: the twist of the MRF origin relative to Base, World axes [m/s, rad/s].
+
+        The wrist twist of the ``(nv,)`` float64 rates ``qdot`` (:attr:`world_jacobian`) shifted to the
+        MRF origin by Eq. 1 inverted, ``v_M = v_W + w x r`` (:attr:`mrf_lever`), at the last update; a new array.
+        """
+        return np.array(self.mrf_twist_values(qdot))
+
+    def wrist_twist_values(self, qdot: np.ndarray) -> tuple[float, ...]:
+        """``J_W qdot`` as six floats: the wrist twist of ``(nv,)`` float64 rates, World axes [m/s, rad/s].
+
+        The last answer is kept for the same rates (a step asks for the twist of its rates several
+        times: the safety layer's checks before and after its filters, the speed cap) until the
+        next update.
+        """
+        key = qdot.tobytes()
+        if key == self._wrist_key:
+            return self._wrist_twist
+        out = tuple(np.dot(self.world_jacobian, qdot).tolist())
+        self._wrist_key, self._wrist_twist = key, out
+        return out
+
+    def mrf_twist_values(self, qdot: np.ndarray) -> tuple[float, ...]:
+        """:meth:`mrf_twist` as six floats ``(v_x, v_y, v_z, w_x, w_y, w_z)``."""
+        vx, vy, vz, wx, wy, wz = self.wrist_twist_values(qdot)
+        lever = self._lever
+        if lever is None:
+            lever = self._lever = tuple(self.mrf_lever.tolist())
+        rx, ry, rz = lever
+        return vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx), wx, wy, wz
+
+    def mrf_twist_to_wrist(
+        self, xdot_mrf: np.ndarray, coords_in: Coords = "crf", coords_out: Coords = "world"
+    ) -> np.ndarray:
+        """Eq. 1: the wrist twist that produces a commanded MRF twist.
+
+        Args:
+            xdot_mrf: ``(6,)`` twist of the MRF origin relative to Base, in ``coords_in``
+                [m/s, rad/s].
+            coords_in: axes of ``xdot_mrf``.
+            coords_out: axes of the returned wrist twist.
+
+        Returns:
+            ``(6,)`` twist of the Wrist origin: ``w_W = w_M``, ``v_W = v_M - w_M x r`` with
+            ``r`` from the wrist origin to the MRF origin, rotated into ``coords_out``.
+        """
+        self.require_updated()
+        x = as_vector(xdot_mrf, 6, "xdot_mrf")
+        out_R_in = self.rotation_to(coords_out) @ self.rotation_to(coords_in).T
+        # SE3(R, p).act((v, w)) = (R v + p x R w, R w); with p = r in out axes this is Eq. 1.
+        shift = pin.SE3(out_R_in, self.rotation_to(coords_out) @ self.mrf_lever)
+        return shift.act(pin.Motion(x)).vector
+
+    def task(self, xdot_mrf: np.ndarray, coords: Coords = "crf") -> TwistTask:
+        """Build the resolver's task from a commanded MRF twist expressed in ``coords``."""
+        target = self.mrf_twist_to_wrist(xdot_mrf, coords_in=coords, coords_out=coords)
+        return TwistTask(self.jacobian(coords), target, coords)
