@@ -161,18 +161,17 @@ class StepBatch(Sequence):
 
     __slots__ = ("_results", "_snaps", "q_cmd", "qdot")
 
-    def __init__(self, q_cmd: tuple[np.ndarray, ...], qdot: tuple[np.ndarray, ...], snaps: tuple[tuple, ...]) -> None:
+    def __init__(self, q_cmd: tuple[np.ndarray, ...], qdot: tuple[np.ndarray, ...], snaps: tuple[tuple, ...],
+                 results: tuple[StepResult, ...] | None = None) -> None:
         self.q_cmd = q_cmd
         self.qdot = qdot
         self._snaps = snaps
-        self._results: tuple[StepResult, ...] | None = None
+        self._results = results
 
     @classmethod
     def of(cls, results: Sequence[StepResult]) -> StepBatch:
         """The batch of results already built (e.g. one engine per arm)."""
-        batch = cls(tuple([r.q_cmd for r in results]), tuple([r.qdot for r in results]), ())
-        batch._results = tuple(results)
-        return batch
+        return cls(tuple([r.q_cmd for r in results]), tuple([r.qdot for r in results]), (), tuple(results))
 
     def __len__(self) -> int:
         return len(self.qdot)
