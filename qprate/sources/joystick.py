@@ -308,9 +308,8 @@ class JoystickSource(RateSource):
         self.pose_mode: PoseMode = pose_mode
         self.input_coords = input_coords
         deadband_v.flags.writeable = False
-        self.deadband = deadband_v
-        self._deadband_seen: np.ndarray | None = None
-        self._deadband_zero = False
+        self._deadband = deadband_v
+        self._deadband_zero = not np.any(deadband_v)
         self.pose_scale = scale_v
         self.timeout = timeout_v
         self.max_rate_change = slew
@@ -331,6 +330,18 @@ class JoystickSource(RateSource):
         self._anchor_R = np.eye(3)
 
     # ------------------------------------------------------------------ input
+
+    @property
+    def deadband(self) -> np.ndarray:
+        """``(6,)`` per-axis deadband half-widths ``d >= 0`` [device units] (read-only)."""
+        return self._deadband
+
+    @deadband.setter
+    def deadband(self, value: float | np.ndarray) -> None:
+        """Set the deadband: a scalar or ``(6,)`` >= 0 (:class:`InvalidParameterError` otherwise, nothing changed)."""
+        d = nonnegative_vector(value, 6, "deadband")
+        d.flags.writeable = False
+        self._deadband, self._deadband_zero = d, not np.any(d)
     def push(self, sample: np.ndarray, t: float | None = None) -> bool:
         """Deliver a stick sample.
 
@@ -399,9 +410,7 @@ class JoystickSource(RateSource):
         if resumed:
             self._live = True
             self._prev_rate[:] = 0.0
-        db = self.deadband
-        if db is not self._deadband_seen:  # a new deadband: is it zero on every axis?
-            self._deadband_seen, self._deadband_zero = db, not np.any(db)
+        db = self._deadband
         if self._deadband_zero:  # sign(s) max(|s| - 0, 0) is s itself
             u = self._u
             u[:] = self._sample
