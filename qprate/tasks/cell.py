@@ -56,7 +56,13 @@ from .phases import PhaseMachine
 
 
 class _SceneVideo:
-    """Frames of the scene camera ``beam_nodes/scene`` (offscreen)."""
+    """Frames of the scene camera ``beam_nodes/scene`` (offscreen), lit and with a sky.
+
+    The video renderer alone brightens the headlight (:data:`VIDEO_HEADLIGHT`) and paints the
+    background (pixels at the far clipping plane in its depth image) with a vertical sky
+    gradient (:data:`VIDEO_SKY`); the model, and so the wrist cameras the vision phases see
+    through, are left as they are.
+    """
 
     def __init__(self, scene: BeamScene, width: int, height: int) -> None:
         m = scene.plant.model
@@ -67,13 +73,34 @@ class _SceneVideo:
         self.renderer = mujoco.Renderer(m, height, width)
         self.data = scene.plant.data
         self.frames: list[np.ndarray] = []
+        self._far = 0.999 * float(m.vis.map.zfar * m.stat.extent)  # depth of the background [m]
+        top, horizon = (np.array(c, dtype=float) for c in VIDEO_SKY)
+        w = np.linspace(0.0, 1.0, height)[:, None]
+        self._sky = np.broadcast_to(((1.0 - w) * top + w * horizon)[:, None, :], (height, width, 3)).astype(np.uint8)
 
     def grab(self) -> None:
-        self.renderer.update_scene(self.data, camera=self.cam)
-        self.frames.append(np.array(self.renderer.render(), copy=True))
+        r = self.renderer
+        r.update_scene(self.data, camera=self.cam)
+        for light in r.scene.lights[: r.scene.nlight]:
+            if light.headlight:
+                light.ambient[:], light.diffuse[:] = VIDEO_HEADLIGHT
+        rgb = r.render()
+        r.enable_depth_rendering()
+        depth = r.render()
+        r.disable_depth_rendering()
+        far = depth >= self._far
+        frame = np.array(rgb, copy=True)
+        frame[far] = self._sky[far]
+        self.frames.append(frame)
 
     def close(self) -> None:
         self.renderer.close()
+
+
+#: The video's headlight ``(ambient, diffuse)`` RGB in [0, 1] (MuJoCo's default is 0.1, 0.4).
+VIDEO_HEADLIGHT = ((0.2, 0.2, 0.2), (0.3, 0.3, 0.3))
+#: The video's sky ``(top, horizon)`` RGB in [0, 255], a vertical gradient behind the scene.
+VIDEO_SKY = ((120, 165, 220), (215, 230, 245))
 
 
 class BeamInsertion:
@@ -159,6 +186,7 @@ class BeamInsertion:
                                 for n in NODE_LABELS])
         self._qadr = [np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]
                                 for j in a.joint_names]) for a in self.arms]
+        self._qadr_all = np.concatenate(self._qadr)
         self._qmin = [a.q_min for a in self.arms]
         self._qmax = [a.q_max for a in self.arms]
         self._cforce = np.zeros(6)
@@ -245,6 +273,9 @@ class BeamInsertion:
         lg.welded[k] = bl.welded[row]
         lg.joint[k] = bl.joint[row]
         lg.tool_tips[k] = self.scene.tool_tip_positions()
+        lg.q[k] = d.qpos[self._qadr_all]
+        for i, q_cmd in enumerate(self.loop.last.q_cmd):
+            lg.q_cmd[k, 7 * i: 7 * i + 7] = q_cmd
         lg.count = k + 1
 
     def _contact_force(self) -> float:
@@ -289,7 +320,9 @@ class BeamInsertion:
         """
         wall = time.perf_counter()
         t0 = self.plant.time
-        report = InsertionReport(self.task.name, self.resolver, self.seed, self.start_pose.copy(), log=self.log)
+        report = InsertionReport(self.task.name, self.resolver, self.seed, self.start_pose.copy(), log=self.log,
+                                 joint_names=tuple(n for a in self.arms for n in a.joint_names),
+                                 q_min=np.concatenate(self._qmin), q_max=np.concatenate(self._qmax))
         kinds = {kind: self._phase_handler(fn) for kind, fn in CELL_PHASE_KINDS.items()}
         machine: PhaseMachine[PhaseSpec, PhaseReport] = PhaseMachine(kinds, kind_of=cell_kind,
                                                                      failed=lambda r: not r.success)

@@ -87,6 +87,9 @@ class InsertionReport:
             renderers, done when the run is built).
         simulated_time: plant time the run covered [s].
         log: the per-step signals (:class:`InsertionLog`).
+        joint_names: both arms' joint names, left arm first (the columns of the log's ``q`` and
+            ``q_cmd``).
+        q_min / q_max: ``(14,)`` their position limits, controller side [rad].
     """
 
     task: str
@@ -101,6 +104,9 @@ class InsertionReport:
     wall_time: float = 0.0
     simulated_time: float = 0.0
     log: InsertionLog | None = None
+    joint_names: tuple[str, ...] = ()
+    q_min: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    q_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def real_time_factor(self) -> float:
@@ -127,7 +133,98 @@ class InsertionReport:
         for name in self.not_run:
             lines.append(f"{name:<16} (not run)")
         lines.append(self.reason)
+        if self.joint_names and self.log is not None and self.log.count:
+            lines += [self.joint_limit(source).describe() for source in LIMIT_SOURCES]
         return "\n".join(lines)
+
+    def joint_limit(self, source: str = "commanded") -> JointLimitExcursion:
+        """The joint that came nearest to (or went furthest past) a position limit during the run.
+
+        Args:
+            source: ``"commanded"``, the resolver's commanded angles (controller side, the log's
+                ``q_cmd``), or ``"plant"``, the plant's joint angles (the log's ``q``).
+
+        Raises:
+            InvalidParameterError: an unknown ``source``, or a report without a log or joint limits.
+        """
+        from ..errors import InvalidParameterError
+
+        if source not in LIMIT_SOURCES:
+            raise InvalidParameterError(f"source must be one of {LIMIT_SOURCES}; got {source!r}")
+        if self.log is None or self.log.count == 0 or not self.joint_names:
+            raise InvalidParameterError("the report has no logged steps or no joint limits")
+        return joint_limit_excursion(self.log, source, self.joint_names, self.q_min, self.q_max,
+                                     [p.name for p in self.phases])
+
+
+#: Where :meth:`InsertionReport.joint_limit` reads the joint angles.
+LIMIT_SOURCES = ("commanded", "plant")
+
+
+@dataclass(frozen=True)
+class JointLimitExcursion:
+    """The smallest joint-limit margin of a run and where it occurred (:meth:`InsertionReport.joint_limit`).
+
+    Attributes:
+        source: ``"commanded"`` or ``"plant"`` (:data:`LIMIT_SOURCES`).
+        joint: the joint's name (e.g. ``"left_joint4"``).
+        side: ``"lower"`` or ``"upper"``: the limit it came nearest to.
+        limit: that limit [rad].
+        margin: the smallest signed margin over the run, ``q - q_min`` or ``q_max - q``; negative
+            when the joint went past its limit [rad].
+        time: plant time of the smallest margin [s].
+        phase: name of the phase it occurred in.
+    """
+
+    source: str
+    joint: str
+    side: str
+    limit: float
+    margin: float
+    time: float
+    phase: str
+
+    @property
+    def excursion(self) -> float:
+        """How far the joint went past its limit, ``max(0, -margin)`` [rad] (0 within the limits)."""
+        return max(0.0, -self.margin)
+
+    @property
+    def exceeded(self) -> bool:
+        """Whether the joint went past its limit (:attr:`margin` < 0)."""
+        return self.margin < 0.0
+
+    def describe(self) -> str:
+        """One line in degrees, e.g. ``"joint limits (commanded): left_joint4 3.62 deg past its lower limit ..."``."""
+        where = (f"its {self.side} limit {np.rad2deg(self.limit):.2f} deg at t = {self.time:.2f} s "
+                 f"(phase {self.phase})")
+        if self.exceeded:
+            return f"joint limits ({self.source}): {self.joint} {np.rad2deg(self.excursion):.2f} deg past {where}"
+        return (f"joint limits ({self.source}): within limits; smallest margin {np.rad2deg(self.margin):.2f} deg, "
+                f"{self.joint} to {where}")
+
+
+def joint_limit_excursion(log: InsertionLog, source: str, joint_names: tuple[str, ...], q_min: np.ndarray,
+                          q_max: np.ndarray, phase_names: list[str]) -> JointLimitExcursion:
+    """The smallest signed limit margin of the logged angles (``source``: ``"commanded"`` or ``"plant"``).
+
+    Args:
+        log: the run's log; its ``q_cmd`` or ``q`` rows ``(N, n)`` [rad].
+        source: which angles (:data:`LIMIT_SOURCES`).
+        joint_names: ``(n,)`` names of the columns.
+        q_min: ``(n,)`` lower position limits [rad].
+        q_max: ``(n,)`` upper position limits [rad].
+        phase_names: names of the phases, indexed by the log's ``phase``.
+    """
+    q = log.view("q_cmd" if source == "commanded" else "q")
+    below, above = q - q_min, q_max - q
+    margins = np.minimum(below, above)
+    k, j = np.unravel_index(int(np.argmin(margins)), margins.shape)
+    lower = bool(below[k, j] <= above[k, j])
+    phase = int(log.phase[k])
+    return JointLimitExcursion(source, joint_names[j], "lower" if lower else "upper",
+                               float(q_min[j] if lower else q_max[j]), float(margins[k, j]), float(log.time[k]),
+                               phase_names[phase] if phase < len(phase_names) else str(phase))
 
 
 def _num(value: float, fmt: str) -> str:
@@ -158,6 +255,8 @@ class InsertionLog:
         welded: (N,) both welds active (plant).
         joint: (N,) the cell in joint mode (one shared MRF).
         tool_tips: (N, 2, 3) both arms' tool tips (sites ``{p}tool_tip``) in World, plant side [m].
+        q: (N, 14) both arms' joint angles (plant), left arm first [rad].
+        q_cmd: (N, 14) both arms' commanded joint angles (the resolver's, controller side) [rad].
     """
 
     def __init__(self, steps: int) -> None:
@@ -178,6 +277,8 @@ class InsertionLog:
         self.welded = np.zeros(n, dtype=bool)
         self.joint = np.zeros(n, dtype=bool)
         self.tool_tips = np.zeros((n, 2, 3))
+        self.q = np.zeros((n, 14))
+        self.q_cmd = np.zeros((n, 14))
         self.count = 0
 
     def view(self, name: str) -> np.ndarray:
@@ -185,4 +286,5 @@ class InsertionLog:
         return getattr(self, name)[: self.count]
 
 
-__all__ = ["InsertionLog", "InsertionReport", "PhaseReport"]
+__all__ = ["LIMIT_SOURCES", "InsertionLog", "InsertionReport", "JointLimitExcursion", "PhaseReport",
+           "joint_limit_excursion"]

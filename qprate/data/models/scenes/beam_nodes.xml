@@ -23,7 +23,11 @@
      0.06 m, plate face 0.08 m x 0.08 m (0.01 m white margin), 0.008 m thick; textures
      ../textures/aruco_4x4_50_id1.png / _id2.png (320 x 320 px: 40 px per cell, one cell of
      margin), written by problems/make_beam_insertion_assets.py.
-     Camera "scene" (body video_rig): a fixed view of the whole cell for the video. -->
+     Camera "scene" (body video_rig): a fixed view of the whole cell for the video, framing both
+     nodes and both arms: 1.65 m from the point (-0.05, 0, 0.075) of this frame, looking down 22 deg
+     from the front-left (azimuth 210 deg about +z from +x), vertical field of view 45 deg. The
+     camera sits at (1.2749, 0.7649, 0.6931), offset in its body: the body stays where it was, so
+     the model's extent (and with it every camera's clipping planes) is unchanged. -->
 <mujoco model="beam_nodes">
   <compiler angle="radian" texturedir="../textures"/>
   <asset>
@@ -81,7 +85,7 @@
       <geom name="ground" type="plane" size="1.5 1.5 0.01" contype="0" conaffinity="0" rgba="0.82 0.84 0.86 1"/>
     </body>
     <body name="video_rig" pos="1.05 -1.05 0.55">
-      <camera name="scene" pos="0 0 0" xyaxes="0.707107 0.707107 -0.000000 -0.225647 0.225647 0.947717" fovy="50"/>
+      <camera name="scene" pos="0.2249 1.8149 0.1431" xyaxes="-0.500000 0.866025 0.000000 -0.324419 -0.187303 0.927184" fovy="45"/>
     </body>
     <body name="lamps" pos="0 0 1.0">
       <light name="lamp_a" pos="0.09 0.4 0" dir="0 0 -1" directional="true" diffuse="0.45 0.45 0.45" specular="0 0 0" castshadow="false"/>
