@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import json
 import re
 import sys
 import zipfile
@@ -69,11 +70,37 @@ def _same_pixels(fresh: Path, shipped: Path) -> None:
     assert np.array_equal(a, b), f"{shipped} is stale: {np.count_nonzero(a != b)} values differ"
 
 
+#: QP sets record a closed-loop controller; its floating-point results may differ in the last digits
+#: between CPUs and library builds, so recorded numbers are compared to this relative tolerance.
+RECORDED_RTOL = 1e-9
+
+
+def _close(x: object, y: object) -> bool:
+    """JSON-like values equal, numbers to :data:`RECORDED_RTOL`."""
+    if isinstance(x, dict) and isinstance(y, dict):
+        return x.keys() == y.keys() and all(_close(x[k], y[k]) for k in x)
+    if isinstance(x, list) and isinstance(y, list):
+        return len(x) == len(y) and all(_close(a, b) for a, b in zip(x, y, strict=True))
+    if isinstance(x, float) or isinstance(y, float):
+        return isinstance(x, (int, float)) and isinstance(y, (int, float)) and bool(
+            np.isclose(x, y, rtol=RECORDED_RTOL, atol=0.0, equal_nan=True))
+    return x == y
+
+
 def _same_arrays(fresh: Path, shipped: Path) -> None:
     with np.load(fresh, allow_pickle=False) as a, np.load(shipped, allow_pickle=False) as b:
         assert sorted(a.files) == sorted(b.files), shipped
         for key in a.files:
-            assert a[key].dtype == b[key].dtype and np.array_equal(a[key], b[key]), f"{shipped}: {key} differs"
+            x, y = a[key], b[key]
+            assert x.dtype == y.dtype and x.shape == y.shape, f"{shipped}: {key} differs in dtype or shape"
+            if x.dtype.kind in "fc":
+                scale = float(np.max(np.abs(y))) if y.size else 0.0
+                assert np.allclose(x, y, rtol=RECORDED_RTOL, atol=RECORDED_RTOL * scale, equal_nan=True), \
+                    f"{shipped}: {key} differs beyond {RECORDED_RTOL:g} relative"
+            elif x.dtype.kind == "U" and x.ndim == 0 and str(y)[:1] in "{[":  # recorded JSON (the meta)
+                assert _close(json.loads(str(x)), json.loads(str(y))), f"{shipped}: {key} differs"
+            else:
+                assert np.array_equal(x, y), f"{shipped}: {key} differs"
 
 
 def _compare(out: Path, rel_out: str, shipped_rel: str) -> None:
