@@ -151,11 +151,15 @@ def _module_level_imports(path: Path) -> set[str]:
 
 
 def test_no_module_below_the_task_layer_imports_it_at_module_level() -> None:
-    """``qprate.tasks`` imports the simulator and the cell; they (and the rest of the library) never import it."""
+    """``qprate.tasks`` imports the simulator and the cell; they (and the rest of the library) never import it.
+
+    Only the applications above the task layer may: the command line, the demo, the campaigns and
+    the operator station.
+    """
     offenders = []
     for path in sorted(QPRATE.rglob("*.py")):
         rel = path.relative_to(QPRATE)
-        if rel.parts[0] == "tasks" or rel.name in ("cli.py", "demo.py"):
+        if rel.parts[0] in ("tasks", "campaigns", "operator") or rel.name in ("cli.py", "demo.py"):
             continue
         hits = sorted(n for n in _module_level_imports(path) if n == "qprate.tasks" or n.startswith("qprate.tasks."))
         if hits:

@@ -6,9 +6,9 @@ gamepad, a 3-D gizmo; source switches, gains, resolver mode, halt and restart; l
 status; force reflection. Open the printed address in a browser; stop with Ctrl-C.
 
 The page binds to 127.0.0.1 (this machine only) unless ``--host`` says otherwise. The task is
-a single-arm scenario (``--scenario``, default ``reach_panda``) or a single-arm task script
-(``--task``, e.g. ``shared_control_panda``); a cell task script (the dual-arm beam cell) is
-refused with a message (not served yet).
+a single-arm scenario (``--scenario``, default ``reach_panda``), a single-arm task script
+(``--task``, e.g. ``shared_control_panda``) or a cell task script (``--task beam_insertion``:
+the dual-arm beam cell, :class:`~qprate.operator.cell_rig.CellRig`).
 
 Exit codes: 0 after Ctrl-C or ``--duration``; 2 invalid input (a file, an option), or viser
 not installed (``pip install "qprate[operator]"``).
@@ -34,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     which.add_argument("--scenario", default=None,
                        help="a shipped scenario name or a scenario file (default: reach_panda)")
     which.add_argument("--task", default=None,
-                       help="a shipped single-arm task script name or file (e.g. shared_control_panda)")
+                       help="a shipped task script name or file: single-arm (e.g. shared_control_panda) or the "
+                            "dual-arm beam cell (beam_insertion)")
     parser.add_argument("--host", default="127.0.0.1", help="address to bind; 127.0.0.1 serves this machine only")
     parser.add_argument("--port", type=int, default=8080, help="TCP port of the page, 1..65535")
     parser.add_argument("--watchdog", type=float, default=DEFAULT_TIMEOUT,
@@ -60,10 +61,10 @@ def _check(args: argparse.Namespace) -> None:
 
 def rig_factory(scenario: str | None, task: str | None, *, watchdog: float = DEFAULT_TIMEOUT,
                 deadband: float = DEFAULT_DEADBAND) -> Any:
-    """A factory of the rig a ``--scenario`` / ``--task`` names (built once here, to check it).
+    """A factory of the rig a ``--scenario`` / ``--task`` names: an arm, or the beam cell for a cell task script.
 
     Raises:
-        ScenarioError / TaskScriptError: the file (named field).
+        ScenarioError / TaskScriptError: the file cannot be read (the rig itself checks the rest when built).
     """
     if task is not None:
         from ..errors import TaskScriptError
@@ -72,9 +73,11 @@ def rig_factory(scenario: str | None, task: str | None, *, watchdog: float = DEF
 
         path = task_file(task)
         if is_cell_task(read_toml(path, TaskScriptError, "task script")):
-            raise TaskScriptError(f"task script {str(path)!r} is a cell task; the operator station drives one arm "
-                                  "(a single-arm task script or scenario; the dual-arm beam cell is not served yet)",
-                                  "start")
+            from .cell_rig import CellRig
+
+            def cell() -> Any:
+                return CellRig(path, timeout=watchdog, deadband=deadband)
+            return cell
         kind, source = "task", str(path)
     else:
         kind, source = "scenario", scenario if scenario is not None else "reach_panda"
@@ -93,7 +96,11 @@ def main(args: argparse.Namespace) -> int:
 
     factory = rig_factory(args.scenario, args.task, watchdog=args.watchdog)
     session = OperatorSession(factory)
-    page = OperatorPage(session, host=args.host, port=args.port, title=f"qprate operator: {session.rig.name}")
+    try:
+        page = OperatorPage(session, host=args.host, port=args.port, title=f"qprate operator: {session.rig.name}")
+    except BaseException:
+        session.close()
+        raise
     page.start()
     print(f"qprate operator: {session.rig.name} at {page.url} (Ctrl-C to stop)", flush=True)
     try:

@@ -35,6 +35,9 @@ class OperatorPage:
         title: the page's title.
         frame_rate: scene and status refresh rate [Hz], in (0, 60].
         plot_rate: panel refresh rate [Hz], in (0, frame_rate] (plots at half of it).
+        environment: a viser HDRI preset for image-based lighting, or None (default): the default
+            lights only, which a software-rendered browser draws at once
+            (:class:`~qprate.operator.scene.PlantScene`).
 
     Raises:
         InvalidParameterError: a bad port or rate.
@@ -42,7 +45,8 @@ class OperatorPage:
     """
 
     def __init__(self, session: OperatorSession, host: str = "127.0.0.1", port: int = 8080, *,
-                 title: str = "qprate operator", frame_rate: float = 30.0, plot_rate: float = 5.0) -> None:
+                 title: str = "qprate operator", frame_rate: float = 30.0, plot_rate: float = 5.0,
+                 environment: str | None = None) -> None:
         if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
             raise InvalidParameterError(f"port must be an integer in [1, 65535]; got {port!r}")
         if not isinstance(host, str) or not host:
@@ -61,17 +65,17 @@ class OperatorPage:
         self.server.scene.set_up_direction("+z")
         self.panels: dict[int, StationPanel] = {}
         self._panels_lock = threading.Lock()
-        self._build_scene()
+        self._build_scene(environment)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
 
-    def _build_scene(self) -> None:
+    def _build_scene(self, environment: str | None) -> None:
         snap = self.session.snapshot()
         rig = self.session.rig
-        self.scene = PlantScene(self.server.scene, rig.plant.model, len(snap.frames))
+        self.scene = PlantScene(self.server.scene, rig.plant.model, len(snap.frames), environment)
 
     @property
     def url(self) -> str:
@@ -82,8 +86,9 @@ class OperatorPage:
     def _connect(self, client: Any) -> None:
         station = int(client.client_id)
         self.session.connect(station)
-        client.camera.position = (1.6, -1.2, 1.1)
-        client.camera.look_at = (0.4, 0.0, 0.35)
+        position, look_at = self.session.rig.view
+        client.camera.position = position
+        client.camera.look_at = look_at
         panel = StationPanel(client, self.session)
         with self._panels_lock:
             self.panels[station] = panel
@@ -126,12 +131,12 @@ class OperatorPage:
                 continue
 
     def stop(self) -> None:
-        """Stop the publisher, the session's thread and the server."""
+        """Stop the publisher, close the session (its thread and rig) and stop the server."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        self.session.stop()
+        self.session.close()
         self.server.stop()
 
 

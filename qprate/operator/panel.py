@@ -7,7 +7,8 @@ the hand-over token and validates the value (:mod:`qprate.operator.controls`) be
 changes; a refused value raises a :class:`~qprate.errors.QprateError` whose message the panel
 shows (a notification and the panel's "last message" line) and the widget is set back to the
 session's value. The panel's widgets follow the session's state at every :meth:`StationPanel.refresh`
-(a watcher's widgets follow the holder's settings). Controls (``docs/operator.md``):
+(a watcher's widgets follow the holder's settings, and after a restart every station's follow the
+restarted task's). Controls (``docs/operator.md``):
 
 * Control: take control (or ask the holder), release, grant / refuse a waiting request;
 * Safety: HALT (every station), reset halt, restart task, resolver mode;
@@ -60,6 +61,7 @@ class StationPanel:
         self.message = ""
         gui = client.gui
         snap = session.snapshot()
+        self._version = snap.version
         rig = session.rig
         with client.atomic():
             self.md_control = gui.add_markdown("")
@@ -157,7 +159,7 @@ class StationPanel:
             def switch(event: Any, name: str = name, cb: Any = cb) -> None:
                 if event.client is not None:
                     self._guard(lambda: s.set_enabled(st, name, cb.value),
-                                lambda: self._set(cb, s.rig.junction[name].enabled))
+                                lambda: self._set(cb, s.rig.is_enabled(name)))
             cb.on_update(_async(switch))
 
         for i, sl in enumerate(self.sl_stick):
@@ -207,17 +209,21 @@ class StationPanel:
     def refresh(self, snap: Snapshot, *, plots: bool) -> None:
         """Follow the session's state: hand-over, widget values, status, plots, gizmo."""
         st, rep = self.station, snap.report
-        holds = snap.holder == st
+        # Who holds control now, not when the snapshot was taken: a snapshot from before a hand-over
+        # must not set the new holder's widgets back while it starts using them.
+        holder, pending = self.session.arbiter.holder, self.session.arbiter.pending
+        holds = holder == st
         with self.client.atomic():
-            who = "nobody" if snap.holder is None else f"station {snap.holder}"
+            who = "nobody" if holder is None else f"station {holder}"
             role = "**You hold control.**" if holds else f"**Watching** ({who} holds control)."
-            wait = "" if snap.pending is None else f" Station {snap.pending} asks for control."
+            wait = "" if pending is None else f" Station {pending} asks for control."
             self.md_control.content = f"Station {st}. {role}{wait}"
-            self.btn_grant.visible = self.btn_deny.visible = holds and snap.pending is not None
+            self.btn_grant.visible = self.btn_deny.visible = holds and pending is not None
             self.btn_take.visible = not holds
             self.btn_release.visible = holds
             rig = self.session.rig
-            if not holds:  # a watcher's widgets follow the holder's settings
+            if not holds or snap.version != self._version:  # a watcher's widgets follow the holder's settings,
+                self._version = snap.version  # and after a restart the holder's follow the new task's
                 self._set(self.dd_mode, rep.mode)
                 for name, cb in self.cb_sources.items():
                     self._set(cb, rep.enabled[name])
@@ -250,10 +256,16 @@ def _async(fn: Callable[[Any], None]) -> Callable[[Any], Any]:
 
 
 def _status_text(snap: Snapshot, rig: Any) -> str:
-    """The status lines: sources, watchdog, singularity, halt, resolver mode, real time."""
+    """The status lines: task, sources, each arm, watchdog, singularity, halt, resolver mode, real time."""
     rep = snap.report
     table = ["| source | on | status |", "|---|---|---|"]
     table += [f"| {n} | {'on' if rep.enabled.get(n) else 'off'} | {st} |" for n, st in rep.statuses.items()]
+    table += ["", "| arm | safety | singularity | sigma_min | speed scale | tool force [N] | bounds |",
+              "|---|---|---|---|---|---|---|"]
+    table += [f"| {a.name} | {a.safety} | {a.singularity} | {a.sigma_min:.4f} | {a.speed_scale:.2f} | {a.force:.2f} "
+              f"| {a.active_bounds} |" for a in rep.arms]
+    if rep.task:
+        table = [f"task: {rep.task}", "", *table]
     js = rig.joystick
     age = math.inf if js.sample_time is None else rep.time - js.sample_time
     dog = "no input" if js.sample_time is None else ("STOP (stale)" if age > js.timeout else "live")

@@ -20,6 +20,13 @@ script's own joystick trace is replaced by the operator). Per control step at ti
 the session's clock [s]: encoders, F/T reading to the force sources, junction, the
 :class:`~qprate.safety.SafeController` (halt latch, singularity filter, 250 mm/s speed cap),
 servo references, one plant step. Frames: World = CRF unless the task sets it; units SI.
+
+The dual-arm beam cell is the other rig, :class:`~qprate.operator.cell_rig.CellRig`; both
+offer what :class:`~qprate.operator.session.OperatorSession` and the page use: ``step(t)``,
+``report()``, ``frames()``, ``operator_rate``, ``safety_scale``, ``mrf_position()``, ``commanded()``, the operator's
+``joystick`` and ``gizmo``, ``arm`` (whose MRF the gizmo anchors on), the settings
+(``set_enabled``, ``is_enabled``, ``set_gains``, ``set_mode``, ``halt``, ``reset_halt``,
+``halted``) and ``close()``.
 """
 
 from __future__ import annotations
@@ -35,7 +42,7 @@ import pinocchio as pin
 from ..control import RateController
 from ..errors import InvalidParameterError, TaskScriptError
 from ..resolvers import QPResolver, ReferenceResolver
-from ..safety import SafeController, SafeStep
+from ..safety import SafeController, SafeStep, SafetyState
 from ..sources import ForceReflection, ForceSource, JoystickSource, PositionSource, SummingJunction
 from ..sources.reflection import HAND_CONTROLLER_HOME
 from .controls import check_mode, check_pose_gains, check_rate_gains
@@ -52,6 +59,8 @@ DEFAULT_TIMEOUT = 0.25
 DEFAULT_DEADBAND = 0.05
 #: Reflected force at which the page's force bar is full [N].
 REFLECTION_FULL_SCALE = 30.0
+#: Where a browser's camera starts, ``(position, look_at)`` in World [m].
+ARM_VIEW = ((1.85, -0.95, 1.1), (0.65, 0.25, 0.35))
 
 
 def operator_sources(timeout: float = DEFAULT_TIMEOUT, deadband: float = DEFAULT_DEADBAND,
@@ -67,6 +76,49 @@ def operator_sources(timeout: float = DEFAULT_TIMEOUT, deadband: float = DEFAULT
     gizmo = JoystickSource(DEFAULT_POSE_GAINS, name="gizmo", coords="world", mode="pose", pose_mode="absolute",
                            pose_scale=1.0, timeout=timeout)
     return stick, gizmo
+
+
+def set_operator_gains(stick: JoystickSource, gizmo: JoystickSource, name: str, gains: np.ndarray) -> np.ndarray:
+    """Replace the gains of the operator's ``"joystick"`` or ``"gizmo"`` (validated against the page's ranges).
+
+    Returns:
+        The gains set, ``(6,)``.
+
+    Raises:
+        InvalidParameterError / SettingRangeError: not an operator source, or a gain out of range.
+    """
+    if name == "joystick":
+        k = check_rate_gains(gains)
+        stick.set_gains(k)
+    elif name == "gizmo":
+        k = check_pose_gains(gains)
+        gizmo.set_gains(k)
+    else:
+        raise InvalidParameterError(f"the page sets the gains of {list(OPERATOR_SOURCES)} only; got {name!r}")
+    return k
+
+
+@dataclass(frozen=True)
+class ArmStatus:
+    """One arm's line of the status (a cell has one per arm).
+
+    Attributes:
+        name: the arm's label.
+        safety: its :class:`~qprate.safety.SafetyState` name of the last step.
+        singularity: ``"NORMAL"``, ``"DECELERATE"``, ``"HALT"`` or ``"n/a"``.
+        sigma_min: smallest singular value of its task Jacobian (NaN before a solved step).
+        speed_scale: the factor the safety layer scaled its rates by (1: none).
+        force: norm of the force on its tool from the environment, gravity-compensated [N].
+        active_bounds: its joints at a rate bound.
+    """
+
+    name: str
+    safety: str
+    singularity: str
+    sigma_min: float
+    speed_scale: float
+    force: float
+    active_bounds: int
 
 
 @dataclass(frozen=True)
@@ -111,6 +163,8 @@ class RigReport:
         reflection: ``(6,)`` reflected grip wrench ``K_FR F`` [N, N m] (grip = MRF axes).
         reflection_torques: Eq. 6 hand-controller torques [N m].
         reflection_saturation: the torque saturation factor (1 when not saturated).
+        arms: per arm, its :class:`ArmStatus`.
+        task: what the task is doing (a cell: the running phase, or how the phases ended).
     """
 
     time: float
@@ -129,6 +183,8 @@ class RigReport:
     reflection: np.ndarray
     reflection_torques: np.ndarray
     reflection_saturation: float
+    arms: tuple[ArmStatus, ...] = ()
+    task: str = ""
 
 
 def _resolver(mode: str, rho: float, threshold: float) -> Any:
@@ -173,7 +229,10 @@ class ArmRig:
         self.t = 0.0
         self._wrench = np.zeros(6)
         self._op_rate = np.zeros(6)
+        self.arm.update(self.plant.read_joints(self.arm))
+        self._mrf_pos = np.array(self.arm.world_T_mrf.translation, dtype=float)
         self.statuses: dict[str, str] = {n: "no_input" for n in self.junction.names}
+        self.view = ARM_VIEW
 
     # ------------------------------------------------------------------ building
     def _from_scenario(self, source: str | Path) -> None:
@@ -238,20 +297,21 @@ class ArmRig:
         """Switch a source of the junction (raises :class:`~qprate.errors.UnknownSourceError`)."""
         self.junction.set_enabled(name, on)
 
-    def set_gains(self, name: str, gains: np.ndarray) -> np.ndarray:
-        """Replace an operator source's gains (validated against the page's ranges); returns them.
+    def is_enabled(self, name: str) -> bool:
+        """Whether source ``name`` of the junction is switched on."""
+        return bool(self.junction[name].enabled)
 
-        Raises:
-            InvalidParameterError / SettingRangeError: not an operator source, or a gain out of range.
-        """
-        if name == "joystick":
-            k = check_rate_gains(gains)
-        elif name == "gizmo":
-            k = check_pose_gains(gains)
-        else:
-            raise InvalidParameterError(f"the page sets the gains of {list(OPERATOR_SOURCES)} only; got {name!r}")
-        self.junction[name].set_gains(k)
-        return k
+    def set_gains(self, name: str, gains: np.ndarray) -> np.ndarray:
+        """Replace an operator source's gains (:func:`set_operator_gains`); returns them."""
+        return set_operator_gains(self.joystick, self.gizmo, name, gains)
+
+    @property
+    def halted(self) -> bool:
+        """Whether the safety layer's halt latch is set."""
+        return self.safe.halted
+
+    def close(self) -> None:
+        """Nothing to release (a rig's common interface)."""
 
     def set_mode(self, mode: str) -> None:
         """Switch the resolver (``"qp"`` or ``"reference"``) at the commanded angles; the halt latch carries over."""
@@ -280,6 +340,7 @@ class ArmRig:
         plant, arm = self.plant, self.arm
         q = plant.read_joints(arm)
         arm.update(q)
+        self._mrf_pos[:] = arm.world_T_mrf.translation
         self.sensor.read(out=self._wrench)
         self.meter.set_wrench(self._wrench, t)
         for src in self.junction:
@@ -304,6 +365,22 @@ class ArmRig:
         """``(6,)`` the operator's contribution of the last step, CRF axes [m/s, rad/s] (a copy)."""
         return self._op_rate.copy()
 
+    def mrf_position(self) -> np.ndarray:
+        """``(3,)`` the MRF origin in World at the last step's encoders [m] (a copy)."""
+        return self._mrf_pos.copy()
+
+    def commanded(self) -> list[np.ndarray]:
+        """Per arm, the ``(nq,)`` commanded joint angles after the last step [rad] (copies)."""
+        return [np.array(self.safe.q_cmd, dtype=float)]
+
+    @property
+    def safety_scale(self) -> float:
+        """The safety layer's factor on the last step's command: resume ramp times speed cap (0 when held)."""
+        res = self.last
+        if res is None or res.state in (SafetyState.HALTED, SafetyState.WATCHDOG_STOP):
+            return 0.0
+        return float(res.ramp * res.speed_scale)
+
     def report(self) -> RigReport:
         """The state after the last step (the kinematics at the current encoders)."""
         arm = self.arm
@@ -319,13 +396,17 @@ class ArmRig:
         sol = None if res is None else res.solution
         active = 0 if sol is None or sol.active_lower.size == 0 else int(np.sum(sol.active_lower | sol.active_upper))
         sing = "n/a" if res is None or res.singularity is None else res.singularity.level.name
+        sigma = math.nan if sol is None else float(sol.sigma_min)
+        safety = "NORMAL" if res is None else res.state.name
+        arm_line = ArmStatus(self.scenario.arm.rstrip("_") or "arm", safety, sing, sigma,
+                             1.0 if res is None else float(res.speed_scale), float(np.linalg.norm(contact[:3])), active)
         return RigReport(
             time=self.t, plant_time=self.plant.time, pose_error=err, force=float(np.linalg.norm(contact[:3])),
-            sigma_min=math.nan if sol is None else float(sol.sigma_min), active_bounds=active,
+            sigma_min=sigma, active_bounds=active,
             statuses=dict(self.statuses), enabled={s.name: s.enabled for s in self.junction},
-            safety="NORMAL" if res is None else res.state.name, singularity=sing, halted=self.safe.halted,
+            safety=safety, singularity=sing, halted=self.safe.halted,
             mode=self.mode, operator_rate=self._op_rate.copy(), reflection=grip, reflection_torques=tau,
-            reflection_saturation=self.reflection.saturation)
+            reflection_saturation=self.reflection.saturation, arms=(arm_line,))
 
     def frames(self) -> list[ArmFrames]:
         """The arm's frames and wrench in World (see :class:`ArmFrames`)."""

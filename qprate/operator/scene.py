@@ -9,7 +9,10 @@ arm, the F/T wrench as an arrow from the sensor origin (the environment's force 
 World axes, :data:`FORCE_SCALE` metres per newton) and the force reflected to the operator's
 grip as an arrow at the MRF (the grip stands for the MRF, ``docs/operator.md``).
 
-Geoms that are invisible (alpha 0) or in MuJoCo's collision-only group 3 are left out.
+Geoms that are invisible (alpha 0) or in MuJoCo's collision-only group 3 are left out. The
+scene is lit by viser's default lights without shadows and, unless asked for, without an
+image-based environment map: a software-rendered browser spends 10 to 20 s prefiltering an
+HDRI environment before it draws its first frame.
 Frames are ``World``; lengths [m].
 """
 
@@ -102,13 +105,16 @@ class PlantScene:
         scene: a viser scene API (``server.scene``), shared by every browser.
         model: the MuJoCo model whose geoms are drawn.
         arms: number of arms whose frames are drawn.
+        environment: a viser HDRI preset name for image-based lighting (e.g. ``"warehouse"``), or
+            None (default) for the default lights alone (module doc).
     """
 
-    def __init__(self, scene: Any, model: mujoco.MjModel, arms: int) -> None:
+    def __init__(self, scene: Any, model: mujoco.MjModel, arms: int, environment: str | None = None) -> None:
         self.scene = scene
         self.bodies: dict[int, Any] = {}
         self.meshes = 0
         scene.configure_default_lights(enabled=True, cast_shadow=False)  # no shadow maps: light on software GL
+        scene.configure_environment_map(hdri=environment)
         scene.add_grid("/ground", width=4.0, height=4.0, cell_size=0.25, plane="xy", position=(0.0, 0.0, 0.0))
         for g in drawn_geoms(model):
             mesh = geom_mesh(model, g)

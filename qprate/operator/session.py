@@ -24,6 +24,14 @@ holder disconnects, the operator's sources are reset at once (zero, status ``"no
 
 **Settings**: gains, source switches, resolver mode, reset halt and restart are the holder's;
 :meth:`~OperatorSession.halt` is open to every station (an emergency stop).
+
+**Rigs.** The session drives any rig of :mod:`qprate.operator.rigs` (one arm,
+:class:`~qprate.operator.rigs.ArmRig`) or :mod:`qprate.operator.cell_rig` (the dual-arm beam
+cell, :class:`~qprate.operator.cell_rig.CellRig`) through the same methods.
+
+**Records** (:mod:`qprate.operator.records`): every operator sample offered
+(:attr:`~OperatorSession.inputs`) and every control step run (:attr:`~OperatorSession.records`),
+kept across restarts, so that what the operator's input did can be checked afterwards.
 """
 
 from __future__ import annotations
@@ -42,7 +50,8 @@ from ..errors import InvalidParameterError
 from ..sources.base import Clock
 from .controls import check_axis, check_deflection, check_pose, check_source, check_switch, parse_relay, pose_deflection
 from .handover import ControlArbiter, HandOver
-from .rigs import ArmFrames, RigReport
+from .records import InputLog, InputTable, StepLog, StepTable
+from .rigs import OPERATOR_SOURCES, ArmFrames, RigReport
 
 #: Plotted series, in the order of :attr:`Snapshot.history` rows after the time row.
 SERIES = ("position error [mm]", "orientation error [deg]", "force [N]", "sigma_min", "active bounds")
@@ -111,13 +120,15 @@ class OperatorSession:
         history: seconds of plotted history kept [s], > 0.
         sample_period: period of the plotted samples [s], > 0.
         max_lag: largest backlog the real-time loop catches up [s], > 0.
+        record: seconds of operator samples and control steps kept in :attr:`inputs` and
+            :attr:`records` [s], > 0.
 
     Raises:
         InvalidParameterError: a non-callable factory or clock, or a bad period.
     """
 
     def __init__(self, factory: Callable[[], Any], *, clock: Clock = time.monotonic, history: float = 10.0,
-                 sample_period: float = 0.02, max_lag: float = 0.1) -> None:
+                 sample_period: float = 0.02, max_lag: float = 0.1, record: float = 60.0) -> None:
         if not callable(factory) or not callable(clock):
             raise InvalidParameterError("factory and clock must be callables")
         self._factory = factory
@@ -132,6 +143,11 @@ class OperatorSession:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.rig = factory()
+        record = positive_scalar(record, "record")
+        #: Every operator sample offered to the session (:class:`~qprate.operator.records.InputLog`).
+        self.inputs = InputLog(round(record * 50.0))
+        #: Every control step run (:class:`~qprate.operator.records.StepLog`).
+        self.records = StepLog(round(record / self.rig.dt))
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -162,12 +178,15 @@ class OperatorSession:
             self._step(self.clock() if t is None else float(t))
 
     def _step(self, t: float) -> None:
-        self.rig.step(t)
+        rig = self.rig
+        rig.step(t)
         self.steps += 1
-        js = self.rig.joystick
+        js = rig.joystick
         if js.sample_time is not None:
             self._last_sample = js.sample_time
-        moving = bool(np.any(self.rig.operator_rate))
+        rate = rig.operator_rate
+        self.records.add(t, self.clock() - t, rate, rig.safety_scale, rig.mrf_position())
+        moving = bool(np.any(rate))
         if self._moving and not moving and self._last_sample is not None:
             self.last_stop = (t, self._last_sample)
         self._moving = moving
@@ -212,6 +231,12 @@ class OperatorSession:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
+
+    def close(self) -> None:
+        """Stop the real-time thread and release the rig (its threads and renderers); the session is done."""
+        self.stop()
+        with self.lock:
+            self.rig.close()
 
     # ------------------------------------------------------------------ hand-over
     def _handover(self, change: HandOver | None) -> HandOver | None:
@@ -277,13 +302,17 @@ class OperatorSession:
         """One sample of the dead-man stream: the on-screen sticks go to the rate source, stamped now."""
         with self.lock:
             self.arbiter.require(station, "the dead-man button")
-            self.rig.joystick.push(self.deflection, self.clock())
+            now = self.clock()
+            self.rig.joystick.push(self.deflection, now)
+            self.inputs.add(now, "deadman", self.deflection, True)
 
     def push_rate(self, station: int, sample: Any) -> None:
         """A rate-mode stick sample ``(6,)`` in ``[-1, 1]`` from ``station``, stamped now."""
         with self.lock:
             self.arbiter.require(station, "a stick sample")
-            self.rig.joystick.push(check_deflection(sample), self.clock())
+            u, now = check_deflection(sample), self.clock()
+            self.rig.joystick.push(u, now)
+            self.inputs.add(now, "stick", u, True)
 
     def relay(self, station: int, text: Any) -> bool:
         """One device-relay line (:func:`~qprate.operator.controls.parse_relay`); returns whether it was used.
@@ -295,14 +324,17 @@ class OperatorSession:
         frame = parse_relay(text)
         with self.lock:
             self.arbiter.require(station, "device input")
+            now = self.clock()
             if frame.seq <= self._seq.get(station, -1):
+                self.inputs.add(now, "relay", frame.sample, False)
                 return False
             self._seq[station] = frame.seq
-            now = self.clock()
             if frame.active:
                 self.rig.joystick.push(frame.sample, now)
+                self.inputs.add(now, "relay", frame.sample, True)
             elif self._relay_active:
                 self.rig.joystick.push(np.zeros(6), now)
+                self.inputs.add(now, "relay", np.zeros(6), True)
             self._relay_active = frame.active
             if frame.pointer and self._gizmo_pose is not None:
                 self._gizmo_push(now)
@@ -347,6 +379,7 @@ class OperatorSession:
         if self._gizmo_anchor is not None and self._gizmo_pose is not None:
             sample = pose_deflection(self._gizmo_anchor, self._gizmo_pose)
         src.push(sample, now)
+        self.inputs.add(now, "gizmo", sample, True)
         return sample
 
     # ------------------------------------------------------------------ settings
@@ -354,14 +387,14 @@ class OperatorSession:
         """Replace an operator source's gains (validated; :meth:`ArmRig.set_gains`)."""
         with self.lock:
             self.arbiter.require(station, "changing a gain")
-            return self.rig.set_gains(check_source(name, ("joystick", "gizmo")), gains)
+            return self.rig.set_gains(check_source(name, OPERATOR_SOURCES), gains)
 
     def set_gain(self, station: int, name: Any, axis: Any, value: Any) -> np.ndarray:
         """Replace one axis of an operator source's gains."""
         with self.lock:
             self.arbiter.require(station, "changing a gain")
-            src = check_source(name, ("joystick", "gizmo"))
-            k = self.rig.junction[src].gains.copy()
+            src = check_source(name, OPERATOR_SOURCES)
+            k = (self.rig.joystick if src == "joystick" else self.rig.gizmo).gains.copy()
             k[check_axis(axis)] = value
             return self.rig.set_gains(src, k)
 
@@ -393,11 +426,23 @@ class OperatorSession:
         """Rebuild the task at its start (the holder only); the control token is kept."""
         with self.lock:
             self.arbiter.require(station, "restarting the task")
-            self.rig = self._factory()
+            rig = self._factory()
+            self.rig.close()
+            self.rig = rig
             self.version += 1
             self._reset_state()
 
     # ------------------------------------------------------------------ state
+    def input_table(self, since: float | None = None) -> InputTable:
+        """The operator samples kept (:class:`~qprate.operator.records.InputTable`, copies), or those from ``since``."""
+        with self.lock:
+            return self.inputs.table(since)
+
+    def step_table(self, since: float | None = None) -> StepTable:
+        """The control steps kept (:class:`~qprate.operator.records.StepTable`, copies), or those from ``since``."""
+        with self.lock:
+            return self.records.table(since)
+
     def snapshot(self) -> Snapshot:
         """The state for the page (module doc of :class:`Snapshot`)."""
         with self.lock:
