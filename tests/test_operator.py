@@ -319,10 +319,9 @@ def test_cell_operator_twist_adds_to_the_shared_command_and_halt_holds_both_arms
         assert pred[99] > 0.02
         np.testing.assert_allclose(dev[50:, 2], pred[50:], atol=2.5e-3)
         np.testing.assert_allclose(dev[:, :2], 0.0, atol=1.5e-3)
-        # The resolver mode of a running cell is fixed.
-        with pytest.raises(InvalidParameterError, match="for the whole run"):
-            shared.set_mode(1, "reference")
-        shared.set_mode(1, "qp")
+        version = shared.version
+        shared.set_mode(1, "qp")  # the running mode: nothing happens
+        assert shared.version == version and shared.rig.loop is rig.loop
         # HALT holds both arms at their angles whatever the operator sends; reset resumes.
         shared.halt(1)
         run(shared, c_shared, 1)
@@ -345,6 +344,32 @@ def test_cell_operator_twist_adds_to_the_shared_command_and_halt_holds_both_arms
     finally:
         alone.close()
         shared.close()
+    assert cell_threads() == 0
+
+
+def test_cell_mode_change_restarts_the_task_in_that_mode() -> None:
+    """The beam cell's resolver mode is chosen on the page: the task starts again in the new mode."""
+    session, clock = cell_session()
+    try:
+        rig = session.rig
+        run(session, clock, 50)
+        old_plant, old_loop, version = rig.plant, rig.loop, session.version
+        assert rig.mode == "qp" and rig.loop.controller.resolver.mode == "qp"
+        with pytest.raises(InvalidParameterError, match="resolver mode"):
+            session.set_mode(1, "fast")
+        assert rig.plant is old_plant and session.version == version  # nothing changed
+        session.connect(2)
+        with pytest.raises(InvalidParameterError, match="does not hold control"):
+            session.set_mode(2, "reference")  # a watcher
+        session.set_mode(1, "reference")
+        assert session.rig is rig and rig.mode == "reference" and rig.task_script.resolver == "reference"
+        assert rig.plant is not old_plant and rig.loop is not old_loop and session.version == version + 1
+        assert rig.loop.controller.resolver.mode == "reference"
+        assert rig.plant.time == 0.0 and rig.report().task.startswith("phase 1/5")  # from the task's start
+        run(session, clock, 50)
+        assert rig.plant.time > 0.0 and cell_threads() == 1  # the old task thread ended
+    finally:
+        session.close()
     assert cell_threads() == 0
 
 

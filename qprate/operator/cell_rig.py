@@ -31,9 +31,9 @@ period, so they run on a task thread of their own that takes turns with the call
 up to its next ``step``, and waits for it; the two never run at the same time, and the task
 thread builds, renders and closes its cameras itself.
 
-**Resolver mode.** The cell controller's resolvers are fixed when the loop starts; the
-running cell offers no switch, so :meth:`CellRig.set_mode` refuses a change (the task
-script's ``resolver`` chooses it).
+**Resolver mode.** The cell controller's resolvers are fixed when the loop starts, so
+:meth:`CellRig.set_mode` to the other mode starts the task again from its beginning in that
+mode (the task script's ``resolver`` is the first mode).
 
 Frames: World = CRF; the MRF on the beam (``qprate/multiarm/beam_insertion.py``); units SI.
 """
@@ -167,13 +167,17 @@ class CellRig:
         from ..resources import task_file
 
         task = operator_task(load_beam_task(task_file(source)))
-        self.task_script = task
         self.name = task.name
-        self.mode = task.resolver
         self.view = CELL_VIEW
         self.joystick, self.gizmo = operator_sources(timeout, deadband)
         self.reflection = ForceReflection(gains=1.0)
         self.task_on = True
+        self._launch(task)
+
+    def _launch(self, task: BeamTask) -> None:
+        """Start ``task`` from its beginning on a new task thread (the operator's sources are kept)."""
+        self.task_script = task
+        self.mode = task.resolver
         self.t = 0.0
         self._rate = np.zeros(6)  # the operator's twist of the step, World = CRF axes [m/s, rad/s]
         self._cmd1 = np.zeros(6)
@@ -331,16 +335,19 @@ class CellRig:
         return set_operator_gains(self.joystick, self.gizmo, name, gains)
 
     def set_mode(self, mode: str) -> None:
-        """Keep the resolver mode (module doc): a change is refused.
+        """Switch the resolver mode: the task starts again from its beginning in ``mode`` (module doc).
+
+        The operator's sources, their gains and the source switches are kept; the plant, the
+        arms and the loop are new (the session re-reads the scene).
 
         Raises:
-            InvalidParameterError: not a mode, or another mode than the running cell's.
+            InvalidParameterError: not a mode (nothing changed).
         """
         mode = check_mode(mode)
-        if mode != self.mode:
-            raise InvalidParameterError(
-                f"the beam cell's resolver mode is {self.mode!r} for the whole run (its cell controller is built "
-                f"with it when the task starts); set 'resolver = \"{mode}\"' in the task script and restart")
+        if mode == self.mode:
+            return
+        self.close()
+        self._launch(dataclasses.replace(self.task_script, resolver=mode))
 
     def halt(self) -> None:
         """Set the cell's halt latch: the next step holds both arms at their measured angles."""

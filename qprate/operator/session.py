@@ -405,10 +405,18 @@ class OperatorSession:
             self.rig.set_enabled(check_source(name, self.rig.switchable), check_switch(on, "source switch"))
 
     def set_mode(self, station: int, mode: Any) -> None:
-        """Switch the resolver mode (``"qp"`` or ``"reference"``)."""
+        """Switch the resolver mode (``"qp"`` or ``"reference"``).
+
+        A rig that cannot switch a running controller (the beam cell) starts its task again in the
+        new mode; its plant is then new, and the page re-reads the scene (:attr:`version`).
+        """
         with self.lock:
             self.arbiter.require(station, "changing the resolver mode")
+            plant = self.rig.plant
             self.rig.set_mode(mode)
+            if self.rig.plant is not plant:
+                self.version += 1
+                self._reset_state()
 
     def halt(self, station: int | None = None) -> None:
         """Set the halt latch (any station, or None for the server itself)."""
