@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InvalidParameterError, UnknownSourceError
+from ..errors import UnknownSourceError
 from ..multiarm.beam_insertion import ARM_NAMES, ASSEMBLED, MRF_POINTS
 from ..multiarm.beam_scene import BEAM_MASS
 from ..multiarm.load_balance import weight_wrench
