@@ -117,6 +117,17 @@ def compose_spec(model_file: str | Path, items: Sequence[SceneItem] = ()) -> muj
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # MuJoCo raises ValueError on parse errors
         raise PlantError(f"model file {str(path)!r} could not be parsed: {exc}") from exc
+    attach_items(spec, items)
+    return spec
+
+
+def attach_items(spec: mujoco.MjSpec, items: Sequence[SceneItem]) -> None:
+    """Attach every scene item to ``spec``'s world body, each under a frame at its pose, names prefixed.
+
+    Raises:
+        PlantError: an unknown or unparsable scene file, one with elements outside bodies, a
+            malformed pose, or two items with the same name.
+    """
     labels: set[str] = set()
     for k, item in enumerate(items):
         if not isinstance(item, SceneItem):
@@ -143,7 +154,6 @@ def compose_spec(model_file: str | Path, items: Sequence[SceneItem] = ()) -> muj
             spec.attach(child, frame=frame, prefix=f"{item.label}/")
         except Exception as exc:
             raise PlantError(f"scene item {item.label!r} could not be attached: {exc}") from exc
-    return spec
 
 
 def compose(model_file: str | Path, items: Sequence[SceneItem] = ()) -> mujoco.MjModel:

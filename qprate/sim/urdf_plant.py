@@ -48,7 +48,7 @@ import pinocchio as pin
 
 from ..errors import PlantError
 from .plant import Plant
-from .scene import SceneItem, compose_spec, rpy_to_quat, scene_path
+from .scene import SceneItem, attach_items, compose_spec
 
 if TYPE_CHECKING:
     from ..arm import Arm
@@ -359,31 +359,6 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
         spec.add_sensor(name=f"ft_{kind}", type=sensor_type, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="ft_sensor")
 
 
-def attach_scene(spec: mujoco.MjSpec, items: Sequence[SceneItem]) -> None:
-    """Attach scene items to ``spec`` as :func:`~qprate.sim.scene.compose_spec` does for a model file.
-
-    Raises:
-        PlantError: an unknown or unparsable scene file, two items of one name.
-    """
-    labels: set[str] = set()
-    for k, item in enumerate(items):
-        if not isinstance(item, SceneItem):
-            raise PlantError(f"scene item {k} must be a SceneItem; got {type(item).__name__}")
-        if item.label in labels:
-            raise PlantError(f"two scene items are named {item.label!r}; give each a distinct name")
-        labels.add(item.label)
-        file = scene_path(item.file)
-        try:
-            child = mujoco.MjSpec.from_file(str(file))
-        except ValueError as exc:
-            raise PlantError(f"scene file {str(file)!r} could not be parsed: {exc}") from exc
-        frame = spec.worldbody.add_frame(pos=np.array(item.pos, dtype=float), quat=rpy_to_quat(item.rpy))
-        try:
-            spec.attach(child, frame=frame, prefix=f"{item.label}/")
-        except ValueError as exc:
-            raise PlantError(f"scene item {item.label!r} could not be attached: {exc}") from exc
-
-
 # ---------------------------------------------------------------------- MJCF
 def mjcf_spec(path: str | Path, arm: Arm, scene: Sequence[SceneItem] = (), *,
               wrist_T_mrf: pin.SE3 | None = None) -> mujoco.MjSpec:
@@ -475,7 +450,7 @@ def robot_plant(path: str | Path, arm: Arm, scene: Sequence[SceneItem] = (), *,
     suffix = p.suffix.lower()
     if suffix == ".urdf":
         spec = urdf_spec(p, arm, wrist_T_mrf=wrist_T_mrf, armature=armature)
-        attach_scene(spec, scene)
+        attach_items(spec, scene)
     elif suffix in (".xml", ".mjcf"):
         if armature is not None:
             raise PlantError("armature applies to URDF files only; an MJCF file keeps its own")
