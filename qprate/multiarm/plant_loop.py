@@ -547,11 +547,10 @@ class BeamCellLoop:
                 fs.contribution_into(arm, t, "crf", corr[i])
             else:
                 corr[i] = 0.0
-        np.add(xs, corr, out=self._twists)
         if joint and not self._per_arm:
             command = xs[0] + corr.mean(axis=0)  # the common part of the corrections (module doc)
         else:
-            command = self._twists
+            command = np.add(xs, corr, out=self._twists)
         if safety is not None:
             self.last_safety = safety.step_updated(command, "crf", t=t) if phased else \
                 safety.step(command, "crf", qs, t=t)
