@@ -111,6 +111,9 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
         "start.beam_position": text.replace("beam_position = [0.40, 0.0, 0.37]", "beam_position = [0.4]"),
         "phase[2].arm": text.replace('arm = "right"', 'arm = "middle"'),
         "phase[1].reference": text.replace('reference = "beam_node_a_ref.png"', 'reference = "missing.png"', 1),
+        "fma.differential": text.replace("differential = 0.25", "differential = 1.5", 1),
+        "phase[4].max_speed": text.replace("max_speed = 0.01", "max_speed = -0.01", 1),
+        "phase[4].differential": text.replace("max_speed = 0.01", "max_speed = 0.01\ndifferential = [0.5, -0.1, 0, 0, 0, 0]", 1),
     }
     for fld, body in cases.items():
         path = tmp_path / "bad.toml"
@@ -122,7 +125,8 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
     path.write_text(text.replace("[camera]", "[camera", 1))  # not TOML: the file and the line are named
     with pytest.raises(TaskScriptError) as info:
         tasks.load_beam_task(path)
-    assert info.value.field == "" and str(path) in str(info.value) and "line 22" in str(info.value)
+    line = text.splitlines().index("[camera]") + 1
+    assert info.value.field == "" and str(path) in str(info.value) and f"line {line}" in str(info.value)
 
 
 def test_beam_task_names_stay_reachable_from_the_cell_package() -> None:

@@ -122,5 +122,67 @@ def detect_oscillation(signal: np.ndarray, dt: float, *, rel: float = REL_TOLERA
                        crossings / (2.0 * n * dt), n)
 
 
-__all__ = ["FLOOR", "MIN_CROSSINGS", "MIN_SAMPLES", "REL_TOLERANCE", "WINDOW", "Oscillation", "band_crossings",
-           "detect_oscillation"]
+@dataclass(frozen=True)
+class SpectralPeak:
+    """The largest line of a signal's amplitude spectrum in a band (:func:`spectral_peak`).
+
+    Attributes:
+        amplitude: the line's amplitude [signal units, e.g. N]: a sinusoid ``A sin(2 pi f t)`` whose
+            frequency falls on a line reads ``A``.
+        frequency: its frequency [Hz] (NaN when the band holds no line).
+    """
+
+    amplitude: float
+    frequency: float
+
+
+def spectral_peak(signal: np.ndarray, dt: float, f_min: float = 5.0) -> SpectralPeak:
+    """The largest amplitude between ``f_min`` and the Nyquist rate ``1 / (2 dt)`` of a detrended signal.
+
+    The least-squares line through the samples is removed (a constant, a drift or a ramp leave
+    nothing), a Hann window is applied, and the one-sided amplitude spectrum is normalised by the
+    window's sum (``2 |X_k| / sum(w)``) so that a sinusoid on a line of the spectrum reads its
+    amplitude (off a line, up to 15 % less: the Hann window's scalloping loss).
+
+    Args:
+        signal: ``(n,)`` samples, ``n >= MIN_SAMPLES``, finite.
+        dt: sample period [s], > 0.
+        f_min: lower edge of the band [Hz], >= 0.
+
+    Raises:
+        InputShapeError: not a 1-D array of at least :data:`MIN_SAMPLES` finite numbers.
+        InvalidParameterError: a bad ``dt`` or ``f_min``.
+    """
+    dt = positive_scalar(dt, "dt")
+    f_min = positive_scalar(f_min, "f_min", allow_zero=True)
+    try:
+        f = np.asarray(signal, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputShapeError(f"signal must be a 1-D array of numbers; got {type(signal).__name__}") from exc
+    if f.ndim != 1 or f.size < MIN_SAMPLES or not np.all(np.isfinite(f)):
+        raise InputShapeError(f"signal must be a 1-D array of at least {MIN_SAMPLES} finite samples; got shape "
+                              f"{f.shape}")
+    t = np.arange(f.size) * dt
+    slope, intercept = np.polyfit(t, f, 1)
+    w = np.hanning(f.size)
+    amp = 2.0 * np.abs(np.fft.rfft((f - (intercept + slope * t)) * w)) / w.sum()
+    freq = np.fft.rfftfreq(f.size, dt)
+    band = freq >= f_min
+    if not np.any(band):
+        return SpectralPeak(0.0, math.nan)
+    k = int(np.argmax(np.where(band, amp, -1.0)))
+    return SpectralPeak(float(amp[k]), float(freq[k]))
+
+
+__all__ = [
+    "FLOOR",
+    "MIN_CROSSINGS",
+    "MIN_SAMPLES",
+    "REL_TOLERANCE",
+    "WINDOW",
+    "Oscillation",
+    "SpectralPeak",
+    "band_crossings",
+    "detect_oscillation",
+    "spectral_peak",
+]

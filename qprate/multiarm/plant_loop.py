@@ -102,6 +102,7 @@ from ..arm import Arm
 from ..control.protocols import CellController
 from ..errors import CellModeError, CellSizeError, InvalidParameterError
 from ..models import load_arm
+from ..sources.base import rotation_between
 from ..sources.force import ForceSource
 from .beam_log import BeamLog, held_result, record_step
 from .beam_scene import BEAM_GRASPS, BEAM_MASS, PREFIXES, BeamScene
@@ -114,6 +115,7 @@ from .calibration import (
 )
 from .cell import Cell, se3_mean
 from .distributed import DistributedCellController, check_twists
+from .fma_split import FmaSplit
 from .load_balance import LoadBalancer, weight_wrench
 from .motion import ScriptedTwist, SeparateMotion, SharedCommand, SharedMotion, hold, minimum_jerk
 from .result import CellStepResult
@@ -238,6 +240,9 @@ class BeamCellLoop:
             for s, p in zip(scene.sensors, PREFIXES, strict=True)
         )
         self.fma = bool(fma)
+        #: How the arms' FMA corrections combine in joint mode with per-arm FMA (:class:`FmaSplit`;
+        #: None: plain per-arm FMA). Set with :meth:`set_fma_split`.
+        self.fma_split: FmaSplit | None = None
         #: Fraction of the beam's weight in ``F_p`` (joint mode) [-], in [0, 1]; see the module doc.
         self.load_scale = 1.0
         self._grasp_poses: list[pin.SE3] = []
@@ -410,6 +415,18 @@ class BeamCellLoop:
         for fs in self.forces:
             fs.enabled = self.fma
 
+    def set_fma_split(self, split: FmaSplit | None) -> None:
+        """Combine the per-arm FMA corrections by ``split`` from the next step (None: plain per-arm FMA).
+
+        Only in joint mode with ``fma_combine="per_arm"`` (the distributed controller's default).
+
+        Raises:
+            InvalidParameterError: not an :class:`FmaSplit` or None (nothing changed).
+        """
+        if split is not None and not isinstance(split, FmaSplit):
+            raise InvalidParameterError(f"split must be a qprate.multiarm.FmaSplit or None; got {split!r}")
+        self.fma_split = None if split is None or split.is_per_arm else split
+
     def set_load_scale(self, scale: float) -> None:
         """Set :attr:`load_scale`, the fraction of the beam's weight the arms carry (joint mode) [-].
 
@@ -540,13 +557,19 @@ class BeamCellLoop:
             fdes[:] = 0.0  # nothing to carry: FMA only yields to contact
         corr = self._corrections
         f_mrf = log.f_mrf[k]
+        split = self.fma_split if joint and self._per_arm and self.fma else None
+        coords = "crf" if split is None else "mrf"
         for i, (arm, fs) in enumerate(zip(arms, forces, strict=True)):
             fs.set_desired(fdes[i])
             np.negative(fs.contact_wrench(arm), out=f_mrf[i])  # F_MRF,i = -contact (applied_wrench)
             if self.fma:
-                fs.contribution_into(arm, t, "crf", corr[i])
+                fs.contribution_into(arm, t, coords, corr[i])
             else:
                 corr[i] = 0.0
+        if split is not None:  # common and differential parts (qprate.multiarm.fma_split), back to CRF axes
+            split.combine(corr, corr)
+            for i, arm in enumerate(arms):
+                np.dot(corr[i].reshape(2, 3), rotation_between(arm, "mrf", "crf").T, out=corr[i].reshape(2, 3))
         if joint and not self._per_arm:
             command = xs[0] + corr.mean(axis=0)  # the common part of the corrections (module doc)
         else:

@@ -45,6 +45,7 @@ from ..multiarm.beam_insertion import (
 )
 from ..multiarm.beam_scene import BEAM_MASS, PREFIXES, BeamScene
 from ..multiarm.cell import se3_mean
+from ..multiarm.fma_split import FmaSplit
 from ..multiarm.plant_loop import BeamCellLoop
 from ..safety import SafeCellController
 from ..sim._gl import ensure_offscreen_backend
@@ -363,6 +364,7 @@ class BeamInsertion:
             fma_gains = np.array(self.task.fma_gains if spec.fma_gains is None else spec.fma_gains)
             for fs in self.loop.forces:
                 fs.set_gains(fma_gains)
+            self.loop.set_fma_split(FmaSplit(np.array(self.task.fma_differential)))
             kind(self, k, spec, rep)
             self._summarise(rep, k0, w0)
             return rep

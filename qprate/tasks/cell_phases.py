@@ -21,8 +21,12 @@ quantity and its value). :data:`CELL_PHASE_KINDS` maps the phase-machine kind
 * ``force`` -- the MRF back at ``"mid"``, no shared motion: the arms' force sources get
   ``F_DES,i`` from the load balancer for ``F_p = (carry the beam) + force * direction``
   (``direction`` in MRF axes), so the damping-only force controller drives the beam in and
-  FMA aligns it. Done when the insertion force ``P`` [N] (below) exceeds ``threshold`` for
-  ``hold``; success also needs both ends inserted to depth (plant truth, ``depth_tolerance``).
+  FMA aligns it. The arms' corrections combine as a common part, capped at ``max_speed``
+  [m/s] and ``max_angular_speed`` [rad/s] (a guarded move: the beam meets the sockets at a
+  bounded speed), and a differential part scaled by ``differential``
+  (:class:`~qprate.multiarm.fma_split.FmaSplit`, ``docs/stability.md``). Done when the
+  insertion force ``P`` [N] (below) exceeds ``threshold`` for ``hold``; success also needs
+  both ends inserted to depth (plant truth, ``depth_tolerance``).
 * ``release`` -- the shared MRF held while the loop's load scale ramps 1 -> 0 (minimum jerk,
   ``unload`` [s]), so FMA hands the beam's weight to its supports; once both F/T readings are
   within ``force_tolerance`` [N] of the tool's weight the welds open, the cell switches to
@@ -48,6 +52,7 @@ import numpy as np
 
 from ..multiarm.beam_insertion import ARM_NAMES
 from ..multiarm.beam_scene import GraspError
+from ..multiarm.fma_split import FmaSplit
 from ..multiarm.plant_loop import SeparateMotion, SharedMotion, hold, minimum_jerk
 from ..sources.joystick import JoystickSource, trace_from_segments
 from .cell_report import PhaseReport
@@ -238,6 +243,8 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
     saved = [fs.gains.copy() for fs in loop.forces]
     for fs in loop.forces:
         fs.set_gains(np.array(spec.gains))
+    beta = run.task.fma_differential if spec.differential is None else spec.differential
+    loop.set_fma_split(FmaSplit(np.array(beta), spec.max_linear, spec.max_angular))
     loop.task_wrench[:3] = spec.force * np.asarray(spec.direction)
     loop.task_wrench[3:] = 0.0
     zero = run.zero_twist
@@ -253,6 +260,7 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
                 break
     finally:
         loop.task_wrench[:] = 0.0
+        loop.set_fma_split(FmaSplit(np.array(run.task.fma_differential)))
         for fs, g in zip(loop.forces, saved, strict=True):
             fs.set_gains(g)
     h = run.log.end_height[run.log.count - 1]

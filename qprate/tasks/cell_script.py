@@ -31,6 +31,7 @@ Units: [m], [rad] (``*_deg`` fields in the file: [deg]), [s], [N].
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,7 +124,10 @@ class PhaseSpec:
         goal: position phase: ``World_T_MRF`` of the MRF at ``"mid"`` [SE3, m].
         duration: position phase: duration of the minimum-jerk path [s].
         gains: ``K_P`` (position) or ``K_V`` (vision), (6,) [1/s]; ``K_F`` (force) (6,) [m/(N s), 1/(N m s)].
-        max_linear / max_angular: vision: bounds of the lens twist [m/s, rad/s].
+        max_linear / max_angular: vision: bounds of the lens twist [m/s, rad/s]; force: caps of the
+            speed of the common FMA correction (``max_speed``, ``max_angular_speed``; inf: none) [m/s, rad/s].
+        differential: force: ``(6,)`` factor of the arms' differential FMA correction per MRF axis, in
+            [0, 1] (:class:`~qprate.multiarm.fma_split.FmaSplit`), or None for the task's ``[fma] differential``.
         joystick: position phase: the operator's scripted stick, or None.
         arm: vision phase: index of the arm whose camera and beam end are used.
         marker_id: vision phase: the ArUco id its detector looks for.
@@ -179,6 +183,7 @@ class PhaseSpec:
     drift_tolerance: float = 1e-3
     max_distance: float = 2e-3
     max_angle: float = np.deg2rad(1.0)
+    differential: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -198,6 +203,9 @@ class BeamTask:
         video_size: scene-camera frames ``(width, height)`` [px].
         video_fps: frames per simulated second [1/s].
         phases: the sequence.
+        fma_differential: ``(6,)`` factor ``beta`` of the arms' differential FMA correction per MRF axis
+            in every joint-mode phase, in [0, 1] (``[fma] differential``;
+            :class:`~qprate.multiarm.fma_split.FmaSplit`; a force phase names its own).
     """
 
     name: str
@@ -212,6 +220,7 @@ class BeamTask:
     video_size: tuple[int, int]
     video_fps: float
     phases: tuple[PhaseSpec, ...]
+    fma_differential: tuple[float, ...] = (1.0,) * 6
 
     def with_phase(self, name: str, **changes: Any) -> BeamTask:
         """A copy with phase ``name``'s fields replaced (e.g. an unreachable threshold)."""
@@ -279,6 +288,8 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
         start.finish()
         fma = top.table("fma", False) or _Table({}, "fma")
         fma_gains = _tuple(fma.vector("gains", 6, (0.002, 0.002, 0.002, 0.01, 0.01, 0.01), scalar_ok=True))
+        fma_differential = _differential(fma)
+        assert fma_differential is not None
         fma.finish()
         cam = top.table("camera", False) or _Table({}, "camera")
         cam_size = (cam.integer("width", 640, _PIXELS), cam.integer("height", 480, _PIXELS))
@@ -304,7 +315,7 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
                                        f"{rate:g} Hz); at most {DURATION_MAX:g} s and {STEPS_MAX} steps are allowed")
         top.finish()
     return BeamTask(name, resolver, rate, start_pose, perturbation, seed, fma_gains, cam_size, cam_every,
-                    vid_size, vid_fps, tuple(phases))
+                    vid_size, vid_fps, tuple(phases), fma_differential)
 
 
 def _tuple(values: np.ndarray) -> tuple[float, ...]:
@@ -395,6 +406,20 @@ def _arm_goals(value: Any, where: str) -> tuple[ArmGoal | None, ...]:
         g.finish()
         goals.append(ArmGoal(position, rpy, frame, joy))  # type: ignore[arg-type]
     return tuple(goals)
+
+
+def _optional(value: float | None) -> float:
+    return math.inf if value is None else float(value)
+
+
+def _differential(t: _Table, default: tuple[float, ...] | None = (1.0,) * 6) -> tuple[float, ...] | None:
+    if "differential" not in t.data:
+        t.seen.add("differential")
+        return default
+    beta = _tuple(t.vector("differential", 6, scalar_ok=True))
+    if any(not 0.0 <= b <= 1.0 for b in beta):
+        raise field_error(t._name("differential"), f"must be in [0, 1] on every axis; got {list(beta)}")
+    return beta
 
 
 def _fma_gains(t: _Table) -> tuple[float, ...] | None:
@@ -492,7 +517,10 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
                          threshold=t.number("threshold", positive=True),
                          direction=_tuple(direction / norm),  # type: ignore[arg-type]
                          gains=_tuple(t.vector("gains", 6, scalar_ok=True)),
-                         depth_tolerance=t.number("depth_tolerance", positive=True))
+                         depth_tolerance=t.number("depth_tolerance", positive=True),
+                         max_linear=_optional(t.optional_number("max_speed", positive=True)),
+                         max_angular=_optional(t.optional_number("max_angular_speed", positive=True)),
+                         differential=_differential(t, None))
     t.finish()
     return spec
 
