@@ -107,3 +107,12 @@ def test_loop_takes_a_split_or_none() -> None:
     split = FmaSplit(np.full(6, 0.25), max_linear=0.01)
     loop.set_fma_split(split)
     assert loop.fma_split is split
+
+
+def test_contact_losses_count_falls_after_the_first_touch() -> None:
+    from qprate.tasks.cell_report import contact_losses
+
+    assert contact_losses(np.array([0.0, 0.0, 0.5, 0.05, 0.0])) == 0  # never touched (0.5 N < 1 N)
+    assert contact_losses(np.array([0.0, 2.0, 3.0, 0.05, 0.0, 2.0, 5.0])) == 1
+    assert contact_losses(np.array([0.0, 2.0, 0.5, 2.0, 0.5, 2.0])) == 0  # dips inside the hysteresis band
+    assert contact_losses(np.tile([2.0, 0.0], 5)) == 5

@@ -41,6 +41,10 @@ RESULT_COLUMNS: dict[str, str] = {
     "peak_squeeze": "float64",  # largest |squeeze| along the beam [N]
     "peak_insertion": "float64",  # largest insertion-direction force of the force phases (controller) [N]
     "min_margin": "float64",  # smallest joint-limit margin over both arms [rad]
+    "insert_peak_contact": "float64",  # largest total contact force beam / nodes during the force phases [N]
+    "insert_peak_internal": "float64",  # largest |(f_1 - f_2) / 2| during the force phases [N]
+    "contact_losses_a": "int64",  # contact-loss episodes at node A after first touch, force phases (chatter)
+    "contact_losses_b": "int64",  # ... at node B
     "end_height_a": "float64",  # final height of end A's bottom above its seat [m]
     "end_height_b": "float64",
     "simulated_time": "float64",  # [s]

@@ -102,6 +102,7 @@ def write_report(out: str | Path) -> Path:
     if rows:
         lines += _success_section(rows, axes, modes)
         lines += _forces_section(rows, modes)
+        lines += _insertion_section(rows, modes)
         lines += _failures_section(rows, modes)
         lines += _durations_section(rows, meta)
         lines += _stability_section(out, rows, meta)
@@ -176,6 +177,28 @@ def _forces_section(rows: Sequence[Row], modes: Sequence[Any]) -> list[str]:
         peaks = " | ".join(_stats([r.get(c) for r in sel]) for c in ("peak_contact", "peak_internal", "peak_squeeze"))
         out.append(f"| {'all' if m is None else f'`{m}`'} | {len(sel)} | {peaks} | {mtext} |")
     return [*out, "", "![peak forces](forces.png)", ""]
+
+
+def _insertion_section(rows: Sequence[Row], modes: Sequence[Any]) -> list[str]:
+    """Peaks and contact chatter of the force phases, per mode (runs whose force phase ran)."""
+    ran = [r for r in rows if r.get("insert_peak_contact") is not None]
+    if not ran:
+        return []
+    out = ["## Insertion", "",
+           "During the force phases only (plant side): peak contact force between beam and nodes, peak internal "
+           "force `|(f_1 - f_2) / 2|`, and per node the contact-loss episodes after the first touch (the contact "
+           "force falling from above 1 N to below 0.1 N; `docs/campaigns.md`). Worst node per run.", "",
+           "| mode | runs | success | contact median / p90 / max [N] | internal median / p90 / max [N] | "
+           "contact losses median / p90 / max | runs with more than 3 losses |", "|---|---|---|---|---|---|---|"]
+    for m in [*modes, None]:
+        sel = [r for r in ran if m is None or r.get("resolver") == m]
+        losses = [max(r.get("contact_losses_a") or 0, r.get("contact_losses_b") or 0) for r in sel]
+        ok = sum(bool(r.get("success")) for r in sel)
+        out.append(f"| {'all' if m is None else f'`{m}`'} | {len(sel)} | {ok} / {len(sel)} | "
+                   f"{_stats([r.get('insert_peak_contact') for r in sel])} | "
+                   f"{_stats([r.get('insert_peak_internal') for r in sel])} | {_stats(losses)} | "
+                   f"{sum(n > 3 for n in losses)} |")
+    return [*out, ""]
 
 
 def _failures_section(rows: Sequence[Row], modes: Sequence[Any]) -> list[str]:

@@ -51,7 +51,7 @@ from ..safety import SafeCellController
 from ..sim._gl import ensure_offscreen_backend
 from ..sim.camera import Camera
 from .cell_phases import CELL_PHASE_KINDS, CellPhaseHandler
-from .cell_report import InsertionLog, InsertionReport, PhaseReport
+from .cell_report import InsertionLog, InsertionReport, PhaseReport, contact_losses
 from .cell_script import BeamTask, PhaseSpec, cell_kind, load_beam_task
 from .phases import PhaseMachine
 
@@ -255,7 +255,7 @@ class BeamInsertion:
         lg.beam_ang_err[k] = np.linalg.norm(pin.log3(ASSEMBLED.rotation.T @ beam.rotation))
         ends = beam.translation + self._end_points @ beam.rotation.T  # (2, 3) bottom edges of the end faces
         lg.end_height[k] = ends[:, 2] - self._seats[:, 2]
-        lg.contact[k] = self._contact_force()
+        lg.contact[k] = self._contact_force(lg.contact_nodes[k])
         # Insertion force: the beam presses on the nodes with sum f_i + m g (MRF axes).
         arm0 = self.arms[0]
         g_mrf = arm0.world_T_mrf.rotation.T @ self._weight
@@ -279,20 +279,23 @@ class BeamInsertion:
             lg.q_cmd[k, 7 * i: 7 * i + 7] = q_cmd
         lg.count = k + 1
 
-    def _contact_force(self) -> float:
-        """Norm of the total contact force between the beam and the node bodies [N]."""
+    def _contact_force(self, per_node: np.ndarray) -> float:
+        """Norm of the total contact force between the beam and the node bodies [N]; per node into ``per_node`` (2,)."""
         m, d = self.plant.model, self.plant.data
         n = d.ncon
+        per_node[:] = 0.0
         if n == 0:
             return 0.0
         geoms = d.contact.geom[:n]
         bodies = m.geom_bodyid[geoms]
         with_beam = (geoms == self._beam_geom).any(axis=1) & np.isin(bodies, self._node_bodies).any(axis=1)
-        total = np.zeros(3)
+        forces = np.zeros((2, 3))
         for c in np.flatnonzero(with_beam):
             mujoco.mj_contactForce(m, d, int(c), self._cforce)
-            total += d.contact.frame[c].reshape(3, 3).T @ self._cforce[:3]
-        return float(np.linalg.norm(total))
+            node = 0 if bodies[c, 0] == self._node_bodies[0] or bodies[c, 1] == self._node_bodies[0] else 1
+            forces[node] += d.contact.frame[c].reshape(3, 3).T @ self._cforce[:3]
+        per_node[:] = np.linalg.norm(forces, axis=1)
+        return float(np.linalg.norm(forces.sum(axis=0)))
 
     def step(self, shared: Callable[[float, Any], np.ndarray], k_phase: int, spec: PhaseSpec,
              vision_err: tuple[float, float] | None = None, joystick: np.ndarray | None = None) -> None:
@@ -381,6 +384,8 @@ class BeamInsertion:
             rep.peak_internal = float(lg.internal[sl].max())
             rep.peak_insertion = float(lg.insertion[sl].max()) if rep.kind == "force" else np.nan
             rep.min_margin = float(lg.margin[sl].min())
+            if rep.kind == "force":
+                rep.contact_losses = (contact_losses(lg.contact_nodes[sl, 0]), contact_losses(lg.contact_nodes[sl, 1]))
         spec = next(p for p in self.task.phases if p.name == rep.name)
         if rep.kind in ("release", "grasp") or spec.motion == "separate":
             target = self._beam_at_start

@@ -47,6 +47,9 @@ class PhaseReport:
         arm_loads: ``(2,)`` release and grasp phases: each arm's gravity-compensated F/T force
             at the phase end (its reading minus the tool's weight, controller side) [N]; nan
             otherwise.
+        contact_losses: force phases: per node (A, B), how many times the beam's contact force on
+            that node fell from above :data:`CONTACT_ON` to below :data:`CONTACT_OFF` after the
+            first touch (contact chatter; plant side), else ``(0, 0)``.
     """
 
     name: str
@@ -66,6 +69,29 @@ class PhaseReport:
     detections: int = 0
     arm_errors: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
     arm_loads: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    contact_losses: tuple[int, int] = (0, 0)
+
+
+#: A node counts as touched above this contact force [N] ...
+CONTACT_ON = 1.0
+#: ... and as left again below this one [N] (a hysteresis, so that noise near zero counts nothing).
+CONTACT_OFF = 0.1
+
+
+def contact_losses(force: np.ndarray, on: float = CONTACT_ON, off: float = CONTACT_OFF) -> int:
+    """Contact-loss episodes in ``(n,)`` contact-force samples [N]: falls from above ``on`` to below ``off``.
+
+    Counting starts at the first sample above ``on`` (the first touch); a force that rises above
+    ``on`` again after a loss starts the next episode.
+    """
+    count, touching = 0, False
+    for f in np.asarray(force, dtype=float).tolist():
+        if not touching and f > on:
+            touching = True
+        elif touching and f < off:
+            touching = False
+            count += 1
+    return count
 
 
 @dataclass
@@ -243,6 +269,7 @@ class InsertionLog:
         beam_ang_err: (N,) rotation angle of the beam to the assembled orientation [rad].
         end_height: (N, 2) heights of the ends' bottom edges above their seats [m].
         contact: (N,) total contact force between beam and nodes (plant) [N].
+        contact_nodes: (N, 2) norm of the contact force between beam and node A, node B (plant) [N].
         insertion: (N,) insertion-direction force (controller side, filtered) [N].
         internal: (N,) ``|(f_1 - f_2) / 2|`` (plant) [N].
         margin: (N,) smallest joint-limit margin of both arms [rad].
@@ -267,6 +294,7 @@ class InsertionLog:
         self.beam_ang_err = np.zeros(n)
         self.end_height = np.zeros((n, 2))
         self.contact = np.zeros(n)
+        self.contact_nodes = np.zeros((n, 2))
         self.insertion = np.zeros(n)
         self.internal = np.zeros(n)
         self.margin = np.zeros(n)
@@ -286,5 +314,14 @@ class InsertionLog:
         return getattr(self, name)[: self.count]
 
 
-__all__ = ["LIMIT_SOURCES", "InsertionLog", "InsertionReport", "JointLimitExcursion", "PhaseReport",
-           "joint_limit_excursion"]
+__all__ = [
+    "CONTACT_OFF",
+    "CONTACT_ON",
+    "LIMIT_SOURCES",
+    "InsertionLog",
+    "InsertionReport",
+    "JointLimitExcursion",
+    "PhaseReport",
+    "contact_losses",
+    "joint_limit_excursion",
+]
