@@ -446,6 +446,6 @@ def test_docstrings_cite_the_project_docs() -> None:
 
 
 def test_cited_docs_exist() -> None:
-    pages = {"architecture.md", "equations.md", "qp.md"}
+    pages = {"architecture.md", "equations.md", "qp.md", "stability.md"}
     missing = [name for name in sorted(pages) if not (ROOT / "docs" / name).is_file()]
     assert not missing, f"missing docs pages: {missing}"

@@ -17,10 +17,23 @@ step's joint-rate box, before its ``commit``, through public methods only.
   ``sigma_min`` or the condition number, blocking only motion into the singularity.
 * :class:`SpeedCap` (:mod:`.speed`): a Cartesian speed limit on tool points (250 mm/s default).
 * :func:`check_force_gain` (:mod:`.stability`): the force loop gain against a contact stiffness.
+* :class:`ForceLoopModel` (:mod:`.loop_model`): the discrete-time model of the force, FMA and
+  closed-chain loops (period, servo lag and delay, sensor delay), its stable and monotone
+  bounds, gains from a margin (:func:`gain_for_stiffness`, :class:`GainSchedule`) and a servo
+  step-response fit (``docs/stability.md``).
 """
 
 from .cell_supervisor import SafeCellController
 from .filters import FiniteGuard, ZeroCommandHold
+from .loop_model import (
+    ForceLoopModel,
+    GainSchedule,
+    ServoStepFit,
+    cap_gain,
+    fit_servo_step,
+    gain_for_stiffness,
+    loop_factor,
+)
 from .singularity import SingularityLevel, SingularityMonitor, SingularityStatus
 from .singularity_filter import SingularityFilter, wrist_to_mrf_twist
 from .speed import DEFAULT_POINTS, ISO_REDUCED_SPEED, SpeedCap, ToolPoint
@@ -36,6 +49,8 @@ __all__ = [
     "FiniteGuard",
     "ForceGainCheck",
     "ForceLoopCheck",
+    "ForceLoopModel",
+    "GainSchedule",
     "HaltLatch",
     "ResumeRamp",
     "SafeCellController",
@@ -43,6 +58,7 @@ __all__ = [
     "SafeController",
     "SafeStep",
     "SafetyState",
+    "ServoStepFit",
     "SingularityFilter",
     "SingularityLevel",
     "SingularityMonitor",
@@ -53,7 +69,11 @@ __all__ = [
     "ToolPoint",
     "Watchdog",
     "ZeroCommandHold",
+    "cap_gain",
     "check_force_gain",
+    "fit_servo_step",
+    "gain_for_stiffness",
+    "loop_factor",
     "loop_gain",
     "monotone_bound",
     "stability_bound",

@@ -27,6 +27,11 @@ conservative there. :func:`check_force_gain` raises
 :class:`ForceGainCheck` is the same check as a rate filter of the safety layer: it checks
 at construction (so an unstable gain is refused before anything runs) and then passes
 every command and rate unchanged (``docs/architecture.md``).
+
+The general model (a servo lag and separate servo and sensor delays, the payload's common
+loop and the arms' closed-chain loop, gains from a margin, a gain schedule on an estimated
+stiffness) is :mod:`qprate.safety.loop_model` (``docs/stability.md``); with its defaults its
+numerical bounds are the closed forms above.
 """
 
 from __future__ import annotations

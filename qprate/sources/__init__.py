@@ -24,6 +24,7 @@ from .joystick import JoystickSource, TraceInput, apply_deadband, trace_from_seg
 from .junction import JunctionLog, JunctionRecord, SummingJunction
 from .position import PositionSource
 from .reflection import ForceReflection, load_hand_controller
+from .stiffness import ClosedChainStiffnessEstimator, StiffnessEstimator
 
 if TYPE_CHECKING:
     from .marker import MarkerDetector, MarkerPose
@@ -40,6 +41,7 @@ _LAZY = {
 Source = CrfRateSource
 
 __all__ = [
+    "ClosedChainStiffnessEstimator",
     "CrfRateSource",
     "ForceReflection",
     "ForceSource",
@@ -53,6 +55,7 @@ __all__ = [
     "RateSource",
     "Source",
     "SourceOutput",
+    "StiffnessEstimator",
     "SummingJunction",
     "TraceInput",
     "VisionSource",
