@@ -113,7 +113,8 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
         "phase[1].reference": text.replace('reference = "beam_node_a_ref.png"', 'reference = "missing.png"', 1),
         "fma.differential": text.replace("differential = 0.25", "differential = 1.5", 1),
         "phase[4].max_speed": text.replace("max_speed = 0.01", "max_speed = -0.01", 1),
-        "phase[4].differential": text.replace("max_speed = 0.01", "max_speed = 0.01\ndifferential = [0.5, -0.1, 0, 0, 0, 0]", 1),
+        "phase[4].differential": text.replace("max_speed = 0.01",
+                                              "max_speed = 0.01\ndifferential = [0.5, -0.1, 0, 0, 0, 0]", 1),
     }
     for fld, body in cases.items():
         path = tmp_path / "bad.toml"

@@ -1,4 +1,4 @@
-"""The cell's FMA split into a common and a differential part (qprate.multiarm.fma_split), and the re-grasp it allows."""
+"""The cell's FMA split into a common and a differential part (qprate.multiarm.fma_split), and the re-grasp."""
 
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ def test_regrasp_with_the_insertion_gains_does_not_ring() -> None:
     ok, peak, top = _regrasp_peak(task.fma_differential[0])
     print(f"differential {task.fma_differential[0]}: peak above 5 Hz {peak:.3f} N, internal max {top:.2f} N")
     assert ok and peak < 0.1
-    ok1, peak1, top1 = _regrasp_peak(1.0)
+    _, peak1, top1 = _regrasp_peak(1.0)
     print(f"differential 1 (per-arm FMA): peak above 5 Hz {peak1:.3f} N, internal max {top1:.2f} N")
     assert peak1 > 0.5  # the closed chain rings with plain per-arm FMA at the same gains
 
