@@ -5,11 +5,14 @@ checkout, where qprate reads them from):
 
 * ``DIR/models/textures/aruco_4x4_50_id1.png`` and ``_id2.png``: the ArUco targets of nodes A
   and B (:func:`qprate.multiarm.beam_insertion.marker_texture`, 320 x 320 px 8-bit grey);
+* ``DIR/models/textures/aruco_4x4_50_id3.png`` and ``_id4.png``: the beam's own markers near
+  ends A and B (:data:`qprate.tasks.cell_vision.BEAM_MARKER_IDS`, the same kind of texture),
+  on the fiducial tabs of ``models/scenes/beam.xml``;
 * ``DIR/tasks/beam_node_a_ref.png`` and ``beam_node_b_ref.png``: the left and right
   wrist-camera views (RGB, ``camera.width`` x ``camera.height`` of the shipped task script
   ``beam_insertion.toml``) with the beam grasped at the pre-insertion pose
   (:func:`qprate.multiarm.beam_insertion.render_references`): the stored images the vision
-  phases servo to.
+  phases servo to (each shows its node's marker and the beam's marker near that end).
 
 Run from anywhere: ``python problems/make_beam_insertion_assets.py [--out DIR]``. The
 textures are written first; the views are rendered with the scene files and textures of the
@@ -42,10 +45,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from qprate.multiarm import beam_insertion as bi
     from qprate.resources import task_file
     from qprate.tasks import load_beam_task
+    from qprate.tasks.cell_vision import BEAM_MARKER_IDS
 
     textures = out / "models" / "textures"
     textures.mkdir(parents=True, exist_ok=True)
-    for marker_id in bi.MARKER_IDS:
+    for marker_id in (*bi.MARKER_IDS, *BEAM_MARKER_IDS):
         path = textures / bi.texture_path(marker_id).name
         cv2.imwrite(str(path), bi.marker_texture(marker_id))
         print(f"wrote {path}")

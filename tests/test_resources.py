@@ -135,6 +135,7 @@ def _beam_assets(out: Path) -> dict[str, str]:
     assert gen.DEFAULT_OUT == DATA
     assert gen.main(["--out", str(out)]) == 0
     names = ("models/textures/aruco_4x4_50_id1.png", "models/textures/aruco_4x4_50_id2.png",
+             "models/textures/aruco_4x4_50_id3.png", "models/textures/aruco_4x4_50_id4.png",
              "tasks/beam_node_a_ref.png", "tasks/beam_node_b_ref.png")
     return {n: n for n in names}
 
@@ -169,7 +170,8 @@ def test_every_shipped_file_has_a_generator_or_is_a_source() -> None:
     generated = {
         *(f"models/{n}.{ext}" for n in ("panda", "puma560", "dual_panda", "quad_panda") for ext in ("urdf", "xml")),
         "models/textures/aruco_4x4_50_id0.png", "models/textures/aruco_4x4_50_id1.png",
-        "models/textures/aruco_4x4_50_id2.png", "tasks/beam_node_a_ref.png", "tasks/beam_node_b_ref.png",
+        "models/textures/aruco_4x4_50_id2.png", "models/textures/aruco_4x4_50_id3.png",
+        "models/textures/aruco_4x4_50_id4.png", "tasks/beam_node_a_ref.png", "tasks/beam_node_b_ref.png",
         "qpsets/teleop_panda.npz", "qpsets/singular_puma.npz", "qpsets/dual_panda_chain.npz",
     }
     shipped = _files(DATA)

@@ -62,6 +62,10 @@ RESULT_COLUMNS: dict[str, str] = {
     "loop_gain": "float64",  # K_F k dt of the last force phase along its direction (contact_stiffness runs)
     "bound_stable": "bool",  # check_force_gain's verdict (stable)
     "bound_monotone": "bool",  # ... and without ringing
+    "servo_stiffness": "float64",  # the arms' servos in parallel along the force direction [N/m] (run.model_figures)
+    "model_loop_gain": "float64",  # the loop model's common-loop gain with the servos in series with the spring
+    "model_stable": "bool",  # its verdict against the loop model's stable bound
+    "model_monotone": "bool",  # ... and its monotone bound
     "worker": "string",  # host:pid of the worker process
     "finished_at": "string",  # UTC, ISO 8601
 }

@@ -125,6 +125,12 @@ def stability_figure(cells: Sequence[dict[str, Any]], bounds: dict[str, float], 
     dt = bounds["dt"]
     ax.plot(kk, bounds["l_stab"] / (kk * dt), "k-", label=f"check_force_gain: K_F k dt = {bounds['l_stab']:.3f}")
     ax.plot(kk, bounds["l_mono"] / (kk * dt), "k--", label=f"no ringing: K_F k dt = {bounds['l_mono']:.3f}")
+    if "servo_stiffness" in bounds:  # the loop model: servos in series with the spring, common gain K_F / 2
+        ks_ = bounds["servo_stiffness"]
+        keff = kk * ks_ / (kk + ks_)
+        ax.plot(kk, 2.0 * bounds["l_stab"] / (keff * dt), "b-",
+                label=f"loop model, servos in series (K_s = {ks_:.3g} N/m): stable bound")
+        ax.plot(kk, 2.0 * bounds["l_mono"] / (keff * dt), "b--", label="loop model: no ringing")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_ylim(gs.min() / 1.5, gs.max() * 1.5)

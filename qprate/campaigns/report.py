@@ -249,6 +249,9 @@ def _stability_section(out_dir: Path, rows: Sequence[Row], meta: dict[str, Any])
         cells.setdefault((r["contact_stiffness"], r[gain]), []).append(r)
     dt = 1.0 / float(meta["control_rate"])
     bounds = {"dt": dt, "l_stab": stability_bound(3), "l_mono": monotone_bound(3)}
+    servo = [r["servo_stiffness"] for r in sel if r.get("servo_stiffness") is not None]
+    if servo:  # the loop model with the arms' servos in series with the spring (run.model_figures)
+        bounds["servo_stiffness"] = float(np.median(servo))
     out = ["## Stability map", "",
            f"Each cell runs the task with the sockets on springs of stiffness k (`contact_stiffness`) and the gain "
            f"axis `{gain}` as the force phase's K_F along its direction. Measured: the plant-side contact force "
@@ -260,12 +263,18 @@ def _stability_section(out_dir: Path, rows: Sequence[Row], meta: dict[str, Any])
            "direction, their common part (f_1 + f_2) / 2 (the two arms pressing together into the springs: the loop "
            "`check_force_gain` models) and their differential part (f_1 - f_2) / 2 (the arms pushing against each "
            "other through the beam).", "",
-           "| k [N/m] | K_F [m/(N s)] | L | check_force_gain | measured | contact RMS [N] | crossings | "
+           "Loop model (`docs/stability.md`): the same bound on the common loop's gain "
+           "L = (K_F / 2) k_eff dt, with the arms' position servos (stiffness K_s along the insertion direction, "
+           "from their proportional gains through the arms' Jacobians) in series with the spring: "
+           "k_eff = k K_s / (k + K_s)"
+           + (f", K_s = {bounds['servo_stiffness']:.4g} N/m (median over the runs)." if servo else "."), "",
+           "| k [N/m] | K_F [m/(N s)] | L | check_force_gain | loop model | measured | contact RMS [N] | crossings | "
            "frequency [Hz] | common RMS [N] | differential RMS [N] | success |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     agree = {"both stable": 0, "both unstable": 0, "check stable, measured oscillating": 0,
              "check unstable, measured settled": 0}
     drawn = []
+    model_agree = {True: 0, False: 0}
     for (k, g), rs in sorted(cells.items()):
         n_osc = sum(1 for r in rs if r.get("oscillating"))
         stable = all(r.get("bound_stable") for r in rs)
@@ -277,12 +286,22 @@ def _stability_section(out_dir: Path, rows: Sequence[Row], meta: dict[str, Any])
             ("check stable, measured oscillating" if stable else "both unstable")
         agree[key] += 1
         r0 = rs[0]
-        out.append(f"| {k:.3g} | {g:.3g} | {k * g * dt:.3g} | {verdict} | {measured} | {_fmt(r0.get('force_rms'))} | "
+        if r0.get("model_stable") is None:
+            model = "-"
+        else:
+            model = ("stable" + ("" if r0.get("model_monotone") else ", rings")) if r0.get("model_stable") \
+                else "unstable"
+            model_agree[(model != "unstable") == (2 * n_osc <= len(rs))] += 1
+        out.append(f"| {k:.3g} | {g:.3g} | {k * g * dt:.3g} | {verdict} | {model} | {measured} | "
+                   f"{_fmt(r0.get('force_rms'))} | "
                    f"{_fmt(r0.get('force_crossings'))} | {_fmt(r0.get('force_frequency'))} | "
                    f"{_fmt(r0.get('force_common_rms'))} | {_fmt(r0.get('force_differential_rms'))} | "
                    f"{sum(1 for r in rs if r.get('success'))}/{len(rs)} |")
         drawn.append({"k": k, "gain": g, "runs": len(rs), "oscillating": n_osc})
-    out += ["", "Cells: " + ", ".join(f"{v} {name}" for name, v in agree.items()) + ".", "",
+    out += ["", "Cells: " + ", ".join(f"{v} {name}" for name, v in agree.items()) + "."
+            + (f" The loop model agrees with the measurement in {model_agree[True]} of "
+               f"{model_agree[True] + model_agree[False]} cells." if model_agree[True] + model_agree[False] else ""),
+            "",
             "Per stiffness, the measured boundary and the check's:", "",
             "| k [N/m] | largest settled K_F below the first oscillating one | smallest oscillating K_F | "
             "check_force_gain's largest stable K_F = 0.445 / (k dt) |", "|---|---|---|---|"]

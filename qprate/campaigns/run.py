@@ -216,7 +216,32 @@ def force_figures(run: Any, task: Any, p: RunParams) -> dict[str, Any]:
         stiffness = p.contact_stiffness * np.concatenate([np.abs(spec.direction), np.zeros(3)])
         res = check_force_gain(np.array(spec.gains), stiffness, run.dt, action="none")
         out.update(loop_gain=float(res.loop_gain.max()), bound_stable=res.stable, bound_monotone=res.monotone)
+        out.update(model_figures(run, spec, p.contact_stiffness))
     return out
+
+
+def model_figures(run: Any, spec: Any, k: float) -> dict[str, Any]:
+    """The contact loop of :mod:`qprate.safety.loop_model` with the servos in series with the spring ``k`` [N/m].
+
+    Along the force phase's direction ``u``: the servos' stiffness ``K_s = u^T K_par u``
+    (:func:`~qprate.multiarm.cell_stiffness.servo_stiffness` at the run's last joints), the
+    stiffness the loop sees ``k_eff = k K_s / (k + K_s)``, the common loop's gain
+    ``L = (K_F,u / n) k_eff dt`` (the mean of the arms' corrections) and its verdicts against the
+    default :class:`~qprate.safety.ForceLoopModel` (``docs/stability.md``).
+    """
+    from ..multiarm.cell_stiffness import servo_stiffness
+    from ..safety.loop_model import ForceLoopModel
+
+    u = np.asarray(spec.direction, dtype=float)
+    kp = [run.plant.gains.kp[run.plant.joint_index(a)] for a in run.arms]
+    k_par, _ = servo_stiffness(run.arms, kp)
+    k_s = float(u @ k_par[:3, :3] @ u)
+    k_eff = k * k_s / (k + k_s)
+    gain = float(np.abs(u) @ np.asarray(spec.gains)[:3])
+    model = ForceLoopModel(run.dt)
+    big_l = gain / len(run.arms) * k_eff * run.dt
+    return {"servo_stiffness": k_s, "model_loop_gain": big_l, "model_stable": bool(big_l < model.stable_gain_bound()),
+            "model_monotone": bool(big_l <= model.monotone_gain_bound())}
 
 
 def _detrended_rms(x: np.ndarray) -> float:

@@ -1,7 +1,18 @@
 """The per-step record of the beam cell's closed loop (:class:`BeamLog`, :func:`record_step`).
 
-Frames and the squeeze force are those of :mod:`qprate.multiarm.plant_loop`; units [s], [m],
-[rad], [N], [N m] (``docs/architecture.md``, "Several arms").
+Frames are those of :mod:`qprate.multiarm.plant_loop`; units [s], [m], [rad], [N], [N m]
+(``docs/architecture.md``, "Several arms").
+
+**Squeeze (internal) force.** With ``f_i`` the force tool ``i`` applies to the beam (the
+negative of the gravity-compensated sensed force), expressed in the beam's axes with the
+plant's sensor and beam orientations, and ``u`` the unit vector from grasp 1 (left, beam
++x) to grasp 2 (right, beam -x), i.e. ``u = -x_beam``::
+
+    squeeze = (f_1 . u - f_2 . u) / 2 = (f_2,x - f_1,x) / 2        [N]
+
+the equal-and-opposite part of the two grasp forces along the line joining the grasps:
+positive when the arms compress the beam, negative when they stretch it. A weight share
+adds nothing to it while the beam is level (gravity has no component along the beam).
 """
 
 from __future__ import annotations

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InvalidParameterError
 from ..resolvers import QPResolver
 from ..solvers import QPProblem
 from .cell import Cell
@@ -65,3 +66,13 @@ class CoupledCellController(CellControllerBase):
         if hasattr(eng, "last_problem") and eng.base[0] is None:
             return eng.last_problem()
         return getattr(eng, "general_problem", None)
+
+
+def check_coupled_resolver(method: str, resolver: Any) -> None:
+    """Raise before anything is built when the named controller cannot use ``resolver``."""
+    if method != "coupled" or resolver == "qp":
+        return
+    if isinstance(resolver, str) or not callable(getattr(resolver, "build", None)):
+        raise InvalidParameterError(
+            f"method 'coupled' builds one QP from every arm's cost and box: resolver must be 'qp' or a "
+            f"QPResolver; got {resolver!r}")

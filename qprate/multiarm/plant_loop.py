@@ -14,16 +14,14 @@ Per control step at plant time ``t`` [s] (:meth:`BeamCellLoop.step`):
    source. The distribution is linear in ``F_p`` (no bounds), so its ``(n, 6, 6)`` map is
    computed once per MRF definition and applied per step;
 4. the commanded twists: every arm gets the **same** shared MRF twist ``Xdot_MRF`` (CRF =
-   World axes; from a :class:`SharedMotion`, i.e. a pose controller on the cell's MRF
-   estimate with a feed-forward path, or any callable) **plus its own FMA correction**
-   ``Xdot_F,i = K_F * (F_DES,i - F_MRF,i)``. Each force source's output is in the MRF axes
-   of its arm; with the shared MRF these are the same axes up to calibration error, and
-   the correction is rotated into CRF axes with that arm's own ``World_R_MRF,i`` before it
-   is added. The corrections are *not* combined into one twist: as in the paper, FMA runs
-   on each arm individually, so that each arm yields to the wrench it alone senses (this
-   is what absorbs the calibration error of that arm's model), and the arms are therefore
-   no longer commanded identically. Their difference is logged as ``twist_mismatch``
-   (:class:`~qprate.multiarm.CellStepResult`);
+   World axes; from a :class:`SharedMotion` or any callable) **plus its own FMA correction**
+   ``Xdot_F,i = K_F * (F_DES,i - F_MRF,i)`` (in its arm's MRF axes, rotated into CRF axes with
+   that arm's own ``World_R_MRF,i``). As in the paper, FMA runs on each arm individually, so
+   each arm yields to what it alone senses (this absorbs its model's calibration error) and
+   the arms are no longer commanded identically (``twist_mismatch``). With a
+   :class:`~qprate.multiarm.fma_split.FmaSplit` (:meth:`BeamCellLoop.set_fma_split`) the
+   corrections are first split into their common part (capped in speed if asked) and their
+   differential part scaled by its factor (``docs/stability.md``);
 5. the cell controller (any :class:`~qprate.control.protocols.CellController`, by default a
    :class:`DistributedCellController`) resolves the twists at the measured ``q_i`` and
    integrates its commanded angles; the plant gets ``q_cmd,i - delta_i``. The kinematics of
@@ -48,21 +46,9 @@ closed-chain equalities make the arms' MRF twists equal, i.e. they would remove 
 per-arm corrections that absorb the calibration error, so their common part is all of FMA
 it can pass on; see ``docs/architecture.md``).
 
-Logged per step (:class:`BeamLog`, preallocated): raw wrenches, the wrenches the tools apply
-to the beam as the controller sees them (``F_MRF,i``) and as commanded (``F_DES,i``), the
-plant-side forces on the beam in World axes, the squeeze force, the divergence, the MRF
-pose error, the beam's plant pose and re-estimation flags.
+Logged per step: :class:`BeamLog` (preallocated; :mod:`qprate.multiarm.beam_log`).
 
-**Squeeze (internal) force.** With ``f_i`` the force tool ``i`` applies to the beam (the
-negative of the gravity-compensated sensed force), expressed in the beam's axes with the
-plant's sensor and beam orientations, and ``u`` the unit vector from grasp 1 (left, beam
-+x) to grasp 2 (right, beam -x), i.e. ``u = -x_beam``::
-
-    squeeze = (f_1 . u - f_2 . u) / 2 = (f_2,x - f_1,x) / 2        [N]
-
-the equal-and-opposite part of the two grasp forces along the line joining the grasps:
-positive when the arms compress the beam, negative when they stretch it. A weight share
-adds nothing to it while the beam is level (gravity has no component along the beam).
+**Squeeze (internal) force.** See :mod:`qprate.multiarm.beam_log`.
 
 **Separate motion, release and re-grasp.** :meth:`BeamCellLoop.release` opens both welds in
 the plant and switches the cell to separate mode (:meth:`Cell.release`): every arm's MRF is
@@ -114,6 +100,7 @@ from .calibration import (
     weights_for_vertical_share,
 )
 from .cell import Cell, se3_mean
+from .coupled import check_coupled_resolver
 from .distributed import DistributedCellController, check_twists
 from .fma_split import FmaSplit
 from .load_balance import LoadBalancer, weight_wrench
@@ -212,7 +199,7 @@ class BeamCellLoop:
         if controller_factory is None:
             if method not in METHODS:
                 raise InvalidParameterError(f"method {method!r} unknown; allowed: {', '.join(map(repr, METHODS))}")
-            _check_resolver(method, resolver)
+            check_coupled_resolver(method, resolver)
         elif not callable(controller_factory):
             raise InvalidParameterError("controller_factory must be a callable factory(cell, dt, q0) returning a "
                                         f"cell controller; got {controller_factory!r}")
@@ -610,13 +597,3 @@ class BeamCellLoop:
         for _ in range(int(steps)):
             self.step(shared)
         return self.log
-
-
-def _check_resolver(method: str, resolver: Any) -> None:
-    """Raise before anything is built when the named controller cannot use ``resolver``."""
-    if method != "coupled" or resolver == "qp":
-        return
-    if isinstance(resolver, str) or not callable(getattr(resolver, "build", None)):
-        raise InvalidParameterError(
-            f"method 'coupled' builds one QP from every arm's cost and box: resolver must be 'qp' or a "
-            f"QPResolver; got {resolver!r}")

@@ -28,12 +28,14 @@ from .stiffness import ClosedChainStiffnessEstimator, StiffnessEstimator
 
 if TYPE_CHECKING:
     from .marker import MarkerDetector, MarkerPose
+    from .relative_vision import RelativeVisionSource
     from .vision import VisionSource
 
 #: Names resolved on first access (:func:`__getattr__`), by the module that defines them.
 _LAZY = {
     "MarkerDetector": ".marker",
     "MarkerPose": ".marker",
+    "RelativeVisionSource": ".relative_vision",
     "VisionSource": ".vision",
 }
 
@@ -53,6 +55,7 @@ __all__ = [
     "MarkerPose",
     "PositionSource",
     "RateSource",
+    "RelativeVisionSource",
     "Source",
     "SourceOutput",
     "StiffnessEstimator",

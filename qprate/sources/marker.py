@@ -13,9 +13,12 @@ Frames (docs/equations.md, "Vision"):
   ``cv2.aruco`` reports them and :data:`cv2.SOLVEPNP_IPPE_SQUARE` expects them).
 
 :class:`MarkerDetector` finds the marker (``cv2.aruco.ArucoDetector``, sub-pixel corner
-refinement) and solves ``cv2.solvePnP(..., flags=SOLVEPNP_IPPE_SQUARE)`` for ``L_T_T``;
-:func:`check_image` and :func:`camera_matrix` validate its inputs. Lens distortion is not
-modelled.
+refinement) and solves ``cv2.solvePnP(..., flags=SOLVEPNP_IPPE_SQUARE)`` for ``L_T_T``
+(:meth:`MarkerDetector.estimate`: :meth:`~MarkerDetector.detect`, then
+:meth:`~MarkerDetector.solve`); :meth:`MarkerDetector.detect_all` finds every marker of the
+dictionary in one pass, for several markers seen in one image (each solved by its own
+detector, with its own side length). :func:`check_image`, :func:`camera_matrix` and
+:func:`checked_intrinsics` validate the inputs. Lens distortion is not modelled.
 """
 
 from __future__ import annotations
@@ -119,19 +122,37 @@ class MarkerDetector:
         Raises:
             InputShapeError / NonFiniteInputError: as :func:`check_image`.
         """
+        return self.detect_all(image).get(self.marker_id)
+
+    def detect_all(self, image: np.ndarray) -> dict[int, np.ndarray]:
+        """Every marker of the dictionary in ``image``: id -> ``(4, 2)`` pixel corners [px].
+
+        One detection pass (``cv2.aruco.ArucoDetector.detectMarkers``) for several markers of
+        the same dictionary (e.g. a target and a marker on the payload, each then solved by
+        its own detector's :meth:`solve`). When an id appears several times, the copy that
+        looks largest (perimeter in pixels) is kept.
+
+        Args:
+            image: ``(H, W, 3)`` uint8 RGB image.
+
+        Raises:
+            InputShapeError / NonFiniteInputError: as :func:`check_image`.
+        """
         gray = cv2.cvtColor(np.ascontiguousarray(check_image(image)), cv2.COLOR_RGB2GRAY)
         corners, ids, _ = self._detector.detectMarkers(gray)
+        found: dict[int, np.ndarray] = {}
         if ids is None:
-            return None
-        found = [
-            np.asarray(c, dtype=float).reshape(4, 2)
-            for c, i in zip(corners, ids.ravel(), strict=True)
-            if i == self.marker_id
-        ]
-        if not found:
-            return None
-        # Several copies of the id: take the one that looks largest (perimeter in pixels).
-        return max(found, key=lambda c: float(np.linalg.norm(np.roll(c, 1, axis=0) - c, axis=1).sum()))
+            return found
+        for c, i in zip(corners, ids.ravel(), strict=True):
+            quad = np.asarray(c, dtype=float).reshape(4, 2)
+            best = found.get(int(i))
+            if best is None or _perimeter(quad) > _perimeter(best):
+                found[int(i)] = quad
+        return found
+
+    def same_dictionary(self, other: MarkerDetector) -> bool:
+        """Whether ``other`` looks for markers of this detector's dictionary (one :meth:`detect_all` serves both)."""
+        return np.array_equal(self._dictionary.bytesList, other._dictionary.bytesList)
 
     def estimate(self, image: np.ndarray, intrinsics: Intrinsics | np.ndarray) -> MarkerPose | None:
         """Detect the marker and solve PnP (``SOLVEPNP_IPPE_SQUARE``) for ``L_T_T``.
@@ -150,19 +171,26 @@ class MarkerDetector:
             InputShapeError / NonFiniteInputError: a malformed image or intrinsics, or an
                 image whose size differs from the intrinsics' ``width`` x ``height``.
         """
-        k = camera_matrix(intrinsics)
-        image = check_image(image)
-        size = intrinsics_size(intrinsics)
-        if size is not None and image.shape[:2] != (size[1], size[0]):
-            raise InputShapeError(
-                f"image is {image.shape[1]} x {image.shape[0]} px but the intrinsics are for "
-                f"{size[0]} x {size[1]} px (width x height)"
-            )
-        corners = self.detect(image)
+        k = checked_intrinsics(image, intrinsics)
+        return self.solve(self.detect(image), k)
+
+    def solve(self, corners: np.ndarray | None, camera: np.ndarray) -> MarkerPose | None:
+        """PnP (``SOLVEPNP_IPPE_SQUARE``) of this detector's marker from its ``(4, 2)`` pixel corners [px].
+
+        Args:
+            corners: the marker's corners in the order of :attr:`object_points` (as
+                :meth:`detect` returns them), or None (then None is returned).
+            camera: ``(3, 3)`` camera matrix ``K`` [px] (e.g. from :func:`checked_intrinsics`).
+
+        Returns:
+            The detection, or None when ``corners`` is None, PnP fails, or the pose is not
+            finite or puts the marker behind the lens.
+        """
         if corners is None:
             return None
+        corners = np.array(corners, dtype=float).reshape(4, 2)
         try:
-            ok, rvec, tvec = cv2.solvePnP(self.object_points, corners, k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            ok, rvec, tvec = cv2.solvePnP(self.object_points, corners, camera, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         except cv2.error:
             return None
         if not ok:
@@ -171,10 +199,34 @@ class MarkerDetector:
         if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))) or tvec[2] <= 0.0:
             return None
         rot = cv2.Rodrigues(rvec)[0]
-        projected, _ = cv2.projectPoints(self.object_points, rvec, tvec, k, None)
+        projected, _ = cv2.projectPoints(self.object_points, rvec, tvec, camera, None)
         rms = float(np.sqrt(np.mean(np.sum((projected.reshape(4, 2) - corners) ** 2, axis=1))))
         corners.flags.writeable = False
         return MarkerPose(pin.SE3(rot, tvec), corners, rms)
+
+
+def _perimeter(corners: np.ndarray) -> float:
+    """Perimeter [px] of a ``(4, 2)`` pixel quadrilateral."""
+    return float(np.linalg.norm(np.roll(corners, 1, axis=0) - corners, axis=1).sum())
+
+
+def checked_intrinsics(image: np.ndarray, intrinsics: Intrinsics | np.ndarray) -> np.ndarray:
+    """The ``(3, 3)`` camera matrix [px] of ``intrinsics``, checked against the size of ``image``.
+
+    Raises:
+        InputShapeError / NonFiniteInputError / InvalidParameterError: a malformed image or
+            intrinsics (:func:`check_image`, :func:`camera_matrix`), or an image whose size
+            differs from the intrinsics' ``width`` x ``height``.
+    """
+    k = camera_matrix(intrinsics)
+    image = check_image(image)
+    size = intrinsics_size(intrinsics)
+    if size is not None and image.shape[:2] != (size[1], size[0]):
+        raise InputShapeError(
+            f"image is {image.shape[1]} x {image.shape[0]} px but the intrinsics are for "
+            f"{size[0]} x {size[1]} px (width x height)"
+        )
+    return k
 
 
 def check_image(image: object, name: str = "image") -> np.ndarray:

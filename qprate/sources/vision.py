@@ -20,6 +20,8 @@ image (``cv2.aruco.ArucoDetector``, sub-pixel corner refinement) and solves
 :class:`~qprate.sources.ground_truth.GroundTruthTargetPose` gives the true ``L_T_T``
 instead. The reference image gives
 ``V_T_T`` the same way (:meth:`VisionSource.set_reference`), hence ``T_T_V = inv(V_T_T)``.
+(To servo a payload instead of the lens, a marker on the payload measured relative to the
+target in the same image: :class:`~qprate.sources.relative_vision.RelativeVisionSource`.)
 
 Error (exactly :class:`~qprate.sources.position.PositionSource`'s log-map error with Lens
 as MRF, V as DES and Target as CRF): with ``T_T_L = inv(L_T_T)``::
@@ -90,6 +92,7 @@ __all__ = [
     "MarkerPose",
     "TargetNotFoundError",
     "VisionSource",
+    "bound_twist",
     "camera_matrix",
     "check_image",
     "pose_error",
@@ -367,11 +370,7 @@ class VisionSource(RateSource):
 
     def _shape(self, rate: np.ndarray, t: float) -> None:
         """Saturate ``K_V * e`` (lens twist, T axes), then apply Eq. 1 to the MRF in MRF axes."""
-        for part, bound in ((slice(0, 3), self.max_linear), (slice(3, 6), self.max_angular)):
-            if bound is not None:
-                norm = norm3(rate[part])
-                if norm > bound:
-                    rate[part] *= bound / norm
+        bound_twist(rate, self.max_linear, self.max_angular)
         rate[:] = np.dot(self._action, rate)  # self._transform.act(pin.Motion(rate)).vector
 
     def _intrinsics(self, intrinsics: Intrinsics | np.ndarray | None) -> Intrinsics | np.ndarray:
@@ -381,3 +380,18 @@ class VisionSource(RateSource):
                 f"source {self.name!r} has no camera intrinsics; pass intrinsics= here or to the constructor"
             )
         return k
+
+
+def bound_twist(rate: np.ndarray, max_linear: float | None, max_angular: float | None) -> None:
+    """Scale the linear and the angular part of the ``(6,)`` twist ``rate`` in place to norms within the bounds.
+
+    Args:
+        rate: ``(v, w)`` [m/s, rad/s].
+        max_linear: bound on ``|v|`` [m/s], or None for none.
+        max_angular: bound on ``|w|`` [rad/s], or None for none.
+    """
+    for part, bound in ((slice(0, 3), max_linear), (slice(3, 6), max_angular)):
+        if bound is not None:
+            norm = norm3(rate[part])
+            if norm > bound:
+                rate[part] *= bound / norm

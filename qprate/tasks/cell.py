@@ -45,6 +45,7 @@ from ..multiarm.beam_insertion import (
 )
 from ..multiarm.beam_scene import BEAM_MASS, PREFIXES, BeamScene
 from ..multiarm.cell import se3_mean
+from ..multiarm.cell_stiffness import CellStiffness
 from ..multiarm.fma_split import FmaSplit
 from ..multiarm.plant_loop import BeamCellLoop
 from ..safety import SafeCellController
@@ -169,6 +170,10 @@ class BeamInsertion:
         self.loop = BeamCellLoop(self.scene, q0, arms=self.arms, resolver=self.resolver, steps=steps,
                                  k_f=np.array(task.fma_gains), supervisor=SafeCellController if safety else None)
         self.log = InsertionLog(steps)
+        #: The cell's contact and closed-chain stiffness, estimated online in joint mode (logged).
+        self.stiffness = CellStiffness(self.plant.control_period)
+        self._payload_wrench = np.zeros((2, 6))
+        self._joint_before = True
         self.dt = self.plant.control_period
         self._video = _SceneVideo(self.scene, *task.video_size) if video else None
         self._video_every = max(1, round(1.0 / (task.video_fps * self.dt)))
@@ -226,6 +231,7 @@ class BeamInsertion:
         if point != self._mrf_point:
             self.loop.move_mrf(MRF_POINTS[self._mrf_point].actInv(MRF_POINTS[point]))
             self._mrf_point = point
+            self.stiffness.reset()  # the estimates are per MRF axis about its origin
 
     def camera(self, i: int) -> Camera:
         """Arm ``i``'s wrist camera (created on first use, ``task.camera_size`` pixels)."""
@@ -264,6 +270,8 @@ class BeamInsertion:
         self._ins_k += 1
         lg.insertion[k] = self._ins_buf[: min(self._ins_k, self._ins_buf.size)].mean()
         lg.internal[k] = np.linalg.norm(bl.internal[row])
+        lg.k_contact[k] = self.stiffness.contact_stiffness
+        lg.k_closed_chain[k] = self.stiffness.closed_chain_stiffness
         lg.margin[k] = min(float(np.min(np.minimum(d.qpos[a] - lo, hi - d.qpos[a])))
                            for a, lo, hi in zip(self._qadr, self._qmin, self._qmax, strict=True))
         if vision_err is not None:
@@ -311,6 +319,14 @@ class BeamInsertion:
             joystick: the operator's ``(6,)`` rate to log (World axes), or None.
         """
         self.loop.step(shared)
+        bl = self.loop.log
+        joint = bool(bl.joint[bl.count - 1])
+        if joint != self._joint_before:
+            self.stiffness.reset()  # a grasp or a release: a new closed chain, or none
+            self._joint_before = joint
+        if joint:
+            np.negative(bl.f_mrf[bl.count - 1], out=self._payload_wrench)
+            self.stiffness.update(self.arms, self._payload_wrench, self.loop.last.qdot)
         self._record(k_phase, spec, vision_err, joystick)
         if self._video is not None and (self.log.count - 1) % self._video_every == 0:
             self._video.grab()

@@ -16,7 +16,8 @@ quantity and its value). :data:`CELL_PHASE_KINDS` maps the phase-machine kind
   of the goal for ``hold`` after the path has ended.
 * ``separate`` -- every arm's grasp frame to its own goal (its own path, pose feedback and
   stick, :class:`~qprate.multiarm.plant_loop.SeparateMotion`), resolved by its own resolver.
-* ``vision`` -- a wrist camera servoed to the stored view of its node's marker
+* ``vision`` -- a beam end servoed to its stored pose relative to its node's marker (both
+  markers in one wrist-camera image), or the wrist camera to a stored view
   (:mod:`qprate.tasks.cell_vision`).
 * ``force`` -- the MRF back at ``"mid"``, no shared motion: the arms' force sources get
   ``F_DES,i`` from the load balancer for ``F_p = (carry the beam) + force * direction``
@@ -52,8 +53,10 @@ import numpy as np
 
 from ..multiarm.beam_insertion import ARM_NAMES
 from ..multiarm.beam_scene import GraspError
+from ..multiarm.cell_stiffness import servo_stiffness
 from ..multiarm.fma_split import FmaSplit
 from ..multiarm.plant_loop import SeparateMotion, SharedMotion, hold, minimum_jerk
+from ..safety.loop_model import ForceLoopModel, gain_for_stiffness
 from ..sources.joystick import JoystickSource, trace_from_segments
 from .cell_report import PhaseReport
 from .cell_script import JoystickScript, PhaseSpec
@@ -241,8 +244,10 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
     run.move_mrf("mid")
     loop = run.loop
     saved = [fs.gains.copy() for fs in loop.forces]
+    gains = np.array(spec.gains) if spec.margin is None else margin_gains(run, spec.margin)
+    rep.force_gains = gains.copy()
     for fs in loop.forces:
-        fs.set_gains(np.array(spec.gains))
+        fs.set_gains(gains)
     beta = run.task.fma_differential if spec.differential is None else spec.differential
     loop.set_fma_split(FmaSplit(np.array(beta), spec.max_linear, spec.max_angular))
     loop.task_wrench[:3] = spec.force * np.asarray(spec.direction)
@@ -280,6 +285,22 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
 
 
 
+def margin_gains(run: BeamInsertion, margin: float) -> np.ndarray:
+    """Per-arm FMA gains ``K_F`` (6,) that put the contact loop at ``margin`` of its monotone bound.
+
+    The contact loop's stiffness is bounded by the arms' servos in parallel (the contact is in
+    series with them), ``K_par`` of :func:`~qprate.multiarm.cell_stiffness.servo_stiffness` at the
+    current joints and MRF; the loop model is :class:`~qprate.safety.ForceLoopModel` at the
+    control period. The common part of the arms' corrections is their mean, so the loop's gain
+    on the summed error is ``K_F / n`` and ``K_F = n K_c`` (``docs/stability.md``).
+    """
+    arms = run.arms
+    kp = [run.plant.gains.kp[run.plant.joint_index(a)] for a in arms]
+    k_par, _ = servo_stiffness(arms, kp)
+    k_c = gain_for_stiffness(np.diag(k_par), ForceLoopModel(run.dt), margin, loop="contact")
+    return len(arms) * np.asarray(k_c)
+
+
 def joystick_source(js: JoystickScript, t0: float, name: str) -> JoystickSource:
     """The scripted stick ``js`` as a rate-mode joystick in CRF axes, its trace starting at ``t0`` [s]."""
     trace = trace_from_segments([(d, np.array(v)) for d, v in js.segments], js.dt)
@@ -304,6 +325,7 @@ __all__ = [
     "force_phase",
     "grasp_phase",
     "joystick_source",
+    "margin_gains",
     "position_phase",
     "ramp_load",
     "release_phase",

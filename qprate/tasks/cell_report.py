@@ -50,6 +50,8 @@ class PhaseReport:
         contact_losses: force phases: per node (A, B), how many times the beam's contact force on
             that node fell from above :data:`CONTACT_ON` to below :data:`CONTACT_OFF` after the
             first touch (contact chatter; plant side), else ``(0, 0)``.
+        force_gains: force phases: the ``(6,)`` FMA gains ``K_F`` it ran with (its ``gains``, or
+            those chosen from its ``margin``) [m/(N s) x3, 1/(N m s) x3]; nan otherwise.
     """
 
     name: str
@@ -70,6 +72,7 @@ class PhaseReport:
     arm_errors: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
     arm_loads: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     contact_losses: tuple[int, int] = (0, 0)
+    force_gains: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
 
 
 #: A node counts as touched above this contact force [N] ...
@@ -270,6 +273,8 @@ class InsertionLog:
         end_height: (N, 2) heights of the ends' bottom edges above their seats [m].
         contact: (N,) total contact force between beam and nodes (plant) [N].
         contact_nodes: (N, 2) norm of the contact force between beam and node A, node B (plant) [N].
+        k_contact / k_closed_chain: (N, 6) the online contact and closed-chain stiffness per MRF axis
+            (:class:`~qprate.multiarm.cell_stiffness.CellStiffness`, controller side) [N/m x3, N m/rad x3].
         insertion: (N,) insertion-direction force (controller side, filtered) [N].
         internal: (N,) ``|(f_1 - f_2) / 2|`` (plant) [N].
         margin: (N,) smallest joint-limit margin of both arms [rad].
@@ -295,6 +300,8 @@ class InsertionLog:
         self.end_height = np.zeros((n, 2))
         self.contact = np.zeros(n)
         self.contact_nodes = np.zeros((n, 2))
+        self.k_contact = np.zeros((n, 6))
+        self.k_closed_chain = np.zeros((n, 6))
         self.insertion = np.zeros(n)
         self.internal = np.zeros(n)
         self.margin = np.zeros(n)

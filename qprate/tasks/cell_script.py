@@ -126,11 +126,17 @@ class PhaseSpec:
         gains: ``K_P`` (position) or ``K_V`` (vision), (6,) [1/s]; ``K_F`` (force) (6,) [m/(N s), 1/(N m s)].
         max_linear / max_angular: vision: bounds of the lens twist [m/s, rad/s]; force: caps of the
             speed of the common FMA correction (``max_speed``, ``max_angular_speed``; inf: none) [m/s, rad/s].
+        margin: force: instead of ``gains``, the fraction of the contact loop's monotone bound at
+            which the phase's gains are chosen from the servos' stiffness (``docs/stability.md``).
         differential: force: ``(6,)`` factor of the arms' differential FMA correction per MRF axis, in
             [0, 1] (:class:`~qprate.multiarm.fma_split.FmaSplit`), or None for the task's ``[fma] differential``.
         joystick: position phase: the operator's scripted stick, or None.
         arm: vision phase: index of the arm whose camera and beam end are used.
         marker_id: vision phase: the ArUco id its detector looks for.
+        beam_marker_id: vision phase: the ArUco id of the beam's own marker near the arm's end,
+            seen with the node's marker: the beam end is then servoed to its stored pose
+            relative to the node's marker (:mod:`qprate.tasks.cell_vision`); None: the wrist
+            camera is servoed to the stored view.
         reference: vision phase: path of the stored reference image.
         force: force phase: commanded insertion force [N] along ``direction``.
         threshold: force phase: insertion force that ends the phase [N].
@@ -167,6 +173,7 @@ class PhaseSpec:
     joystick: JoystickScript | None = None
     arm: int = 0
     marker_id: int = 1
+    beam_marker_id: int | None = None
     reference: Path | None = None
     force: float = 0.0
     threshold: float = 0.0
@@ -184,6 +191,7 @@ class PhaseSpec:
     max_distance: float = 2e-3
     max_angle: float = np.deg2rad(1.0)
     differential: tuple[float, ...] | None = None
+    margin: float | None = None
 
 
 @dataclass(frozen=True)
@@ -408,6 +416,20 @@ def _arm_goals(value: Any, where: str) -> tuple[ArmGoal | None, ...]:
     return tuple(goals)
 
 
+def _force_gains(t: _Table, where: str) -> tuple[float, ...]:
+    """A force phase's ``gains``, or none when it names a ``margin`` (one of the two is required)."""
+    has_gains, has_margin = "gains" in t.data, "margin" in t.data
+    if has_gains == has_margin:
+        raise field_error(where + (".margin" if has_margin else ".gains"),
+                          "a force phase needs either gains (K_F, 6 numbers) or margin (the fraction of the "
+                          "force loop's monotone bound its gains are chosen at, in (0, 1]; docs/stability.md), "
+                          "not both" if has_margin else "is required unless the phase names a margin")
+    if has_margin:
+        t.seen.add("gains")
+        return ()
+    return _tuple(t.vector("gains", 6, scalar_ok=True))
+
+
 def _optional(value: float | None) -> float:
     return math.inf if value is None else float(value)
 
@@ -502,7 +524,11 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
             raise field_error(where + ".reference", f"names no image file ({str(ref)!r}); run "
                                                     "problems/tasks/make_beam_insertion_assets.py")
         marker_id = int(t.number("marker_id", nonnegative=True, maximum=INT_MAX))
-        spec = PhaseSpec(**common, arm=ARM_NAMES.index(arm), marker_id=marker_id,
+        beam_marker = None if "beam_marker_id" not in t.data else t.integer("beam_marker_id", 0, (0, INT_MAX))
+        if beam_marker == marker_id:
+            raise field_error(where + ".beam_marker_id", f"= {beam_marker} is the node's marker_id; the beam's "
+                                                         "marker must have another id")
+        spec = PhaseSpec(**common, arm=ARM_NAMES.index(arm), marker_id=marker_id, beam_marker_id=beam_marker,
                          reference=ref, gains=_tuple(t.vector("gains", 6, scalar_ok=True)),
                          max_linear=t.number("max_linear", positive=True),
                          max_angular=t.number("max_angular", positive=True),
@@ -516,7 +542,8 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
         spec = PhaseSpec(**common, force=t.number("force", positive=True),
                          threshold=t.number("threshold", positive=True),
                          direction=_tuple(direction / norm),  # type: ignore[arg-type]
-                         gains=_tuple(t.vector("gains", 6, scalar_ok=True)),
+                         gains=_force_gains(t, where),
+                         margin=t.optional_number("margin", positive=True, maximum=1.0),
                          depth_tolerance=t.number("depth_tolerance", positive=True),
                          max_linear=_optional(t.optional_number("max_speed", positive=True)),
                          max_angular=_optional(t.optional_number("max_angular_speed", positive=True)),

@@ -17,12 +17,13 @@
      sits when inserted; entry_a / entry_b 0.03 m above them (the socket entries).
      Fiducials: bodies fiducial_a / fiducial_b, marker frame T (cv2.aruco convention, as
      fiducial.xml: origin at the centre of the printed face, +z out of it, +x right, +y top
-     of the marker image) at (0.09, +-0.40, 0.03) m, tilted 20 deg about -y (the face normal
-     leans towards the beam) after an in-plane turn of +-25 deg; sites marker_a / marker_b
-     (group 4, hidden). Marker ArUco DICT_4X4_50 id 1 (node A) and id 2 (node B), black square
-     0.06 m, plate face 0.08 m x 0.08 m (0.01 m white margin), 0.008 m thick; textures
-     ../textures/aruco_4x4_50_id1.png / _id2.png (320 x 320 px: 40 px per cell, one cell of
-     margin), written by problems/make_beam_insertion_assets.py.
+     of the marker image) at (0.11, +-0.41, 0.03) m, tilted 65 deg about -y (the face normal
+     leans towards the beam; seen from the wrist camera above the beam at about 55 deg, a
+     well-conditioned PnP), clear of the beam's fiducial tabs in the wrist cameras' views
+     (beam.xml); sites marker_a / marker_b (group 4, hidden). Marker ArUco DICT_4X4_50 id 1
+     (node A) and id 2 (node B), black square 0.06 m, plate face 0.08 m x 0.08 m (0.01 m white
+     margin), 0.008 m thick; textures ../textures/aruco_4x4_50_id1.png / _id2.png (320 x 320 px:
+     40 px per cell, one cell of margin), written by problems/make_beam_insertion_assets.py.
      Camera "scene" (body video_rig): a fixed view of the whole cell for the video, framing both
      nodes and both arms: 1.65 m from the point (-0.05, 0, 0.075) of this frame, looking down 22 deg
      from the front-left (azimuth 210 deg about +z from +x), vertical field of view 45 deg. The
@@ -67,18 +68,18 @@
       <site name="seat_b" pos="0 -0.45 0" size="0.004"/>
       <site name="entry_b" pos="0 -0.45 0.03" size="0.004"/>
     </body>
-    <body name="fiducial_a" pos="0.09 0.4 0.03" quat="0.961463877 -0.037584345 -0.169532022 0.213151410">
+    <body name="fiducial_a" pos="0.11 0.41 0.03" quat="0.843391446 0 -0.537299608 0">
       <geom name="plate_a" type="box" pos="0 0 -0.004" size="0.04 0.04 0.004" contype="3" conaffinity="3" material="aruco_a"/>
       <site name="marker_a" pos="0 0 0" size="0.002" group="4"/>
     </body>
-    <body name="post_a" pos="0.09 0.4 0">
+    <body name="post_a" pos="0.11 0.41 0">
       <geom name="post_a" type="box" pos="0 0 -0.1075" size="0.006 0.006 0.1175" contype="0" conaffinity="0" rgba="0.35 0.35 0.4 1"/>
     </body>
-    <body name="fiducial_b" pos="0.09 -0.4 0.03" quat="0.961463877 0.037584345 -0.169532022 -0.213151410">
+    <body name="fiducial_b" pos="0.11 -0.41 0.03" quat="0.843391446 0 -0.537299608 0">
       <geom name="plate_b" type="box" pos="0 0 -0.004" size="0.04 0.04 0.004" contype="3" conaffinity="3" material="aruco_b"/>
       <site name="marker_b" pos="0 0 0" size="0.002" group="4"/>
     </body>
-    <body name="post_b" pos="0.09 -0.4 0">
+    <body name="post_b" pos="0.11 -0.41 0">
       <geom name="post_b" type="box" pos="0 0 -0.1075" size="0.006 0.006 0.1175" contype="0" conaffinity="0" rgba="0.35 0.35 0.4 1"/>
     </body>
     <body name="ground" pos="0 0 -0.225">

@@ -1,0 +1,142 @@
+"""Online stiffness of a two-arm cell holding one payload: its contact and its closed chain.
+
+Per joint-mode control step, from what the controller knows (``docs/stability.md``, "Online
+stiffness estimate"):
+
+* ``F_i``: the payload's wrench on tool ``i`` (the gravity-compensated F/T reading moved to the
+  shared MRF, MRF axes about the MRF origin [N, N m]; ``-F_MRF,i`` of
+  :class:`~qprate.multiarm.beam_log.BeamLog`);
+* ``dx_i = blockdiag(R, R)^T (J_MRF,i qdot_i) dt``: the displacement of arm ``i``'s MRF that its
+  **commanded** joint rates ``qdot_i`` [rad/s] produce over the period ``dt`` [s] (Eq. 1, the
+  arm's wrist Jacobian at the measured joints shifted to the MRF origin), in its MRF axes
+  (``R = World_R_MRF,i``) [m, rad].
+
+Two estimators of :mod:`qprate.sources.stiffness` take them:
+
+* the **contact** stiffness ``k`` (the payload against its environment, the servos in series):
+  the summed wrench ``F_1 + F_2`` against the common displacement ``(dx_1 + dx_2) / 2``,
+  ``d(F_1 + F_2) = -k d((dx_1 + dx_2) / 2)`` (zero in free space: the summed wrench is then the
+  payload's weight whatever the motion);
+* the **closed-chain** stiffness ``k_cc`` (the arms against each other through the payload): the
+  internal wrench ``(F_1 - F_2) / 2`` against the relative displacement ``dx_1 - dx_2``.
+
+Both are per MRF axis ([N/m] x3, [N m/rad] x3), start at zero (nothing known) and change only
+when an axis moved enough while loaded (the estimators' gates).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .._checks import positive_scalar
+from ..errors import CellSizeError, InputShapeError
+from ..sources.stiffness import ClosedChainStiffnessEstimator, StiffnessEstimator
+
+#: Motion an increment needs per axis [m x3, rad x3] (a few control steps at a slow approach).
+MIN_MOTION = np.array([2e-4, 2e-4, 2e-4, 1e-3, 1e-3, 1e-3])
+#: Load an axis needs to count as loaded [N x3, N m x3].
+MIN_FORCE = np.array([0.5, 0.5, 0.5, 0.05, 0.05, 0.05])
+
+
+def servo_stiffness(arms: Sequence[Any], kp: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The stiffness the arms' position servos give the shared MRF: in parallel and in series.
+
+    Arm ``i``'s servos of proportional gains ``Kp_i`` [N m/rad] make its MRF a spring of compliance
+    ``C_i = J_i Kp_i^-1 J_i^T`` (``J_i`` the ``(6, nv)`` Jacobian of its MRF twist, in MRF axes about
+    the MRF origin, at its last update). Pressing the payload on a rigid contact, the arms act in
+    parallel: ``K_par = sum_i C_i^-1``, the largest stiffness the contact loop can see (the contact
+    in series with it only lowers it). Straining the payload between two arms, they act in series:
+    ``K_ser = (C_1 + C_2)^-1``, the static closed-chain stiffness (``docs/stability.md``: the
+    closed chain's stiffness at the loop's frequencies is higher than this static value).
+
+    Args:
+        arms: the arms, updated, sharing one MRF.
+        kp: per arm the ``(nv,)`` proportional servo gains of its joints [N m/rad], > 0.
+
+    Returns:
+        ``(K_par, K_ser)``, each ``(6, 6)`` [N/m, N, N m/rad] (``K_ser`` only for two arms, else NaN).
+
+    Raises:
+        InputShapeError: a gain vector of the wrong length, or a gain that is not > 0.
+    """
+    comps = []
+    for arm, k in zip(arms, kp, strict=True):
+        k = np.asarray(k, dtype=float)
+        if k.shape != (arm.nv,) or not np.all(np.isfinite(k)) or np.any(k <= 0):
+            raise InputShapeError(f"servo gains of {arm.name!r} must be {arm.nv} numbers > 0 [N m/rad]; got {k}")
+        jac = arm.jacobian("mrf")  # the wrist's twist in MRF axes; shift to the MRF origin (Eq. 1)
+        r = arm.mrf_lever @ arm.world_R_mrf  # wrist origin to MRF origin, MRF axes
+        jac[:3] += np.cross(jac[3:].T, r).T
+        comps.append(jac @ (jac.T / k[:, None]))
+    k_par = sum(np.linalg.inv(c) for c in comps)
+    k_ser = np.linalg.inv(comps[0] + comps[1]) if len(comps) == 2 else np.full((6, 6), np.nan)
+    return np.asarray(k_par), k_ser
+
+
+class CellStiffness:
+    """The contact and closed-chain stiffness of a two-arm cell, estimated online (module doc).
+
+    Args:
+        dt: control period [s], > 0.
+        forgetting: the estimators' forgetting factor in ``(0, 1]``.
+
+    Attributes:
+        contact: the contact estimator (:class:`~qprate.sources.StiffnessEstimator`).
+        closed_chain: the closed-chain estimator (:class:`~qprate.sources.ClosedChainStiffnessEstimator`).
+    """
+
+    def __init__(self, dt: float, *, forgetting: float = 0.98) -> None:
+        self.dt = positive_scalar(dt, "dt")
+        self.contact = StiffnessEstimator(forgetting=forgetting, min_motion=MIN_MOTION, min_force=MIN_FORCE)
+        self.closed_chain = ClosedChainStiffnessEstimator(forgetting=forgetting, min_motion=MIN_MOTION,
+                                                          min_force=MIN_FORCE)
+        self._dx = np.zeros((2, 6))
+        self._sum = np.zeros(6)
+        self._mean = np.zeros(6)
+
+    def update(self, arms: Sequence[Any], wrenches: np.ndarray, qdot: Sequence[np.ndarray]) -> None:
+        """Take one joint-mode step.
+
+        Args:
+            arms: the two arms, updated at this step's measured joints, sharing one MRF.
+            wrenches: ``(2, 6)`` the payload's wrench on each tool, MRF axes about the MRF origin [N, N m].
+            qdot: per arm the ``(nv,)`` joint rates commanded at this step [rad/s].
+
+        Raises:
+            CellSizeError: not two arms.
+            InputShapeError: ``wrenches`` not ``(2, 6)``.
+        """
+        if len(arms) != 2 or len(qdot) != 2:
+            raise CellSizeError(f"the cell stiffness needs two arms; got {len(arms)}")
+        if np.shape(wrenches) != (2, 6):
+            raise InputShapeError(f"wrenches must have shape (2, 6); got {np.shape(wrenches)}")
+        dx = self._dx
+        for i, (arm, qd) in enumerate(zip(arms, qdot, strict=True)):
+            tw = np.asarray(arm.mrf_twist_values(qd))  # World axes, at the MRF origin
+            rot = arm.world_R_mrf
+            dx[i, :3] = tw[:3] @ rot
+            dx[i, 3:] = tw[3:] @ rot
+        dx *= self.dt
+        np.add(wrenches[0], wrenches[1], out=self._sum)
+        np.add(dx[0], dx[1], out=self._mean)
+        self._mean *= 0.5
+        self.contact.update(self._sum, self._mean)
+        self.closed_chain.update(wrenches[0], wrenches[1], dx[0], dx[1])
+
+    @property
+    def contact_stiffness(self) -> np.ndarray:
+        """``(6,)`` the contact stiffness per MRF axis [N/m x3, N m/rad x3] (read-only)."""
+        return self.contact.stiffness
+
+    @property
+    def closed_chain_stiffness(self) -> np.ndarray:
+        """``(6,)`` the closed-chain stiffness per MRF axis [N/m x3, N m/rad x3] (read-only)."""
+        return self.closed_chain.stiffness
+
+    def reset(self) -> None:
+        """Forget both estimates (e.g. after a release, or when the MRF moves)."""
+        self.contact.reset()
+        self.closed_chain.reset()

@@ -1,0 +1,113 @@
+"""The cell's servo stiffness (closed form against finite differences), online stiffness and margin gains."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qprate.errors import InputShapeError, TaskScriptError
+from qprate.models import load_arm
+from qprate.multiarm.cell_stiffness import CellStiffness, servo_stiffness
+from qprate.resources import task_file
+from qprate.safety import ForceLoopModel
+from qprate.tasks.cell import BeamInsertion
+from qprate.tasks.cell_phases import margin_gains
+from qprate.tasks.cell_script import load_beam_task
+
+
+def _mrf_pose(arm, q: np.ndarray) -> pin.SE3:
+    arm.update(q)
+    return arm.world_T_mrf
+
+
+def test_servo_compliance_is_the_first_order_deflection_under_a_wrench() -> None:
+    """``C = J Kp^-1 J^T``: a wrench F at the MRF deflects the servos by Kp^-1 J^T F; the MRF moves by C F."""
+    arm = load_arm("panda")
+    arm.set_mrf(pin.SE3(pin.rpy.rpyToMatrix(0.2, -0.1, 0.3), np.array([0.05, -0.02, 0.1])))
+    rng = np.random.default_rng(3)
+    q = 0.5 * (arm.q_min + arm.q_max) + 0.3 * rng.uniform(-1, 1, arm.nv)
+    kp = np.array([1500.0, 1500, 1500, 1500, 300, 300, 200])
+    arm.update(q)
+    k_par, _ = servo_stiffness([arm], [kp])
+    compliance = np.linalg.inv(k_par)
+    base = _mrf_pose(arm, q)
+    for axis in range(6):
+        wrench = np.zeros(6)
+        wrench[axis] = 1.0
+        arm.update(q)
+        jac = arm.jacobian("mrf")
+        r = arm.mrf_lever @ arm.world_R_mrf
+        jac[:3] += np.cross(jac[3:].T, r).T
+        eps = 1e-5
+        dq = eps * (jac.T @ wrench) / kp
+        moved = _mrf_pose(arm, q + dq)
+        d = pin.log6(base.actInv(moved)).vector / eps  # MRF axes, at the MRF origin
+        np.testing.assert_allclose(d, compliance @ wrench, rtol=2e-4, atol=1e-9)
+
+
+def test_two_arms_in_parallel_and_in_series() -> None:
+    run = BeamInsertion(load_beam_task(task_file("beam_insertion")), video=False)
+    run.loop.start()
+    kp = [run.plant.gains.kp[run.plant.joint_index(a)] for a in run.arms]
+    k_par, k_ser = servo_stiffness(run.arms, kp)
+    c = [np.linalg.inv(servo_stiffness([a], [k])[0]) for a, k in zip(run.arms, kp, strict=True)]
+    np.testing.assert_allclose(k_par, np.linalg.inv(c[0]) + np.linalg.inv(c[1]), rtol=1e-10)
+    np.testing.assert_allclose(k_ser, np.linalg.inv(c[0] + c[1]), rtol=1e-10)
+    assert np.all(np.diag(k_ser) < np.diag(k_par))
+    with pytest.raises(InputShapeError, match="servo gains"):
+        servo_stiffness(run.arms, [kp[0], -kp[1]])
+    gains = margin_gains(run, 0.5)
+    model = ForceLoopModel(run.dt)
+    loop = gains / 2 * np.diag(k_par) * run.dt  # the common loop's gain per axis
+    np.testing.assert_allclose(loop, 0.5 * model.monotone_gain_bound(), rtol=1e-12)
+
+
+class _Arm:
+    """A stand-in arm: its MRF twist is the commanded rate itself (World = MRF axes)."""
+
+    world_R_mrf = np.eye(3)
+
+    def mrf_twist_values(self, qdot: np.ndarray) -> tuple[float, ...]:
+        return tuple(np.asarray(qdot, dtype=float).tolist())
+
+
+def test_online_contact_and_closed_chain_stiffness_from_springs() -> None:
+    """A payload on a contact spring k and held through grasp springs: both estimates are exact."""
+    dt, k, k_cc = 0.004, np.array([2e4, 1e4, 3e4, 50.0, 80.0, 20.0]), np.array([5e3, 4e3, 6e3, 30.0, 40.0, 10.0])
+    est = CellStiffness(dt)
+    arms = [_Arm(), _Arm()]
+    x = np.zeros((2, 6))
+    rng = np.random.default_rng(0)
+    for _ in range(400):
+        qd = rng.uniform(-1.0, 1.0, (2, 6)) * np.array([0.05, 0.05, 0.05, 0.3, 0.3, 0.3])
+        x += qd * dt
+        common, rel = x.mean(axis=0), x[0] - x[1]
+        total = -k * common - np.array([0, 0, 20.0, 0, 0, 0]) - 5.0  # loaded on every axis
+        internal = -k_cc * rel
+        wrenches = np.array([total / 2 + internal, total / 2 - internal])
+        est.update(arms, wrenches, list(qd))
+    np.testing.assert_allclose(est.contact_stiffness, k, rtol=1e-6)
+    np.testing.assert_allclose(est.closed_chain_stiffness, k_cc, rtol=1e-6)
+    est.reset()
+    assert not est.contact_stiffness.any() and not est.closed_chain_stiffness.any()
+    with pytest.raises(InputShapeError):
+        est.update(arms, np.zeros((2, 5)), list(np.zeros((2, 6))))
+
+
+def test_force_phase_takes_gains_or_a_margin(tmp_path) -> None:
+    text = task_file("beam_insertion").read_text()
+    for name in ("beam_node_a_ref.png", "beam_node_b_ref.png"):
+        (tmp_path / name).write_bytes((task_file("beam_insertion").parent / name).read_bytes())
+    path = tmp_path / "t.toml"
+    path.write_text(text.replace("margin = 0.5\n", "margin = 0.5\ngains = 0.001\n"))
+    with pytest.raises(TaskScriptError, match="not both") as info:
+        load_beam_task(path)
+    assert info.value.field.endswith(".margin")
+    path.write_text(text.replace("margin = 0.5\n", ""))
+    with pytest.raises(TaskScriptError, match="unless the phase names a margin"):
+        load_beam_task(path)
+    path.write_text(text.replace("margin = 0.5\n", "margin = 1.5\n"))
+    with pytest.raises(TaskScriptError, match="margin"):
+        load_beam_task(path)
+    assert load_beam_task(task_file("beam_insertion")).phases[-1].margin == 0.5
