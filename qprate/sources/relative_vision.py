@@ -51,18 +51,17 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from .._checks import positive_scalar
 from ..arm import Arm
 from ..errors import InvalidParameterError, TargetNotFoundError
-from .base import STATUS_NO_INPUT, STATUS_NO_TARGET, STATUS_OK, STATUS_STALE, Clock, RateSource
-from .marker import Intrinsics, MarkerDetector, MarkerPose, camera_matrix, checked_intrinsics
+from .base import STATUS_OK, Clock
+from .marker import Intrinsics, MarkerDetector, MarkerPose, checked_intrinsics
+from .marker_servo import MarkerServoSource
 from .poses import checked_pose, pose_error
-from .vision import STATUS_NO_REFERENCE, bound_twist
 
 __all__ = ["RelativeVisionSource"]
 
 
-class RelativeVisionSource(RateSource):
+class RelativeVisionSource(MarkerServoSource):
     """``Xdot = K_V * e`` of the MRF towards its stored pose relative to a target marker, in MRF axes.
 
     See the module documentation for the frames, the error and the statuses.
@@ -114,27 +113,13 @@ class RelativeVisionSource(RateSource):
         if target.marker_id == marker.marker_id:
             raise InvalidParameterError(f"target and marker must have different ids; both are {target.marker_id}")
         pose = pin.SE3.Identity() if marker_T_mrf is None else checked_pose(marker_T_mrf, "marker_T_mrf")
-        if intrinsics is not None:
-            camera_matrix(intrinsics)
-        lin = None if max_linear is None else positive_scalar(max_linear, "max_linear")
-        ang = None if max_angular is None else positive_scalar(max_angular, "max_angular")
-        tmo = None if timeout is None else positive_scalar(timeout, "timeout")
-        super().__init__(name, gains, coords="mrf", enabled=enabled, clock=clock)
+        super().__init__(name, gains, intrinsics=intrinsics, max_linear=max_linear, max_angular=max_angular,
+                         timeout=timeout, enabled=enabled, clock=clock)
         self.target = target
         self.marker = marker
         self._marker_T_mrf = pose
-        self.intrinsics = intrinsics
-        self.max_linear = lin
-        self.max_angular = ang
-        self.timeout = tmo
-        #: Images that lacked either marker (counted by :meth:`set_image`).
-        self.lost_images = 0
         self._desired: pin.SE3 | None = None  # T_T_D
-        self._target_T_marker: pin.SE3 | None = None
         self._last: tuple[MarkerPose | None, MarkerPose | None] = (None, None)
-        self._t_measure = -np.inf
-        self._lost = False
-        self._poses = 0  # counts stored references and measurements (the key of the per-step cache)
         self._step_key = -1
         self._step_error = np.zeros(6)
         self._mrf_R_target = np.eye(3)
@@ -184,7 +169,7 @@ class RelativeVisionSource(RateSource):
     def set_reference_pose(self, target_T_marker: pin.SE3 | np.ndarray) -> None:
         """Store the desired relative pose as ``T_T_M*`` [m] (e.g. a ground-truth pose)."""
         self._desired = checked_pose(target_T_marker, "reference pose T_T_M") * self._marker_T_mrf
-        self._poses += 1
+        self._stored_reference()
 
     @property
     def desired(self) -> pin.SE3 | None:
@@ -209,11 +194,8 @@ class RelativeVisionSource(RateSource):
         tgt, mk = self.measure(image, intrinsics)
         self._last = (tgt, mk)
         if tgt is None or mk is None:
-            self.lost_images += 1
-            self._lost = True
-            return False
-        self._store(tgt.lens_T_target.actInv(mk.lens_T_target), t)
-        return True
+            return self._image_lost()
+        return self._deliver(tgt.lens_T_target.actInv(mk.lens_T_target), "measured pose T_T_M", t)
 
     def set_pose(self, target_T_marker: pin.SE3 | np.ndarray | None, t: float | None = None) -> bool:
         """Deliver a measured relative pose ``T_T_M`` [m] directly, or None for "target lost".
@@ -221,34 +203,12 @@ class RelativeVisionSource(RateSource):
         Raises:
             InputShapeError / NonFiniteInputError: a malformed pose or time (state unchanged).
         """
-        pose = None if target_T_marker is None else checked_pose(target_T_marker, "measured pose T_T_M")
-        t = self.now(t)
-        if pose is None:
-            self._lost = True
-            return False
-        self._store(pose, t)
-        return True
-
-    def _store(self, pose: pin.SE3, t: float) -> None:
-        self._target_T_marker = pose
-        self._poses += 1
-        self._t_measure = t
-        self._lost = False
-
-    @property
-    def measurement(self) -> pin.SE3 | None:
-        """The last good ``T_T_M`` (a copy), or None."""
-        return None if self._target_T_marker is None else self._target_T_marker.copy()
+        return self._deliver(target_T_marker, "measured pose T_T_M", t)
 
     @property
     def last_detections(self) -> tuple[MarkerPose | None, MarkerPose | None]:
         """``(target, marker)`` detections of the last image given to :meth:`set_image`."""
         return self._last
-
-    @property
-    def target_lost(self) -> bool:
-        """Whether the last image (or pose) delivered lacked either marker."""
-        return self._lost
 
     # ------------------------------------------------------------------ error
     def target_T_mrf(self, target_T_marker: pin.SE3 | np.ndarray | None = None) -> pin.SE3:
@@ -258,9 +218,9 @@ class RelativeVisionSource(RateSource):
             InvalidParameterError: no measurement and none given.
         """
         if target_T_marker is None:
-            if self._target_T_marker is None:
+            if self._measurement is None:
                 raise InvalidParameterError(f"source {self.name!r} has no measurement; call set_image first")
-            return self._target_T_marker * self._marker_T_mrf
+            return self._measurement * self._marker_T_mrf
         return checked_pose(target_T_marker, "target_T_marker") * self._marker_T_mrf
 
     def error(self, target_T_marker: pin.SE3 | np.ndarray | None = None) -> np.ndarray:
@@ -278,16 +238,12 @@ class RelativeVisionSource(RateSource):
 
     # ------------------------------------------------------------------ evaluation
     def _command(self, arm: Arm, t: float, out: np.ndarray) -> str:
-        if self._desired is None:
-            return STATUS_NO_REFERENCE
-        if self._lost:
-            return STATUS_NO_TARGET
-        if self._target_T_marker is None:
-            return STATUS_NO_INPUT
-        if self.timeout is not None and t - self._t_measure > self.timeout:
-            return STATUS_STALE
+        status = self._measurement_status(self._desired is not None, t)
+        if status is not None:
+            return status
         if self._poses != self._step_key:  # the error and the rotation change with a new pose only
-            pose = self._target_T_marker * self._marker_T_mrf
+            assert self._measurement is not None and self._desired is not None
+            pose = self._measurement * self._marker_T_mrf
             self._step_error[:] = pose_error(pose, self._desired)
             self._mrf_R_target = pose.rotation.T.copy()
             self._step_key = self._poses
@@ -296,15 +252,7 @@ class RelativeVisionSource(RateSource):
 
     def _shape(self, rate: np.ndarray, t: float) -> None:
         """Saturate ``K_V * e`` (MRF twist, T axes), then rotate it to MRF axes."""
-        bound_twist(rate, self.max_linear, self.max_angular)
+        self._bound(rate)
         rot = self._mrf_R_target
         rate[:3] = rot @ rate[:3]
         rate[3:] = rot @ rate[3:]
-
-    def _intrinsics(self, intrinsics: Intrinsics | np.ndarray | None) -> Intrinsics | np.ndarray:
-        k = self.intrinsics if intrinsics is None else intrinsics
-        if k is None:
-            raise InvalidParameterError(
-                f"source {self.name!r} has no camera intrinsics; pass intrinsics= here or to the constructor"
-            )
-        return k

@@ -63,11 +63,10 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_array, positive_scalar
-from .._fastmath import norm3
+from .._checks import as_array
 from ..arm import Arm
 from ..errors import FrameError, InvalidParameterError, TargetNotFoundError
-from .base import STATUS_NO_INPUT, STATUS_NO_TARGET, STATUS_OK, STATUS_STALE, Clock, RateSource
+from .base import STATUS_OK, Clock
 from .ground_truth import GroundTruthTargetPose
 from .marker import (
     DEFAULT_DICTIONARY,
@@ -79,6 +78,7 @@ from .marker import (
     camera_matrix,
     check_image,
 )
+from .marker_servo import STATUS_NO_REFERENCE, MarkerServoSource, bound_twist
 from .poses import checked_pose, lens_spec, pose_error
 
 __all__ = [
@@ -98,11 +98,7 @@ __all__ = [
     "pose_error",
 ]
 
-#: Status before :meth:`VisionSource.set_reference` (or :meth:`~VisionSource.set_reference_pose`).
-STATUS_NO_REFERENCE = "no_reference"
-
-
-class VisionSource(RateSource):
+class VisionSource(MarkerServoSource):
     """``Xdot_V = K_V * e`` towards the lens pose of a stored image, transformed to the MRF (Eq. 1).
 
     See the module documentation for the frames, the error and the statuses. The
@@ -148,29 +144,14 @@ class VisionSource(RateSource):
         lens_checked = lens_spec(lens)
         if detector is not None and not isinstance(detector, MarkerDetector):
             raise InvalidParameterError(f"detector must be a MarkerDetector; got {type(detector).__name__}")
-        if intrinsics is not None:
-            camera_matrix(intrinsics)
-        lin = None if max_linear is None else positive_scalar(max_linear, "max_linear")
-        ang = None if max_angular is None else positive_scalar(max_angular, "max_angular")
-        tmo = None if timeout is None else positive_scalar(timeout, "timeout")
-        super().__init__(name, gains, coords="mrf", enabled=enabled, clock=clock)
+        super().__init__(name, gains, intrinsics=intrinsics, max_linear=max_linear, max_angular=max_angular,
+                         timeout=timeout, enabled=enabled, clock=clock)
         self._lens = lens_checked
         self.detector = detector if detector is not None else MarkerDetector()
-        self.intrinsics = intrinsics
-        self.max_linear = lin
-        self.max_angular = ang
-        self.timeout = tmo
-        #: Images that showed no usable marker (counted by :meth:`set_image`).
-        self.lost_images = 0
         self._target_T_view: pin.SE3 | None = None
-        self._lens_T_target: pin.SE3 | None = None
         self._last_detection: MarkerPose | None = None
-        self._t_measure = -np.inf
-        self._measured = False
-        self._lost = False
         self._lens_cache: tuple[pin.Model, pin.SE3] | None = None
         self._transform = pin.SE3.Identity()  # MRF_T_L SE3(L_R_T, 0) of the current step
-        self._poses = 0  # counts stored references and measurements (a key of the per-step cache)
         self._step_key: tuple | None = None
         self._step_error = np.zeros(6)
         self._action = np.eye(6)  # the action matrix of _transform
@@ -198,13 +179,13 @@ class VisionSource(RateSource):
                 "take it where the whole marker is in view"
             )
         self._target_T_view = found.lens_T_target.inverse()
-        self._poses += 1
+        self._stored_reference()
         return found.lens_T_target.copy()
 
     def set_reference_pose(self, view_T_target: pin.SE3 | np.ndarray) -> None:
         """Store the desired view as a pose ``V_T_T`` [m] (e.g. a ground-truth pose)."""
         self._target_T_view = checked_pose(view_T_target, "reference pose V_T_T").inverse()
-        self._poses += 1
+        self._stored_reference()
 
     @property
     def reference(self) -> pin.SE3 | None:
@@ -241,11 +222,8 @@ class VisionSource(RateSource):
         found = self.detector.estimate(image, k)
         self._last_detection = found
         if found is None:
-            self.lost_images += 1
-            self._lost = True
-            return False
-        self._store(found.lens_T_target, t)
-        return True
+            return self._image_lost()
+        return self._deliver(found.lens_T_target, "measured pose L_T_T", t)
 
     def set_pose(self, lens_T_target: pin.SE3 | np.ndarray | None, t: float | None = None) -> bool:
         """Deliver a measured pose ``L_T_T`` [m] directly (e.g. :class:`GroundTruthTargetPose`).
@@ -260,35 +238,12 @@ class VisionSource(RateSource):
         Raises:
             InputShapeError / NonFiniteInputError: a malformed pose or time (state unchanged).
         """
-        pose = None if lens_T_target is None else checked_pose(lens_T_target, "measured pose L_T_T")
-        t = self.now(t)
-        if pose is None:
-            self._lost = True
-            return False
-        self._store(pose, t)
-        return True
-
-    def _store(self, pose: pin.SE3, t: float) -> None:
-        self._lens_T_target = pose
-        self._poses += 1
-        self._t_measure = t
-        self._measured = True
-        self._lost = False
-
-    @property
-    def measurement(self) -> pin.SE3 | None:
-        """The last good ``L_T_T`` (a copy), or None."""
-        return None if self._lens_T_target is None else self._lens_T_target.copy()
+        return self._deliver(lens_T_target, "measured pose L_T_T", t)
 
     @property
     def last_detection(self) -> MarkerPose | None:
         """The detection of the last image given to :meth:`set_image` (None if it showed no marker)."""
         return self._last_detection
-
-    @property
-    def target_lost(self) -> bool:
-        """Whether the last image (or pose) delivered showed no target."""
-        return self._lost
 
     # ------------------------------------------------------------------ error and transform
     def error(self, lens_T_target: pin.SE3 | None = None) -> np.ndarray:
@@ -303,9 +258,9 @@ class VisionSource(RateSource):
         if self._target_T_view is None:
             raise InvalidParameterError(f"source {self.name!r} has no reference; call set_reference first")
         if lens_T_target is None:
-            if self._lens_T_target is None:
+            if self._measurement is None:
                 raise InvalidParameterError(f"source {self.name!r} has no measurement; call set_image first")
-            lens_T_target = self._lens_T_target
+            lens_T_target = self._measurement
         else:
             lens_T_target = checked_pose(lens_T_target, "lens_T_target")
         return pose_error(lens_T_target.inverse(), self._target_T_view)
@@ -343,24 +298,20 @@ class VisionSource(RateSource):
             (6,) twist of the MRF origin in MRF axes [m/s, rad/s].
         """
         x = as_array(xdot_lens_T, (6,), "xdot_lens_T")
-        pose = self._lens_T_target if lens_T_target is None else checked_pose(lens_T_target, "lens_T_target")
+        pose = self._measurement if lens_T_target is None else checked_pose(lens_T_target, "lens_T_target")
         if pose is None:
             raise InvalidParameterError(f"source {self.name!r} has no measurement; call set_image first")
         return (self.mrf_T_lens(arm) * pin.SE3(pose.rotation, np.zeros(3))).act(pin.Motion(x)).vector
 
     # ------------------------------------------------------------------ evaluation
     def _command(self, arm: Arm, t: float, out: np.ndarray) -> str:
-        if self._target_T_view is None:
-            return STATUS_NO_REFERENCE
-        if self._lost:
-            return STATUS_NO_TARGET
-        if not self._measured or self._lens_T_target is None:
-            return STATUS_NO_INPUT
-        if self.timeout is not None and t - self._t_measure > self.timeout:
-            return STATUS_STALE
+        status = self._measurement_status(self._target_T_view is not None, t)
+        if status is not None:
+            return status
         key = (self._poses, arm, arm.definition_version)
         if key != self._step_key:  # the error and the transform change with a new pose or MRF only
-            lens_T_target = self._lens_T_target
+            lens_T_target = self._measurement
+            assert lens_T_target is not None and self._target_T_view is not None
             self._step_error[:] = pose_error(lens_T_target.inverse(), self._target_T_view)
             self._transform = self.mrf_T_lens(arm) * pin.SE3(lens_T_target.rotation, np.zeros(3))
             self._action = self._transform.toActionMatrix()
@@ -370,28 +321,5 @@ class VisionSource(RateSource):
 
     def _shape(self, rate: np.ndarray, t: float) -> None:
         """Saturate ``K_V * e`` (lens twist, T axes), then apply Eq. 1 to the MRF in MRF axes."""
-        bound_twist(rate, self.max_linear, self.max_angular)
+        self._bound(rate)
         rate[:] = np.dot(self._action, rate)  # self._transform.act(pin.Motion(rate)).vector
-
-    def _intrinsics(self, intrinsics: Intrinsics | np.ndarray | None) -> Intrinsics | np.ndarray:
-        k = self.intrinsics if intrinsics is None else intrinsics
-        if k is None:
-            raise InvalidParameterError(
-                f"source {self.name!r} has no camera intrinsics; pass intrinsics= here or to the constructor"
-            )
-        return k
-
-
-def bound_twist(rate: np.ndarray, max_linear: float | None, max_angular: float | None) -> None:
-    """Scale the linear and the angular part of the ``(6,)`` twist ``rate`` in place to norms within the bounds.
-
-    Args:
-        rate: ``(v, w)`` [m/s, rad/s].
-        max_linear: bound on ``|v|`` [m/s], or None for none.
-        max_angular: bound on ``|w|`` [rad/s], or None for none.
-    """
-    for part, bound in ((slice(0, 3), max_linear), (slice(3, 6), max_angular)):
-        if bound is not None:
-            norm = norm3(rate[part])
-            if norm > bound:
-                rate[part] *= bound / norm
