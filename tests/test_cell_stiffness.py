@@ -111,3 +111,38 @@ def test_force_phase_takes_gains_or_a_margin(tmp_path) -> None:
     with pytest.raises(TaskScriptError, match="margin"):
         load_beam_task(path)
     assert load_beam_task(task_file("beam_insertion")).phases[-1].margin == 0.5
+
+
+class _StiffContact:
+    """A stand-in online estimate: a contact 100 times stiffer than the servos' model."""
+
+    def __init__(self, k: np.ndarray) -> None:
+        self.contact_stiffness = k
+        self.closed_chain_stiffness = np.zeros(6)
+
+    def update(self, *args: object) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+
+def test_online_stiffness_caps_the_margin_gains(tmp_path) -> None:
+    """A force phase with a margin lowers its gains when the online contact estimate exceeds the model."""
+    import dataclasses
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "problems" / "campaigns" / "beam_force.toml"
+    task = load_beam_task(path)
+    phase = dataclasses.replace(task.phases[-1], gains=(), margin=0.5, timeout=0.2)
+    task = dataclasses.replace(task, phases=(phase,))
+    nominal = BeamInsertion(task, video=False)
+    report = nominal.run()
+    kp = [nominal.plant.gains.kp[nominal.plant.joint_index(a)] for a in nominal.arms]
+    k_par, _ = servo_stiffness(nominal.arms, kp)
+    stiff = BeamInsertion(task, video=False)
+    stiff.stiffness = _StiffContact(100.0 * np.diag(k_par))  # type: ignore[assignment]
+    capped = stiff.run()
+    g0, g1 = report.phases[0].force_gains, capped.phases[0].force_gains
+    assert np.all(np.isfinite(g0)) and np.all(g1 < g0)
+    np.testing.assert_allclose(g1 / g0, 0.01, rtol=0.05)  # the loop gain kept at the margin: K k constant

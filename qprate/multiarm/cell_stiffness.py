@@ -14,9 +14,10 @@ stiffness estimate"):
 Two estimators of :mod:`qprate.sources.stiffness` take them:
 
 * the **contact** stiffness ``k`` (the payload against its environment, the servos in series):
-  the summed wrench ``F_1 + F_2`` against the common displacement ``(dx_1 + dx_2) / 2``,
-  ``d(F_1 + F_2) = -k d((dx_1 + dx_2) / 2)`` (zero in free space: the summed wrench is then the
-  payload's weight whatever the motion);
+  the environment's wrench on the payload, ``C = F_1 + F_2 + F_carry`` (quasi-static; ``F_carry``
+  the wrench the arms apply to carry the payload's modelled weight, :func:`weight_wrench`, so
+  that ``C`` is zero in free space and the estimator's contact gate leaves free motion out),
+  against the common displacement ``(dx_1 + dx_2) / 2``, ``dC = -k d((dx_1 + dx_2) / 2)``;
 * the **closed-chain** stiffness ``k_cc`` (the arms against each other through the payload): the
   internal wrench ``(F_1 - F_2) / 2`` against the relative displacement ``dx_1 - dx_2``.
 
@@ -97,13 +98,16 @@ class CellStiffness:
         self._sum = np.zeros(6)
         self._mean = np.zeros(6)
 
-    def update(self, arms: Sequence[Any], wrenches: np.ndarray, qdot: Sequence[np.ndarray]) -> None:
+    def update(self, arms: Sequence[Any], wrenches: np.ndarray, qdot: Sequence[np.ndarray],
+               carry: np.ndarray | None = None) -> None:
         """Take one joint-mode step.
 
         Args:
             arms: the two arms, updated at this step's measured joints, sharing one MRF.
             wrenches: ``(2, 6)`` the payload's wrench on each tool, MRF axes about the MRF origin [N, N m].
             qdot: per arm the ``(nv,)`` joint rates commanded at this step [rad/s].
+            carry: ``(6,)`` the wrench the arms apply to carry the payload's weight, same axes
+                [N, N m] (None: zero, a weightless payload).
 
         Raises:
             CellSizeError: not two arms.
@@ -121,6 +125,8 @@ class CellStiffness:
             dx[i, 3:] = tw[3:] @ rot
         dx *= self.dt
         np.add(wrenches[0], wrenches[1], out=self._sum)
+        if carry is not None:
+            self._sum += carry
         np.add(dx[0], dx[1], out=self._mean)
         self._mean *= 0.5
         self.contact.update(self._sum, self._mean)

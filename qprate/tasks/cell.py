@@ -47,6 +47,7 @@ from ..multiarm.beam_scene import BEAM_MASS, PREFIXES, BeamScene
 from ..multiarm.cell import se3_mean
 from ..multiarm.cell_stiffness import CellStiffness
 from ..multiarm.fma_split import FmaSplit
+from ..multiarm.load_balance import weight_wrench
 from ..multiarm.plant_loop import BeamCellLoop
 from ..safety import SafeCellController
 from ..sim._gl import ensure_offscreen_backend
@@ -173,6 +174,7 @@ class BeamInsertion:
         #: The cell's contact and closed-chain stiffness, estimated online in joint mode (logged).
         self.stiffness = CellStiffness(self.plant.control_period)
         self._payload_wrench = np.zeros((2, 6))
+        self._carry = np.zeros(6)
         self._joint_before = True
         self.dt = self.plant.control_period
         self._video = _SceneVideo(self.scene, *task.video_size) if video else None
@@ -326,7 +328,9 @@ class BeamInsertion:
             self._joint_before = joint
         if joint:
             np.negative(bl.f_mrf[bl.count - 1], out=self._payload_wrench)
-            self.stiffness.update(self.arms, self._payload_wrench, self.loop.last.qdot)
+            carry = weight_wrench(BEAM_MASS, self.loop.mrf_com, self.arms[0].world_R_mrf, self._carry)
+            carry *= self.loop.load_scale
+            self.stiffness.update(self.arms, self._payload_wrench, self.loop.last.qdot, carry)
         self._record(k_phase, spec, vision_err, joystick)
         if self._video is not None and (self.log.count - 1) % self._video_every == 0:
             self._video.grab()

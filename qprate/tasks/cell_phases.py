@@ -56,7 +56,7 @@ from ..multiarm.beam_scene import GraspError
 from ..multiarm.cell_stiffness import servo_stiffness
 from ..multiarm.fma_split import FmaSplit
 from ..multiarm.plant_loop import SeparateMotion, SharedMotion, hold, minimum_jerk
-from ..safety.loop_model import ForceLoopModel, gain_for_stiffness
+from ..safety.loop_model import ForceLoopModel, GainSchedule, gain_for_stiffness
 from ..sources.joystick import JoystickSource, trace_from_segments
 from .cell_report import PhaseReport
 from .cell_script import JoystickScript, PhaseSpec
@@ -256,9 +256,22 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
     k0 = run.log.count
     held = Hold(run.hold_steps(spec))
     reached = False
+    # With a margin, the online contact stiffness caps the gains too (GainSchedule, docs/stability.md):
+    # a contact stiffer than the servos' model would lower them; the model's gains are the ceiling.
+    n = len(run.arms)
+    schedule = None if spec.margin is None else \
+        GainSchedule(ForceLoopModel(run.dt), gains / n, margin=spec.margin, loop="contact")
+    applied = gains.copy()
     try:
         for _ in range(round(spec.timeout / run.dt)):
             run.step(lambda t, c: zero, k, spec)
+            if schedule is not None:
+                capped = schedule.gains(run.stiffness.contact_stiffness) * n
+                if not np.array_equal(capped, applied):
+                    applied[:] = capped
+                    np.minimum(rep.force_gains, capped, out=rep.force_gains)
+                    for fs in loop.forces:
+                        fs.set_gains(capped)
             p = run.log.insertion[run.log.count - 1]
             if held.update(bool(p > spec.threshold)):
                 reached = True
@@ -282,7 +295,6 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
         return
     rep.success = True
     rep.reason = f"seated: insertion force > {spec.threshold:.1f} N, {depth}"
-
 
 
 def margin_gains(run: BeamInsertion, margin: float) -> np.ndarray:

@@ -51,7 +51,8 @@ class PhaseReport:
             that node fell from above :data:`CONTACT_ON` to below :data:`CONTACT_OFF` after the
             first touch (contact chatter; plant side), else ``(0, 0)``.
         force_gains: force phases: the ``(6,)`` FMA gains ``K_F`` it ran with (its ``gains``, or
-            those chosen from its ``margin``) [m/(N s) x3, 1/(N m s) x3]; nan otherwise.
+            those chosen from its ``margin``: the smallest the online stiffness cap let through)
+            [m/(N s) x3, 1/(N m s) x3]; nan otherwise.
     """
 
     name: str
