@@ -83,7 +83,7 @@ def test_occluded_marker_fails_the_vision_phase_with_a_clear_reason(task: tasks.
     assert failed.name == "vision_a" and failed.detections == 0 and failed.images > 0
     assert "target never found" in failed.reason and "marker id 1" in failed.reason
     assert "vision_a" in report.reason and "target never found" in report.reason
-    assert report.not_run == ["vision_b", "vision_a_again", "insert"]
+    assert report.not_run == ["vision_b", "vision_a_again", "vision_b_again", "insert"]
     assert failed.duration == pytest.approx(1.0, abs=0.01)
 
 
@@ -106,14 +106,14 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
         (tmp_path / name).write_bytes((bi.tasks_dir() / name).read_bytes())
     cases = {
         "phase[1].gains": text.replace("gains = 3.0\nmax_linear = 0.08", "gains = [1.0, 2.0]\nmax_linear = 0.08", 1),
-        "phase[4].kind": text.replace('kind = "force"', 'kind = "push"'),
+        "phase[5].kind": text.replace('kind = "force"', 'kind = "push"'),
         "phase[0].bogus": text.replace('kind = "position"', 'kind = "position"\nbogus = 1'),
         "start.beam_position": text.replace("beam_position = [0.40, 0.0, 0.37]", "beam_position = [0.4]"),
         "phase[2].arm": text.replace('arm = "right"', 'arm = "middle"'),
         "phase[1].reference": text.replace('reference = "beam_node_a_ref.png"', 'reference = "missing.png"', 1),
         "fma.differential": text.replace("differential = 0.25", "differential = 1.5", 1),
-        "phase[4].max_speed": text.replace("max_speed = 0.01", "max_speed = -0.01", 1),
-        "phase[4].differential": text.replace("max_speed = 0.01",
+        "phase[5].max_speed": text.replace("max_speed = 0.01", "max_speed = -0.01", 1),
+        "phase[5].differential": text.replace("max_speed = 0.01",
                                               "max_speed = 0.01\ndifferential = [0.5, -0.1, 0, 0, 0, 0]", 1),
     }
     for fld, body in cases.items():

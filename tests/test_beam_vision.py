@@ -228,7 +228,7 @@ def test_statuses_bounds_and_bad_input() -> None:
 def test_beam_marker_id_is_read_and_checked() -> None:
     task = load_beam_task()
     assert [(p.name, p.beam_marker_id) for p in task.phases if p.kind == "vision"] == [
-        ("vision_a", 3), ("vision_b", 4), ("vision_a_again", 3)]
+        ("vision_a", 3), ("vision_b", 4), ("vision_a_again", 3), ("vision_b_again", 4)]
     data = read_toml(bi.default_task_path(), TaskScriptError, "task script")
     base = bi.default_task_path().parent
     for value, fragment in ((1, "is the node's marker_id"), (2.5, "must be an integer"), (-1, "must be an integer in")):
