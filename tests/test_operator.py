@@ -33,6 +33,10 @@ from qprate.operator.controls import check_pose, check_rate_gains
 from qprate.operator.records import INPUT_KINDS, live_time
 from qprate.operator.rigs import ArmRig
 from qprate.operator.session import OperatorSession
+from qprate.tasks.cell_script import load_beam_task
+
+#: Phases of the shipped beam task (the cell rig's progress reads "phase k/N").
+N_PHASES = len(load_beam_task(None).phases)
 
 CHROMIUM = "/usr/bin/chromium"
 GL_FLAGS = ["--use-angle=swiftshader", "--use-gl=angle", "--enable-unsafe-swiftshader", "--no-sandbox",
@@ -297,7 +301,7 @@ def test_cell_operator_twist_adds_to_the_shared_command_and_halt_holds_both_arms
         assert load_beam_task().phases[0].joystick is not None and rig.task_script.phases[0].joystick is None
         snap = shared.snapshot()
         assert len(snap.frames) == 2 and [a.name for a in snap.report.arms] == ["left", "right"]
-        assert snap.report.task == "phase 1/5 'approach' (position) running"
+        assert snap.report.task == f"phase 1/{N_PHASES} 'approach' (position) running"
         assert snap.report.enabled == {"task": True, "joystick": True, "gizmo": True}
         k_p = rig.task_script.phases[0].gains[2]
         # 0.4 s of the operator's +z stick during the approach, then 0.6 s released.
@@ -337,10 +341,10 @@ def test_cell_operator_twist_adds_to_the_shared_command_and_halt_holds_both_arms
         assert max(np.abs(q - q0).max() for q, q0 in zip(rig.loop.controller.q_cmd, held, strict=True)) > 1e-3
         # Let go: the approach phase still reaches its goal and the next phase starts.
         for _ in range(1000):
-            if not shared.rig.report().task.startswith("phase 1/5"):
+            if not shared.rig.report().task.startswith(f"phase 1/{N_PHASES}"):
                 break
             run(shared, c_shared, 5)
-        assert shared.rig.report().task.startswith("phase 2/5 'vision_a'")  # not "phases ended: FAILED ..."
+        assert shared.rig.report().task.startswith(f"phase 2/{N_PHASES} 'vision_a'")  # not "phases ended: FAILED ..."
     finally:
         alone.close()
         shared.close()
@@ -365,7 +369,7 @@ def test_cell_mode_change_restarts_the_task_in_that_mode() -> None:
         assert session.rig is rig and rig.mode == "reference" and rig.task_script.resolver == "reference"
         assert rig.plant is not old_plant and rig.loop is not old_loop and session.version == version + 1
         assert rig.loop.controller.resolver.mode == "reference"
-        assert rig.plant.time == 0.0 and rig.report().task.startswith("phase 1/5")  # from the task's start
+        assert rig.plant.time == 0.0 and rig.report().task.startswith(f"phase 1/{N_PHASES}")  # from the task's start
         run(session, clock, 50)
         assert rig.plant.time > 0.0 and cell_threads() == 1  # the old task thread ended
     finally:
