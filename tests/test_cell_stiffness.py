@@ -64,19 +64,22 @@ def test_two_arms_in_parallel_and_in_series() -> None:
 
 
 class _Arm:
-    """A stand-in arm: its MRF twist is the commanded rate itself (World = MRF axes)."""
+    """A stand-in arm whose "joint rates" are its MRF twist in MRF axes; it reports that twist in World axes."""
 
-    world_R_mrf = np.eye(3)
+    def __init__(self, rot: np.ndarray) -> None:
+        self.world_R_mrf = rot
 
     def mrf_twist_values(self, qdot: np.ndarray) -> tuple[float, ...]:
-        return tuple(np.asarray(qdot, dtype=float).tolist())
+        q = np.asarray(qdot, dtype=float)
+        return tuple(np.concatenate([self.world_R_mrf @ q[:3], self.world_R_mrf @ q[3:]]).tolist())
 
 
 def test_online_contact_and_closed_chain_stiffness_from_springs() -> None:
     """A payload on a contact spring k and held through grasp springs: both estimates are exact."""
     dt, k, k_cc = 0.004, np.array([2e4, 1e4, 3e4, 50.0, 80.0, 20.0]), np.array([5e3, 4e3, 6e3, 30.0, 40.0, 10.0])
     est = CellStiffness(dt)
-    arms = [_Arm(), _Arm()]
+    rot = pin.rpy.rpyToMatrix(0.3, -0.7, 1.1)  # the shared MRF's axes in World
+    arms = [_Arm(rot), _Arm(rot)]
     x = np.zeros((2, 6))
     rng = np.random.default_rng(0)
     for _ in range(400):

@@ -95,6 +95,7 @@ class CellStiffness:
         self.closed_chain = ClosedChainStiffnessEstimator(forgetting=forgetting, min_motion=MIN_MOTION,
                                                           min_force=MIN_FORCE)
         self._dx = np.zeros((2, 6))
+        self._tw = np.zeros(6)
         self._sum = np.zeros(6)
         self._mean = np.zeros(6)
 
@@ -117,12 +118,10 @@ class CellStiffness:
             raise CellSizeError(f"the cell stiffness needs two arms; got {len(arms)}")
         if np.shape(wrenches) != (2, 6):
             raise InputShapeError(f"wrenches must have shape (2, 6); got {np.shape(wrenches)}")
-        dx = self._dx
+        dx, tw = self._dx, self._tw
         for i, (arm, qd) in enumerate(zip(arms, qdot, strict=True)):
-            tw = np.asarray(arm.mrf_twist_values(qd))  # World axes, at the MRF origin
-            rot = arm.world_R_mrf
-            dx[i, :3] = tw[:3] @ rot
-            dx[i, 3:] = tw[3:] @ rot
+            tw[:] = arm.mrf_twist_values(qd)  # World axes, at the MRF origin
+            np.dot(tw.reshape(2, 3), arm.world_R_mrf, out=dx[i].reshape(2, 3))  # MRF axes
         dx *= self.dt
         np.add(wrenches[0], wrenches[1], out=self._sum)
         if carry is not None:
