@@ -60,6 +60,8 @@ class FmaSplit:
                     or v <= 0:
                 raise InvalidParameterError(f"{name} must be a number > 0 (inf for no cap); got {v!r}")
             object.__setattr__(self, name, float(v))
+        object.__setattr__(self, "_common", np.zeros(6))  # the per-call buffer of combine
+        object.__setattr__(self, "_capped", not (math.isinf(self.max_linear) and math.isinf(self.max_angular)))
 
     @classmethod
     def per_arm(cls) -> FmaSplit:
@@ -74,14 +76,11 @@ class FmaSplit:
 
     def common_scale(self, common: np.ndarray) -> float:
         """The factor in ``(0, 1]`` that brings the common part ``(6,)`` within the caps."""
-        s = 1.0
-        v = math.sqrt(float(common[:3] @ common[:3]))
-        w = math.sqrt(float(common[3:] @ common[3:]))
-        if v > self.max_linear:
-            s = self.max_linear / v
-        if w > self.max_angular:
-            s = min(s, self.max_angular / w)
-        return s
+        vx, vy, vz, wx, wy, wz = common.tolist()
+        v = math.sqrt(vx * vx + vy * vy + vz * vz)
+        w = math.sqrt(wx * wx + wy * wy + wz * wz)
+        s = self.max_linear / v if v > self.max_linear else 1.0
+        return min(s, self.max_angular / w) if w > self.max_angular else s
 
     def combine(self, corrections: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Arm ``i``'s correction ``s c + beta * (c_i - c)`` for every arm, written into ``out``.
@@ -94,10 +93,15 @@ class FmaSplit:
         Returns:
             ``out``, in the arms' MRF axes.
         """
-        common = corrections.mean(axis=0)
-        s = self.common_scale(common)
+        common: np.ndarray = self._common  # type: ignore[attr-defined]
+        if corrections.shape[0] == 2:
+            np.add(corrections[0], corrections[1], out=common)
+            common *= 0.5
+        else:
+            np.mean(corrections, axis=0, out=common)
         np.subtract(corrections, common, out=out)
         out *= self.differential
-        common *= s
+        if self._capped:  # type: ignore[attr-defined]
+            common *= self.common_scale(common)
         out += common
         return out
