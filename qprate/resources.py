@@ -170,5 +170,7 @@ def _named_file(
     path = Path(name_or_path)
     if not path.is_file():
         state = "is not a file" if path.exists() else "does not exist"
-        raise error(f"{kind} file {text!r} {state}; shipped {kind}s: {', '.join(shipped) or 'none'}")
+        hint = f" (the shipped {kind} is named {path.stem!r}, without the extension)" \
+            if not path.exists() and path.parent == Path(".") and path.stem in shipped else ""
+        raise error(f"{kind} file {text!r} {state}{hint}; shipped {kind}s: {', '.join(shipped) or 'none'}")
     return path

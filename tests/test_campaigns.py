@@ -496,3 +496,15 @@ def test_another_spec_in_the_same_out_is_refused_unless_forced(tmp_path: Path, c
                        run_fn=FakeRun(tmp_path / "calls2"), force=True)
     assert (res.skipped, res.finished) == (0, 2)
     assert sorted(r["seed"] for r in ResultStore(out / "results.parquet").read().to_pylist()) == [10, 11]
+
+
+def test_a_gain_axis_needs_a_phase_with_gains(tmp_path: Path) -> None:
+    """The shipped insertion's force phase chooses its gains from a margin: there are none to sweep."""
+    path = write_spec(tmp_path, 'name = "c"\ntask = "beam_insertion"\n'
+                                "[[gain]]\nname = 'g'\nphase = 'insert'\nvalues = [0.001]\n")
+    with pytest.raises(ScenarioError, match="chooses its gains from a margin") as info:
+        load_spec(path)
+    assert info.value.field == "gain[0].phase"
+    ok = write_spec(tmp_path, 'name = "c"\ntask = "beam_insertion"\n'
+                              "[[gain]]\nname = 'g'\nphase = 'fma'\nvalues = [0.001]\n", "ok.toml")
+    assert load_spec(ok).gains[0].phase == "fma"

@@ -249,6 +249,8 @@ def test_unknown_names_raise_naming_the_shipped_ones(tmp_path: Path) -> None:
         resources.scenario_file(tmp_path)
     with pytest.raises(TaskScriptError, match="does not exist"):
         resources.task_file(str(missing))
+    with pytest.raises(TaskScriptError, match=r"does not exist \(the shipped task script is named 'regrasp_beam'"):
+        resources.task_file("regrasp_beam.toml")  # a shipped name with its extension, not a file here
     with pytest.raises(ScenarioError, match="must be a name or a path; got int"):
         resources.scenario_file(3)  # type: ignore[arg-type]
     own = tmp_path / "mine.toml"

@@ -394,6 +394,9 @@ def _gain_axes(raw: Any, phases: Mapping[str, Any]) -> list[GainAxis]:
         phase = t.string("phase")
         if phase != "fma" and phase not in phases:
             raise _error(f"{where}.phase", f"= {phase!r} names no phase of the task; phases: {list(phases)} or 'fma'")
+        if phase != "fma" and getattr(phases[phase], "margin", None) is not None:
+            raise _error(f"{where}.phase", f"= {phase!r} chooses its gains from a margin (no gains to sweep); sweep a "
+                                           "phase that names gains, or give the phase gains instead of the margin")
         comps_raw = t.raw("components", False)
         comps = tuple(range(6)) if comps_raw is _MISSING else _components(comps_raw, f"{where}.components")
         values = _values(t.raw("values", True), f"{where}.values", "float")
