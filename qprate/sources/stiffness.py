@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_array, as_vector, finite_values, float_array, positive_scalar
+from .._checks import as_array, as_vector, finite_values, float_array, nonnegative_vector, positive_scalar
 from ..errors import InputShapeError, InvalidParameterError, NonFiniteInputError
 
 
@@ -78,17 +78,17 @@ class StiffnessEstimator:
         lam = positive_scalar(forgetting, "forgetting")
         if lam > 1.0:
             raise InvalidParameterError(f"forgetting must be in (0, 1]; got {lam}")
-        motion = _per_direction(min_motion, m, "min_motion")
+        motion = nonnegative_vector(min_motion, m, "min_motion")
         if np.any(motion == 0.0):
             raise InvalidParameterError(f"min_motion must be > 0 on every direction; got {motion.tolist()}")
-        force = _per_direction(min_force, m, "min_force")
+        force = nonnegative_vector(min_force, m, "min_force")
         if isinstance(max_interval, bool) or not isinstance(max_interval, (int, np.integer)) or max_interval < 1:
             raise InvalidParameterError(f"max_interval must be an integer >= 1 [readings]; got {max_interval!r}")
         self._rows = None if rows is None else np.ascontiguousarray(rows)
         self.forgetting = lam
         self.min_motion, self.min_force = _frozen(motion), _frozen(force)
         self.max_interval = int(max_interval)
-        self.prior = _frozen(_per_direction(prior, m, "prior"))
+        self.prior = _frozen(nonnegative_vector(prior, m, "prior"))
         z = np.zeros
         self._f, self._dx, self._tmp, self._uf = z(m), z(m), z(m), z(m)
         self._anchor_f, self._acc, self._age = z(m), z(m), z(m)
@@ -344,19 +344,6 @@ def _reading(value: Any, name: str) -> np.ndarray:
             return value
         raise NonFiniteInputError(f"{name} must be finite; got {value.tolist()}")
     return as_vector(value, 6, name)
-
-
-def _per_direction(value: Any, m: int, name: str) -> np.ndarray:
-    try:
-        arr = float_array(value)
-    except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(f"{name} must be a number or {m} numbers >= 0; got {value!r}") from exc
-    if arr.ndim == 0:
-        arr = np.full(m, float(arr))
-    arr = as_vector(arr, m, name)
-    if np.any(arr < 0.0):
-        raise InvalidParameterError(f"{name} must be >= 0 on every direction; got {arr.tolist()}")
-    return arr
 
 
 def _two_d(value: Any) -> np.ndarray:
