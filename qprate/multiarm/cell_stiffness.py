@@ -35,6 +35,7 @@ import numpy as np
 from .._checks import positive_scalar
 from ..errors import CellSizeError, InputShapeError
 from ..sources.stiffness import ClosedChainStiffnessEstimator, StiffnessEstimator
+from .cell import mrf_jacobian
 
 #: Motion an increment needs per axis [m x3, rad x3] (a few control steps at a slow approach).
 MIN_MOTION = np.array([2e-4, 2e-4, 2e-4, 1e-3, 1e-3, 1e-3])
@@ -68,9 +69,9 @@ def servo_stiffness(arms: Sequence[Any], kp: Sequence[np.ndarray]) -> tuple[np.n
         k = np.asarray(k, dtype=float)
         if k.shape != (arm.nv,) or not np.all(np.isfinite(k)) or np.any(k <= 0):
             raise InputShapeError(f"servo gains of {arm.name!r} must be {arm.nv} numbers > 0 [N m/rad]; got {k}")
-        jac = arm.jacobian("mrf")  # the wrist's twist in MRF axes; shift to the MRF origin (Eq. 1)
-        r = arm.mrf_lever @ arm.world_R_mrf  # wrist origin to MRF origin, MRF axes
-        jac[:3] += np.cross(jac[3:].T, r).T
+        jac = mrf_jacobian(arm)  # the MRF origin's twist (Eq. 1), World axes
+        rot = arm.world_R_mrf
+        jac = np.vstack([rot.T @ jac[:3], rot.T @ jac[3:]])  # MRF axes
         comps.append(jac @ (jac.T / k[:, None]))
     k_par = sum(np.linalg.inv(c) for c in comps)
     k_ser = np.linalg.inv(comps[0] + comps[1]) if len(comps) == 2 else np.full((6, 6), np.nan)
