@@ -69,6 +69,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from cycle_parts import breakdown_section, cycle_breakdown  # studies/speed/cycle_parts.py
 
 import qprate
 from qprate import Arm, QPResolver, RateController, ReferenceResolver
@@ -640,7 +641,11 @@ def cycle_benchmark(pink_steps: int = 2000) -> dict[str, object]:
             ts.append(time.perf_counter() - t0)
     pk: dict[str, object] = {"solver": solver, **stats(ts)}
     print(f"  Pink ({solver}) one-arm step median {pk['median']:.1f}  p99 {pk['p99']:.1f} µs", flush=True)
-    return {"modes": modes, "pink": pk, "date": datetime.datetime.now().isoformat(timespec="seconds")}
+    parts = cycle_breakdown("qp")
+    print("  cycle parts (QP mode, mean µs per step): "
+          + ", ".join(f"{k} {v:.1f}" for k, v in parts["parts"].items()), flush=True)  # type: ignore[attr-defined]
+    return {"modes": modes, "pink": pk, "parts": parts,
+            "date": datetime.datetime.now().isoformat(timespec="seconds")}
 
 
 def cycle_section(cyc: dict[str, object] | None) -> list[str]:
@@ -678,6 +683,7 @@ def cycle_section(cyc: dict[str, object] | None) -> list[str]:
         L.append(f"QP mode (the demo's): cycle target {'met' if ok_cycle else '**not met**'} "
                  f"({qp['median']:.0f} µs median, p99/median {qp['tail']:.2f}); real-time target "
                  f"{'met' if ok_rtf else '**not met**'} ({qp['real_time_factor']:.2f} x real time).\n")
+    L += breakdown_section(cyc.get("parts"))  # type: ignore[arg-type]
     return L
 
 
