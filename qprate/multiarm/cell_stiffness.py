@@ -42,6 +42,14 @@ MIN_MOTION = np.array([2e-4, 2e-4, 2e-4, 1e-3, 1e-3, 1e-3])
 #: Load an axis needs to count as loaded [N x3, N m x3].
 MIN_FORCE = np.array([0.5, 0.5, 0.5, 0.05, 0.05, 0.05])
 
+#: The closed chain's effective stiffness over its static value: ``k_cc = CLOSED_CHAIN_FACTOR K_ser``
+#: per MRF axis. Identified on the ``force_stability`` map (``docs/stability.md``, "Measured against
+#: the plant"): its boundary puts ``k_cc`` at 7.4e3 N/m along the insertion direction (the upper end
+#: of the 5.6e3-7.4e3 N/m it allows), against 6.6e2 N/m of the servos' static stiffness in series
+#: (:func:`servo_stiffness`) at that pose: 7.4e3 / 6.6e2 = 11.2. The servos' damping and the links'
+#: inertia stiffen the chain at the loop's frequencies; measured along that axis only, taken for all.
+CLOSED_CHAIN_FACTOR = 11.2
+
 
 def servo_stiffness(arms: Sequence[Any], kp: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """The stiffness the arms' position servos give the shared MRF: in parallel and in series.
@@ -77,6 +85,24 @@ def servo_stiffness(arms: Sequence[Any], kp: Sequence[np.ndarray]) -> tuple[np.n
     k_ser = np.linalg.inv(comps[0] + comps[1]) if len(comps) == 2 else np.full((6, 6), np.nan)
     return np.asarray(k_par), k_ser
 
+
+def closed_chain_model(k_ser: np.ndarray) -> np.ndarray:
+    """``(6,)`` the closed-chain stiffness per MRF axis the loop model takes: ``CLOSED_CHAIN_FACTOR diag(K_ser)``.
+
+    Args:
+        k_ser: ``(6, 6)`` the servos' static stiffness in series, ``K_ser`` of :func:`servo_stiffness`
+            [N/m, N, N m/rad].
+
+    Returns:
+        ``k_cc`` [N/m x3, N m/rad x3] (``docs/stability.md``, "The free phases' gains").
+
+    Raises:
+        InputShapeError: ``k_ser`` not ``(6, 6)`` finite numbers.
+    """
+    k = np.asarray(k_ser, dtype=float)
+    if k.shape != (6, 6) or not np.all(np.isfinite(k)):
+        raise InputShapeError(f"k_ser must be (6, 6) finite numbers (two arms' series stiffness); got shape {k.shape}")
+    return CLOSED_CHAIN_FACTOR * np.diag(k).copy()
 
 class CellStiffness:
     """The contact and closed-chain stiffness of a two-arm cell, estimated online (module doc).

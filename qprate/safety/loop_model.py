@@ -268,6 +268,42 @@ def gain_for_stiffness(stiffness: float | np.ndarray, model: ForceLoopModel, mar
     return float(out) if out.ndim == 0 else out
 
 
+def differential_for_stiffness(gains: float | np.ndarray, stiffness: float | np.ndarray, model: ForceLoopModel,
+                               margin: float = 0.5, bound: str = "monotone", arms: int = 2) -> np.ndarray:
+    """The factor ``beta`` of the differential FMA correction that puts the closed-chain loop at a margin.
+
+    Per-arm FMA of gain ``K_F`` scaled by ``beta`` in its differential part has the differential
+    gain ``K_d = beta K_F`` (``docs/stability.md``, "The two loops of a cell"), so its loop gain is
+    ``L_d = n / (n - 1) beta K_F k_cc dt``; the largest ``beta`` in ``[0, 1]`` with
+    ``L_d <= margin L_bound`` is
+
+        beta = min(1, margin L_bound / (n / (n - 1) K_F k_cc dt))
+
+    per axis: 1 where ``K_F = 0`` or ``k_cc = 0`` (no loop, no bound).
+
+    Args:
+        gains: ``K_F`` per axis [m/(N s)] x3, [1/(N m s)] x3 (scalar or 1-D), >= 0.
+        stiffness: the closed-chain stiffness ``k_cc`` [N/m] x3, [N m/rad] x3, >= 0, broadcast
+            against ``gains``.
+        model: the loop's :class:`ForceLoopModel`.
+        margin: fraction of the bound, in ``(0, 1]``.
+        bound: ``"monotone"`` or ``"stable"``.
+        arms: the number of arms ``n`` sharing the payload equally, >= 2.
+
+    Returns:
+        ``beta`` per axis in ``[0, 1]``, an array of the broadcast shape.
+
+    Raises:
+        InvalidParameterError / NonFiniteInputError / InputShapeError / CellSizeError: malformed arguments.
+    """
+    k_d = np.asarray(gain_for_stiffness(stiffness, model, margin, loop="closed_chain", bound=bound, arms=arms))
+    k_f = _nonnegative(gains, "gain K_F")
+    k_d, k_f = np.broadcast_arrays(k_d, k_f)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.where(k_f > 0.0, k_d / np.where(k_f > 0.0, k_f, 1.0), 1.0)
+    return np.minimum(1.0, beta)
+
+
 def cap_gain(nominal: float | np.ndarray, stiffness: float | np.ndarray, model: ForceLoopModel,
              margin: float = 0.5, loop: str = "contact", bound: str = "monotone", arms: int = 2) -> np.ndarray:
     """``min(nominal, gain_for_stiffness(stiffness, ...))`` per axis: ``L <= margin L_bound``.

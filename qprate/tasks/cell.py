@@ -9,7 +9,9 @@ load-balanced ``F_DES``) and the per-step log, and runs the phases of a
 through the one TOML loader) through :class:`~qprate.tasks.phases.PhaseMachine`, each by the
 handler of its kind (:mod:`qprate.tasks.cell_phases`); the first failed phase ends the run.
 FMA (``F_DES`` = the load share) runs on both arms in every phase (a position, release or
-grasp phase may switch it off with ``fma = false``).
+grasp phase may switch it off with ``fma = false``); its gains and differential factor are the
+script's numbers or, with ``[fma] margin``, chosen from the loop model at every phase start, grasp,
+release and move of the MRF (:meth:`BeamInsertion.apply_fma`, :mod:`qprate.tasks.cell_gains`).
 
 Frames: World = CRF; the beam frame B; the MRF rigid with the beam at one of
 :data:`~qprate.multiarm.beam_insertion.MRF_POINTS` (joint mode) or each arm's grasp frame
@@ -48,12 +50,13 @@ from ..multiarm.cell import se3_mean
 from ..multiarm.cell_stiffness import CellStiffness
 from ..multiarm.fma_split import FmaSplit
 from ..multiarm.load_balance import weight_wrench
-from ..multiarm.plant_loop import BeamCellLoop
+from ..multiarm.plant_loop import DEFAULT_FMA_GAINS, BeamCellLoop
 from ..safety import SafeCellController
 from ..sim._gl import ensure_offscreen_backend
 from ..sim.camera import Camera
+from .cell_gains import phase_setting
 from .cell_phases import CELL_PHASE_KINDS, CellPhaseHandler
-from .cell_report import InsertionLog, InsertionReport, PhaseReport, contact_losses
+from .cell_report import FmaSetting, InsertionLog, InsertionReport, PhaseReport, contact_losses
 from .cell_script import BeamTask, PhaseSpec, cell_kind, load_beam_task
 from .phases import PhaseMachine
 
@@ -168,8 +171,9 @@ class BeamInsertion:
         self.arms = tuple(load_arm("dual_panda", p) for p in PREFIXES)
         q0 = grasp_configurations(self.start_pose, self.arms)
         steps = sum(round(p.timeout * task.control_rate) + 1 for p in task.phases)
+        k_f = np.array(task.fma_gains) if task.fma_gains else DEFAULT_FMA_GAINS  # a margin: set per phase
         self.loop = BeamCellLoop(self.scene, q0, arms=self.arms, resolver=self.resolver, steps=steps,
-                                 k_f=np.array(task.fma_gains), supervisor=SafeCellController if safety else None)
+                                 k_f=k_f, supervisor=SafeCellController if safety else None)
         self.log = InsertionLog(steps)
         #: The cell's contact and closed-chain stiffness, estimated online in joint mode (logged).
         self.stiffness = CellStiffness(self.plant.control_period)
@@ -206,6 +210,7 @@ class BeamInsertion:
         self._beam_at_start = pin.SE3.Identity()
         self._weight = np.array([0.0, 0.0, -BEAM_MASS * 9.81])
         self._end_points = BEAM_END_POINTS
+        self._running: tuple[PhaseSpec, PhaseReport] | None = None  # the phase and its report, while it runs
 
     # ------------------------------------------------------------------ set-up
     @property
@@ -229,11 +234,40 @@ class BeamInsertion:
         self._mrf_point = "mid"
 
     def move_mrf(self, point: str) -> None:
-        """Move the shared MRF to point ``point`` of :data:`~qprate.multiarm.beam_insertion.MRF_POINTS`."""
+        """Move the shared MRF to point ``point`` of :data:`~qprate.multiarm.beam_insertion.MRF_POINTS`.
+
+        The running phase's FMA setting follows (:meth:`apply_fma`): the servos' stiffness is
+        per axis of the MRF about its origin.
+        """
         if point != self._mrf_point:
             self.loop.move_mrf(MRF_POINTS[self._mrf_point].actInv(MRF_POINTS[point]))
             self._mrf_point = point
             self.stiffness.reset()  # the estimates are per MRF axis about its origin
+            if self._running is not None:
+                self.apply_fma(*self._running)
+
+    def apply_fma(self, spec: PhaseSpec, rep: PhaseReport, setting: FmaSetting | None = None) -> FmaSetting:
+        """Set both arms' FMA gains and (joint mode) the split of their corrections; record it in ``rep``.
+
+        Args:
+            spec: the running phase.
+            rep: its report (:meth:`~qprate.tasks.cell_report.PhaseReport.record_fma`).
+            setting: what to set; default that of :func:`~qprate.tasks.cell_gains.phase_setting`
+                for ``spec`` in the cell's current mode (from the model when the task names a
+                margin, ``docs/stability.md``, "The free phases' gains").
+
+        Returns:
+            The setting applied.
+        """
+        if setting is None:
+            setting = phase_setting(self, spec)
+        for fs, g in zip(self.loop.forces, setting.gains, strict=True):
+            fs.set_gains(g)
+        if setting.mode == "joint":
+            self.loop.set_fma_split(FmaSplit(setting.differential))
+        if spec.fma:
+            rep.record_fma(setting)
+        return setting
 
     def camera(self, i: int) -> Camera:
         """Arm ``i``'s wrist camera (created on first use, ``task.camera_size`` pixels)."""
@@ -384,11 +418,12 @@ class BeamInsertion:
             k0, w0 = self.log.count, time.perf_counter()
             self._beam_at_start = self.scene.beam_pose()
             self.loop.set_fma(spec.fma)
-            fma_gains = np.array(self.task.fma_gains if spec.fma_gains is None else spec.fma_gains)
-            for fs in self.loop.forces:
-                fs.set_gains(fma_gains)
-            self.loop.set_fma_split(FmaSplit(np.array(self.task.fma_differential)))
-            kind(self, k, spec, rep)
+            self._running = (spec, rep)
+            try:
+                self.apply_fma(spec, rep)
+                kind(self, k, spec, rep)
+            finally:
+                self._running = None
             self._summarise(rep, k0, w0)
             return rep
 

@@ -53,12 +53,12 @@ import numpy as np
 
 from ..multiarm.beam_insertion import ARM_NAMES
 from ..multiarm.beam_scene import GraspError
-from ..multiarm.cell_stiffness import servo_stiffness
 from ..multiarm.fma_split import FmaSplit
 from ..multiarm.plant_loop import SeparateMotion, SharedMotion, hold, minimum_jerk
-from ..safety.loop_model import ForceLoopModel, GainSchedule, gain_for_stiffness
+from ..safety.loop_model import GainSchedule
 from ..sources.joystick import JoystickSource, trace_from_segments
-from .cell_report import PhaseReport
+from .cell_gains import differential, loop_model, margin_gains
+from .cell_report import FmaSetting, PhaseReport
 from .cell_script import JoystickScript, PhaseSpec
 from .cell_vision import vision_phase
 from .phases import Hold
@@ -191,6 +191,7 @@ def release_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport)
         return
     opened = run.scene.beam_pose()
     poses = loop.release()
+    run.apply_fma(spec, rep)  # separate mode: each arm's own gains
     motion = SeparateMotion(poses, poses, run.plant.time, 1.0, np.array(spec.gains))
     for _ in range(max(1, round(spec.settle / run.dt))):
         run.step(motion, k, spec)
@@ -221,6 +222,7 @@ def grasp_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
         rep.control_error = (float(exc.errors[:, 0].max()), float(exc.errors[:, 1].max()))
         rep.reason = str(exc)
         return
+    run.apply_fma(spec, rep)  # joint mode again: the shared MRF's gains and factor
     errors = run.scene.grasp_errors()
     rep.arm_errors = errors
     rep.control_error = (float(errors[:, 0].max()), float(errors[:, 1].max()))
@@ -244,12 +246,16 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
     run.move_mrf("mid")
     loop = run.loop
     saved = [fs.gains.copy() for fs in loop.forces]
+    saved_split = loop.fma_split
     gains = np.array(spec.gains) if spec.margin is None else margin_gains(run, spec.margin)
     rep.force_gains = gains.copy()
-    for fs in loop.forces:
-        fs.set_gains(gains)
-    beta = run.task.fma_differential if spec.differential is None else spec.differential
-    loop.set_fma_split(FmaSplit(np.array(beta), spec.max_linear, spec.max_angular))
+    if spec.differential is None:
+        beta, how = differential(run, gains)  # the task's factor, or the model's for these gains
+    else:
+        beta, how = np.array(spec.differential), "script"
+    run.apply_fma(spec, rep, FmaSetting(run.log.count, "joint", np.tile(gains, (len(run.arms), 1)), beta,
+                                        f"{'script' if spec.margin is None else 'model'}/{how}"))
+    loop.set_fma_split(FmaSplit(beta, spec.max_linear, spec.max_angular))
     loop.task_wrench[:3] = spec.force * np.asarray(spec.direction)
     loop.task_wrench[3:] = 0.0
     zero = run.zero_twist
@@ -260,7 +266,7 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
     # a contact stiffer than the servos' model would lower them; the model's gains are the ceiling.
     n = len(run.arms)
     schedule = None if spec.margin is None else \
-        GainSchedule(ForceLoopModel(run.dt), gains / n, margin=spec.margin, loop="contact")
+        GainSchedule(loop_model(run.dt), gains / n, margin=spec.margin, loop="contact")
     applied = gains.copy()
     try:
         for _ in range(round(spec.timeout / run.dt)):
@@ -278,7 +284,7 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
                 break
     finally:
         loop.task_wrench[:] = 0.0
-        loop.set_fma_split(FmaSplit(np.array(run.task.fma_differential)))
+        loop.set_fma_split(saved_split)
         for fs, g in zip(loop.forces, saved, strict=True):
             fs.set_gains(g)
     h = run.log.end_height[run.log.count - 1]
@@ -295,22 +301,6 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
         return
     rep.success = True
     rep.reason = f"seated: insertion force > {spec.threshold:.1f} N, {depth}"
-
-
-def margin_gains(run: BeamInsertion, margin: float) -> np.ndarray:
-    """Per-arm FMA gains ``K_F`` (6,) that put the contact loop at ``margin`` of its monotone bound.
-
-    The contact loop's stiffness is bounded by the arms' servos in parallel (the contact is in
-    series with them), ``K_par`` of :func:`~qprate.multiarm.cell_stiffness.servo_stiffness` at the
-    current joints and MRF; the loop model is :class:`~qprate.safety.ForceLoopModel` at the
-    control period. The common part of the arms' corrections is their mean, so the loop's gain
-    on the summed error is ``K_F / n`` and ``K_F = n K_c`` (``docs/stability.md``).
-    """
-    arms = run.arms
-    kp = [run.plant.gains.kp[run.plant.joint_index(a)] for a in arms]
-    k_par, _ = servo_stiffness(arms, kp)
-    k_c = gain_for_stiffness(np.diag(k_par), ForceLoopModel(run.dt), margin, loop="contact")
-    return len(arms) * np.asarray(k_c)
 
 
 def joystick_source(js: JoystickScript, t0: float, name: str) -> JoystickSource:

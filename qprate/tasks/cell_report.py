@@ -16,6 +16,40 @@ import numpy as np
 import pinocchio as pin
 
 
+@dataclass(frozen=True)
+class FmaSetting:
+    """The FMA gains and differential factor a phase set, from a step on (:attr:`PhaseReport.fma`).
+
+    Attributes:
+        step: index of the insertion-log row from which they apply (the phase start, a grasp, a
+            release or a move of the MRF).
+        mode: ``"joint"`` (one shared MRF) or ``"separate"`` (each arm its own MRF).
+        gains: ``(2, 6)`` per arm (left, right) ``K_F`` in its MRF axes [m/(N s) x3, 1/(N m s) x3].
+        differential: ``(6,)`` the factor ``beta`` of the differential correction per MRF axis
+            (joint mode; nan in separate mode).
+        source: ``"model"`` (from the task's margin, ``docs/stability.md``) or ``"script"`` (the numbers
+            of the task script), for the gains and the factor: e.g. ``"model/model"``.
+    """
+
+    step: int
+    mode: str
+    gains: np.ndarray
+    differential: np.ndarray
+    source: str = "script/script"
+
+    def describe(self) -> str:
+        """One line: the gains (both arms' when they differ) and the factor, 3 significant digits."""
+        g = self.gains
+        arms = (f"K_F {_vec(g[0])}" if np.array_equal(g[0], g[1])
+                else f"K_F left {_vec(g[0])} right {_vec(g[1])}")
+        beta = "" if self.mode == "separate" else f", beta {_vec(self.differential)}"
+        return f"FMA ({self.mode}, {self.source}): {arms}{beta}"
+
+
+def _vec(v: np.ndarray) -> str:
+    return "[" + ", ".join(f"{x:.3g}" for x in np.asarray(v).tolist()) + "]"
+
+
 @dataclass
 class PhaseReport:
     """What one phase did.
@@ -53,6 +87,8 @@ class PhaseReport:
         force_gains: force phases: the ``(6,)`` FMA gains ``K_F`` it ran with (its ``gains``, or
             those chosen from its ``margin``: the smallest the online stiffness cap let through)
             [m/(N s) x3, 1/(N m s) x3]; nan otherwise.
+        fma: every FMA setting of the phase in order (:class:`FmaSetting`: at its start, after a
+            grasp or a release, after a move of the MRF); empty with FMA off.
     """
 
     name: str
@@ -74,6 +110,14 @@ class PhaseReport:
     arm_loads: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     contact_losses: tuple[int, int] = (0, 0)
     force_gains: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
+    fma: list[FmaSetting] = field(default_factory=list)
+
+    def record_fma(self, setting: FmaSetting) -> None:
+        """Append ``setting``; it replaces the last one when that one applied to no step."""
+        if self.fma and self.fma[-1].step == setting.step:
+            self.fma[-1] = setting
+        else:
+            self.fma.append(setting)
 
 
 #: A node counts as touched above this contact force [N] ...
@@ -160,6 +204,7 @@ class InsertionReport:
             lines.append(f"{p.name:<16} {p.kind:<8} {p.duration:6.2f} {ctrl:>16} {beam:>16} {p.peak_contact:7.2f}N "
                          f"{p.peak_internal:7.2f}N {_num(p.peak_insertion, '6.2f')}N {margin}d  "
                          f"{'ok' if p.success else 'FAILED'}: {p.reason}")
+            lines += [f"{'':<16} {f.describe()}" for f in p.fma]
         for name in self.not_run:
             lines.append(f"{name:<16} (not run)")
         lines.append(self.reason)
@@ -326,6 +371,7 @@ __all__ = [
     "CONTACT_OFF",
     "CONTACT_ON",
     "LIMIT_SOURCES",
+    "FmaSetting",
     "InsertionLog",
     "InsertionReport",
     "JointLimitExcursion",

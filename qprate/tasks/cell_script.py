@@ -205,7 +205,8 @@ class BeamTask:
         start: nominal start ``World_T_B`` of the beam [SE3, m].
         perturbation: bounds ``(position [m], angle [rad])`` of the seeded start offset.
         seed: seed of the start offset.
-        fma_gains: ``(6,)`` FMA gains ``K_F`` of both arms [m/(N s), 1/(N m s)].
+        fma_gains: ``(6,)`` FMA gains ``K_F`` of both arms [m/(N s), 1/(N m s)] (``[fma] gains``), or
+            ``()`` when they come from ``fma_margin``.
         camera_size: wrist-camera images ``(width, height)`` [px].
         camera_every: control steps per wrist-camera image.
         video_size: scene-camera frames ``(width, height)`` [px].
@@ -213,7 +214,17 @@ class BeamTask:
         phases: the sequence.
         fma_differential: ``(6,)`` factor ``beta`` of the arms' differential FMA correction per MRF axis
             in every joint-mode phase, in [0, 1] (``[fma] differential``;
-            :class:`~qprate.multiarm.fma_split.FmaSplit`; a force phase names its own).
+            :class:`~qprate.multiarm.fma_split.FmaSplit`; a force phase names its own), or None: per phase
+            from the closed-chain loop model at :attr:`differential_margin` (``[fma] differential = "model"``).
+        fma_margin: instead of ``fma_gains``, the fraction of the contact loop's monotone bound at
+            which every phase's FMA gains are chosen from the servos' stiffness at its start
+            (``[fma] margin``; ``docs/stability.md``, "The free phases' gains"), or None.
+        fma_differential_margin: the fraction of the closed-chain loop's monotone bound ``beta`` is
+            chosen at (``[fma] differential_margin``; None: ``fma_margin``).
+
+    Raises:
+        TaskScriptError: ``fma_gains`` and ``fma_margin`` both given or both missing, or a model
+            ``fma_differential`` without a margin (field ``"fma.*"``).
     """
 
     name: str
@@ -228,7 +239,24 @@ class BeamTask:
     video_size: tuple[int, int]
     video_fps: float
     phases: tuple[PhaseSpec, ...]
-    fma_differential: tuple[float, ...] = (1.0,) * 6
+    fma_differential: tuple[float, ...] | None = (1.0,) * 6
+    fma_margin: float | None = None
+    fma_differential_margin: float | None = None
+
+    def __post_init__(self) -> None:
+        if bool(self.fma_gains) == (self.fma_margin is not None):
+            raise field_error("fma.margin" if self.fma_margin is not None else "fma.gains",
+                              "give either [fma] gains (K_F, 6 numbers) or [fma] margin (the fraction of the contact "
+                              "loop's monotone bound, in (0, 1]; docs/stability.md), not both"
+                              if self.fma_margin is not None else "or [fma] margin is required")
+        if self.fma_differential is None and self.differential_margin is None:
+            raise field_error("fma.differential", "= 'model' needs a margin: give [fma] margin or "
+                                                  "[fma] differential_margin (in (0, 1])")
+
+    @property
+    def differential_margin(self) -> float | None:
+        """The closed-chain loop's margin for a model ``beta``: ``fma_differential_margin``, else ``fma_margin``."""
+        return self.fma_margin if self.fma_differential_margin is None else self.fma_differential_margin
 
     def with_phase(self, name: str, **changes: Any) -> BeamTask:
         """A copy with phase ``name``'s fields replaced (e.g. an unreachable threshold)."""
@@ -295,9 +323,7 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
                         float(np.deg2rad(start.number("perturbation_angle_deg", 0.0, nonnegative=True))))
         start.finish()
         fma = top.table("fma", False) or _Table({}, "fma")
-        fma_gains = _tuple(fma.vector("gains", 6, (0.002, 0.002, 0.002, 0.01, 0.01, 0.01), scalar_ok=True))
-        fma_differential = _differential(fma)
-        assert fma_differential is not None
+        fma_gains, fma_margin, fma_differential, fma_differential_margin = _fma(fma)
         fma.finish()
         cam = top.table("camera", False) or _Table({}, "camera")
         cam_size = (cam.integer("width", 640, _PIXELS), cam.integer("height", 480, _PIXELS))
@@ -323,7 +349,7 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
                                        f"{rate:g} Hz); at most {DURATION_MAX:g} s and {STEPS_MAX} steps are allowed")
         top.finish()
     return BeamTask(name, resolver, rate, start_pose, perturbation, seed, fma_gains, cam_size, cam_every,
-                    vid_size, vid_fps, tuple(phases), fma_differential)
+                    vid_size, vid_fps, tuple(phases), fma_differential, fma_margin, fma_differential_margin)
 
 
 def _tuple(values: np.ndarray) -> tuple[float, ...]:
@@ -442,6 +468,44 @@ def _differential(t: _Table, default: tuple[float, ...] | None = (1.0,) * 6) -> 
     if any(not 0.0 <= b <= 1.0 for b in beta):
         raise field_error(t._name("differential"), f"must be in [0, 1] on every axis; got {list(beta)}")
     return beta
+
+
+#: ``[fma] gains`` when the table names neither gains nor a margin [m/(N s) x3, 1/(N m s) x3].
+DEFAULT_FMA_GAINS: tuple[float, ...] = (0.002, 0.002, 0.002, 0.01, 0.01, 0.01)
+#: The value of ``[fma] differential`` that takes ``beta`` from the closed-chain loop model.
+MODEL = "model"
+
+
+def _fma(t: _Table) -> tuple[tuple[float, ...], float | None, tuple[float, ...] | None, float | None]:
+    """``[fma]``: ``(gains or (), margin or None, differential or None for the model, differential_margin)``."""
+    if "gains" in t.data and "margin" in t.data:
+        raise field_error("fma.margin", "and fma.gains are exclusive: give either gains (K_F, 6 numbers) or margin "
+                                        "(the fraction of the contact loop's monotone bound the gains are chosen at, "
+                                        "in (0, 1]; docs/stability.md), not both")
+    margin = t.optional_number("margin", positive=True, maximum=1.0)
+    gains: tuple[float, ...] = ()
+    if margin is None:
+        gains = _tuple(t.vector("gains", 6, DEFAULT_FMA_GAINS, scalar_ok=True))
+        if min(gains) < 0.0:
+            raise field_error("fma.gains", f"must be >= 0 on every axis; got {list(gains)}")
+    else:
+        t.seen.add("gains")
+    raw = t.data.get("differential")
+    model = isinstance(raw, str)
+    if model and raw != MODEL:
+        raise field_error("fma.differential", f"= {raw!r}: must be {MODEL!r} (beta from the closed-chain loop "
+                                              "model) or 6 numbers in [0, 1] (a scalar for all axes)")
+    if model:
+        t.seen.add("differential")
+    differential = None if model else _differential(t)
+    d_margin = t.optional_number("differential_margin", positive=True, maximum=1.0)
+    if d_margin is not None and not model:
+        raise field_error("fma.differential_margin", f"is for differential = {MODEL!r} only; with numbers for "
+                                                     "differential leave it out")
+    if model and margin is None and d_margin is None:
+        raise field_error("fma.differential", f"= {MODEL!r} needs a margin: give [fma] margin or [fma] "
+                                              "differential_margin (in (0, 1])")
+    return gains, margin, differential, d_margin
 
 
 def _fma_gains(t: _Table) -> tuple[float, ...] | None:
