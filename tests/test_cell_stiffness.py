@@ -8,10 +8,11 @@ import pytest
 
 from qprate.errors import InputShapeError, TaskScriptError
 from qprate.models import load_arm
-from qprate.multiarm.cell_stiffness import CellStiffness, servo_stiffness
+from qprate.multiarm.cell_stiffness import CLOSED_CHAIN_FACTOR, CellStiffness, closed_chain_model, servo_stiffness
 from qprate.resources import task_file
 from qprate.safety import ForceLoopModel
 from qprate.tasks.cell import BeamInsertion
+from qprate.tasks.cell_gains import model_differential, separate_margin_gains
 from qprate.tasks.cell_phases import margin_gains
 from qprate.tasks.cell_script import load_beam_task
 
@@ -59,8 +60,26 @@ def test_two_arms_in_parallel_and_in_series() -> None:
         servo_stiffness(run.arms, [kp[0], -kp[1]])
     gains = margin_gains(run, 0.5)
     model = ForceLoopModel(run.dt)
+    l_mono = model.monotone_gain_bound()
     loop = gains / 2 * np.diag(k_par) * run.dt  # the common loop's gain per axis
-    np.testing.assert_allclose(loop, 0.5 * model.monotone_gain_bound(), rtol=1e-12)
+    np.testing.assert_allclose(loop, 0.5 * l_mono, rtol=1e-12)
+    # Separate mode: each arm alone is a contact loop with K_c = K_F against its own servos.
+    alone = separate_margin_gains(run, 0.3)
+    for g, a, k in zip(alone, run.arms, kp, strict=True):
+        np.testing.assert_allclose(g * np.diag(servo_stiffness([a], [k])[0]) * run.dt, 0.3 * l_mono, rtol=1e-12)
+    # The closed chain: k_cc = 11.2 diag(K_ser); beta puts 2 beta K_F k_cc dt at the margin, capped at 1.
+    k_cc = closed_chain_model(k_ser)
+    np.testing.assert_array_equal(k_cc, CLOSED_CHAIN_FACTOR * np.diag(k_ser))
+    assert CLOSED_CHAIN_FACTOR == 11.2
+    for margin in (0.5, 0.2):
+        beta = model_differential(run, gains, margin)
+        closed = np.minimum(1.0, margin * l_mono / (2.0 * gains * CLOSED_CHAIN_FACTOR * np.diag(k_ser) * run.dt))
+        np.testing.assert_allclose(beta, closed, rtol=1e-12, atol=0)
+        assert np.any(beta < 1.0) and np.all(beta > 0.0)
+        d_loop = 2.0 * beta * gains * k_cc * run.dt
+        np.testing.assert_allclose(d_loop[beta < 1.0], margin * l_mono, rtol=1e-12)
+    with pytest.raises(InputShapeError, match="k_ser"):
+        closed_chain_model(np.eye(5))
 
 
 class _Arm:

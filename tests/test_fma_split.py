@@ -72,29 +72,51 @@ def test_peak_of_a_sinusoid_reads_its_amplitude() -> None:
         spectral_peak(np.array([1.0, np.nan] * 8), dt)
 
 
-def _regrasp_peak(differential: float) -> tuple[bool, float, float]:
+def _regrasp_peak(differential: tuple[float, ...] | None) -> tuple[bool, float, float, object]:
+    """Run the shipped re-grasp with ``fma_differential`` (None: the model's); the largest line above 5 Hz."""
     task = load_beam_task(task_file("regrasp_beam"))
-    task = dataclasses.replace(task, fma_differential=(differential,) * 6)
+    task = dataclasses.replace(task, fma_differential=differential)
     run = BeamInsertion(task, video=False)
     report = run.run()
     joint = run.loop.log.view("joint") & run.loop.log.view("welded")
     internal = run.log.view("internal")
     idx = np.flatnonzero(joint)
     segments = [s for s in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1) if s.size >= 64]
+    assert len(segments) == 2  # set down and let go; re-grasp and lift
+    # every line from 5 Hz up to Nyquist (1 / (2 dt)) of the internal force, per welded segment
     peak = max(spectral_peak(internal[s], run.dt, 5.0).amplitude for s in segments)
-    return report.success, peak, float(internal[idx].max())
+    return report.success, peak, float(internal[idx].max()), report
 
 
-def test_regrasp_with_the_insertion_gains_does_not_ring() -> None:
-    """The shipped re-grasp task (the insertion task's gains, differential 0.25) against plain per-arm FMA."""
+def test_regrasp_with_the_model_gains_does_not_ring() -> None:
+    """The shipped re-grasp task (gains and beta from the loop model at margin 0.5) against plain per-arm FMA."""
     task = load_beam_task(task_file("regrasp_beam"))
-    assert task.fma_gains == load_beam_task(task_file("beam_insertion")).fma_gains  # no hand-cut gains
-    ok, peak, top = _regrasp_peak(task.fma_differential[0])
-    print(f"differential {task.fma_differential[0]}: peak above 5 Hz {peak:.3f} N, internal max {top:.2f} N")
+    insertion = load_beam_task(task_file("beam_insertion"))
+    assert (task.fma_margin, task.fma_differential) == (insertion.fma_margin, insertion.fma_differential) \
+        == (0.5, None)  # the insertion task's model, no hand-cut gains
+    ok, peak, top, report = _regrasp_peak(None)
+    print(f"model differential: peak above 5 Hz {peak:.3f} N, internal max {top:.2f} N")
+    for p in report.phases:
+        for f in p.fma:
+            print(f"  {p.name}: {f.describe()}")
     assert ok and peak < 0.1
-    _, peak1, top1 = _regrasp_peak(1.0)
+    # Every phase ran on the model's gains: joint phases with the model's beta (some axis below 1),
+    # separate phases (released) with per-arm gains; the release and the grasp switch between them.
+    modes = {p.name: [f.mode for f in p.fma] for p in report.phases}
+    assert modes == {"set_down": ["joint"], "let_go": ["joint", "separate"], "back_off": ["separate"],
+                     "come_back": ["separate"], "regrasp": ["joint"], "lift": ["joint"]}
+    for p in report.phases:
+        for f in p.fma:
+            assert f.source == ("model/-" if f.mode == "separate" else "model/model")
+            assert np.all(np.isfinite(f.gains)) and np.all(f.gains > 0)
+            if f.mode == "joint":
+                np.testing.assert_array_equal(f.gains[0], f.gains[1])
+                assert np.all(f.differential <= 1.0) and np.min(f.differential) < 0.5
+            else:
+                assert np.all(np.isnan(f.differential)) and not np.array_equal(f.gains[0], f.gains[1])
+    _, peak1, top1, _ = _regrasp_peak((1.0,) * 6)
     print(f"differential 1 (per-arm FMA): peak above 5 Hz {peak1:.3f} N, internal max {top1:.2f} N")
-    assert peak1 > 0.5  # the closed chain rings with plain per-arm FMA at the same gains
+    assert peak1 > 0.1 and peak1 > 3.0 * peak  # plain per-arm FMA at the same gains fails the criterion
 
 
 def test_loop_takes_a_split_or_none() -> None:

@@ -33,6 +33,7 @@ from qprate.safety.loop_model import (
     GainSchedule,
     ServoStepFit,
     cap_gain,
+    differential_for_stiffness,
     fit_servo_step,
     gain_for_stiffness,
     loop_factor,
@@ -288,6 +289,33 @@ def test_gain_for_stiffness_round_trip(bound: str, loop: str, arms: int) -> None
     scalar = gain_for_stiffness(1e4, model, 0.25, loop=loop, bound=bound, arms=arms)
     assert isinstance(scalar, float)
     assert scalar == pytest.approx(0.25 * model.gain_bound(bound) / (loop_factor(loop, arms) * 1e4 * DT), rel=1e-15)
+
+
+@pytest.mark.parametrize("arms", [2, 3])
+def test_differential_factor_puts_the_closed_chain_at_the_margin(arms: int) -> None:
+    """``beta = min(1, m L_mono / (n/(n-1) K_F k_cc dt))``; where it is below 1 the loop is at ``m L_mono`` exactly."""
+    model = ForceLoopModel(0.004)
+    k_f = np.array([3e-3, 5e-4, 1.5e-3, 5e-3, 0.0, 2.8e-3])
+    k_cc = np.array([2.5e4, 5e3, 7.4e3, 0.0, 3e3, 1.1e3])
+    beta = differential_for_stiffness(k_f, k_cc, model, 0.5, arms=arms)
+    factor = arms / (arms - 1.0)
+    with np.errstate(divide="ignore"):
+        closed = np.minimum(1.0, 0.5 * model.monotone_gain_bound() / (factor * k_f * k_cc * 0.004))
+    closed[k_f == 0.0] = 1.0
+    np.testing.assert_allclose(beta, closed, rtol=1e-12, atol=0)
+    assert beta[3] == 1.0 and beta[4] == 1.0 and 0.0 < beta[0] < beta[2] < 1.0 and beta[1] == 1.0
+    below = beta < 1.0
+    loop_gain = model.loop_gain(beta * k_f, k_cc, loop="closed_chain", arms=arms)
+    np.testing.assert_allclose(loop_gain[below], 0.5 * model.monotone_gain_bound(), rtol=1e-12)
+    assert np.all(loop_gain[~below] <= 0.5 * model.monotone_gain_bound())
+    stable = differential_for_stiffness(k_f, k_cc, model, 1.0, bound="stable", arms=arms)
+    assert np.all(stable >= beta)
+    with pytest.raises(InvalidParameterError, match="margin"):
+        differential_for_stiffness(k_f, k_cc, model, 1.5)
+    with pytest.raises(InvalidParameterError, match="K_F"):
+        differential_for_stiffness(-k_f, k_cc, model, 0.5)
+    with pytest.raises(NonFiniteInputError):
+        differential_for_stiffness(k_f, np.full(6, np.nan), model, 0.5)
 
 
 def test_cap_gain_and_the_schedule_agree() -> None:
