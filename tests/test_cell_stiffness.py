@@ -117,22 +117,32 @@ def test_online_contact_and_closed_chain_stiffness_from_springs() -> None:
         est.update(arms, np.zeros((2, 5)), list(np.zeros((2, 6))))
 
 
+def _in_force_phase(text: str, old: str, new: str) -> str:
+    """``text`` with the force phase's ``old`` (its last occurrence, after ``[fma]``'s) replaced by ``new``."""
+    head, sep, tail = text.rpartition(old)
+    assert sep, old
+    return head + new + tail
+
+
 def test_force_phase_takes_gains_or_a_margin(tmp_path) -> None:
     text = task_file("beam_insertion").read_text()
     for name in ("beam_node_a_ref.png", "beam_node_b_ref.png"):
         (tmp_path / name).write_bytes((task_file("beam_insertion").parent / name).read_bytes())
     path = tmp_path / "t.toml"
-    path.write_text(text.replace("margin = 0.5\n", "margin = 0.5\ngains = 0.001\n"))
+    path.write_text(_in_force_phase(text, "margin = 0.5\n", "margin = 0.5\ngains = 0.001\n"))
     with pytest.raises(TaskScriptError, match="not both") as info:
         load_beam_task(path)
-    assert info.value.field.endswith(".margin")
-    path.write_text(text.replace("margin = 0.5\n", ""))
-    with pytest.raises(TaskScriptError, match="unless the phase names a margin"):
+    assert info.value.field == "phase[5].margin"
+    path.write_text(_in_force_phase(text, "margin = 0.5\n", ""))
+    with pytest.raises(TaskScriptError, match="unless the phase names a margin") as info:
         load_beam_task(path)
-    path.write_text(text.replace("margin = 0.5\n", "margin = 1.5\n"))
-    with pytest.raises(TaskScriptError, match="margin"):
+    assert info.value.field == "phase[5].gains"
+    path.write_text(_in_force_phase(text, "margin = 0.5\n", "margin = 1.5\n"))
+    with pytest.raises(TaskScriptError, match="margin") as info:
         load_beam_task(path)
-    assert load_beam_task(task_file("beam_insertion")).phases[-1].margin == 0.5
+    assert info.value.field == "phase[5].margin"
+    task = load_beam_task(task_file("beam_insertion"))
+    assert task.phases[-1].margin == 0.5 and task.fma_margin == 0.5
 
 
 class _StiffContact:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import tomllib
 from typing import Any
 
 import numpy as np
@@ -22,13 +21,13 @@ from qprate.tasks.cell import BeamInsertion
 from qprate.tasks.cell_gains import margin_gains, model_differential, phase_setting, servo_gains
 from qprate.tasks.cell_report import FmaSetting, PhaseReport
 from qprate.tasks.cell_script import load_beam_task, parse_beam_task
+from qprate.toml_loader import read_toml
 
 SHIPPED = task_file("beam_insertion")
 
 
 def _parse(fma: dict[str, Any]) -> Any:
-    data = tomllib.loads(SHIPPED.read_text())
-    data = copy.deepcopy(data)
+    data = copy.deepcopy(read_toml(SHIPPED, TaskScriptError, "task script"))
     data["fma"] = fma
     return parse_beam_task(data, base_dir=SHIPPED.parent)
 

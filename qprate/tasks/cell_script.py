@@ -129,7 +129,8 @@ class PhaseSpec:
         margin: force: instead of ``gains``, the fraction of the contact loop's monotone bound at
             which the phase's gains are chosen from the servos' stiffness (``docs/stability.md``).
         differential: force: ``(6,)`` factor of the arms' differential FMA correction per MRF axis, in
-            [0, 1] (:class:`~qprate.multiarm.fma_split.FmaSplit`), or None for the task's ``[fma] differential``.
+            [0, 1] (:class:`~qprate.multiarm.fma_split.FmaSplit`), or None for the task's ``[fma] differential``
+            (``"model"``: from the closed-chain loop model for this phase's gains, :mod:`qprate.tasks.cell_gains`).
         joystick: position phase: the operator's scripted stick, or None.
         arm: vision phase: index of the arm whose camera and beam end are used.
         marker_id: vision phase: the ArUco id its detector looks for.
