@@ -111,7 +111,7 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
         "start.beam_position": text.replace("beam_position = [0.40, 0.0, 0.37]", "beam_position = [0.4]"),
         "phase[2].arm": text.replace('arm = "right"', 'arm = "middle"'),
         "phase[1].reference": text.replace('reference = "beam_node_a_ref.png"', 'reference = "missing.png"', 1),
-        "fma.differential": text.replace("differential = 0.25", "differential = 1.5", 1),
+        "fma.differential": text.replace('differential = "model"', "differential = 1.5", 1),
         "phase[5].max_speed": text.replace("max_speed = 0.01", "max_speed = -0.01", 1),
         "phase[5].differential": text.replace("max_speed = 0.01",
                                               "max_speed = 0.01\ndifferential = [0.5, -0.1, 0, 0, 0, 0]", 1),

@@ -505,6 +505,10 @@ def test_a_gain_axis_needs_a_phase_with_gains(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="chooses its gains from a margin") as info:
         load_spec(path)
     assert info.value.field == "gain[0].phase"
-    ok = write_spec(tmp_path, 'name = "c"\ntask = "beam_insertion"\n'
-                              "[[gain]]\nname = 'g'\nphase = 'fma'\nvalues = [0.001]\n", "ok.toml")
+    fma = write_spec(tmp_path, 'name = "c"\ntask = "beam_insertion"\n'
+                               "[[gain]]\nname = 'g'\nphase = 'fma'\nvalues = [0.001]\n", "fma.toml")
+    with pytest.raises(ScenarioError, match=r"\[fma\] margin") as info:  # [fma] margin: no FMA gains either
+        load_spec(fma)
+    assert info.value.field == "gain[0].phase"
+    ok = write_spec(tmp_path, BASE + "[[gain]]\nname = 'g'\nphase = 'fma'\nvalues = [0.001]\n", "ok.toml")
     assert load_spec(ok).gains[0].phase == "fma"

@@ -249,7 +249,7 @@ def parse_spec(data: Mapping[str, Any], *, path: Path | None = None, text: str =
         axes = {n: _axis(raw_axes, n, task) for n in AXES}
         raw_axes.finish()
         phases = {p.name: p for p in task.phases}
-        gains = _gain_axes(top.raw("gain", False), phases)
+        gains = _gain_axes(top.raw("gain", False), phases, task.fma_margin is not None)
         run = top.table("run", False) or _Table({}, "run")
         retries = run.integer("retries", 2, RETRIES_RANGE)
         batch = run.integer("batch", 10, BATCH_RANGE)
@@ -379,7 +379,7 @@ def _pair(value: Any, where: str) -> tuple[Any, Any]:
     return value[0], value[1]
 
 
-def _gain_axes(raw: Any, phases: Mapping[str, Any]) -> list[GainAxis]:
+def _gain_axes(raw: Any, phases: Mapping[str, Any], fma_margin: bool = False) -> list[GainAxis]:
     if raw is _MISSING:
         return []
     if not isinstance(raw, list):
@@ -394,6 +394,9 @@ def _gain_axes(raw: Any, phases: Mapping[str, Any]) -> list[GainAxis]:
         phase = t.string("phase")
         if phase != "fma" and phase not in phases:
             raise _error(f"{where}.phase", f"= {phase!r} names no phase of the task; phases: {list(phases)} or 'fma'")
+        if phase == "fma" and fma_margin:
+            raise _error(f"{where}.phase", "= 'fma': the task chooses its FMA gains from [fma] margin (no gains to "
+                                           "sweep); sweep a task whose [fma] names gains")
         if phase != "fma" and getattr(phases[phase], "margin", None) is not None:
             raise _error(f"{where}.phase", f"= {phase!r} chooses its gains from a margin (no gains to sweep); sweep a "
                                            "phase that names gains, or give the phase gains instead of the margin")

@@ -587,7 +587,7 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
         ref = folder / t.string("reference")
         if not ref.is_file():
             raise field_error(where + ".reference", f"names no image file ({str(ref)!r}); run "
-                                                    "problems/tasks/make_beam_insertion_assets.py")
+                                                    "problems/make_beam_insertion_assets.py")
         marker_id = int(t.number("marker_id", nonnegative=True, maximum=INT_MAX))
         beam_marker = None if "beam_marker_id" not in t.data else t.integer("beam_marker_id", 0, (0, INT_MAX))
         if beam_marker == marker_id:
