@@ -13,14 +13,22 @@ from typing import Any
 import numpy as np
 import pytest
 
-from qprate.errors import TaskScriptError
-from qprate.multiarm.cell_stiffness import CLOSED_CHAIN_FACTOR, servo_stiffness
+from qprate.errors import InputShapeError, InvalidParameterError, TaskScriptError
+from qprate.multiarm.cell_stiffness import CLOSED_CHAIN_FACTOR, contact_chain_stiffness, servo_stiffness
 from qprate.resources import task_file
 from qprate.safety.loop_model import ForceLoopModel
 from qprate.tasks.cell import BeamInsertion
-from qprate.tasks.cell_gains import margin_gains, model_differential, phase_setting, servo_gains
+from qprate.tasks.cell_gains import (
+    contact_differential,
+    margin_gains,
+    model_differential,
+    phase_setting,
+    servo_derivative_gains,
+    servo_gains,
+)
 from qprate.tasks.cell_report import FmaSetting, PhaseReport
 from qprate.tasks.cell_script import load_beam_task, parse_beam_task
+from qprate.tasks.fma_fields import CONTACT_MARGIN
 from qprate.toml_loader import read_toml
 
 SHIPPED = task_file("beam_insertion")
@@ -121,3 +129,89 @@ def test_a_setting_that_applied_to_no_step_is_replaced() -> None:
     assert "beta [1, 1, 1, 1, 1, 1]" in b.describe() and "beta" not in a.describe()
     d = FmaSetting(9, "separate", np.array([[1e-3] * 6, [2e-3] * 6]), np.full(6, np.nan), "model/-")
     assert "left [0.001," in d.describe() and "right [0.002," in d.describe()
+
+
+# ---------------------------------------------------------------------------- in contact
+def _parse_force(fields: dict[str, Any]) -> Any:
+    data = copy.deepcopy(read_toml(SHIPPED, TaskScriptError, "task script"))
+    insert = next(p for p in data["phase"] if p["kind"] == "force")
+    for key in ("differential", "differential_margin"):
+        insert.pop(key, None)
+    insert.update(fields)
+    return parse_beam_task(data, base_dir=SHIPPED.parent)
+
+
+@pytest.mark.parametrize(("fields", "field", "words"), [
+    ({"differential": "contacts"}, "phase[5].differential", "'contact'"),
+    ({"differential": 0.25, "differential_margin": 0.5}, "phase[5].differential_margin", "'contact' only"),
+    ({"differential_margin": 0.5}, "phase[5].differential_margin", "'contact' only"),
+    ({"differential": "contact", "differential_margin": 1.5}, "phase[5].differential_margin", "1"),
+    ({"differential": "contact", "differential_margin": 0.0}, "phase[5].differential_margin", "margin"),
+    ({"differential": [0.2, 0.2, 1.1, 0.2, 0.2, 0.2]}, "phase[5].differential", "[0, 1]"),
+])
+def test_bad_force_phase_differentials_name_the_field(fields: dict[str, Any], field: str, words: str) -> None:
+    assert [p.kind for p in load_beam_task(SHIPPED).phases].index("force") == 5  # the fields name phase[5]
+    with pytest.raises(TaskScriptError) as info:
+        _parse_force(fields)
+    print(f"{field}: {info.value}")
+    assert info.value.field == field and field in str(info.value) and words in str(info.value)
+
+
+def _insert(fields: dict[str, Any]) -> Any:
+    return next(p for p in _parse_force(fields).phases if p.kind == "force")
+
+
+def test_good_force_phase_differentials() -> None:
+    insert = _insert({"differential": "contact"})
+    assert insert.contact_margin == CONTACT_MARGIN and insert.differential is None
+    insert = _insert({"differential": "contact", "differential_margin": 0.3})
+    assert insert.contact_margin == 0.3
+    insert = _insert({"differential": 0.2})
+    assert insert.contact_margin is None and insert.differential == (0.2,) * 6
+    insert = _insert({})
+    assert insert.contact_margin is None and insert.differential is None  # the task's [fma] factor
+
+
+def test_contact_chain_stiffness_is_each_arms_servos_per_period() -> None:
+    """``k_d = max_i diag(K_i)`` with ``K_i`` the arm's servo stiffness at ``kp + kd / dt`` (closed form)."""
+    run = BeamInsertion(load_beam_task(SHIPPED), video=False)
+    run.loop.start()
+    run.move_mrf("mid")
+    kp, kd, dt = servo_gains(run), servo_derivative_gains(run), run.dt
+    per_arm = [np.diag(servo_stiffness([a], [p + d / dt])[0]) for a, p, d in zip(run.arms, kp, kd, strict=True)]
+    k_d = contact_chain_stiffness(run.arms, kp, kd, dt)
+    np.testing.assert_array_equal(k_d, np.maximum(*per_arm))
+    # no derivative action: the static stiffness of the stiffer arm; and K(kp + kd/dt) > K(kp) on every axis
+    static = contact_chain_stiffness(run.arms, kp, [np.zeros_like(d) for d in kd], dt)
+    np.testing.assert_array_equal(static, np.maximum(*[np.diag(servo_stiffness([a], [p])[0])
+                                                       for a, p in zip(run.arms, kp, strict=True)]))
+    assert np.all(k_d > 5.0 * static)  # the Panda's kd / kp is 0.025-0.05 s against dt = 4 ms
+    # stiffness is linear in the gains: doubling kp and kd doubles it (to rounding)
+    np.testing.assert_allclose(contact_chain_stiffness(run.arms, [2 * p for p in kp], [2 * d for d in kd], dt),
+                               2 * k_d, rtol=1e-9)
+    with pytest.raises(InputShapeError, match="derivative servo gains"):
+        contact_chain_stiffness(run.arms, kp, [kd[0][:3], kd[1]], dt)
+    with pytest.raises(InputShapeError, match=">= 0"):
+        contact_chain_stiffness(run.arms, kp, [-kd[0], kd[1]], dt)
+    with pytest.raises(InvalidParameterError, match="dt"):
+        contact_chain_stiffness(run.arms, kp, kd, 0.0)
+
+
+def test_contact_beta_puts_the_loop_at_the_margin_of_its_stable_bound() -> None:
+    """``beta = min(1, m L_stable / (2 K_F k_d dt))`` per axis, the phase records it as the contact model's."""
+    task = load_beam_task(SHIPPED)
+    run = BeamInsertion(task, video=False)
+    run.loop.start()
+    run.move_mrf("mid")
+    gains = margin_gains(run, 0.5)
+    k_d = contact_chain_stiffness(run.arms, servo_gains(run), servo_derivative_gains(run), run.dt)
+    l_stable = ForceLoopModel(run.dt).stable_gain_bound()
+    beta = contact_differential(run, gains, 0.5)
+    np.testing.assert_allclose(beta, np.minimum(1.0, 0.5 * l_stable / (2 * gains * k_d * run.dt)), rtol=1e-12)
+    assert np.all((beta > 0.0) & (beta < 1.0))
+    # at beta the in-contact loop gain is exactly half the stable bound
+    np.testing.assert_allclose(2 * beta * gains * k_d * run.dt, 0.5 * l_stable, rtol=1e-12)
+    # tiny gains: no bound binds, beta = 1
+    np.testing.assert_array_equal(contact_differential(run, np.full(6, 1e-9), 0.5), np.ones(6))
+    insert = next(p for p in task.phases if p.kind == "force")
+    assert insert.contact_margin == 0.5  # the shipped insertion uses it

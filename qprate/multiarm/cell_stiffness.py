@@ -104,6 +104,44 @@ def closed_chain_model(k_ser: np.ndarray) -> np.ndarray:
         raise InputShapeError(f"k_ser must be (6, 6) finite numbers (two arms' series stiffness); got shape {k.shape}")
     return CLOSED_CHAIN_FACTOR * np.diag(k).copy()
 
+def contact_chain_stiffness(arms: Sequence[Any], kp: Sequence[np.ndarray], kd: Sequence[np.ndarray],
+                            dt: float) -> np.ndarray:
+    """``(6,)`` per MRF axis the stiffness the differential loop meets with the payload in contact.
+
+    With the payload held in its contact (a beam in its sockets), one arm's differential correction
+    pushes against a rigid environment: the contact and the other arms. Only that arm's own servos
+    give, and within one control period they give less than their proportional gains say: the
+    plant's servo law (``docs/plant.md``) feeds the slope of the interpolated reference to its
+    derivative term, so a reference step ``dq`` spread over the period ``dt`` meets the torque
+    ``(kp + kd / dt) dq`` at once. Per arm the stiffness at the MRF is ``K_i`` of
+    :func:`servo_stiffness` with the gains ``kp_i + kd_i / dt``; the loop model takes the largest
+    over the arms, per axis: ``k_d,j = max_i (K_i)_jj`` (``docs/stability.md``, "In contact").
+
+    Args:
+        arms: the arms, updated, sharing one MRF.
+        kp: per arm the ``(nv,)`` proportional servo gains [N m/rad], > 0.
+        kd: per arm the ``(nv,)`` derivative servo gains [N m s/rad], >= 0.
+        dt: control period [s], > 0.
+
+    Returns:
+        ``k_d`` [N/m x3, N m/rad x3].
+
+    Raises:
+        InputShapeError: a gain vector of the wrong length, or a gain out of range.
+        InvalidParameterError: ``dt`` not > 0.
+    """
+    period = positive_scalar(dt, "dt")
+    out = np.zeros(6)
+    for arm, p, d in zip(arms, kp, kd, strict=True):
+        d = np.asarray(d, dtype=float)
+        if d.shape != (arm.nv,) or not np.all(np.isfinite(d)) or np.any(d < 0):
+            raise InputShapeError(f"derivative servo gains of {arm.name!r} must be {arm.nv} numbers >= 0 "
+                                  f"[N m s/rad]; got {d}")
+        k_i, _ = servo_stiffness([arm], [np.asarray(p, dtype=float) + d / period])
+        np.maximum(out, np.diag(k_i), out=out)
+    return out
+
+
 class CellStiffness:
     """The contact and closed-chain stiffness of a two-arm cell, estimated online (module doc).
 

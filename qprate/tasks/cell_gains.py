@@ -17,6 +17,13 @@ every bound is the monotone one.
   (:func:`~qprate.multiarm.cell_stiffness.closed_chain_model`), and
   ``beta_j = min(1, margin L_mono / (n / (n - 1) K_F,j k_cc,j dt))``
   (:func:`model_differential`).
+* **Joint mode, in contact** (a force phase with ``differential = "contact"``). With the beam
+  held in its sockets, one arm's differential correction meets a rigid environment, the contact
+  and the other arm; its own servos give, within one period, as ``kp + kd / dt``
+  (:func:`~qprate.multiarm.cell_stiffness.contact_chain_stiffness`), so
+  ``beta_j = min(1, margin L_stable / (n / (n - 1) K_F,j k_d,j dt))`` at the **stable** bound
+  (:func:`contact_differential`; the loop may overshoot, the internal force it moves is not the
+  contact's, but it must not ring).
 * **Separate mode.** No closed chain: each arm's FMA is a contact loop of its own
   (``K_c = K_F``), against at most its own servos' stiffness ``K_i`` at its MRF (its grasp
   frame), so ``K_F,i,j = margin L_mono / (K_i,jj dt)`` (:func:`separate_margin_gains`).
@@ -32,7 +39,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..multiarm.cell_stiffness import closed_chain_model, servo_stiffness
+from ..multiarm.cell_stiffness import closed_chain_model, contact_chain_stiffness, servo_stiffness
 from ..safety.loop_model import ForceLoopModel, differential_for_stiffness, gain_for_stiffness
 from .cell_report import FmaSetting
 from .cell_script import PhaseSpec
@@ -84,6 +91,23 @@ def model_differential(run: BeamInsertion, gains: np.ndarray, margin: float) -> 
                                       arms=len(run.arms))
 
 
+def servo_derivative_gains(run: BeamInsertion) -> list[np.ndarray]:
+    """Per arm the ``(nv,)`` derivative gains of its joints' servos on the plant [N m s/rad]."""
+    return [run.plant.gains.kd[run.plant.joint_index(a)] for a in run.arms]
+
+
+def contact_differential(run: BeamInsertion, gains: np.ndarray, margin: float) -> np.ndarray:
+    """``(6,)`` ``beta`` per MRF axis putting the in-contact differential loop of ``gains`` at ``margin`` (module doc).
+
+    Args:
+        run: the cell task, in joint mode, with the MRF where the phase runs it.
+        gains: ``(6,)`` the arms' FMA gains ``K_F`` [m/(N s) x3, 1/(N m s) x3].
+        margin: fraction of the loop's stable bound, in ``(0, 1]``.
+    """
+    k_d = contact_chain_stiffness(run.arms, servo_gains(run), servo_derivative_gains(run), run.dt)
+    return differential_for_stiffness(gains, k_d, loop_model(run.dt), margin, bound="stable", arms=len(run.arms))
+
+
 def phase_setting(run: BeamInsertion, spec: PhaseSpec) -> FmaSetting:
     """The FMA setting of phase ``spec`` in the cell's current mode, from the log's next step on.
 
@@ -121,11 +145,13 @@ def differential(run: BeamInsertion, gains: np.ndarray) -> tuple[np.ndarray, str
 
 
 __all__ = [
+    "contact_differential",
     "differential",
     "loop_model",
     "margin_gains",
     "model_differential",
     "phase_setting",
     "separate_margin_gains",
+    "servo_derivative_gains",
     "servo_gains",
 ]

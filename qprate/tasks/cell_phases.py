@@ -57,7 +57,7 @@ from ..multiarm.fma_split import FmaSplit
 from ..multiarm.plant_loop import SeparateMotion, SharedMotion, hold, minimum_jerk
 from ..safety.loop_model import GainSchedule
 from ..sources.joystick import JoystickSource, trace_from_segments
-from .cell_gains import differential, loop_model, margin_gains
+from .cell_gains import contact_differential, differential, loop_model, margin_gains
 from .cell_report import FmaSetting, PhaseReport
 from .cell_script import JoystickScript, PhaseSpec
 from .cell_vision import vision_phase
@@ -249,7 +249,9 @@ def force_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -
     saved_split = loop.fma_split
     gains = np.array(spec.gains) if spec.margin is None else margin_gains(run, spec.margin)
     rep.force_gains = gains.copy()
-    if spec.differential is None:
+    if spec.contact_margin is not None:  # the in-contact loop model (docs/stability.md, "In contact")
+        beta, how = contact_differential(run, gains, spec.contact_margin), "contact"
+    elif spec.differential is None:
         beta, how = differential(run, gains)  # the task's factor, or the model's for these gains
     else:
         beta, how = np.array(spec.differential), "script"

@@ -28,7 +28,8 @@ class FmaSetting:
         differential: ``(6,)`` the factor ``beta`` of the differential correction per MRF axis
             (joint mode; nan in separate mode).
         source: ``"model"`` (from the task's margin, ``docs/stability.md``) or ``"script"`` (the numbers
-            of the task script), for the gains and the factor: e.g. ``"model/model"``.
+            of the task script), for the gains and the factor: e.g. ``"model/model"``; a force phase's
+            factor from the in-contact loop model is ``"contact"`` (``"model/contact"``).
     """
 
     step: int

@@ -53,6 +53,7 @@ from ..toml_loader import (
     field_error,
     read_toml,
 )
+from .fma_fields import fma_gains_field, fma_table, force_differential_fields, force_gains_field
 
 _PIXELS = (1, 8192)  # image width and height [px]
 INT_MAX = 2**31 - 1
@@ -131,6 +132,9 @@ class PhaseSpec:
         differential: force: ``(6,)`` factor of the arms' differential FMA correction per MRF axis, in
             [0, 1] (:class:`~qprate.multiarm.fma_split.FmaSplit`), or None for the task's ``[fma] differential``
             (``"model"``: from the closed-chain loop model for this phase's gains, :mod:`qprate.tasks.cell_gains`).
+        contact_margin: force: with ``differential = "contact"``, the fraction of the in-contact
+            differential loop's stable bound ``beta`` is chosen at (``differential_margin``;
+            :func:`~qprate.tasks.cell_gains.contact_differential`); None otherwise.
         joystick: position phase: the operator's scripted stick, or None.
         arm: vision phase: index of the arm whose camera and beam end are used.
         marker_id: vision phase: the ArUco id its detector looks for.
@@ -193,6 +197,7 @@ class PhaseSpec:
     max_angle: float = np.deg2rad(1.0)
     differential: tuple[float, ...] | None = None
     margin: float | None = None
+    contact_margin: float | None = None
 
 
 @dataclass(frozen=True)
@@ -324,7 +329,7 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
                         float(np.deg2rad(start.number("perturbation_angle_deg", 0.0, nonnegative=True))))
         start.finish()
         fma = top.table("fma", False) or _Table({}, "fma")
-        fma_gains, fma_margin, fma_differential, fma_differential_margin = _fma(fma)
+        fma_gains, fma_margin, fma_differential, fma_differential_margin = fma_table(fma)
         fma.finish()
         cam = top.table("camera", False) or _Table({}, "camera")
         cam_size = (cam.integer("width", 640, _PIXELS), cam.integer("height", 480, _PIXELS))
@@ -443,80 +448,8 @@ def _arm_goals(value: Any, where: str) -> tuple[ArmGoal | None, ...]:
     return tuple(goals)
 
 
-def _force_gains(t: _Table, where: str) -> tuple[float, ...]:
-    """A force phase's ``gains``, or none when it names a ``margin`` (one of the two is required)."""
-    has_gains, has_margin = "gains" in t.data, "margin" in t.data
-    if has_gains == has_margin:
-        raise field_error(where + (".margin" if has_margin else ".gains"),
-                          "a force phase needs either gains (K_F, 6 numbers) or margin (the fraction of the "
-                          "force loop's monotone bound its gains are chosen at, in (0, 1]; docs/stability.md), "
-                          "not both" if has_margin else "is required unless the phase names a margin")
-    if has_margin:
-        t.seen.add("gains")
-        return ()
-    return _tuple(t.vector("gains", 6, scalar_ok=True))
-
-
 def _optional(value: float | None) -> float:
     return math.inf if value is None else float(value)
-
-
-def _differential(t: _Table, default: tuple[float, ...] | None = (1.0,) * 6) -> tuple[float, ...] | None:
-    if "differential" not in t.data:
-        t.seen.add("differential")
-        return default
-    beta = _tuple(t.vector("differential", 6, scalar_ok=True))
-    if any(not 0.0 <= b <= 1.0 for b in beta):
-        raise field_error(t._name("differential"), f"must be in [0, 1] on every axis; got {list(beta)}")
-    return beta
-
-
-#: ``[fma] gains`` when the table names neither gains nor a margin [m/(N s) x3, 1/(N m s) x3].
-DEFAULT_FMA_GAINS: tuple[float, ...] = (0.002, 0.002, 0.002, 0.01, 0.01, 0.01)
-#: The value of ``[fma] differential`` that takes ``beta`` from the closed-chain loop model.
-MODEL = "model"
-
-
-def _fma(t: _Table) -> tuple[tuple[float, ...], float | None, tuple[float, ...] | None, float | None]:
-    """``[fma]``: ``(gains or (), margin or None, differential or None for the model, differential_margin)``."""
-    if "gains" in t.data and "margin" in t.data:
-        raise field_error("fma.margin", "and fma.gains are exclusive: give either gains (K_F, 6 numbers) or margin "
-                                        "(the fraction of the contact loop's monotone bound the gains are chosen at, "
-                                        "in (0, 1]; docs/stability.md), not both")
-    margin = t.optional_number("margin", positive=True, maximum=1.0)
-    gains: tuple[float, ...] = ()
-    if margin is None:
-        gains = _tuple(t.vector("gains", 6, DEFAULT_FMA_GAINS, scalar_ok=True))
-        if min(gains) < 0.0:
-            raise field_error("fma.gains", f"must be >= 0 on every axis; got {list(gains)}")
-    else:
-        t.seen.add("gains")
-    raw = t.data.get("differential")
-    model = isinstance(raw, str)
-    if model and raw != MODEL:
-        raise field_error("fma.differential", f"= {raw!r}: must be {MODEL!r} (beta from the closed-chain loop "
-                                              "model) or 6 numbers in [0, 1] (a scalar for all axes)")
-    if model:
-        t.seen.add("differential")
-    differential = None if model else _differential(t)
-    d_margin = t.optional_number("differential_margin", positive=True, maximum=1.0)
-    if d_margin is not None and not model:
-        raise field_error("fma.differential_margin", f"is for differential = {MODEL!r} only; with numbers for "
-                                                     "differential leave it out")
-    if model and margin is None and d_margin is None:
-        raise field_error("fma.differential", f"= {MODEL!r} needs a margin: give [fma] margin or [fma] "
-                                              "differential_margin (in (0, 1])")
-    return gains, margin, differential, d_margin
-
-
-def _fma_gains(t: _Table) -> tuple[float, ...] | None:
-    if "fma_gains" not in t.data:
-        t.seen.add("fma_gains")
-        return None
-    gains = _tuple(t.vector("fma_gains", 6, scalar_ok=True))
-    if min(gains) < 0.0:
-        raise field_error(t._name("fma_gains"), f"must be >= 0 on every axis; got {list(gains)}")
-    return gains
 
 
 def _position_phase(t: _Table, where: str, common: dict[str, Any]) -> PhaseSpec:
@@ -525,7 +458,7 @@ def _position_phase(t: _Table, where: str, common: dict[str, Any]) -> PhaseSpec:
             "gains": _tuple(t.vector("gains", 6, scalar_ok=True)),
             "position_tolerance": t.number("position_tolerance", positive=True),
             "angle_tolerance": float(np.deg2rad(t.number("angle_tolerance_deg", positive=True))),
-            "fma": t.boolean("fma", True), "fma_gains": _fma_gains(t)}
+            "fma": t.boolean("fma", True), "fma_gains": fma_gains_field(t)}
     if motion == "joint":
         if "goals" in t.data:
             raise field_error(where + ".goals", "gives per-arm goals, which are for motion = 'separate'; a joint "
@@ -547,7 +480,7 @@ def _action_phase(t: _Table, where: str, name: str, kind: str) -> PhaseSpec:
             raise field_error(f"{where}.{key}", f"is not allowed: a {kind} phase has no {key}; it lasts {lasts} "
                                                 "seconds")
     fma = t.boolean("fma", True)
-    fma_gains = _fma_gains(t)
+    fma_gains = fma_gains_field(t)
     gains = _tuple(t.vector("gains", 6, [2.0] * 6, scalar_ok=True))
     ramp_key = "unload" if kind == "release" else "load"
     ramp = t.number(ramp_key, 0.5, nonnegative=True, maximum=DURATION_MAX)
@@ -607,12 +540,12 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
         spec = PhaseSpec(**common, force=t.number("force", positive=True),
                          threshold=t.number("threshold", positive=True),
                          direction=_tuple(direction / norm),  # type: ignore[arg-type]
-                         gains=_force_gains(t, where),
+                         gains=force_gains_field(t, where),
                          margin=t.optional_number("margin", positive=True, maximum=1.0),
                          depth_tolerance=t.number("depth_tolerance", positive=True),
                          max_linear=_optional(t.optional_number("max_speed", positive=True)),
                          max_angular=_optional(t.optional_number("max_angular_speed", positive=True)),
-                         differential=_differential(t, None))
+                         **force_differential_fields(t, where))
     t.finish()
     return spec
 
