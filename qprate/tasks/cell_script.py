@@ -11,7 +11,8 @@ format in ``problems/README.md``, "Beam insertion task") gives the beam's nomina
   pose feedback ``K_P = gains`` [1/s] and optionally a scripted operator joystick;
 * ``position`` with ``motion = "separate"``: every arm's grasp frame to its own goal
   (:class:`ArmGoal`, relative to its grasp pose or in World);
-* ``vision``: the named arm's wrist camera servoed to a stored reference image of a marker;
+* ``vision``: the named arm's beam end (or wrist camera) servoed to a stored reference image of
+  a marker; with ``arm = "both"`` both beam ends at once, each seen by its own arm's camera;
 * ``force``: a commanded insertion force [N] along ``direction`` (MRF axes) until the sensed
   insertion force passes ``threshold`` [N];
 * ``release`` / ``grasp``: hand the beam's weight to its supports and open the welds / check the
@@ -61,6 +62,8 @@ INT_MAX = 2**31 - 1
 CELL_KINDS: tuple[str, ...] = ("position", "vision", "force", "release", "grasp")
 #: Motions of a position phase (``motion`` field).
 MOTIONS: tuple[str, ...] = ("joint", "separate")
+#: ``arm`` of a vision phase that servoes both beam ends at once (:mod:`qprate.tasks.cell_vision`).
+BOTH_ARMS = "both"
 
 
 # ---------------------------------------------------------------------------- the validated task
@@ -110,6 +113,24 @@ class ArmGoal:
 
 
 @dataclass(frozen=True)
+class VisionEnd:
+    """One beam end of a vision phase over both ends (``arm = "both"``).
+
+    Attributes:
+        arm: index of the arm (order of ``ARM_NAMES``) whose wrist camera sees the end; end A
+            is the left arm's (0), end B the right arm's (1).
+        marker_id: the ArUco id of the node's marker that camera sees.
+        beam_marker_id: the ArUco id of the beam's own marker near that end.
+        reference: path of the end's stored reference image.
+    """
+
+    arm: int
+    marker_id: int
+    beam_marker_id: int
+    reference: Path
+
+
+@dataclass(frozen=True)
 class PhaseSpec:
     """One phase of a beam cell task (see the module doc and ``problems/README.md``).
 
@@ -138,6 +159,9 @@ class PhaseSpec:
             relative to the node's marker (:mod:`qprate.tasks.cell_vision`); None: the wrist
             camera is servoed to the stored view.
         reference: vision phase: path of the stored reference image.
+        ends: vision phase with ``arm = "both"``: per beam end (A, B) its :class:`VisionEnd`;
+            the phase servoes both ends at once (:mod:`qprate.tasks.cell_vision`), and ``arm``,
+            ``marker_id``, ``beam_marker_id``, ``reference`` repeat end A's. Empty: one arm's phase.
         force: force phase: commanded insertion force [N] along ``direction``.
         threshold: force phase: insertion force that ends the phase [N].
         direction: force phase: (3,) unit insertion direction in MRF axes.
@@ -175,6 +199,7 @@ class PhaseSpec:
     marker_id: int = 1
     beam_marker_id: int | None = None
     reference: Path | None = None
+    ends: tuple[VisionEnd, ...] = ()
     force: float = 0.0
     threshold: float = 0.0
     direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
@@ -504,6 +529,56 @@ def _action_phase(t: _Table, where: str, name: str, kind: str) -> PhaseSpec:
                      max_angle=float(np.deg2rad(t.number("max_angle_deg", 1.0, positive=True))))
 
 
+def _vision_reference(t: _Table, key: str, where: str, folder: Path) -> Path:
+    ref = folder / t.string(key)
+    if not ref.is_file():
+        raise field_error(f"{where}.{key}", f"names no image file ({str(ref)!r}); run "
+                                            "problems/make_beam_insertion_assets.py")
+    return ref
+
+
+def _vision_end(t: _Table, where: str, folder: Path, i: int) -> VisionEnd:
+    """End ``i`` of a vision phase with ``arm = "both"``: item ``i`` of its marker_id, beam_marker_id, reference."""
+    item: dict[str, Any] = {}
+    for key in ("marker_id", "beam_marker_id", "reference"):
+        raw = t.raw(key, True)
+        if not isinstance(raw, list) or len(raw) != 2:
+            what = "image files" if key == "reference" else "integers >= 0"
+            raise field_error(f"{where}.{key}", f"must be a list of two {what} (end A, end B) with arm = 'both'; "
+                                                f"got {raw!r:.60}")
+        item[f"{key}[{i}]"] = raw[i]
+    e = _Table(item, where)
+    marker_id = e.integer(f"marker_id[{i}]", 0, (0, INT_MAX))
+    beam_marker = e.integer(f"beam_marker_id[{i}]", 0, (0, INT_MAX))
+    if beam_marker == marker_id:
+        raise field_error(f"{where}.beam_marker_id[{i}]", f"= {beam_marker} is the node's marker_id[{i}]; the "
+                                                          "beam's marker must have another id")
+    return VisionEnd(i, marker_id, beam_marker, _vision_reference(e, f"reference[{i}]", where, folder))
+
+
+def _vision_phase(t: _Table, where: str, common: dict[str, Any], folder: Path) -> PhaseSpec:
+    """A vision phase: one arm's camera and beam end (``arm = "left"`` / ``"right"``) or both ends (``"both"``)."""
+    arm = t.string("arm", choices=(*ARM_NAMES, BOTH_ARMS))
+    if arm == BOTH_ARMS:
+        ends = tuple(_vision_end(t, where, folder, i) for i in range(len(ARM_NAMES)))
+        single: dict[str, Any] = {"arm": 0, "marker_id": ends[0].marker_id, "beam_marker_id": ends[0].beam_marker_id,
+                                  "reference": ends[0].reference, "ends": ends}
+    else:
+        ref = _vision_reference(t, "reference", where, folder)
+        marker_id = int(t.number("marker_id", nonnegative=True, maximum=INT_MAX))
+        beam_marker = None if "beam_marker_id" not in t.data else t.integer("beam_marker_id", 0, (0, INT_MAX))
+        if beam_marker == marker_id:
+            raise field_error(where + ".beam_marker_id", f"= {beam_marker} is the node's marker_id; the beam's "
+                                                         "marker must have another id")
+        single = {"arm": ARM_NAMES.index(arm), "marker_id": marker_id, "beam_marker_id": beam_marker,
+                  "reference": ref}
+    return PhaseSpec(**common, **single, gains=_tuple(t.vector("gains", 6, scalar_ok=True)),
+                     max_linear=t.number("max_linear", positive=True),
+                     max_angular=t.number("max_angular", positive=True),
+                     position_tolerance=t.number("position_tolerance", positive=True),
+                     angle_tolerance=float(np.deg2rad(t.number("angle_tolerance_deg", positive=True))))
+
+
 def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
     t = _Table(value, where)
     name = t.string("name")
@@ -518,22 +593,7 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
     if kind == "position":
         spec = _position_phase(t, where, common)
     elif kind == "vision":
-        arm = t.string("arm", choices=ARM_NAMES)
-        ref = folder / t.string("reference")
-        if not ref.is_file():
-            raise field_error(where + ".reference", f"names no image file ({str(ref)!r}); run "
-                                                    "problems/tasks/make_beam_insertion_assets.py")
-        marker_id = int(t.number("marker_id", nonnegative=True, maximum=INT_MAX))
-        beam_marker = None if "beam_marker_id" not in t.data else t.integer("beam_marker_id", 0, (0, INT_MAX))
-        if beam_marker == marker_id:
-            raise field_error(where + ".beam_marker_id", f"= {beam_marker} is the node's marker_id; the beam's "
-                                                         "marker must have another id")
-        spec = PhaseSpec(**common, arm=ARM_NAMES.index(arm), marker_id=marker_id, beam_marker_id=beam_marker,
-                         reference=ref, gains=_tuple(t.vector("gains", 6, scalar_ok=True)),
-                         max_linear=t.number("max_linear", positive=True),
-                         max_angular=t.number("max_angular", positive=True),
-                         position_tolerance=t.number("position_tolerance", positive=True),
-                         angle_tolerance=float(np.deg2rad(t.number("angle_tolerance_deg", positive=True))))
+        spec = _vision_phase(t, where, common, folder)
     else:  # force
         direction = t.vector("direction", 3, (0.0, 0.0, -1.0))
         norm = float(np.linalg.norm(direction))
@@ -553,12 +613,14 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
 
 
 __all__ = [
+    "BOTH_ARMS",
     "CELL_KINDS",
     "MOTIONS",
     "ArmGoal",
     "BeamTask",
     "JoystickScript",
     "PhaseSpec",
+    "VisionEnd",
     "cell_kind",
     "load_beam_task",
     "parse_beam_task",

@@ -26,6 +26,7 @@ sites ``beam/marker_end_a`` / ``beam/marker_end_b`` of ``qprate/data/models/scen
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -35,10 +36,11 @@ from ..errors import TargetNotFoundError, TaskScriptError
 from ..multiarm.beam_insertion import ARM_NAMES, MARKER_LENGTH, MRF_POINTS, load_image
 from ..multiarm.beam_scene import PREFIXES
 from ..sim.camera import Camera
+from ..sources.beam_ends_vision import BeamEndsVisionSource
 from ..sources.relative_vision import RelativeVisionSource
 from ..sources.vision import MarkerDetector, VisionSource
 from .cell_report import PhaseReport
-from .cell_script import PhaseSpec
+from .cell_script import PhaseSpec, VisionEnd
 from .phases import Hold
 
 if TYPE_CHECKING:
@@ -55,10 +57,14 @@ BEAM_MARKERS: dict[int, pin.SE3] = {
 }
 #: The beam's marker ids in the order of the arms (end A, end B).
 BEAM_MARKER_IDS = (3, 4)
+#: The MRF points of the beam ends, in the order of the arms (:data:`~qprate.multiarm.beam_insertion.MRF_POINTS`).
+END_POINTS = ("end_a", "end_b")
+#: The MRF point of a phase over both ends: the top-face centre, between the ends.
+MRF_POINT = "mid"
 
 
-def reference_image(run: BeamInsertion, spec: PhaseSpec, camera: Camera) -> np.ndarray:
-    """The stored ``(H, W, 3)`` uint8 RGB view of a vision phase (read once per arm and file).
+def reference_image(run: BeamInsertion, spec: PhaseSpec | VisionEnd, camera: Camera) -> np.ndarray:
+    """The stored ``(H, W, 3)`` uint8 RGB view of a vision phase, or of one end of it (read once per arm and file).
 
     Raises:
         TaskScriptError: the image is missing, or its size is not the camera's.
@@ -73,6 +79,14 @@ def reference_image(run: BeamInsertion, spec: PhaseSpec, camera: Camera) -> np.n
                                   f"{camera.intrinsics.width} x {camera.intrinsics.height}", "camera")
         run.references[key] = image
     return run.references[key]
+
+
+def _beam_marker(marker_id: int, field: str) -> pin.SE3:
+    """``B_T_M`` of the beam's marker ``marker_id`` (:data:`BEAM_MARKERS`); TaskScriptError naming ``field`` if none."""
+    if marker_id not in BEAM_MARKERS:
+        ids = ", ".join(f"{m} (end {'AB'[k]})" for k, m in enumerate(BEAM_MARKER_IDS))
+        raise TaskScriptError(f"beam_marker_id {marker_id} is no marker of the beam; its markers are {ids}", field)
+    return BEAM_MARKERS[marker_id]
 
 
 def vision_source(spec: PhaseSpec, camera: Camera, period: float) -> VisionSource | RelativeVisionSource:
@@ -93,20 +107,50 @@ def vision_source(spec: PhaseSpec, camera: Camera, period: float) -> VisionSourc
                               "name": f"vision_{ARM_NAMES[i]}"}
     if spec.beam_marker_id is None:
         return VisionSource(np.array(spec.gains), lens=f"{PREFIXES[i]}camera", detector=node, **common)
-    if spec.beam_marker_id not in BEAM_MARKERS:
-        ids = ", ".join(f"{m} (end {'AB'[k]})" for k, m in enumerate(BEAM_MARKER_IDS))
-        raise TaskScriptError(f"beam_marker_id {spec.beam_marker_id} is no marker of the beam; its markers are {ids}",
-                              f"phase.{spec.name}.beam_marker_id")
-    end = MRF_POINTS[("end_a", "end_b")[i]]
+    beam_T_marker = _beam_marker(spec.beam_marker_id, f"phase.{spec.name}.beam_marker_id")
+    end = MRF_POINTS[END_POINTS[i]]
     return RelativeVisionSource(np.array(spec.gains), target=node,
                                 marker=MarkerDetector(BEAM_MARKER_LENGTH, marker_id=spec.beam_marker_id),
-                                marker_T_mrf=BEAM_MARKERS[spec.beam_marker_id].actInv(end), **common)
+                                marker_T_mrf=beam_T_marker.actInv(end), **common)
+
+
+def ends_source(spec: PhaseSpec, cameras: Sequence[Camera], period: float) -> BeamEndsVisionSource:
+    """The source of a vision phase over both ends: both beam ends to their nodes, one twist of the MRF at ``mid``.
+
+    End ``i`` of ``spec.ends`` is end A / B (:data:`END_POINTS`), seen by ``cameras[i]``; the
+    MRF is :data:`MRF_POINT` (beam axes), so both ends' errors are rotated to the beam's axes.
+
+    Args:
+        spec: the vision phase (``arm = "both"``).
+        cameras: the ends' wrist cameras.
+        period: time between images [s] (a measurement is stale after 2.5 of them).
+
+    Raises:
+        TaskScriptError: a ``beam_marker_id`` is no marker of the beam (:data:`BEAM_MARKERS`).
+    """
+    mrf = MRF_POINTS[MRF_POINT]
+    marker_T_ends, mrf_T_ends = [], []
+    for k, e in enumerate(spec.ends):
+        end = MRF_POINTS[END_POINTS[k]]
+        marker_T_ends.append(_beam_marker(e.beam_marker_id, f"phase.{spec.name}.beam_marker_id[{k}]").actInv(end))
+        mrf_T_ends.append(mrf.actInv(end))
+    return BeamEndsVisionSource(
+        np.array(spec.gains), targets=[MarkerDetector(MARKER_LENGTH, marker_id=e.marker_id) for e in spec.ends],
+        markers=[MarkerDetector(BEAM_MARKER_LENGTH, marker_id=e.beam_marker_id) for e in spec.ends],
+        marker_T_ends=marker_T_ends, mrf_T_ends=mrf_T_ends, intrinsics=[c.intrinsics for c in cameras],
+        max_linear=spec.max_linear, max_angular=spec.max_angular, timeout=2.5 * period, name="vision_ends")
 
 
 def vision_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
-    """The MRF at the arm's beam end; the beam end (or the wrist camera) servoed to the stored view of its node."""
+    """The MRF at the arm's beam end; the beam end (or the wrist camera) servoed to the stored view of its node.
+
+    A phase over both ends (``spec.ends``) runs :func:`ends_phase` instead.
+    """
+    if spec.ends:
+        ends_phase(run, k, spec, rep)
+        return
     i = spec.arm
-    run.move_mrf(("end_a", "end_b")[i])
+    run.move_mrf(END_POINTS[i])
     camera = run.camera(i)
     every = run.task.camera_every
     period = every * run.dt
@@ -162,5 +206,79 @@ def vision_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) 
                       f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
 
 
-__all__ = ["BEAM_MARKERS", "BEAM_MARKER_IDS", "BEAM_MARKER_LENGTH", "reference_image", "vision_phase",
-           "vision_source"]
+def ends_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
+    """The MRF at ``mid``; both beam ends servoed at once to their stored poses relative to their nodes (module doc).
+
+    Every ``camera.every`` steps both wrist cameras are rendered; done when both ends' errors are
+    within the tolerances in ``hold`` worth of consecutive image pairs. ``rep.images`` /
+    ``rep.detections`` count the images of both cameras; ``rep.control_error`` is the larger of
+    the ends' ``|e_p|`` [m] and of their ``|e_o|`` [rad].
+    """
+    run.move_mrf(MRF_POINT)
+    cameras = [run.camera(e.arm) for e in spec.ends]
+    every = run.task.camera_every
+    period = every * run.dt
+    source = ends_source(spec, cameras, period)
+    names = [f"marker ids {e.marker_id} and {e.beam_marker_id}" for e in spec.ends]
+    for i, (e, cam) in enumerate(zip(spec.ends, cameras, strict=True)):
+        try:
+            source.set_reference(i, reference_image(run, e, cam))
+        except TargetNotFoundError as exc:
+            raise TaskScriptError(f"reference image {str(e.reference)!r} does not show {names[i]}",
+                                  f"phase.{spec.name}.reference[{i}]") from exc
+    arm = run.arms[0]  # the shared MRF: any arm's
+    shared_buf = run.shared_buffer
+    err = [np.nan, np.nan]
+    found = [0, 0]
+
+    def shared(t: float, c: Any) -> np.ndarray:
+        source.contribution_into(arm, t, "crf", shared_buf)  # zero unless both ends have a valid measurement
+        return shared_buf
+
+    held_images = Hold(round(spec.hold / period))
+    for n in range(round(spec.timeout / run.dt)):
+        if n % every == 0:
+            seen = [source.set_image(i, cam.render(), t=run.plant.time) for i, cam in enumerate(cameras)]
+            rep.images += len(cameras)
+            rep.detections += sum(seen)
+            for i, s in enumerate(seen):
+                found[i] += s
+            ok = all(seen)
+            if ok:
+                errors = source.errors()
+                rigid = source.rigid_errors(errors)
+                err[0] = float(np.linalg.norm(rigid.ends, axis=1).max())
+                err[1] = float(np.linalg.norm(rigid.rotation))
+                rep.control_error = (err[0], err[1])
+                ok = err[0] < spec.position_tolerance and err[1] < spec.angle_tolerance
+            if held_images.update(ok):
+                rep.success = True
+                measured = np.linalg.norm(errors.reshape(2, 2, 3), axis=2)  # per end |e_p|, |e_o|
+                rep.reason = (f"both beam ends at their stored poses relative to marker ids "
+                              f"{spec.ends[0].marker_id} and {spec.ends[1].marker_id} within "
+                              f"{spec.position_tolerance * 1e3:.2f} mm / {np.rad2deg(spec.angle_tolerance):.2f} deg "
+                              f"({rep.detections}/{rep.images} images with their markers; measured errors A "
+                              f"{measured[0, 0] * 1e3:.2f} mm / {np.rad2deg(measured[0, 1]):.2f} deg, B "
+                              f"{measured[1, 0] * 1e3:.2f} mm / {np.rad2deg(measured[1, 1]):.2f} deg, of which "
+                              f"stretch {rigid.stretch * 1e3:+.2f} mm)")
+                return
+        run.step(shared, k, spec, vision_err=(err[0], err[1]))
+    cams = [f"{PREFIXES[e.arm]}camera" for e in spec.ends]
+    never = [i for i in range(len(cameras)) if found[i] == 0]
+    lost = [i for i in range(len(cameras)) if source.ends[i].target_lost]
+    if never:
+        i = never[0]
+        rep.reason = (f"target never found: none of the {rep.images // len(cameras)} images of {cams[i]} in "
+                      f"{spec.timeout:.2f} s showed {names[i]}")
+    elif lost:
+        i = lost[0]
+        rep.reason = (f"target lost: the last image of {cams[i]} did not show {names[i]} "
+                      f"({found[i]}/{rep.images // len(cameras)} images with them)")
+    else:
+        rep.reason = (f"not converged in {spec.timeout:.2f} s: the worse end's image error {err[0] * 1e3:.2f} mm / "
+                      f"{np.rad2deg(err[1]):.2f} deg (tolerance {spec.position_tolerance * 1e3:.2f} mm / "
+                      f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
+
+
+__all__ = ["BEAM_MARKERS", "BEAM_MARKER_IDS", "BEAM_MARKER_LENGTH", "END_POINTS", "MRF_POINT", "ends_phase",
+           "ends_source", "reference_image", "vision_phase", "vision_source"]
