@@ -162,7 +162,8 @@ class BeamEndsVisionSource(RateSource):
         clock: Clock = time.monotonic,
     ) -> None:
         tgt, mk = _pair(targets, "targets"), _pair(markers, "markers")
-        m_t_e, k = _pair(marker_T_ends, "marker_T_ends"), _pair(intrinsics, "intrinsics")
+        m_t_e = [checked_pose(p, f"marker_T_ends[{i}]") for i, p in enumerate(_pair(marker_T_ends, "marker_T_ends"))]
+        k = _pair(intrinsics, "intrinsics")
         c_t_e = [checked_pose(p, f"mrf_T_ends[{i}]") for i, p in enumerate(_pair(mrf_T_ends, "mrf_T_ends"))]
         span = c_t_e[1].translation - c_t_e[0].translation
         if np.linalg.norm(span) < MIN_SPAN:

@@ -117,10 +117,8 @@ class VisionEnd:
     """One beam end of a vision phase over both ends (``arm = "both"``).
 
     Attributes:
-        arm: index of the arm (order of ``ARM_NAMES``) whose wrist camera sees the end; end A
-            is the left arm's (0), end B the right arm's (1).
-        marker_id: the ArUco id of the node's marker that camera sees.
-        beam_marker_id: the ArUco id of the beam's own marker near that end.
+        arm: index of the arm (order of ``ARM_NAMES``) whose camera sees the end (end A: 0, end B: 1).
+        marker_id / beam_marker_id: ArUco ids of the node's marker and of the beam's marker near the end.
         reference: path of the end's stored reference image.
     """
 
@@ -537,30 +535,30 @@ def _vision_reference(t: _Table, key: str, where: str, folder: Path) -> Path:
     return ref
 
 
-def _vision_end(t: _Table, where: str, folder: Path, i: int) -> VisionEnd:
-    """End ``i`` of a vision phase with ``arm = "both"``: item ``i`` of its marker_id, beam_marker_id, reference."""
-    item: dict[str, Any] = {}
-    for key in ("marker_id", "beam_marker_id", "reference"):
-        raw = t.raw(key, True)
-        if not isinstance(raw, list) or len(raw) != 2:
+def _vision_ends(t: _Table, where: str, folder: Path) -> tuple[VisionEnd, ...]:
+    """The ends of a vision phase with ``arm = "both"``: item ``i`` of its marker_id, beam_marker_id, reference."""
+    lists = {key: t.raw(key, True) for key in ("marker_id", "beam_marker_id", "reference")}
+    for key, raw in lists.items():
+        if not isinstance(raw, list) or len(raw) != len(ARM_NAMES):
             what = "image files" if key == "reference" else "integers >= 0"
             raise field_error(f"{where}.{key}", f"must be a list of two {what} (end A, end B) with arm = 'both'; "
                                                 f"got {raw!r:.60}")
-        item[f"{key}[{i}]"] = raw[i]
-    e = _Table(item, where)
-    marker_id = e.integer(f"marker_id[{i}]", 0, (0, INT_MAX))
-    beam_marker = e.integer(f"beam_marker_id[{i}]", 0, (0, INT_MAX))
-    if beam_marker == marker_id:
-        raise field_error(f"{where}.beam_marker_id[{i}]", f"= {beam_marker} is the node's marker_id[{i}]; the "
-                                                          "beam's marker must have another id")
-    return VisionEnd(i, marker_id, beam_marker, _vision_reference(e, f"reference[{i}]", where, folder))
+    ends = []
+    for i in range(len(ARM_NAMES)):
+        e = _Table({f"{key}[{i}]": raw[i] for key, raw in lists.items()}, where)
+        marker_id, beam_marker = (e.integer(f"{key}[{i}]", 0, (0, INT_MAX)) for key in ("marker_id", "beam_marker_id"))
+        if beam_marker == marker_id:
+            raise field_error(f"{where}.beam_marker_id[{i}]", f"= {beam_marker} is the node's marker_id[{i}]; the "
+                                                              "beam's marker must have another id")
+        ends.append(VisionEnd(i, marker_id, beam_marker, _vision_reference(e, f"reference[{i}]", where, folder)))
+    return tuple(ends)
 
 
 def _vision_phase(t: _Table, where: str, common: dict[str, Any], folder: Path) -> PhaseSpec:
     """A vision phase: one arm's camera and beam end (``arm = "left"`` / ``"right"``) or both ends (``"both"``)."""
     arm = t.string("arm", choices=(*ARM_NAMES, BOTH_ARMS))
     if arm == BOTH_ARMS:
-        ends = tuple(_vision_end(t, where, folder, i) for i in range(len(ARM_NAMES)))
+        ends = _vision_ends(t, where, folder)
         single: dict[str, Any] = {"arm": 0, "marker_id": ends[0].marker_id, "beam_marker_id": ends[0].beam_marker_id,
                                   "reference": ends[0].reference, "ends": ends}
     else:

@@ -1,4 +1,4 @@
-"""The ``vision`` phase kind of the beam cell task: a beam end (or a wrist camera) servoed to a stored view of a node.
+"""The ``vision`` phase kind of the beam cell task: beam ends (or a wrist camera) servoed to stored views of the nodes.
 
 The MRF is moved to the beam end of the named arm; that arm's wrist camera is rendered every
 ``camera.every`` control steps and a vision source gives the shared MRF twist (its
@@ -18,6 +18,17 @@ Done when the error ``|e_p|`` [m], ``|e_o|`` [rad] (of the beam end, or of the l
 the tolerances for ``hold``; on timeout "target never found" (no image showed the markers),
 "target lost" or "not converged". The handler's contract is that of
 :data:`~qprate.tasks.cell_phases.CELL_PHASE_KINDS`.
+
+A phase with ``arm = "both"`` (``PhaseSpec.ends``, :func:`ends_phase`) servoes **both beam ends
+at once**: the MRF at :data:`MRF_POINT` (``mid``, the beam's axes), both wrist cameras rendered
+every ``camera.every`` steps, each image measured for its own end as above, and a
+:class:`~qprate.sources.beam_ends_vision.BeamEndsVisionSource` gives one MRF twist from both
+ends' errors (rotated to the beam's axes): the mean moves the beam, the difference turns it, the
+ends' orientation errors give the roll about the beam axis (``docs/equations.md``, "Vision",
+"Both ends of a beam"). Done when each end's error less its share of the stretch (the change of
+the measured distance between the ends, which no rigid motion corrects) is within
+``position_tolerance`` and the rotation still to be made within ``angle_tolerance``, in ``hold``
+worth of image pairs.
 
 Frames: the beam frame B (``beam/beam``, :mod:`qprate.multiarm.beam_insertion`); a marker frame
 (``cv2.aruco`` convention, :mod:`qprate.sources.marker`) per fiducial tab of the beam, at the
@@ -219,7 +230,7 @@ def ends_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) ->
     every = run.task.camera_every
     period = every * run.dt
     source = ends_source(spec, cameras, period)
-    names = [f"marker ids {e.marker_id} and {e.beam_marker_id}" for e in spec.ends]
+    names = [f"marker id {e.marker_id} and beam marker id {e.beam_marker_id}" for e in spec.ends]
     for i, (e, cam) in enumerate(zip(spec.ends, cameras, strict=True)):
         try:
             source.set_reference(i, reference_image(run, e, cam))
