@@ -34,8 +34,8 @@ from qprate.sim import Camera, CameraIntrinsics
 from qprate.sources.marker import MarkerDetector
 from qprate.sources.relative_vision import RelativeVisionSource
 from qprate.tasks import BeamInsertion, load_beam_task
-from qprate.tasks.cell_script import parse_beam_task
-from qprate.tasks.cell_vision import BEAM_MARKER_IDS, BEAM_MARKER_LENGTH, BEAM_MARKERS, vision_source
+from qprate.tasks.cell_script import PhaseSpec, parse_beam_task
+from qprate.tasks.cell_vision import BEAM_MARKER_IDS, BEAM_MARKER_LENGTH, BEAM_MARKERS, ends_source, vision_source
 from qprate.toml_loader import read_toml
 
 WIDTH, HEIGHT = 640, 480
@@ -225,25 +225,42 @@ def test_statuses_bounds_and_bad_input() -> None:
 
 
 # ---------------------------------------------------------------------------- the task script
+def _one_arm_phase(data: dict, **fields: object) -> dict:
+    """A one-arm vision phase made from the shipped both-ends phase (end A's camera, node and marker)."""
+    both = next(p for p in data["phase"] if p.get("arm") == "both")
+    one = {k: v for k, v in both.items() if k not in ("arm", "marker_id", "beam_marker_id", "reference")}
+    one.update(name="vision_a", arm="left", marker_id=1, beam_marker_id=3, reference="beam_node_a_ref.png")
+    one.update(fields)
+    return one
+
+
 def test_beam_marker_id_is_read_and_checked() -> None:
-    task = load_beam_task()
-    assert [(p.name, p.beam_marker_id) for p in task.phases if p.kind == "vision"] == [
-        ("vision_a", 3), ("vision_b", 4), ("vision_a_again", 3), ("vision_b_again", 4)]
     data = read_toml(bi.default_task_path(), TaskScriptError, "task script")
     base = bi.default_task_path().parent
+    force = [p for p in data["phase"] if p["kind"] == "force"]
+    one = dict(data, phase=[data["phase"][0], _one_arm_phase(data), *force])
+    task = parse_beam_task(one, base_dir=base)
+    spec = task.phases[1]
+    assert (spec.name, spec.arm, spec.marker_id, spec.beam_marker_id, spec.ends) == ("vision_a", 0, 1, 3, ())
+    lens = parse_beam_task(dict(one, phase=[data["phase"][0], {k: v for k, v in one["phase"][1].items()
+                                                               if k != "beam_marker_id"}, *force]), base_dir=base)
+    assert lens.phases[1].beam_marker_id is None
     for value, fragment in ((1, "is the node's marker_id"), (2.5, "must be an integer"), (-1, "must be an integer in")):
-        bad = dict(data, phase=[dict(p) for p in data["phase"]])
-        bad["phase"][1]["beam_marker_id"] = value
+        bad = dict(data, phase=[data["phase"][0], _one_arm_phase(data, beam_marker_id=value), *force])
         with pytest.raises(TaskScriptError, match=fragment) as info:
             parse_beam_task(bad, base_dir=base)
         assert info.value.field == "phase[1].beam_marker_id"
     # An id that is no marker of the beam is refused when the phase builds its source.
-    spec = dataclasses.replace(task.phases[1], beam_marker_id=7)
     scene = bi.build_scene()
-    with Camera(scene.plant, PREFIXES[0], width=WIDTH, height=HEIGHT) as cam, \
-            pytest.raises(TaskScriptError, match="no marker of the beam") as info:
-        vision_source(spec, cam, 0.1)
-    assert info.value.field == "phase.vision_a.beam_marker_id"
+    with Camera(scene.plant, PREFIXES[0], width=WIDTH, height=HEIGHT) as cam:
+        with pytest.raises(TaskScriptError, match="no marker of the beam") as info:
+            vision_source(dataclasses.replace(spec, beam_marker_id=7), cam, 0.1)
+        assert info.value.field == "phase.vision_a.beam_marker_id"
+        both = load_beam_task().phases[1]
+        ends = (both.ends[0], dataclasses.replace(both.ends[1], beam_marker_id=7))
+        with pytest.raises(TaskScriptError, match="no marker of the beam") as info:
+            ends_source(dataclasses.replace(both, ends=ends), [cam, cam], 0.1)
+        assert info.value.field == "phase.vision_ends.beam_marker_id[1]"
 
 
 # ---------------------------------------------------------------------------- the closed loop
@@ -255,12 +272,22 @@ def _lateral_offsets(run: BeamInsertion) -> np.ndarray:
     return (ends - seats)[:, :2]
 
 
+def _lens_phases(both: PhaseSpec) -> tuple[PhaseSpec, ...]:
+    """One-arm lens-servo phases A, B, A, B made from a both-ends phase (its ends' cameras, nodes, views)."""
+    return tuple(dataclasses.replace(both, name=f"lens_{k}", arm=e.arm, marker_id=e.marker_id, beam_marker_id=None,
+                                     reference=e.reference, ends=())
+                 for k, e in enumerate(both.ends * 2))
+
+
 @pytest.mark.parametrize("relative", [True, False])
 def test_vision_phases_put_the_beam_ends_over_their_sockets_despite_the_grasp_error(relative: bool) -> None:
-    """With the beam's markers the ends end within 1.5 mm of the socket axes; the lens servo keeps the grasp error."""
+    """The beam's markers put the ends within 1.5 mm of the socket axes; the lens servo keeps the grasp error.
+
+    Relative: the shipped both-ends phase; lens: one camera after the other, A, B, A, B.
+    """
     task = load_beam_task()
-    phases = tuple(p if relative else dataclasses.replace(p, beam_marker_id=None)
-                   for p in task.phases if p.kind != "force")
+    approach, both = (p for p in task.phases if p.kind != "force")
+    phases = (approach, both) if relative else (approach, *_lens_phases(both))
     run = BeamInsertion(dataclasses.replace(task, phases=phases), seed=3, perturbation=(0.03, np.deg2rad(5.0)),
                         grasp_error=GRASP_ERROR)
     report = run.run()
