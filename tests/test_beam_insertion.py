@@ -75,15 +75,16 @@ def test_insertion_succeeds_from_perturbed_starts_reference(task: tasks.BeamTask
 
 # ---------------------------------------------------------------------------- failures
 def test_occluded_marker_fails_the_vision_phase_with_a_clear_reason(task: tasks.BeamTask) -> None:
-    short = task.with_phase("vision_a", timeout=1.0)
+    short = task.with_phase("vision_ends", timeout=1.0)
     report = tasks.BeamInsertion(short, seed=0, occlude=("a",)).run()
     print("\n" + report.summary())
     failed = report.failed_phase
     assert not report.success and failed is not None
-    assert failed.name == "vision_a" and failed.detections == 0 and failed.images > 0
-    assert "target never found" in failed.reason and "marker id 1" in failed.reason
-    assert "vision_a" in report.reason and "target never found" in report.reason
-    assert report.not_run == ["vision_b", "vision_a_again", "vision_b_again", "insert"]
+    # Both cameras' images are counted: the right camera (node B) sees its markers, the left never.
+    assert failed.name == "vision_ends" and 0 < failed.detections <= failed.images // 2
+    assert "target never found" in failed.reason and "left_camera" in failed.reason and "marker id 1" in failed.reason
+    assert "vision_ends" in report.reason and "target never found" in report.reason
+    assert report.not_run == ["insert"]
     assert failed.duration == pytest.approx(1.0, abs=0.01)
 
 
@@ -105,16 +106,16 @@ def test_task_script_errors_name_the_field(tmp_path: Path) -> None:
         name = f"beam_node_{label}_ref.png"
         (tmp_path / name).write_bytes((bi.tasks_dir() / name).read_bytes())
     cases = {
-        "phase[1].gains": text.replace("gains = 3.0\nmax_linear = 0.08", "gains = [1.0, 2.0]\nmax_linear = 0.08", 1),
-        "phase[5].kind": text.replace('kind = "force"', 'kind = "push"'),
+        "phase[1].gains": text.replace("gains = 5.0\nmax_linear = 0.08", "gains = [1.0, 2.0]\nmax_linear = 0.08", 1),
+        "phase[2].kind": text.replace('kind = "force"', 'kind = "push"'),
         "phase[0].bogus": text.replace('kind = "position"', 'kind = "position"\nbogus = 1'),
         "start.beam_position": text.replace("beam_position = [0.40, 0.0, 0.37]", "beam_position = [0.4]"),
-        "phase[2].arm": text.replace('arm = "right"', 'arm = "middle"'),
-        "phase[1].reference": text.replace('reference = "beam_node_a_ref.png"', 'reference = "missing.png"', 1),
+        "phase[1].arm": text.replace('arm = "both"', 'arm = "middle"'),
+        "phase[1].reference[0]": text.replace('"beam_node_a_ref.png", ', '"missing.png", ', 1),
         "fma.differential": text.replace('differential = "model"', "differential = 1.5", 1),
-        "phase[5].max_speed": text.replace("max_speed = 0.01", "max_speed = -0.01", 1),
-        "phase[5].differential": text.replace("max_speed = 0.01",
-                                              "max_speed = 0.01\ndifferential = [0.5, -0.1, 0, 0, 0, 0]", 1),
+        "phase[2].max_speed": text.replace("max_speed = 0.01", "max_speed = -0.01", 1),
+        "phase[2].differential": text.replace('differential = "contact"\ndifferential_margin = 0.5',
+                                              "differential = [0.5, -0.1, 0, 0, 0, 0]", 1),
     }
     for fld, body in cases.items():
         path = tmp_path / "bad.toml"
@@ -166,7 +167,7 @@ def test_qprate_demo_writes_summary_figures_and_video(tmp_path: Path, capsys: py
     rc = cli_main(["demo", "--out", str(out)])
     printed = capsys.readouterr().out
     assert rc == 0, printed
-    for name in ("approach", "vision_a", "vision_b", "insert", "success"):
+    for name in ("approach", "vision_ends", "insert", "success"):
         assert name in printed
     summary = (out / "summary.txt").read_text()
     assert "success: both ends inserted" in summary

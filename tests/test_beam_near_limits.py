@@ -45,8 +45,7 @@ def test_qp_mode_succeeds_with_every_commanded_angle_within_its_limits(runs) -> 
     _, reports = runs
     qp = reports["qp"]
     assert qp.success, qp.reason
-    assert [p.name for p in qp.phases] == ["approach", "vision_a", "vision_b", "vision_a_again", "vision_b_again",
-                                           "insert"]
+    assert [p.name for p in qp.phases] == ["approach", "vision_ends", "insert"]
     margins = _commanded_margins(qp)
     assert margins.min() >= 0.0
     lim = qp.joint_limit("commanded")

@@ -129,18 +129,18 @@ def test_force_phase_takes_gains_or_a_margin(tmp_path) -> None:
     for name in ("beam_node_a_ref.png", "beam_node_b_ref.png"):
         (tmp_path / name).write_bytes((task_file("beam_insertion").parent / name).read_bytes())
     path = tmp_path / "t.toml"
-    path.write_text(_in_force_phase(text, "margin = 0.5\n", "margin = 0.5\ngains = 0.001\n"))
+    path.write_text(_in_force_phase(text, "\nmargin = 0.5\n", "\nmargin = 0.5\ngains = 0.001\n"))
     with pytest.raises(TaskScriptError, match="not both") as info:
         load_beam_task(path)
-    assert info.value.field == "phase[5].margin"
-    path.write_text(_in_force_phase(text, "margin = 0.5\n", ""))
+    assert info.value.field == "phase[2].margin"
+    path.write_text(_in_force_phase(text, "\nmargin = 0.5\n", "\n"))
     with pytest.raises(TaskScriptError, match="unless the phase names a margin") as info:
         load_beam_task(path)
-    assert info.value.field == "phase[5].gains"
-    path.write_text(_in_force_phase(text, "margin = 0.5\n", "margin = 1.5\n"))
+    assert info.value.field == "phase[2].gains"
+    path.write_text(_in_force_phase(text, "\nmargin = 0.5\n", "\nmargin = 1.5\n"))
     with pytest.raises(TaskScriptError, match="margin") as info:
         load_beam_task(path)
-    assert info.value.field == "phase[5].margin"
+    assert info.value.field == "phase[2].margin"
     task = load_beam_task(task_file("beam_insertion"))
     assert task.phases[-1].margin == 0.5 and task.fma_margin == 0.5
 

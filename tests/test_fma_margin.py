@@ -142,15 +142,15 @@ def _parse_force(fields: dict[str, Any]) -> Any:
 
 
 @pytest.mark.parametrize(("fields", "field", "words"), [
-    ({"differential": "contacts"}, "phase[5].differential", "'contact'"),
-    ({"differential": 0.25, "differential_margin": 0.5}, "phase[5].differential_margin", "'contact' only"),
-    ({"differential_margin": 0.5}, "phase[5].differential_margin", "'contact' only"),
-    ({"differential": "contact", "differential_margin": 1.5}, "phase[5].differential_margin", "1"),
-    ({"differential": "contact", "differential_margin": 0.0}, "phase[5].differential_margin", "margin"),
-    ({"differential": [0.2, 0.2, 1.1, 0.2, 0.2, 0.2]}, "phase[5].differential", "[0, 1]"),
+    ({"differential": "contacts"}, "phase[2].differential", "'contact'"),
+    ({"differential": 0.25, "differential_margin": 0.5}, "phase[2].differential_margin", "'contact' only"),
+    ({"differential_margin": 0.5}, "phase[2].differential_margin", "'contact' only"),
+    ({"differential": "contact", "differential_margin": 1.5}, "phase[2].differential_margin", "1"),
+    ({"differential": "contact", "differential_margin": 0.0}, "phase[2].differential_margin", "margin"),
+    ({"differential": [0.2, 0.2, 1.1, 0.2, 0.2, 0.2]}, "phase[2].differential", "[0, 1]"),
 ])
 def test_bad_force_phase_differentials_name_the_field(fields: dict[str, Any], field: str, words: str) -> None:
-    assert [p.kind for p in load_beam_task(SHIPPED).phases].index("force") == 5  # the fields name phase[5]
+    assert [p.kind for p in load_beam_task(SHIPPED).phases].index("force") == 2  # the fields name phase[2]
     with pytest.raises(TaskScriptError) as info:
         _parse_force(fields)
     print(f"{field}: {info.value}")

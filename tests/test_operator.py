@@ -344,7 +344,7 @@ def test_cell_operator_twist_adds_to_the_shared_command_and_halt_holds_both_arms
             if not shared.rig.report().task.startswith(f"phase 1/{N_PHASES}"):
                 break
             run(shared, c_shared, 5)
-        assert shared.rig.report().task.startswith(f"phase 2/{N_PHASES} 'vision_a'")  # not "phases ended: FAILED ..."
+        assert shared.rig.report().task.startswith(f"phase 2/{N_PHASES} 'vision_ends'")  # not "phases ended: FAILED"
     finally:
         alone.close()
         shared.close()

@@ -27,15 +27,18 @@ from .reflection import ForceReflection, load_hand_controller
 from .stiffness import ClosedChainStiffnessEstimator, StiffnessEstimator
 
 if TYPE_CHECKING:
+    from .beam_ends_vision import BeamEndsVisionSource, RigidEndsError
     from .marker import MarkerDetector, MarkerPose
     from .relative_vision import RelativeVisionSource
     from .vision import VisionSource
 
 #: Names resolved on first access (:func:`__getattr__`), by the module that defines them.
 _LAZY = {
+    "BeamEndsVisionSource": ".beam_ends_vision",
     "MarkerDetector": ".marker",
     "MarkerPose": ".marker",
     "RelativeVisionSource": ".relative_vision",
+    "RigidEndsError": ".beam_ends_vision",
     "VisionSource": ".vision",
 }
 
@@ -43,6 +46,7 @@ _LAZY = {
 Source = CrfRateSource
 
 __all__ = [
+    "BeamEndsVisionSource",
     "ClosedChainStiffnessEstimator",
     "CrfRateSource",
     "ForceReflection",
@@ -56,6 +60,7 @@ __all__ = [
     "PositionSource",
     "RateSource",
     "RelativeVisionSource",
+    "RigidEndsError",
     "Source",
     "SourceOutput",
     "StiffnessEstimator",

@@ -186,7 +186,8 @@ class BeamInsertion:
         self._cameras: dict[int, Camera] = {}
         for phase in task.phases:  # the wrist cameras' renderers are part of the start-up
             if phase.kind == "vision":
-                self.camera(phase.arm)
+                for i in {phase.arm, *(end.arm for end in phase.ends)}:  # a both-ends phase: both cameras
+                    self.camera(i)
         self.references: dict[tuple[int, Path], np.ndarray] = {}
         # Plant indices for the per-step records.
         m = self.plant.model

@@ -63,8 +63,10 @@ class PhaseReport:
         duration: simulated time it took [s].
         wall_time: wall-clock time it took [s].
         control_error: final error of the quantity the phase controls: position phase, the
-            MRF to its goal; vision, the image error of the lens to the stored view (``nan``
-            before any detection); force, the larger end height above its seat
+            MRF to its goal; vision, the image error of the lens to the stored view, or of the
+            beam end to its stored pose at the node (a both-ends phase: the worse end's
+            correctable error and the rotation still to make; ``nan`` before any detection);
+            force, the larger end height above its seat
             (``(position [m], angle [rad])``).
         beam_error: final plant-side beam pose error to the phase's target pose (joint position,
             vision: the pre-insertion pose; force: the assembled pose; separate position,
