@@ -21,6 +21,7 @@ Frames: World = CRF; the beam frame B; the MRF rigid with the beam at one of
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -202,6 +203,7 @@ class BeamInsertion:
         self._qadr_all = np.concatenate(self._qadr)
         self._qmin = [a.q_min for a in self.arms]
         self._qmax = [a.q_max for a in self.arms]
+        self._qmin_all, self._qmax_all = np.concatenate(self._qmin), np.concatenate(self._qmax)
         self._cforce = np.zeros(6)
         self.zero_twist = np.zeros(6)
         self.shared_buffer = np.zeros(6)
@@ -300,26 +302,28 @@ class BeamInsertion:
         lg.end_height[k] = ends[:, 2] - self._seats[:, 2]
         lg.contact[k] = self._contact_force(lg.contact_nodes[k])
         # Insertion force: the beam presses on the nodes with sum f_i + m g (MRF axes).
-        arm0 = self.arms[0]
-        g_mrf = arm0.world_T_mrf.rotation.T @ self._weight
-        push = bl.f_mrf[row, :, :3].sum(axis=0) + g_mrf
-        self._ins_buf[self._ins_k % self._ins_buf.size] = push @ np.asarray(spec.direction)
+        f1, f2 = bl.f_mrf[row, :, :3].tolist()
+        gx, gy, gz = np.dot(self._weight, self.arms[0].world_R_mrf).tolist()  # the weight in MRF axes
+        ux, uy, uz = spec.direction
+        buf = self._ins_buf
+        buf[self._ins_k % buf.size] = (f1[0] + f2[0] + gx) * ux + (f1[1] + f2[1] + gy) * uy + (f1[2] + f2[2] + gz) * uz
         self._ins_k += 1
-        lg.insertion[k] = self._ins_buf[: min(self._ins_k, self._ins_buf.size)].mean()
-        lg.internal[k] = np.linalg.norm(bl.internal[row])
+        n_avg = min(self._ins_k, buf.size)
+        lg.insertion[k] = math.fsum(buf[:n_avg].tolist()) / n_avg
+        lg.internal[k] = math.hypot(*bl.internal[row].tolist())
         lg.k_contact[k] = self.stiffness.contact_stiffness
         lg.k_closed_chain[k] = self.stiffness.closed_chain_stiffness
-        lg.margin[k] = min(float(np.min(np.minimum(d.qpos[a] - lo, hi - d.qpos[a])))
-                           for a, lo, hi in zip(self._qadr, self._qmin, self._qmax, strict=True))
+        q = d.qpos[self._qadr_all]
+        lg.margin[k] = min(np.subtract(q, self._qmin_all).min(), np.subtract(self._qmax_all, q).min())
         if vision_err is not None:
             lg.vision_err[k] = vision_err
         if joystick is not None:
             lg.joystick[k] = joystick[:3]
-        lg.load[k] = np.linalg.norm(bl.f_mrf[row, :, :3], axis=1)
+        lg.load[k] = (math.hypot(*f1), math.hypot(*f2))
         lg.welded[k] = bl.welded[row]
         lg.joint[k] = bl.joint[row]
         lg.tool_tips[k] = self.scene.tool_tip_positions()
-        lg.q[k] = d.qpos[self._qadr_all]
+        lg.q[k] = q
         for i, q_cmd in enumerate(self.loop.last.q_cmd):
             lg.q_cmd[k, 7 * i: 7 * i + 7] = q_cmd
         lg.count = k + 1

@@ -55,16 +55,14 @@ from ..toml_loader import (
     read_toml,
 )
 from .fma_fields import fma_gains_field, fma_table, force_differential_fields, force_gains_field
+from .vision_fields import BOTH_ARMS, VisionEnd, vision_fields
 
 _PIXELS = (1, 8192)  # image width and height [px]
-INT_MAX = 2**31 - 1
 
 #: Phase kinds of a cell task script (``kind`` field).
 CELL_KINDS: tuple[str, ...] = ("position", "vision", "force", "release", "grasp")
 #: Motions of a position phase (``motion`` field).
 MOTIONS: tuple[str, ...] = ("joint", "separate")
-#: ``arm`` of a vision phase that servoes both beam ends at once (:mod:`qprate.tasks.cell_vision`).
-BOTH_ARMS = "both"
 
 
 # ---------------------------------------------------------------------------- the validated task
@@ -111,22 +109,6 @@ class ArmGoal:
         """
         local = pin.SE3(pin.rpy.rpyToMatrix(*self.rpy), np.array(self.position))
         return world_T_grasp * local if self.frame == "grasp" else local
-
-
-@dataclass(frozen=True)
-class VisionEnd:
-    """One beam end of a vision phase over both ends (``arm = "both"``).
-
-    Attributes:
-        arm: index of the arm (order of ``ARM_NAMES``) whose camera sees the end (end A: 0, end B: 1).
-        marker_id / beam_marker_id: ArUco ids of the node's marker and of the beam's marker near the end.
-        reference: path of the end's stored reference image.
-    """
-
-    arm: int
-    marker_id: int
-    beam_marker_id: int
-    reference: Path
 
 
 @dataclass(frozen=True)
@@ -525,56 +507,6 @@ def _action_phase(t: _Table, where: str, name: str, kind: str) -> PhaseSpec:
                      max_angle=float(np.deg2rad(t.number("max_angle_deg", 1.0, positive=True))))
 
 
-def _vision_reference(t: _Table, key: str, where: str, folder: Path) -> Path:
-    ref = folder / t.string(key)
-    if not ref.is_file():
-        raise field_error(f"{where}.{key}", f"names no image file ({str(ref)!r}); run "
-                                            "problems/make_beam_insertion_assets.py")
-    return ref
-
-
-def _vision_ends(t: _Table, where: str, folder: Path) -> tuple[VisionEnd, ...]:
-    """The ends of a vision phase with ``arm = "both"``: item ``i`` of its marker_id, beam_marker_id, reference."""
-    lists = {key: t.raw(key, True) for key in ("marker_id", "beam_marker_id", "reference")}
-    for key, raw in lists.items():
-        if not isinstance(raw, list) or len(raw) != len(ARM_NAMES):
-            what = "image files" if key == "reference" else "integers >= 0"
-            raise field_error(f"{where}.{key}", f"must be a list of two {what} (end A, end B) with arm = 'both'; "
-                                                f"got {raw!r:.60}")
-    ends = []
-    for i in range(len(ARM_NAMES)):
-        e = _Table({f"{key}[{i}]": raw[i] for key, raw in lists.items()}, where)
-        marker_id, beam_marker = (e.integer(f"{key}[{i}]", 0, (0, INT_MAX)) for key in ("marker_id", "beam_marker_id"))
-        if beam_marker == marker_id:
-            raise field_error(f"{where}.beam_marker_id[{i}]", f"= {beam_marker} is the node's marker_id[{i}]; the "
-                                                              "beam's marker must have another id")
-        ends.append(VisionEnd(i, marker_id, beam_marker, _vision_reference(e, f"reference[{i}]", where, folder)))
-    return tuple(ends)
-
-
-def _vision_phase(t: _Table, where: str, common: dict[str, Any], folder: Path) -> PhaseSpec:
-    """A vision phase: one arm's camera and beam end (``arm = "left"`` / ``"right"``) or both ends (``"both"``)."""
-    arm = t.string("arm", choices=(*ARM_NAMES, BOTH_ARMS))
-    if arm == BOTH_ARMS:
-        ends = _vision_ends(t, where, folder)
-        single: dict[str, Any] = {"arm": 0, "marker_id": ends[0].marker_id, "beam_marker_id": ends[0].beam_marker_id,
-                                  "reference": ends[0].reference, "ends": ends}
-    else:
-        ref = _vision_reference(t, "reference", where, folder)
-        marker_id = int(t.number("marker_id", nonnegative=True, maximum=INT_MAX))
-        beam_marker = None if "beam_marker_id" not in t.data else t.integer("beam_marker_id", 0, (0, INT_MAX))
-        if beam_marker == marker_id:
-            raise field_error(where + ".beam_marker_id", f"= {beam_marker} is the node's marker_id; the beam's "
-                                                         "marker must have another id")
-        single = {"arm": ARM_NAMES.index(arm), "marker_id": marker_id, "beam_marker_id": beam_marker,
-                  "reference": ref}
-    return PhaseSpec(**common, **single, gains=_tuple(t.vector("gains", 6, scalar_ok=True)),
-                     max_linear=t.number("max_linear", positive=True),
-                     max_angular=t.number("max_angular", positive=True),
-                     position_tolerance=t.number("position_tolerance", positive=True),
-                     angle_tolerance=float(np.deg2rad(t.number("angle_tolerance_deg", positive=True))))
-
-
 def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
     t = _Table(value, where)
     name = t.string("name")
@@ -589,7 +521,7 @@ def _phase(value: Any, where: str, folder: Path) -> PhaseSpec:
     if kind == "position":
         spec = _position_phase(t, where, common)
     elif kind == "vision":
-        spec = _vision_phase(t, where, common, folder)
+        spec = PhaseSpec(**common, **vision_fields(t, where, folder))
     else:  # force
         direction = t.vector("direction", 3, (0.0, 0.0, -1.0))
         norm = float(np.linalg.norm(direction))
