@@ -16,8 +16,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .arm import Arm
-from .errors import ModelLoadError
+from .errors import JointLimitError, ModelLoadError
 from .resources import MODELS_ENV, models_dir
 
 __all__ = ["EXTERNAL", "SHIPPED", "ExternalModel", "load_arm", "model_path", "models_dir"]
@@ -108,7 +110,7 @@ def model_path(name: str, kind: str = "urdf") -> Path:
     return path
 
 
-def load_arm(name: str, arm: str = "", kind: str = "urdf") -> Arm:
+def load_arm(name: str, arm: str = "", kind: str = "urdf", limit_margin: float = 0.0) -> Arm:
     """An :class:`~qprate.Arm` of a known model, from its Base to its Wrist frame.
 
     Shipped models go from frame ``{arm}base`` to ``{arm}wrist``; external models from
@@ -118,10 +120,35 @@ def load_arm(name: str, arm: str = "", kind: str = "urdf") -> Arm:
         name: model name, e.g. ``"panda"``, ``"dual_panda"`` or ``"kinova"``.
         arm: prefix of the arm in a cell (``"left_"``), empty for single-arm models.
         kind: which file Pinocchio reads: ``"urdf"`` or ``"mjcf"`` (shipped models only).
+        limit_margin: keep the arm's controllers this far inside every finite position limit of
+            the model [rad or m], >= 0 (:meth:`~qprate.Arm.joint_coordinates` units): the arm's
+            ``q_min``, ``q_max`` (and so every resolver's box, ``docs/qp.md``) are the model's
+            limits narrowed by it, e.g. so that a servo's overshoot past a commanded bound stays
+            inside the joint's true range. 0: the model's limits.
 
     Raises:
         ModelLoadError: unknown model, arm prefix or kind, or a missing file or package.
+        JointLimitError: a margin that is negative, not finite, or as wide as half a joint's range.
     """
+    margin = float(limit_margin) if isinstance(limit_margin, (int, float)) and not isinstance(limit_margin, bool) \
+        else float("nan")
+    if not (np.isfinite(margin) and margin >= 0.0):
+        raise JointLimitError(f"limit_margin must be a finite number >= 0 [rad or m]; got {limit_margin!r}")
+    loaded = _load_arm(name, arm, kind)
+    if margin == 0.0:
+        return loaded
+    lo, hi = loaded.q_min, loaded.q_max
+    lower, upper = np.where(np.isfinite(lo), lo + margin, lo), np.where(np.isfinite(hi), hi - margin, hi)
+    if np.any(lower >= upper):
+        bad = [loaded.joint_names[i] for i in np.flatnonzero(lower >= upper)]
+        raise JointLimitError(f"limit_margin {margin} leaves no range for joints {bad} of {name!r}; it must be "
+                              "less than half of every joint's range")
+    return Arm(loaded.model, loaded.base_frame, loaded.wrist_frame, name=loaded.name,
+               position_limits=(lower, upper))
+
+
+def _load_arm(name: str, arm: str, kind: str) -> Arm:
+    """:func:`load_arm` with the model's own limits."""
     if name in EXTERNAL:
         if arm:
             raise ModelLoadError(f"model {name!r} has one arm (prefix ''); got {arm!r}")

@@ -3,7 +3,8 @@
 The shipped task script ``qprate/data/tasks/beam_insertion_near_limits.toml`` starts the beam
 low and close to the robots and has the operator pull it back and down at the start of the
 approach, folding both arms' joint 4 onto its lower limit (-176 deg). In QP mode the task
-succeeds and no commanded joint angle ever passes its limit (the joint is held on its bound);
+succeeds and no commanded joint angle ever passes its limit (the joint is held on its bound, 1 deg
+inside the limit, the task's ``[limits] margin_deg``), nor does the plant's;
 in reference mode the resolver commands joint 4 past the limit during the approach
 (:meth:`~qprate.tasks.cell_report.InsertionReport.joint_limit`). Both runs go through
 :func:`qprate.demo.run_beam_both_modes` (about 10 s of wall time each, without video), the
@@ -12,6 +13,7 @@ function behind ``qprate demo --both-modes``.
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +21,11 @@ import pytest
 
 from qprate import demo
 from qprate.cli import main as cli_main
+from qprate.errors import TaskScriptError
 from qprate.resources import task_file
 from qprate.tasks import InsertionReport
+from qprate.tasks.cell_script import load_beam_task, parse_beam_task
+from qprate.toml_loader import read_toml
 
 TASK = "beam_insertion_near_limits"
 
@@ -51,10 +56,16 @@ def test_qp_mode_succeeds_with_every_commanded_angle_within_its_limits(runs) -> 
     lim = qp.joint_limit("commanded")
     assert not lim.exceeded and lim.excursion == 0.0
     assert lim.margin == margins.min()
-    # The joint does reach its bound: the QP holds it there (margin below 0.01 deg).
+    # The joint does reach its bound, the model's limit narrowed by the task's [limits] margin_deg
+    # (1 deg): the QP holds it there (to 0.01 deg), and the plant's joint, which overshoots its
+    # reference when the command stops at the bound, stays inside the model's limit.
+    task = load_beam_task(task_file(TASK))
+    assert task.joint_limit_margin == pytest.approx(np.deg2rad(1.0), abs=1e-15)
     assert lim.joint in ("left_joint4", "right_joint4") and lim.side == "lower"
-    assert lim.margin < np.deg2rad(0.01) and lim.phase == "approach"
-    assert lim.limit == pytest.approx(np.deg2rad(-176.00117551), abs=1e-9)
+    assert abs(lim.margin - task.joint_limit_margin) < np.deg2rad(0.01) and lim.phase == "approach"
+    assert lim.limit == pytest.approx(np.deg2rad(-176.00117551), abs=1e-9)  # the model's own limit
+    plant = qp.joint_limit("plant")
+    assert not plant.exceeded and 0.0 < plant.margin < task.joint_limit_margin
 
 
 def test_reference_mode_commands_joint_4_past_its_lower_limit_in_the_approach(runs) -> None:
@@ -92,3 +103,25 @@ def test_both_modes_does_not_go_with_resolver(tmp_path: Path, capsys: pytest.Cap
     assert rc == 2 and len(err) == 1, err
     assert err[0].startswith("qprate demo: error: --both-modes") and "--resolver" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(("limits", "words"), [
+    ({"margin_deg": -0.5}, ">= 0"),
+    ({"margin_deg": 20.0}, "10"),
+    ({"margin_deg": "one"}, "number"),
+    ({"margin": 1.0}, "unknown"),
+])
+def test_bad_limit_margins_name_the_field(limits: dict[str, object], words: str) -> None:
+    data = copy.deepcopy(read_toml(task_file(TASK), TaskScriptError, "task script"))
+    data["limits"] = limits
+    with pytest.raises(TaskScriptError) as info:
+        parse_beam_task(data, base_dir=task_file(TASK).parent)
+    print(info.value)
+    assert info.value.field.startswith("limits.") and words in str(info.value)
+
+
+def test_limit_margin_defaults_to_none() -> None:
+    data = copy.deepcopy(read_toml(task_file(TASK), TaskScriptError, "task script"))
+    del data["limits"]
+    assert parse_beam_task(data, base_dir=task_file(TASK).parent).joint_limit_margin == 0.0
+    assert load_beam_task(task_file("beam_insertion")).joint_limit_margin == 0.0

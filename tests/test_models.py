@@ -21,6 +21,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from qprate.errors import JointLimitError
+from qprate.limits import JointBounds
+from qprate.models import load_arm
 from qprate.resources import models_dir
 
 #: The shipped model files (package data) and the generator that writes them (repository).
@@ -753,3 +756,41 @@ def test_kinova_matches_urdf_by_hand() -> None:
     # Base is the arm's own base link: the mounting block's frame turned by pi/2 about z
     np.testing.assert_allclose(arm.world_T_base.rotation, rot_z(math.pi / 2.0), atol=1e-11)
     np.testing.assert_allclose(arm.world_T_base.translation, np.zeros(3), atol=1e-15)
+
+
+# ---------------------------------------------------------------------------- controller limit margin
+def test_limit_margin_narrows_every_finite_limit_and_nothing_else() -> None:
+    """``load_arm(..., limit_margin=m)``: ``q_min + m``, ``q_max - m`` where finite; same model, rates, frames."""
+    base = load_arm("dual_panda", "left_")
+    m = np.deg2rad(1.0)
+    arm = load_arm("dual_panda", "left_", limit_margin=m)
+    np.testing.assert_array_equal(arm.q_min, base.q_min + m)
+    np.testing.assert_array_equal(arm.q_max, base.q_max - m)
+    np.testing.assert_array_equal(arm.v_max, base.v_max)
+    assert arm.name == base.name and arm.joint_names == base.joint_names and arm.wrist_frame == base.wrist_frame
+    q = 0.5 * (base.q_min + base.q_max)
+    base.update(q)
+    arm.update(q)
+    np.testing.assert_array_equal(arm.jacobian("world"), base.jacobian("world"))
+    # the resolvers' box follows: a joint 0.5 deg inside the model's limit is outside the narrowed one
+    near = q.copy()
+    near[3] = base.q_min[3] + np.deg2rad(0.5)
+    lb, _, report = JointBounds.from_arm(arm).box(near, 0.004)
+    assert report.recovering[3] and lb[3] > 0.0
+    assert load_arm("dual_panda", "left_", limit_margin=0.0).q_min.tolist() == base.q_min.tolist()
+
+
+def test_limit_margin_keeps_continuous_joints_unbounded() -> None:
+    """The Kinova arm's continuous joints have no position limit: the margin leaves them at +-inf."""
+    base = load_arm("kinova")
+    arm = load_arm("kinova", limit_margin=0.01)
+    free = ~np.isfinite(base.q_min)
+    assert free.any() and (~free).any()
+    assert np.all(np.isinf(arm.q_min[free])) and np.all(np.isinf(arm.q_max[free]))
+    np.testing.assert_array_equal(arm.q_min[~free], base.q_min[~free] + 0.01)
+
+
+@pytest.mark.parametrize("bad", [-1e-3, float("nan"), float("inf"), "0.1", True, 4.0])
+def test_bad_limit_margins_are_named(bad: object) -> None:
+    with pytest.raises(JointLimitError, match="limit_margin"):
+        load_arm("dual_panda", "left_", limit_margin=bad)  # type: ignore[arg-type]

@@ -169,7 +169,8 @@ class BeamInsertion:
             occlude_marker(self.scene, node)
         self.plant = self.scene.plant
         self.start_pose = perturbed_start(task.start, np.random.default_rng(self.seed), *pert)
-        self.arms = tuple(load_arm("dual_panda", p) for p in PREFIXES)
+        # the controllers keep [limits] margin_deg inside the joints' limits; the records use the model's own
+        self.arms = tuple(load_arm("dual_panda", p, limit_margin=task.joint_limit_margin) for p in PREFIXES)
         q0 = grasp_configurations(self.start_pose, self.arms)
         steps = sum(round(p.timeout * task.control_rate) + 1 for p in task.phases)
         k_f = np.array(task.fma_gains) if task.fma_gains else DEFAULT_FMA_GAINS  # a margin: set per phase
@@ -201,8 +202,9 @@ class BeamInsertion:
         self._qadr = [np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]
                                 for j in a.joint_names]) for a in self.arms]
         self._qadr_all = np.concatenate(self._qadr)
-        self._qmin = [a.q_min for a in self.arms]
-        self._qmax = [a.q_max for a in self.arms]
+        margin = task.joint_limit_margin
+        self._qmin = [np.where(np.isfinite(a.q_min), a.q_min - margin, a.q_min) for a in self.arms]  # the model's
+        self._qmax = [np.where(np.isfinite(a.q_max), a.q_max + margin, a.q_max) for a in self.arms]
         self._qmin_all, self._qmax_all = np.concatenate(self._qmin), np.concatenate(self._qmax)
         self._cforce = np.zeros(6)
         self.zero_twist = np.zeros(6)

@@ -58,6 +58,7 @@ from .fma_fields import fma_gains_field, fma_table, force_differential_fields, f
 from .vision_fields import BOTH_ARMS, VisionEnd, vision_fields
 
 _PIXELS = (1, 8192)  # image width and height [px]
+LIMIT_MARGIN_MAX = 10.0  # [limits] margin_deg [deg]
 
 #: Phase kinds of a cell task script (``kind`` field).
 CELL_KINDS: tuple[str, ...] = ("position", "vision", "force", "release", "grasp")
@@ -232,6 +233,9 @@ class BeamTask:
             (``[fma] margin``; ``docs/stability.md``, "The free phases' gains"), or None.
         fma_differential_margin: the fraction of the closed-chain loop's monotone bound ``beta`` is
             chosen at (``[fma] differential_margin``; None: ``fma_margin``).
+        joint_limit_margin: how far inside every joint's position limits the controllers keep the
+            commanded angles [rad] (``[limits] margin_deg``; :func:`qprate.load_arm`'s
+            ``limit_margin``); the run's records measure against the model's own limits. 0: none.
 
     Raises:
         TaskScriptError: ``fma_gains`` and ``fma_margin`` both given or both missing, or a model
@@ -253,6 +257,7 @@ class BeamTask:
     fma_differential: tuple[float, ...] | None = (1.0,) * 6
     fma_margin: float | None = None
     fma_differential_margin: float | None = None
+    joint_limit_margin: float = 0.0
 
     def __post_init__(self) -> None:
         if bool(self.fma_gains) == (self.fma_margin is not None):
@@ -344,6 +349,9 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
         vid_size = (vid.integer("width", 320, _PIXELS), vid.integer("height", 240, _PIXELS))
         vid_fps = vid.number("fps", 10.0, positive=True, maximum=1000.0)
         vid.finish()
+        limits = top.table("limits", False) or _Table({}, "limits")
+        limit_margin = float(np.deg2rad(limits.number("margin_deg", 0.0, nonnegative=True, maximum=LIMIT_MARGIN_MAX)))
+        limits.finish()
         raw_phases = top.raw("phase", True)
         if not isinstance(raw_phases, list) or not raw_phases:
             raise field_error("phase", "must be a non-empty array of tables ([[phase]]); a task needs at least "
@@ -360,7 +368,8 @@ def parse_beam_task(data: Mapping[str, Any], default_name: str = "task",
                                        f"{rate:g} Hz); at most {DURATION_MAX:g} s and {STEPS_MAX} steps are allowed")
         top.finish()
     return BeamTask(name, resolver, rate, start_pose, perturbation, seed, fma_gains, cam_size, cam_every,
-                    vid_size, vid_fps, tuple(phases), fma_differential, fma_margin, fma_differential_margin)
+                    vid_size, vid_fps, tuple(phases), fma_differential, fma_margin, fma_differential_margin,
+                    limit_margin)
 
 
 def _tuple(values: np.ndarray) -> tuple[float, ...]:
