@@ -152,6 +152,30 @@ def ends_source(spec: PhaseSpec, cameras: Sequence[Camera], period: float) -> Be
         max_linear=spec.max_linear, max_angular=spec.max_angular, timeout=2.5 * period, name="vision_ends")
 
 
+def failure_reason(spec: PhaseSpec, camera: str, markers: str, images: int, detections: int, lost: bool,
+                   err: list[float], what: str) -> str:
+    """Why a vision phase timed out: its camera never saw its markers, lost them, or did not converge.
+
+    Args:
+        spec: the phase.
+        camera: the camera's name.
+        markers: what its images had to show.
+        images: how many images the camera took.
+        detections: how many of them showed the markers.
+        lost: whether its last image did not show them.
+        err: the last error ``[|e_p| [m], |e_o| [rad]]``.
+        what: the error's name in the text.
+    """
+    if detections == 0:
+        return (f"target never found: none of the {images} images of {camera} in {spec.timeout:.2f} s "
+                f"showed {markers}")
+    if lost:
+        return (f"target lost: the last image of {camera} did not show {markers} "
+                f"({detections}/{images} images with them)")
+    return (f"not converged in {spec.timeout:.2f} s: {what} {err[0] * 1e3:.2f} mm / {np.rad2deg(err[1]):.2f} deg "
+            f"(tolerance {spec.position_tolerance * 1e3:.2f} mm / {np.rad2deg(spec.angle_tolerance):.2f} deg)")
+
+
 def vision_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
     """The MRF at the arm's beam end; the beam end (or the wrist camera) servoed to the stored view of its node.
 
@@ -204,17 +228,8 @@ def vision_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) 
                               f"({rep.detections}/{rep.images} images with {markers})")
                 return
         run.step(shared, k, spec, vision_err=(err[0], err[1]))
-    cam = f"{PREFIXES[i]}camera"
-    if rep.detections == 0:
-        rep.reason = (f"target never found: none of the {rep.images} images of {cam} in {spec.timeout:.2f} s "
-                      f"showed {markers}")
-    elif source.target_lost:
-        rep.reason = (f"target lost: the last image of {cam} did not show {markers} "
-                      f"({rep.detections}/{rep.images} images with them)")
-    else:
-        rep.reason = (f"not converged in {spec.timeout:.2f} s: image error {err[0] * 1e3:.2f} mm / "
-                      f"{np.rad2deg(err[1]):.2f} deg (tolerance {spec.position_tolerance * 1e3:.1f} mm / "
-                      f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
+    rep.reason = failure_reason(spec, f"{PREFIXES[i]}camera", markers, rep.images, rep.detections,
+                                source.target_lost, err, "image error")
 
 
 def ends_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) -> None:
@@ -277,19 +292,10 @@ def ends_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport) ->
     cams = [f"{PREFIXES[e.arm]}camera" for e in spec.ends]
     never = [i for i in range(len(cameras)) if found[i] == 0]
     lost = [i for i in range(len(cameras)) if source.ends[i].target_lost]
-    if never:
-        i = never[0]
-        rep.reason = (f"target never found: none of the {rep.images // len(cameras)} images of {cams[i]} in "
-                      f"{spec.timeout:.2f} s showed {names[i]}")
-    elif lost:
-        i = lost[0]
-        rep.reason = (f"target lost: the last image of {cams[i]} did not show {names[i]} "
-                      f"({found[i]}/{rep.images // len(cameras)} images with them)")
-    else:
-        rep.reason = (f"not converged in {spec.timeout:.2f} s: the worse end's image error {err[0] * 1e3:.2f} mm / "
-                      f"{np.rad2deg(err[1]):.2f} deg (tolerance {spec.position_tolerance * 1e3:.2f} mm / "
-                      f"{np.rad2deg(spec.angle_tolerance):.2f} deg)")
+    i = (never or lost or [0])[0]  # the camera that never saw its markers, or lost them
+    rep.reason = failure_reason(spec, cams[i], names[i], rep.images // len(cameras), found[i], bool(lost), err,
+                                "the worse end's image error")
 
 
 __all__ = ["BEAM_MARKERS", "BEAM_MARKER_IDS", "BEAM_MARKER_LENGTH", "END_POINTS", "MRF_POINT", "ends_phase",
-           "ends_source", "reference_image", "vision_phase", "vision_source"]
+           "ends_source", "failure_reason", "reference_image", "vision_phase", "vision_source"]
