@@ -570,6 +570,11 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     if (PyType_Ready(&RateKernelType) < 0) return NULL;
     PyObject *m = PyModule_Create(&kernel_module);
     if (m == NULL) return NULL;
+    if (PyModule_AddFunctions(m, qprate_safety_methods) < 0 || PyModule_AddFunctions(m, qprate_cell_methods) < 0 ||
+        PyModule_AddFunctions(m, qprate_motion_methods) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
     Py_INCREF(&RateKernelType);
     if (PyModule_AddObject(m, "RateKernel", (PyObject *)&RateKernelType) < 0) {
         Py_DECREF(&RateKernelType);

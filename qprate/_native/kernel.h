@@ -7,6 +7,7 @@
  *   task.c    reading a block's task (Eq. 1), the joint-rate box, conditioning and assembly,
  *             the reference-mode rates, the coupled cell's closed-chain rows, verification
  *   kernel.c  the RateKernel type (life cycle, step) and the module
+ *   safety.c, cell_fma.c, motion.c  the rest of the control cycle's per-step math (see below)
  */
 #ifndef QPRATE_KERNEL_H
 #define QPRATE_KERNEL_H
@@ -61,6 +62,13 @@ enum { I_SIGMA = 0, I_DAMPING, I_TASK_ERROR, I_KEPT, I_DEFERRED, I_STATUS, I_PAT
 #define P_ZERO 4
 
 #define MAX_BLOCKS 64
+
+/* Method tables of the control cycle's translation units, added to the module at import:
+ * safety.c (the safety layer's per-step math), cell_fma.c (F/T, FMA and the loop's per-step
+ * math), motion.c (sources and the step's bookkeeping). */
+extern PyMethodDef qprate_safety_methods[];
+extern PyMethodDef qprate_cell_methods[];
+extern PyMethodDef qprate_motion_methods[];
 
 /* A block's Hessian whose smallest squared Cholesky pivot is below PD_REL times its largest
  * diagonal entry (a condition number above about 1e9, e.g. a null-space weight near zero) is

@@ -1,0 +1,9 @@
+/*
+ * Compiled per-step code of the control cycle (see kernel.h): functions registered in the
+ * _kernel module through the table qprate_safety_methods.
+ */
+#include "kernel.h"
+
+PyMethodDef qprate_safety_methods[] = {
+    {NULL, NULL, 0, NULL},
+};
