@@ -69,6 +69,7 @@ from ..errors import CellSizeError, FrameError, PhaseError
 from ..multiarm.distributed import CellControllerBase
 from ..multiarm.result import CellStepResult
 from ..sources.base import Clock
+from .cell_fast import FastCellPath
 from .checks import DEFAULT, cell_configurations, check_cell_controller, step_time
 from .filters import twist_rows
 from .layer import SafetyLayer
@@ -113,6 +114,10 @@ class SafeCellController(SafetyLayer):
         self._stopped = False
         self._updated = False
         self._q_updated: list[np.ndarray] | None = None
+        monitor, cap, arms = self.singularity, self.speed_cap, tuple(self.cell.arms)
+        # the compiled steady-state step (qprate.safety.cell_fast), when both filters are on and the kernel is built
+        self._fast = FastCellPath(arms, monitor, cap, self.dt) if monitor is not None and cap is not None \
+            and FastCellPath.usable(arms, cap) else None
 
     # ------------------------------------------------------------------ commands
     def halt(self) -> None:
@@ -232,13 +237,33 @@ class SafeCellController(SafetyLayer):
         self.ramp.advance()
         if update:
             self._update_controller(qm)
+        fast = self._fast
+        if fast is not None and self.ramp.factor >= 1.0 and not self.filters:
+            jacs = fast.clear(x)
+            if jacs is not None:  # the filters would pass x unchanged: solve it, the speed cap compiled
+                plan = ctl.solve(x, coords)
+                done = fast.finish(ctl, plan, x, coords, jacs, joint, t)
+                if done is not None:
+                    return done
+                # a case for the Python rate filters: their notes of the (unchanged) command first
+                return self._after_solve(plan, self._filter_twist(x, coords), coords, joint, t)
+        command = self._filter_twist(x, coords)
+        return self._after_solve(ctl.solve(command, coords), command, coords, joint, t)
+
+    def _filter_twist(self, x: np.ndarray, coords: str) -> np.ndarray:
+        """The twist filters on the validated command (module doc, 3.-4.): ramp, zero hold, singularity, extra."""
+        ctl = self.controller
         command = self.zero_hold.filter_twist(ctl, self.ramp.filter_twist(ctl, x, coords), coords)
         sf = self.singularity_filter
         if sf is not None:
             command = sf.filter_twist(ctl, command, coords)
         for f in self.filters:
             command = f.filter_twist(ctl, command, coords)
-        plan = ctl.solve(command, coords)
+        return command
+
+    def _after_solve(self, plan: Any, command: np.ndarray, coords: str, joint: bool, t: float) -> SafeCellStep:
+        """The step after ``solve`` (module doc, 5.-6.): the rate filters, the second solve, ``commit``, the record."""
+        cell, ctl, sf = self.cell, self.controller, self.singularity_filter
         before = self._mismatch(plan.qdot) if joint else float("nan")
         report, replaced, blocked = self._filter_rates(plan)
         command_scale = 1.0

@@ -239,6 +239,10 @@ class SingularityMonitor:
         hm = self.health_at(arm, pin.integrate(arm.model, q, -direction * step))
         return (hp - hm) / (2.0 * step)
 
+    def proof_threshold(self) -> tuple[float, bool]:
+        """``(t^2, relative)`` of :meth:`proves_normal` (relative for ``"condition"``: t^2 times trace(J J^T))."""
+        return (self._h_dec * (1.0 + 1e-6)) ** 2, self.measure == "condition"
+
     def proves_normal(self, jac: np.ndarray) -> bool:
         """Whether ``jac`` is proven NORMAL without an SVD: a Cholesky factorisation of ``J J^T - t^2 I``.
 
@@ -253,9 +257,9 @@ class SingularityMonitor:
         """
         if jac.shape[0] > jac.shape[1]:
             return False
-        t2 = (self._h_dec * (1.0 + 1e-6)) ** 2
+        t2, relative = self.proof_threshold()
         if _K is not None:  # the kernel's Cholesky proof, the one of its own singular threshold
-            proven = _K.sigma_above(jac, t2, self.measure == "condition")
+            proven = _K.sigma_above(jac, t2, relative)
             if proven >= 0:
                 return proven == 1
         gram = np.dot(jac, jac.T)

@@ -131,6 +131,19 @@ class SpeedCap:
             self._model_info[key] = (self._reach[key], _wrist_levers(arm, got))
         return got
 
+    def reach(self, arm: Arm) -> float | None:
+        """The reach ``R`` of the module doc over the arm's points [m], or None unless their chains are revolute."""
+        self.points_for(arm)
+        return self._reach[id(arm.model)]
+
+    def wrist_levers(self, arm: Arm) -> np.ndarray | None:
+        """``(k, 3)`` each point's position from the wrist origin in Wrist axes [m] (read-only), or None.
+
+        None unless every point is rigid with the wrist (then :meth:`speed_list` takes the point Jacobians).
+        """
+        self.points_for(arm)
+        return self._model_info[id(arm.model)][1]
+
     def chord_bound(self, arm: Arm, q: np.ndarray, qdot: np.ndarray, dt: float, top: float) -> float:
         """Upper bound of :meth:`chord_speed` from the instantaneous speed ``top`` of ``qdot`` (module doc) [m/s].
 
@@ -285,7 +298,9 @@ def _wrist_levers(arm: Arm, points: Sequence[tuple[int, np.ndarray]]) -> np.ndar
     wrist = model.frames[arm.wrist_id]
     if any(model.frames[fid].parentJoint != wrist.parentJoint for fid, _ in points):
         return None
-    return np.array([wrist.placement.actInv(model.frames[fid].placement).act(off) for fid, off in points])
+    levers = np.array([wrist.placement.actInv(model.frames[fid].placement).act(off) for fid, off in points])
+    levers.setflags(write=False)
+    return levers
 
 
 def _prefixed_frame(arm: Arm, frame: str) -> str | None:

@@ -122,6 +122,50 @@ class SafeCellStep:
     time: float
     command_scale: float = 1.0
 
+    @classmethod
+    def deferred(cls, result: Any, states: tuple[SafetyState, ...], applied: tuple[float, ...], limiting: int | None,
+                 before: float, ramp: float, time: float, values: list[float], jacobians: Sequence[np.ndarray],
+                 measure: str) -> SafeCellStep:
+        """A step whose arms are all NORMAL, with ``singularity``, ``needed_scales`` and ``tool_speed`` built on access.
+
+        Args:
+            result: as the attribute.
+            states: per arm, NORMAL (``state`` is the most severe).
+            limiting: ``limiting_arm``.
+            ramp: as the attribute.
+            time: as the attribute.
+            applied: ``speed_scales``.
+            before: ``twist_mismatch_before``.
+            values: ``needed_scales`` and, after ``applied``, ``tool_speed``: ``3 n`` floats (or more), kept.
+            jacobians: per arm, the ``(6, nv)`` wrist Jacobian the singularity monitor proved NORMAL (kept):
+                each arm's status is :meth:`SingularityStatus.deferred` of it.
+            measure: the monitor's measure.
+        """
+        step = _NEW(cls)
+        _SET(step, "__dict__", {"result": result, "state": max(states), "states": states, "speed_scales": applied,
+                                "limiting_arm": limiting, "twist_mismatch_before": before, "ramp": ramp,
+                                "time": time, "command_scale": 1.0, "_deferred": (values, jacobians, measure)})
+        return step
+
+    def __getattr__(self, name: str) -> Any:
+        # only the fields a deferred step (see deferred) builds on first access reach here
+        d = self.__dict__
+        src = d.get("_deferred")
+        if src is None or name not in _DEFERRED_FIELDS:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        values, jacs, measure = src
+        n = len(jacs)
+        d["singularity"] = tuple([SingularityStatus.deferred(j, measure) for j in jacs])
+        d["needed_scales"] = tuple(values[:n])
+        d["tool_speed"] = tuple(values[2 * n:3 * n])
+        del d["_deferred"]
+        return d[name]
+
+
+_DEFERRED_FIELDS = frozenset(("singularity", "needed_scales", "tool_speed"))
+_NEW = object.__new__
+_SET = object.__setattr__
+
 
 class ArmTask:
     """One arm's task at a step's kinematics, kept for the task error of the rates after the safety layer.
@@ -132,22 +176,23 @@ class ArmTask:
     held as the copies it is built from and evaluated on request.
 
     Args:
-        arm: the updated arm.
+        arm: the updated arm (read only for what ``jac``, ``r`` and ``rot`` do not give).
         row: ``(6,)`` commanded MRF twist in ``coords`` axes [m/s, rad/s] (copied).
         coords: its axes.
         jac: the arm's ``(6, nv)`` wrist Jacobian in World axes at this update (kept, not copied;
             default :attr:`qprate.Arm.world_jacobian`).
         r: ``(3,)`` wrist origin to MRF origin in World axes [m] (kept; default :attr:`qprate.Arm.mrf_lever`).
         copy: copy ``row`` (False: the caller hands over a float64 array it no longer changes).
+        rot: ``k_R_World`` of ``coords`` at this update (kept; default :meth:`qprate.Arm.rotation_to`).
     """
 
     __slots__ = ("_jac", "_r", "_rot", "_row")
 
     def __init__(self, arm: Any, row: np.ndarray, coords: str, jac: np.ndarray | None = None,
-                 r: np.ndarray | None = None, *, copy: bool = True) -> None:
+                 r: np.ndarray | None = None, *, copy: bool = True, rot: np.ndarray | None = None) -> None:
         # jac, r and the rotation are arrays the arm never changes afterwards (its per-update values)
         self._jac = arm.world_jacobian if jac is None else jac
-        self._rot = arm.rotation_to(coords)
+        self._rot = arm.rotation_to(coords) if rot is None else rot
         self._r = arm.mrf_lever if r is None else r
         self._row = np.array(row, dtype=float) if copy else row
 
@@ -162,30 +207,63 @@ class ArmTask:
         return float(np.sqrt(res @ res))
 
 
+class ArmTasks(Sequence):
+    """Per arm, the :class:`ArmTask` of a step, each built on first access from the step's kept arrays.
+
+    Args:
+        command: the step's command, ``(6,)`` (one twist for every arm) or ``(n, 6)`` [m/s, rad/s]
+            (kept: a float64 array nobody changes afterwards).
+        coords: its axes.
+        jacobians, levers, rotations: per arm, :attr:`qprate.Arm.world_jacobian`,
+            :attr:`qprate.Arm.mrf_lever` and ``rotation_to(coords)`` of this update (kept).
+    """
+
+    __slots__ = ("_src",)
+
+    def __init__(self, command: np.ndarray, coords: str, jacobians: Sequence[np.ndarray],
+                 levers: Sequence[np.ndarray], rotations: Sequence[np.ndarray]) -> None:
+        self._src = (command, coords, jacobians, levers, rotations)
+
+    def __len__(self) -> int:
+        return len(self._src[2])
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            return tuple(self[k] for k in range(len(self))[i])
+        i = range(len(self))[i]
+        x, coords, jacs, levers, rots = self._src
+        row = x if x.ndim == 1 else x[i]
+        return ArmTask(None, row, coords, jacs[i], levers[i], copy=False, rot=rots[i])
+
+
 class SafeSolutions(Sequence):
     """Per arm, the resolver's :class:`RateSolution` after the safety layer, built on first access.
 
     Arm ``i``'s report is the controller's (``solutions[i]``) with the committed rates, the
     scaling times the safety layer's factor (0 for a held arm at rest) and the task error of
-    those rates (:class:`ArmTask`).
+    those rates (:class:`ArmTask`; ``tasks`` may be an :class:`ArmTasks`, read on access).
     """
 
-    __slots__ = ("_built", "_rows")
+    __slots__ = ("_built", "_factors", "_qdot", "_replaced", "_tasks")
 
     def __init__(self, solutions: Sequence[RateSolution], qdot: Sequence[np.ndarray], factors: Sequence[float],
                  replaced: Sequence[bool], tasks: Sequence[ArmTask]) -> None:
-        self._rows = tuple(zip(qdot, factors, replaced, tasks, strict=True))
-        self._built: list[Any] = [solutions] * len(self._rows)
+        n = len(qdot)
+        if not len(factors) == len(replaced) == len(tasks) == n:
+            raise ValueError(f"SafeSolutions needs one rate vector, factor, flag and task per arm ({n}); got "
+                             f"{len(factors)}, {len(replaced)} and {len(tasks)}")
+        self._qdot, self._factors, self._replaced, self._tasks = qdot, factors, replaced, tasks
+        self._built: list[Any] = [solutions] * n
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return len(self._built)
 
     def _get(self, i: int) -> RateSolution:
         sol = self._built[i]
         if isinstance(sol, RateSolution):
             return sol
         base = sol[i]
-        qd, f, rep, task = self._rows[i]
+        qd, f, rep, task = self._qdot[i], self._factors[i], self._replaced[i], self._tasks[i]
         scaling = 0.0 if rep and not np.any(qd) else base.scaling * f
         out = dataclasses.replace(base, qdot=qd, scaling=scaling, task_error=task.error(qd))
         self._built[i] = out
@@ -193,8 +271,8 @@ class SafeSolutions(Sequence):
 
     def __getitem__(self, i: Any) -> Any:
         if isinstance(i, slice):
-            return tuple(self._get(k) for k in range(len(self._rows))[i])
-        return self._get(range(len(self._rows))[i])
+            return tuple(self._get(k) for k in range(len(self._built))[i])
+        return self._get(range(len(self._built))[i])
 
     def __repr__(self) -> str:
         return f"SafeSolutions({list(self)!r})"

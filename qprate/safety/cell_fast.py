@@ -1,0 +1,128 @@
+"""The steady-state step of the cell supervisor in two compiled calls.
+
+:class:`~qprate.safety.SafeCellController` takes this path when nothing but the speed cap can act
+(``docs/architecture.md``, "Safety"): no halt latch, no watchdog stop, the resume ramp at 1, no
+extra filters, every arm's commanded twist nonzero and every arm proven outside the singularity
+decelerate band. The step is then
+
+1. ``safety_command`` (compiled): per arm, whether its twist is zero and whether the
+   singularity monitor's Cholesky proof (:meth:`~qprate.safety.SingularityMonitor.proves_normal`)
+   holds for its wrist Jacobian; anything but "nonzero and proven" for every arm takes the
+   supervisor's filters instead;
+2. the cell controller's ``solve`` of the command as it is (the singularity filter, the zero
+   hold and the ramp would pass it unchanged);
+3. ``safety_rates`` (compiled): the closed-chain residual of the solved rates (joint mode), the
+   speed cap's factors (:mod:`qprate.safety.speed`: point speeds from the wrist twist ``J qdot``
+   and the points' levers, the chord bound; :mod:`qprate.safety.speed_filter`: the joint-mode
+   common factor) and the scaling of the rates in place. When non-finite rates, a chord that the
+   bound does not prove within the cap, or the joint-mode second solve of a scaled command need
+   the Python filters, nothing is changed and the supervisor runs its filters on the plan;
+4. the controller's ``commit`` and the step's record, whose per-arm parts (singularity statuses,
+   the speed cap's factors and speeds, the solutions with their task errors) are built on first
+   access (:meth:`~qprate.safety.SafeCellStep.deferred`, :class:`~qprate.safety.state.ArmTasks`).
+
+The record and the rates are those of the filters (the oracle tests in ``tests/`` compare them on
+random inputs); only the sums of ``J qdot`` may round differently from numpy's. This path does not
+call the filter objects, so their per-call attributes (``speed_filter.last``,
+``singularity_filter.statuses`` ...) describe their own last calls, not this step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ..multiarm.result import CellStepResult
+from ..qp.compiled import kernel_available, kernel_module
+from .singularity import SingularityMonitor
+from .speed import SpeedCap
+from .state import ArmTasks, SafeCellStep, SafeSolutions, SafetyState
+
+_K = kernel_module() if kernel_available() else None
+_NAN = float("nan")
+
+#: Most arms the compiled calls take.
+MAX_ARMS = 32
+
+
+class FastCellPath:
+    """The compiled steady-state step of a cell's supervisor (module doc).
+
+    Args:
+        arms: the cell's arms.
+        monitor: the supervisor's singularity monitor.
+        cap: the supervisor's speed cap (its points resolved on every arm).
+        dt: the controller's period [s], > 0.
+    """
+
+    def __init__(self, arms: tuple[Any, ...], monitor: SingularityMonitor, cap: SpeedCap, dt: float) -> None:
+        self.arms = tuple(arms)
+        n = len(self.arms)
+        self.t2, self.relative = monitor.proof_threshold()
+        self.measure = monitor.measure
+        self.v_max = cap.v_max
+        self.dt = dt
+        self.levers = tuple(cap.wrist_levers(a) for a in self.arms)
+        reach = [cap.reach(a) for a in self.arms]
+        self.reaches = np.array([_NAN if r is None else r for r in reach])
+        self.states = (SafetyState.NORMAL,) * n
+        self.replaced = (False,) * n
+        self._out = np.empty(3 * n + 1)
+
+    @staticmethod
+    def usable(arms: tuple[Any, ...], cap: SpeedCap) -> bool:
+        """Whether the compiled calls serve these arms: the kernel is built and every point is rigid with its wrist."""
+        return _K is not None and 0 < len(arms) <= MAX_ARMS and all(cap.wrist_levers(a) is not None for a in arms)
+
+    def clear(self, x: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """The arms' wrist Jacobians when every arm's twist of ``x`` is nonzero and proven NORMAL, else None.
+
+        Args:
+            x: the validated command, ``(6,)`` or ``(n, 6)`` [m/s, rad/s]; the arms are updated.
+        """
+        jacs = tuple([a.world_jacobian for a in self.arms])
+        return jacs if _K.safety_command(x, jacs, self.t2, self.relative) == 0 else None
+
+    def finish(self, ctl: Any, plan: Any, x: np.ndarray, coords: str, jacs: tuple[np.ndarray, ...], joint: bool,
+               t: float) -> SafeCellStep | None:
+        """The speed cap on the solved ``plan``, ``commit`` and the record; None (nothing changed) for the filters.
+
+        Args:
+            ctl: the cell controller, solved.
+            plan: its cell plan (``plans``: per arm ``qdot``, ``lb``, ``ub``).
+            x: the command that was solved (kept by the record).
+            coords: its axes.
+            jacs: the Jacobians of :meth:`clear`.
+            joint: whether the cell is in joint mode.
+            t: the step's time [s].
+        """
+        qd, lb, ub = [], [], []
+        for p in plan.plans:
+            qd.append(p.qdot)
+            lb.append(p.lb)
+            ub.append(p.ub)
+        mrf, rot, qv = [], [], []
+        for a in self.arms:
+            mrf.append(a.mrf_lever)
+            rot.append(a.world_R_wrist)
+            qv.append(a.q_view)
+        out = self._out
+        code = _K.safety_rates(qd, lb, ub, jacs, mrf, rot, self.levers, self.reaches, ctl.q_cmd, qv, self.dt,
+                               self.v_max, joint, out)
+        if code < 0:
+            return None
+        res = ctl.commit()
+        n = len(jacs)
+        vals = out.tolist()
+        applied = tuple(vals[n:2 * n])
+        tasks = ArmTasks(x, coords, jacs, mrf, [a.rotation_to(coords) for a in self.arms])
+        solutions = SafeSolutions(res.solutions, res.qdot, applied, self.replaced, tasks)
+        if type(res) is CellStepResult:
+            res = CellStepResult(res.q_cmd, res.qdot, solutions, res.method, res.divergence, res.twist_mismatch,
+                                 res.failure, res.reestimated)
+        else:
+            res = dataclasses.replace(res, solutions=solutions)
+        return SafeCellStep.deferred(res, self.states, applied, code - 1 if code else None,
+                                     vals[3 * n] if joint else _NAN, 1.0, t, vals, jacs, self.measure)
