@@ -5,12 +5,12 @@
  *
  *   safety_command  per arm: is the commanded twist zero, and is the arm proven outside the
  *                   singularity decelerate band (the Cholesky proof of sigma_above, linalg.c)
+ *   safety_copy, safety_copies  validated copies of a command and of the readings
  *   safety_rates    on the solved rates of every arm: the closed-chain residual before the
- *                   filters, the Cartesian speed cap's factors (point speeds from the wrist
- *                   twist and the levers, the chord bound, the joint-mode common factor) and
- *                   the scaling of the rates in place, or "not proven" (nothing changed) when
- *                   a case needs the Python filters (non-finite rates, a chord evaluation, the
- *                   joint-mode second solve)
+ *                   filters and the Cartesian speed cap's proof that no point exceeds the cap
+ *                   (point speeds from the wrist twist and the levers, the chord bound), or
+ *                   "not proven" when a case needs the Python filters (non-finite rates, a
+ *                   point above the cap, whose factor the chord evaluation decides)
  *
  * Every floating-point expression follows the order of operations of the Python code it
  * replaces (qprate/safety/speed.py, speed_filter.py, Arm.mrf_twist_values); only the sums of
@@ -19,6 +19,7 @@
 #include "kernel.h"
 
 #include <math.h>
+#include <string.h>
 
 #define SAFETY_MAX_ARMS 32
 
@@ -82,23 +83,27 @@ static int proven_above(const In2 *a, Py_ssize_t m, double t2, int relative) {
     return chol6(g, inv) == 0;
 }
 
-/* safety_command(x, jacobians, t2, relative) -> int (see the method table). */
+static PyObject *s_world_jacobian;
+
+/* safety_command(x, arms, t2, relative) -> tuple or int (see the method table). */
 static PyObject *safety_command(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "safety_command(x, jacobians, t2, relative) takes 4 arguments");
+        PyErr_SetString(PyExc_TypeError, "safety_command(x, arms, t2, relative) takes 4 arguments");
         return NULL;
     }
+    if (s_world_jacobian == NULL && (s_world_jacobian = PyUnicode_InternFromString("world_jacobian")) == NULL)
+        return NULL;
     PyObject *seq = args[1];
     if (!PyTuple_Check(seq) && !PyList_Check(seq)) {
-        PyErr_SetString(PyExc_TypeError, "jacobians must be a tuple or list of (6, nv) arrays");
+        PyErr_SetString(PyExc_TypeError, "arms must be a tuple or list");
         return NULL;
     }
     const Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
     if (n < 1 || n > SAFETY_MAX_ARMS) {
-        PyErr_Format(PyExc_ValueError, "jacobians must hold 1 to %d arrays; got %zd", SAFETY_MAX_ARMS, n);
+        PyErr_Format(PyExc_ValueError, "arms must hold 1 to %d arms; got %zd", SAFETY_MAX_ARMS, n);
         return NULL;
     }
-    PyObject **jac = PySequence_Fast_ITEMS(seq);
+    PyObject **arm = PySequence_Fast_ITEMS(seq);
     In2 x;
     int shared = 0;
     if (get_in(args[0], n, 6, &x) != 0) {
@@ -112,11 +117,16 @@ static PyObject *safety_command(PyObject *Py_UNUSED(mod), PyObject *const *args,
     if (isnan(t2)) return NULL;
     const int relative = PyObject_IsTrue(args[3]);
     if (relative < 0) return NULL;
+    PyObject *jacs = PyTuple_New(n);
+    if (jacs == NULL) return NULL;
     In2 ja[SAFETY_MAX_ARMS];
     Py_ssize_t cols[SAFETY_MAX_ARMS];
     for (Py_ssize_t i = 0; i < n; i++) {
-        cols[i] = jacobian_columns(jac[i], i);
-        if (cols[i] < 0 || view_of(jac[i], 6, cols[i], &ja[i], "jacobians", i) != 0) return NULL;
+        PyObject *j = PyObject_GetAttr(arm[i], s_world_jacobian);
+        if (j == NULL) goto fail;
+        PyTuple_SET_ITEM(jacs, i, j);
+        cols[i] = jacobian_columns(j, i);
+        if (cols[i] < 0 || view_of(j, 6, cols[i], &ja[i], "world_jacobian", i) != 0) goto fail;
     }
     unsigned long long zero = 0, unproven = 0;
     for (Py_ssize_t i = 0; i < n; i++) {
@@ -128,15 +138,20 @@ static PyObject *safety_command(PyObject *Py_UNUSED(mod), PyObject *const *args,
         else if (!proven_above(&ja[i], cols[i], t2, relative))
             unproven |= 1ULL << i;
     }
+    if (zero == 0 && unproven == 0) return jacs;
+    Py_DECREF(jacs);
     return PyLong_FromUnsignedLongLong(zero | (unproven << n));
+fail:
+    Py_DECREF(jacs);
+    return NULL;
 }
 
 /* A writable float64 (rows,) array, or -1 with a TypeError. */
 static int rates_of(PyObject *obj, Py_ssize_t rows, char **base, Py_ssize_t *stride, Py_ssize_t i) {
     In2 v;
-    if (view_of(obj, rows, 0, &v, "qdots", i) != 0) return -1;
+    if (view_of(obj, rows, 0, &v, "plans.qdot", i) != 0) return -1;
     if (!PyArray_ISWRITEABLE((PyArrayObject *)obj)) {
-        PyErr_Format(PyExc_TypeError, "qdots[%zd] must be writable", i);
+        PyErr_Format(PyExc_TypeError, "plans.qdot[%zd] must be writable", i);
         return -1;
     }
     *base = (char *)v.base;
@@ -144,13 +159,12 @@ static int rates_of(PyObject *obj, Py_ssize_t rows, char **base, Py_ssize_t *str
     return 0;
 }
 
-/* The chord bound of speed.py's _chord_bound for the rates `scale` qdot (scale 1: qdot itself). */
+/* The chord bound of speed.py's _chord_bound for the rates qdot (strided) and their top speed. */
 static double chord_bound(double reach, const In2 *q, const In2 *qv, const char *qd, Py_ssize_t st, Py_ssize_t nv,
-                          double scale, double dt, double top) {
+                          double dt, double top) {
     double rate2 = 0.0, off2 = 0.0;
     for (Py_ssize_t j = 0; j < nv; j++) {
-        const double r = *(const double *)(qd + j * st);
-        const double x = scale < 1.0 ? scale * r : r;
+        const double x = *(const double *)(qd + j * st);
         const double d = at1(q, j) - at1(qv, j);
         rate2 += x * x;
         off2 += d * d;
@@ -159,17 +173,48 @@ static double chord_bound(double reach, const In2 *q, const In2 *qv, const char 
     return top + reach * rate * (sqrt((double)nv * off2) + 0.5 * rate * dt);
 }
 
-enum { R_QDOT = 0, R_LB, R_UB, R_JAC, R_MRF, R_ROT, R_LEVERS, R_REACH, R_QFROM, R_QVIEW, R_DT, R_VMAX, R_JOINT, R_OUT,
-       R_NARGS };
+/* Per arm, what safety_rates reads of the plans and the arms (new references, released by drop_refs). */
+typedef struct {
+    PyObject *qdot, *lb, *ub, *mrf, *rot, *qview, *coords_rot;
+} ArmRefs;
 
-/* safety_rates(qdots, lbs, ubs, jacobians, mrf_levers, rotations, levers, reaches, q_from, q_views, dt, v_max,
- * joint, out) -> int (see the method table). */
+static void drop_refs(ArmRefs *r, Py_ssize_t n) {
+    for (Py_ssize_t i = 0; i < n; i++) {
+        Py_XDECREF(r[i].qdot);
+        Py_XDECREF(r[i].lb);
+        Py_XDECREF(r[i].ub);
+        Py_XDECREF(r[i].mrf);
+        Py_XDECREF(r[i].rot);
+        Py_XDECREF(r[i].qview);
+        Py_XDECREF(r[i].coords_rot);
+    }
+}
+
+static PyObject *s_qdot, *s_lb, *s_ub, *s_mrf, *s_rot, *s_qview, *s_rotation_to;
+
+static int intern_names(void) {
+    if (s_qdot != NULL) return 0;
+    s_qdot = PyUnicode_InternFromString("qdot");
+    s_lb = PyUnicode_InternFromString("lb");
+    s_ub = PyUnicode_InternFromString("ub");
+    s_mrf = PyUnicode_InternFromString("mrf_lever");
+    s_rot = PyUnicode_InternFromString("world_R_wrist");
+    s_qview = PyUnicode_InternFromString("q_view");
+    s_rotation_to = PyUnicode_InternFromString("rotation_to");
+    return (s_qdot && s_lb && s_ub && s_mrf && s_rot && s_qview && s_rotation_to) ? 0 : -1;
+}
+
+enum { R_PLANS = 0, R_ARMS, R_JAC, R_LEVERS, R_REACH, R_QFROM, R_COORDS, R_DT, R_VMAX, R_JOINT, R_OUT, R_NARGS };
+
+/* safety_rates(plans, arms, jacobians, levers, reaches, q_from, coords, dt, v_max, joint, out) -> tuple or None
+ * (see the method table). */
 static PyObject *safety_rates(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != R_NARGS) {
-        PyErr_SetString(PyExc_TypeError, "safety_rates(qdots, lbs, ubs, jacobians, mrf_levers, rotations, levers, "
-                                         "reaches, q_from, q_views, dt, v_max, joint, out) takes 14 arguments");
+        PyErr_SetString(PyExc_TypeError, "safety_rates(plans, arms, jacobians, levers, reaches, q_from, coords, dt, "
+                                         "v_max, joint, out) takes 11 arguments");
         return NULL;
     }
+    if (intern_names() != 0) return NULL;
     PyObject *seq = args[R_JAC];
     if (!PyTuple_Check(seq) && !PyList_Check(seq)) {
         PyErr_SetString(PyExc_TypeError, "jacobians must be a tuple or list of (6, nv) arrays");
@@ -180,15 +225,18 @@ static PyObject *safety_rates(PyObject *Py_UNUSED(mod), PyObject *const *args, P
         PyErr_Format(PyExc_ValueError, "jacobians must hold 1 to %d arrays; got %zd", SAFETY_MAX_ARMS, n);
         return NULL;
     }
-    PyObject **jac = PySequence_Fast_ITEMS(seq), **qdo, **lbo, **ubo, **mro, **roo, **lvo, **qfo, **qvo;
-    if ((qdo = items_of(args[R_QDOT], n, "qdots")) == NULL || (lbo = items_of(args[R_LB], n, "lbs")) == NULL ||
-        (ubo = items_of(args[R_UB], n, "ubs")) == NULL || (mro = items_of(args[R_MRF], n, "mrf_levers")) == NULL ||
-        (roo = items_of(args[R_ROT], n, "rotations")) == NULL || (lvo = items_of(args[R_LEVERS], n, "levers")) == NULL ||
-        (qfo = items_of(args[R_QFROM], n, "q_from")) == NULL || (qvo = items_of(args[R_QVIEW], n, "q_views")) == NULL)
+    PyObject **jac = PySequence_Fast_ITEMS(seq), **plo, **aro, **lvo, **qfo;
+    if ((plo = items_of(args[R_PLANS], n, "plans")) == NULL || (aro = items_of(args[R_ARMS], n, "arms")) == NULL ||
+        (lvo = items_of(args[R_LEVERS], n, "levers")) == NULL || (qfo = items_of(args[R_QFROM], n, "q_from")) == NULL)
         return NULL;
     In2 reach;
     if (get_in(args[R_REACH], n, 0, &reach) != 0) {
         PyErr_Format(PyExc_TypeError, "reaches must be a native float64 array of shape (%zd,)", n);
+        return NULL;
+    }
+    PyObject *coords = args[R_COORDS];
+    if (!PyUnicode_Check(coords)) {
+        PyErr_SetString(PyExc_TypeError, "coords must be a str");
         return NULL;
     }
     const double dt = float_arg(args[R_DT], "dt", 1);
@@ -198,19 +246,30 @@ static PyObject *safety_rates(PyObject *Py_UNUSED(mod), PyObject *const *args, P
     const int joint = PyObject_IsTrue(args[R_JOINT]);
     if (joint < 0) return NULL;
     Py_buffer ob;
-    if (get_out(args[R_OUT], 3 * n + 1, sizeof(double), "d", &ob, "out") != 0) return NULL;
+    if (get_out(args[R_OUT], n + 1, sizeof(double), "d", &ob, "out") != 0) return NULL;
     double *out = (double *)ob.buf;
 
+    ArmRefs refs[SAFETY_MAX_ARMS];
+    memset(refs, 0, sizeof(refs));
     In2 ja[SAFETY_MAX_ARMS], lb[SAFETY_MAX_ARMS], ub[SAFETY_MAX_ARMS], mr[SAFETY_MAX_ARMS], ro[SAFETY_MAX_ARMS],
-        lv[SAFETY_MAX_ARMS], qf[SAFETY_MAX_ARMS], qv[SAFETY_MAX_ARMS];
+        cr[SAFETY_MAX_ARMS], lv[SAFETY_MAX_ARMS], qf[SAFETY_MAX_ARMS], qv[SAFETY_MAX_ARMS];
     char *qd[SAFETY_MAX_ARMS];
     Py_ssize_t nv[SAFETY_MAX_ARMS], st[SAFETY_MAX_ARMS], nk[SAFETY_MAX_ARMS];
+    int code = 0;
     for (Py_ssize_t i = 0; i < n; i++) {
+        ArmRefs *r = &refs[i];
+        if ((r->qdot = PyObject_GetAttr(plo[i], s_qdot)) == NULL || (r->lb = PyObject_GetAttr(plo[i], s_lb)) == NULL ||
+            (r->ub = PyObject_GetAttr(plo[i], s_ub)) == NULL || (r->mrf = PyObject_GetAttr(aro[i], s_mrf)) == NULL ||
+            (r->rot = PyObject_GetAttr(aro[i], s_rot)) == NULL ||
+            (r->qview = PyObject_GetAttr(aro[i], s_qview)) == NULL ||
+            (r->coords_rot = PyObject_CallMethodOneArg(aro[i], s_rotation_to, coords)) == NULL)
+            goto fail;
         nv[i] = jacobian_columns(jac[i], i);
         if (nv[i] < 0 || view_of(jac[i], 6, nv[i], &ja[i], "jacobians", i) != 0 ||
-            rates_of(qdo[i], nv[i], &qd[i], &st[i], i) != 0 || view_of(lbo[i], nv[i], 0, &lb[i], "lbs", i) != 0 ||
-            view_of(ubo[i], nv[i], 0, &ub[i], "ubs", i) != 0 || view_of(mro[i], 3, 0, &mr[i], "mrf_levers", i) != 0 ||
-            view_of(roo[i], 3, 3, &ro[i], "rotations", i) != 0)
+            rates_of(r->qdot, nv[i], &qd[i], &st[i], i) != 0 || view_of(r->lb, nv[i], 0, &lb[i], "lb", i) != 0 ||
+            view_of(r->ub, nv[i], 0, &ub[i], "ub", i) != 0 || view_of(r->mrf, 3, 0, &mr[i], "mrf_lever", i) != 0 ||
+            view_of(r->rot, 3, 3, &ro[i], "world_R_wrist", i) != 0 ||
+            view_of(r->coords_rot, 3, 3, &cr[i], "rotation_to(coords)", i) != 0)
             goto fail;
         PyObject *l = lvo[i];
         if (!PyArray_Check(l) || PyArray_NDIM((PyArrayObject *)l) != 2 || PyArray_DIMS((PyArrayObject *)l)[0] < 1) {
@@ -220,24 +279,19 @@ static PyObject *safety_rates(PyObject *Py_UNUSED(mod), PyObject *const *args, P
         nk[i] = PyArray_DIMS((PyArrayObject *)l)[0];
         if (view_of(l, nk[i], 3, &lv[i], "levers", i) != 0) goto fail;
         if (!isnan(at1(&reach, i)) &&
-            (view_of(qfo[i], nv[i], 0, &qf[i], "q_from", i) != 0 || view_of(qvo[i], nv[i], 0, &qv[i], "q_views", i) != 0))
+            (view_of(qfo[i], nv[i], 0, &qf[i], "q_from", i) != 0 || view_of(r->qview, nv[i], 0, &qv[i], "q_view", i) != 0))
             goto fail;
     }
 
-    /* 1. every arm's wrist twist J qdot, its MRF twist (Eq. 1 inverted), point speeds and needed factor */
-    double mrf[SAFETY_MAX_ARMS][6], need[SAFETY_MAX_ARMS], top[SAFETY_MAX_ARMS];
-    int zero[SAFETY_MAX_ARMS];
-    long code = 0;
+    /* 1. every arm's wrist twist J qdot, its MRF twist (Eq. 1 inverted) and top point speed. A speed above
+     * the cap leaves s v_max / top * top = v_max (to rounding) for the chord bound, above its limit
+     * v_max (1 - 1e-9), so SpeedCap.scale_list evaluates the chord: the Python filters' case. */
+    double mrf[SAFETY_MAX_ARMS][6], top[SAFETY_MAX_ARMS];
     for (Py_ssize_t i = 0; i < n && code == 0; i++) {
         const char *q = qd[i];
         double tw[6];
-        int nonzero = 0;
-        for (Py_ssize_t j = 0; j < nv[i]; j++) {
-            const double r = *(const double *)(q + j * st[i]);
-            if (!isfinite(r)) code = -1; /* the finite guard's case */
-            if (r != 0.0) nonzero = 1;
-        }
-        zero[i] = !nonzero;
+        for (Py_ssize_t j = 0; j < nv[i]; j++)
+            if (!isfinite(*(const double *)(q + j * st[i]))) code = -1; /* the finite guard's case */
         for (int r = 0; r < 6; r++) {
             double acc = 0.0;
             for (Py_ssize_t j = 0; j < nv[i]; j++) acc += at2(&ja[i], r, j) * *(const double *)(q + j * st[i]);
@@ -251,6 +305,8 @@ static PyObject *safety_rates(PyObject *Py_UNUSED(mod), PyObject *const *args, P
         mrf[i][3] = wx;
         mrf[i][4] = wy;
         mrf[i][5] = wz;
+        for (int k = 0; k < 6; k++)
+            if (!isfinite(mrf[i][k])) code = -1; /* overflow: the Python filters decide */
         double best = 0.0;
         for (Py_ssize_t p = 0; p < nk[i]; p++) {
             const double l0 = at2(&lv[i], p, 0), l1 = at2(&lv[i], p, 1), l2 = at2(&lv[i], p, 2);
@@ -259,18 +315,15 @@ static PyObject *safety_rates(PyObject *Py_UNUSED(mod), PyObject *const *args, P
             const double ux = vx + (wy * rw[2] - wz * rw[1]), uy = vy + (wz * rw[0] - wx * rw[2]),
                          uz = vz + (wx * rw[1] - wy * rw[0]);
             const double sp = sqrt(ux * ux + uy * uy + uz * uz);
-            if (!isfinite(sp)) code = -1; /* overflow: the Python filters decide */
+            if (!isfinite(sp)) code = -1;
             if (p == 0 || sp > best) best = sp;
         }
-        for (int k = 0; k < 6; k++)
-            if (!isfinite(mrf[i][k])) code = -1;
         top[i] = best;
-        const double s = best <= v_max ? 1.0 : v_max / best;
-        need[i] = s;
         if (code == 0 && best != 0.0) {
             const double R = at1(&reach, i);
-            if (isnan(R) || !(chord_bound(R, &qf[i], &qv[i], q, st[i], nv[i], s, dt, s * best) <= v_max * (1.0 - 1e-9)))
-                code = -1; /* the chord must be evaluated */
+            if (!(best <= v_max) || isnan(R) ||
+                !(chord_bound(R, &qf[i], &qv[i], q, st[i], nv[i], dt, best) <= v_max * (1.0 - 1e-9)))
+                code = -1; /* capped, or the chord must be evaluated */
         }
     }
     if (code != 0) goto done;
@@ -289,73 +342,113 @@ static PyObject *safety_rates(PyObject *Py_UNUSED(mod), PyObject *const *args, P
             }
         before = worst;
     }
-
-    /* 3. the factors: separate mode each arm's own, joint mode the common one (proven chords only) */
-    double applied[SAFETY_MAX_ARMS];
-    Py_ssize_t limiting = -1;
-    if (joint) {
-        double s = need[0];
-        Py_ssize_t arg = 0;
-        for (Py_ssize_t i = 1; i < n; i++)
-            if (need[i] < s) s = need[i], arg = i;
-        if (s < 1.0) {
-            limiting = arg;
-            const double limit = v_max * (1.0 - 1e-9);
-            for (Py_ssize_t i = 0; i < n; i++) {
-                if (zero[i]) continue;
-                const double R = at1(&reach, i);
-                if (isnan(R) || !(chord_bound(R, &qf[i], &qv[i], qd[i], st[i], nv[i], s, dt, s * top[i]) <= limit)) {
-                    code = -1;
-                    goto done;
-                }
-            }
-            if (s > 0.0 && before > 1e-9) { /* the second solve of the shared command (cell_supervisor.py) */
-                code = -1;
-                goto done;
-            }
-        }
-        for (Py_ssize_t i = 0; i < n; i++) applied[i] = s;
-    } else {
-        for (Py_ssize_t i = 0; i < n; i++) applied[i] = need[i];
-    }
-
-    /* 4. scale and clip into the box in place (np.clip: min(max(x, lb), ub)) */
+    for (Py_ssize_t i = 0; i < n; i++) out[i] = top[i];
+    out[n] = before;
+    /* the arrays the record keeps: each arm's mrf_lever, then each arm's rotation_to(coords) */
+    PyObject *kept = PyTuple_New(2 * n);
+    if (kept == NULL) goto fail;
     for (Py_ssize_t i = 0; i < n; i++) {
-        const double a = applied[i];
-        if (a < 1.0) {
-            for (Py_ssize_t j = 0; j < nv[i]; j++) {
-                double *x = (double *)(qd[i] + j * st[i]);
-                double y = *x * a;
-                const double lo = at1(&lb[i], j), hi = at1(&ub[i], j);
-                y = y > lo ? y : lo;
-                y = y < hi ? y : hi;
-                *x = y;
-            }
-            top[i] *= a;
-        }
-        out[i] = need[i];
-        out[n + i] = a;
-        out[2 * n + i] = top[i];
+        PyTuple_SET_ITEM(kept, i, refs[i].mrf);
+        PyTuple_SET_ITEM(kept, n + i, refs[i].coords_rot);
+        refs[i].mrf = refs[i].coords_rot = NULL;
     }
-    out[3 * n] = before;
-    code = limiting + 1;
-done:
+    drop_refs(refs, n);
     PyBuffer_Release(&ob);
-    return PyLong_FromLong(code);
+    return kept;
+done:
+    drop_refs(refs, n);
+    PyBuffer_Release(&ob);
+    Py_RETURN_NONE;
 fail:
+    drop_refs(refs, n);
     PyBuffer_Release(&ob);
     return NULL;
 }
 
+/* A new C-ordered copy of `obj` if it is a native float64 array of shape (rows, cols) (cols 0: 1-D) with
+ * finite entries; NULL (no error set) otherwise. */
+static PyObject *finite_copy(PyObject *obj, Py_ssize_t rows, Py_ssize_t cols) {
+    In2 a;
+    if (get_in(obj, rows, cols, &a) != 0) return NULL;
+    const Py_ssize_t nc = cols == 0 ? 1 : cols;
+    for (Py_ssize_t i = 0; i < rows; i++)
+        for (Py_ssize_t j = 0; j < nc; j++)
+            if (!isfinite(cols == 0 ? at1(&a, i) : at2(&a, i, j))) return NULL;
+    return PyArray_NewCopy((PyArrayObject *)obj, NPY_CORDER);
+}
+
+static Py_ssize_t size_arg(PyObject *obj, const char *name) {
+    const Py_ssize_t v = PyLong_AsSsize_t(obj);
+    if (v == -1 && PyErr_Occurred()) return -1;
+    if (v < 0) {
+        PyErr_Format(PyExc_ValueError, "%s must be >= 0; got %zd", name, v);
+        return -1;
+    }
+    return v;
+}
+
+/* safety_copy(x, rows, cols) -> array or None (see the method table). */
+static PyObject *safety_copy(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "safety_copy(x, rows, cols) takes 3 arguments");
+        return NULL;
+    }
+    const Py_ssize_t rows = size_arg(args[1], "rows"), cols = rows < 0 ? -1 : size_arg(args[2], "cols");
+    if (rows < 0 || cols < 0) return NULL;
+    PyObject *got = finite_copy(args[0], rows, cols);
+    if (got == NULL && !PyErr_Occurred()) Py_RETURN_NONE;
+    return got;
+}
+
+/* safety_copies(xs, sizes) -> list or None (see the method table). */
+static PyObject *safety_copies(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "safety_copies(xs, sizes) takes 2 arguments");
+        return NULL;
+    }
+    if (!PyTuple_Check(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "sizes must be a tuple of ints");
+        return NULL;
+    }
+    const Py_ssize_t n = PyTuple_GET_SIZE(args[1]);
+    if (!(PyTuple_Check(args[0]) || PyList_Check(args[0])) || PySequence_Fast_GET_SIZE(args[0]) != n) Py_RETURN_NONE;
+    PyObject **xs = PySequence_Fast_ITEMS(args[0]);
+    PyObject *out = PyList_New(n);
+    if (out == NULL) return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const Py_ssize_t size = size_arg(PyTuple_GET_ITEM(args[1], i), "sizes[i]");
+        if (size < 0) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyObject *c = finite_copy(xs[i], size, 0);
+        if (c == NULL) {
+            Py_DECREF(out);
+            if (PyErr_Occurred()) return NULL;
+            Py_RETURN_NONE;
+        }
+        PyList_SET_ITEM(out, i, c);
+    }
+    return out;
+}
+
 PyMethodDef qprate_safety_methods[] = {
     {"safety_command", (PyCFunction)(void (*)(void))safety_command, METH_FASTCALL,
-     "safety_command(x, jacobians, t2, relative) -> int: bit i when arm i's twist (row i of an (n, 6) x, or the "
-     "(6,) x) is zero, bit n + i when arm i's twist is nonzero and chol(J_i J_i^T - t2 I) (t2 times trace(J_i J_i^T) "
-     "when relative) does not exist (sigma_above); 0: no zero twist and every arm proven outside the band."},
+     "safety_command(x, arms, t2, relative) -> tuple or int: the arms' world_jacobian J_i when every arm's twist "
+     "(row i of an (n, 6) x, or the (6,) x) is nonzero and chol(J_i J_i^T - t2 I) (t2 times trace(J_i J_i^T) when "
+     "relative) exists (sigma_above); else an int with bit i when arm i's twist is zero and bit n + i when it is "
+     "nonzero and not proven."},
     {"safety_rates", (PyCFunction)(void (*)(void))safety_rates, METH_FASTCALL,
-     "safety_rates(qdots, lbs, ubs, jacobians, mrf_levers, rotations, levers, reaches, q_from, q_views, dt, v_max, "
-     "joint, out) -> int: the speed cap on every arm's solved rates (qprate.safety.cell_fast): -1 when a case needs "
-     "the Python filters (nothing changed); else the rates are scaled in place, out = (needed[n], applied[n], "
-     "top[n], residual before) and the result is the limiting arm + 1 (0: none)."},
+     "safety_rates(plans, arms, jacobians, levers, reaches, q_from, coords, dt, v_max, joint, out) -> tuple or None: "
+     "the speed cap's proof on every arm's solved rates plans[i].qdot (qprate.safety.cell_fast): None when a case "
+     "needs the Python filters (non-finite rates, a point above v_max, a chord the bound does not prove); else "
+     "out = (top speed per arm, closed-chain residual (NaN unless joint)), the rates unchanged, and the result holds "
+     "each arm's mrf_lever, then each arm's rotation_to(coords)."},
+    {"safety_copy", (PyCFunction)(void (*)(void))safety_copy, METH_FASTCALL,
+     "safety_copy(x, rows, cols) -> array or None: a C-ordered copy of x if it is a native float64 array of shape "
+     "(rows, cols) (cols 0: (rows,)) with finite entries, else None."},
+    {"safety_copies", (PyCFunction)(void (*)(void))safety_copies, METH_FASTCALL,
+     "safety_copies(xs, sizes) -> list or None: copies of the native float64 finite vectors xs[i] of shape "
+     "(sizes[i],) (xs a tuple or list of len(sizes)), else None."},
     {NULL, NULL, 0, NULL},
 };

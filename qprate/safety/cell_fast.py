@@ -11,12 +11,12 @@ decelerate band. The step is then
    supervisor's filters instead;
 2. the cell controller's ``solve`` of the command as it is (the singularity filter, the zero
    hold and the ramp would pass it unchanged);
-3. ``safety_rates`` (compiled): the closed-chain residual of the solved rates (joint mode), the
-   speed cap's factors (:mod:`qprate.safety.speed`: point speeds from the wrist twist ``J qdot``
-   and the points' levers, the chord bound; :mod:`qprate.safety.speed_filter`: the joint-mode
-   common factor) and the scaling of the rates in place. When non-finite rates, a chord that the
-   bound does not prove within the cap, or the joint-mode second solve of a scaled command need
-   the Python filters, nothing is changed and the supervisor runs its filters on the plan;
+3. ``safety_rates`` (compiled): the closed-chain residual of the solved rates (joint mode) and the
+   speed cap's proof that no tool point exceeds it (:mod:`qprate.safety.speed`: point speeds from the
+   wrist twist ``J qdot`` and the points' levers, the chord bound). Non-finite rates, a point above
+   the cap (whose factor the chord evaluation then decides: the bound of a capped step exceeds
+   ``v_max (1 - 1e-9)`` by its reach term) or a chord the bound does not prove are left to the
+   Python filters: nothing is changed and the supervisor runs its filters on the plan;
 4. the controller's ``commit`` and the step's record, whose per-arm parts (singularity statuses,
    the speed cap's factors and speeds, the solutions with their task errors) are built on first
    access (:meth:`~qprate.safety.SafeCellStep.deferred`, :class:`~qprate.safety.state.ArmTasks`).
@@ -38,7 +38,7 @@ from ..multiarm.result import CellStepResult
 from ..qp.compiled import kernel_available, kernel_module
 from .singularity import SingularityMonitor
 from .speed import SpeedCap
-from .state import ArmTasks, SafeCellStep, SafeSolutions, SafetyState
+from .state import SafeCellStep, SafeSolutions
 
 _K = kernel_module() if kernel_available() else None
 _NAN = float("nan")
@@ -67,9 +67,7 @@ class FastCellPath:
         self.levers = tuple(cap.wrist_levers(a) for a in self.arms)
         reach = [cap.reach(a) for a in self.arms]
         self.reaches = np.array([_NAN if r is None else r for r in reach])
-        self.states = (SafetyState.NORMAL,) * n
-        self.replaced = (False,) * n
-        self._out = np.empty(3 * n + 1)
+        self._out = np.empty(n + 1)
 
     @staticmethod
     def usable(arms: tuple[Any, ...], cap: SpeedCap) -> bool:
@@ -82,12 +80,12 @@ class FastCellPath:
         Args:
             x: the validated command, ``(6,)`` or ``(n, 6)`` [m/s, rad/s]; the arms are updated.
         """
-        jacs = tuple([a.world_jacobian for a in self.arms])
-        return jacs if _K.safety_command(x, jacs, self.t2, self.relative) == 0 else None
+        got = _K.safety_command(x, self.arms, self.t2, self.relative)
+        return got if type(got) is tuple else None
 
     def finish(self, ctl: Any, plan: Any, x: np.ndarray, coords: str, jacs: tuple[np.ndarray, ...], joint: bool,
                t: float) -> SafeCellStep | None:
-        """The speed cap on the solved ``plan``, ``commit`` and the record; None (nothing changed) for the filters.
+        """The speed cap's proof on the solved ``plan``, ``commit``, the record; None (nothing changed): the filters.
 
         Args:
             ctl: the cell controller, solved.
@@ -98,31 +96,17 @@ class FastCellPath:
             joint: whether the cell is in joint mode.
             t: the step's time [s].
         """
-        qd, lb, ub = [], [], []
-        for p in plan.plans:
-            qd.append(p.qdot)
-            lb.append(p.lb)
-            ub.append(p.ub)
-        mrf, rot, qv = [], [], []
-        for a in self.arms:
-            mrf.append(a.mrf_lever)
-            rot.append(a.world_R_wrist)
-            qv.append(a.q_view)
         out = self._out
-        code = _K.safety_rates(qd, lb, ub, jacs, mrf, rot, self.levers, self.reaches, ctl.q_cmd, qv, self.dt,
+        kept = _K.safety_rates(plan.plans, self.arms, jacs, self.levers, self.reaches, ctl.q_cmd, coords, self.dt,
                                self.v_max, joint, out)
-        if code < 0:
+        if kept is None:
             return None
         res = ctl.commit()
-        n = len(jacs)
         vals = out.tolist()
-        applied = tuple(vals[n:2 * n])
-        tasks = ArmTasks(x, coords, jacs, mrf, [a.rotation_to(coords) for a in self.arms])
-        solutions = SafeSolutions(res.solutions, res.qdot, applied, self.replaced, tasks)
+        solutions = SafeSolutions.deferred(res.solutions, res.qdot, vals, kept, x, coords, jacs)
         if type(res) is CellStepResult:
             res = CellStepResult(res.q_cmd, res.qdot, solutions, res.method, res.divergence, res.twist_mismatch,
                                  res.failure, res.reestimated)
         else:
             res = dataclasses.replace(res, solutions=solutions)
-        return SafeCellStep.deferred(res, self.states, applied, code - 1 if code else None,
-                                     vals[3 * n] if joint else _NAN, 1.0, t, vals, jacs, self.measure)
+        return SafeCellStep.deferred(res, t, vals, jacs, self.measure, joint)

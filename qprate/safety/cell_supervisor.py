@@ -68,6 +68,7 @@ from ..arm import _COORDS
 from ..errors import CellSizeError, FrameError, PhaseError
 from ..multiarm.distributed import CellControllerBase
 from ..multiarm.result import CellStepResult
+from ..qp.compiled import kernel_available, kernel_module
 from ..sources.base import Clock
 from .cell_fast import FastCellPath
 from .checks import DEFAULT, cell_configurations, check_cell_controller, step_time
@@ -78,6 +79,8 @@ from .speed import SpeedCap
 from .speed_filter import SpeedReport
 from .state import CONSISTENT, ArmTask, SafeCellStep, SafeSolutions, SafetyState, singularity_state
 from .watchdog import clip_configuration
+
+_K = kernel_module() if kernel_available() else None
 
 
 class SafeCellController(SafetyLayer):
@@ -114,7 +117,10 @@ class SafeCellController(SafetyLayer):
         self._stopped = False
         self._updated = False
         self._q_updated: list[np.ndarray] | None = None
-        monitor, cap, arms = self.singularity, self.speed_cap, tuple(self.cell.arms)
+        # the readings' sizes when every arm's may be checked and copied in one compiled call
+        arms = tuple(self.cell.arms)
+        self._nq = tuple(a.nq for a in arms) if _K is not None and all(a.nq == a.nv for a in arms) else None
+        monitor, cap = self.singularity, self.speed_cap
         # the compiled steady-state step (qprate.safety.cell_fast), when both filters are on and the kernel is built
         self._fast = FastCellPath(arms, monitor, cap, self.dt) if monitor is not None and cap is not None \
             and FastCellPath.usable(arms, cap) else None
@@ -168,8 +174,14 @@ class SafeCellController(SafetyLayer):
         Raises:
             CellSizeError / InputShapeError / NonFiniteInputError: before any state changes.
         """
-        qm = None if q_measured is None else self._check_measured(q_measured)  # copies
-        self._update_controller(qm)
+        nq = self._nq
+        qm = _K.safety_copies(q_measured, nq) if nq is not None and type(q_measured) is list else None  # copies
+        if qm is None:
+            qm = None if q_measured is None else self._check_measured(q_measured)  # copies
+        if qm is not None and self._update_trusted is not None:
+            self._update_trusted(qm)
+        else:
+            self.controller.update(qm)
         self._q_updated = qm
         self._updated = True
 
@@ -188,8 +200,11 @@ class SafeCellController(SafetyLayer):
         """
         if not self._updated:
             raise PhaseError("step_updated needs update(q_measured) first: call update() and then step_updated()")
-        x = self._check_command(xdot_mrf, coords)
-        t = step_time(t, self.clock, self._t_last)
+        x = _K.safety_copy(xdot_mrf, self.cell.n, 6) if _K is not None and coords in _COORDS else None
+        if x is None:
+            x = self._check_command(xdot_mrf, coords)
+        if not (type(t) is float and t - t == 0.0 and t >= self._t_last):  # else a finite, monotonic float
+            t = step_time(t, self.clock, self._t_last)
         self._updated = False
         return self._step(x, coords, self._q_updated, t, False)
 

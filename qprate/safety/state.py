@@ -123,28 +123,22 @@ class SafeCellStep:
     command_scale: float = 1.0
 
     @classmethod
-    def deferred(cls, result: Any, states: tuple[SafetyState, ...], applied: tuple[float, ...], limiting: int | None,
-                 before: float, ramp: float, time: float, values: list[float], jacobians: Sequence[np.ndarray],
-                 measure: str) -> SafeCellStep:
-        """A step whose arms are all NORMAL, with ``singularity``, ``needed_scales`` and ``tool_speed`` built on access.
+    def deferred(cls, result: Any, time: float, values: list[float], jacobians: Sequence[np.ndarray], measure: str,
+                 joint: bool) -> SafeCellStep:
+        """A step in which every arm was NORMAL and within the speed cap, its fields but two built on access.
 
         Args:
             result: as the attribute.
-            states: per arm, NORMAL (``state`` is the most severe).
-            limiting: ``limiting_arm``.
-            ramp: as the attribute.
             time: as the attribute.
-            applied: ``speed_scales``.
-            before: ``twist_mismatch_before``.
-            values: ``needed_scales`` and, after ``applied``, ``tool_speed``: ``3 n`` floats (or more), kept.
+            values: ``n + 1`` floats (kept): per arm the top tool-point speed (``tool_speed``), then the
+                residual before the filters (no arm's rates were scaled: every factor is 1).
             jacobians: per arm, the ``(6, nv)`` wrist Jacobian the singularity monitor proved NORMAL (kept):
                 each arm's status is :meth:`SingularityStatus.deferred` of it.
             measure: the monitor's measure.
+            joint: whether the cell was in joint mode (else ``twist_mismatch_before`` is NaN).
         """
         step = _NEW(cls)
-        _SET(step, "__dict__", {"result": result, "state": max(states), "states": states, "speed_scales": applied,
-                                "limiting_arm": limiting, "twist_mismatch_before": before, "ramp": ramp,
-                                "time": time, "command_scale": 1.0, "_deferred": (values, jacobians, measure)})
+        _SET(step, "__dict__", {"result": result, "time": time, "_deferred": (values, jacobians, measure, joint)})
         return step
 
     def __getattr__(self, name: str) -> Any:
@@ -153,16 +147,18 @@ class SafeCellStep:
         src = d.get("_deferred")
         if src is None or name not in _DEFERRED_FIELDS:
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        values, jacs, measure = src
+        values, jacs, measure, joint = src
         n = len(jacs)
-        d["singularity"] = tuple([SingularityStatus.deferred(j, measure) for j in jacs])
-        d["needed_scales"] = tuple(values[:n])
-        d["tool_speed"] = tuple(values[2 * n:3 * n])
-        del d["_deferred"]
+        d.update(state=SafetyState.NORMAL, states=(SafetyState.NORMAL,) * n,
+                 singularity=tuple([SingularityStatus.deferred(j, measure) for j in jacs]),
+                 speed_scales=(1.0,) * n, needed_scales=(1.0,) * n, limiting_arm=None, tool_speed=tuple(values[:n]),
+                 twist_mismatch_before=values[n] if joint else float("nan"), ramp=1.0, command_scale=1.0)
+        d.pop("_deferred", None)
         return d[name]
 
 
-_DEFERRED_FIELDS = frozenset(("singularity", "needed_scales", "tool_speed"))
+_DEFERRED_FIELDS = frozenset(("state", "states", "singularity", "speed_scales", "needed_scales", "limiting_arm",
+                              "tool_speed", "twist_mismatch_before", "ramp", "command_scale"))
 _NEW = object.__new__
 _SET = object.__setattr__
 
@@ -241,19 +237,37 @@ class SafeSolutions(Sequence):
 
     Arm ``i``'s report is the controller's (``solutions[i]``) with the committed rates, the
     scaling times the safety layer's factor (0 for a held arm at rest) and the task error of
-    those rates (:class:`ArmTask`; ``tasks`` may be an :class:`ArmTasks`, read on access).
+    those rates (:class:`ArmTask`).
     """
 
-    __slots__ = ("_built", "_factors", "_qdot", "_replaced", "_tasks")
+    __slots__ = ("_built", "_rows", "_src")
 
     def __init__(self, solutions: Sequence[RateSolution], qdot: Sequence[np.ndarray], factors: Sequence[float],
                  replaced: Sequence[bool], tasks: Sequence[ArmTask]) -> None:
-        n = len(qdot)
-        if not len(factors) == len(replaced) == len(tasks) == n:
-            raise ValueError(f"SafeSolutions needs one rate vector, factor, flag and task per arm ({n}); got "
-                             f"{len(factors)}, {len(replaced)} and {len(tasks)}")
-        self._qdot, self._factors, self._replaced, self._tasks = qdot, factors, replaced, tasks
-        self._built: list[Any] = [solutions] * n
+        self._rows = tuple(zip(qdot, factors, replaced, tasks, strict=True))
+        self._src = None
+        self._built: list[Any] = [solutions] * len(self._rows)
+
+    @classmethod
+    def deferred(cls, solutions: Sequence[RateSolution], qdot: Sequence[np.ndarray], values: list[float],
+                 kept: tuple[np.ndarray, ...], command: np.ndarray, coords: str,
+                 jacobians: Sequence[np.ndarray]) -> SafeSolutions:
+        """The solutions of a step :meth:`SafeCellStep.deferred` records, everything kept and read on access.
+
+        Args:
+            solutions: the controller's solutions.
+            qdot: per arm, the committed rates.
+            values: the step's values (:meth:`SafeCellStep.deferred`): every factor is 1, no arm was held.
+            kept: per arm :attr:`qprate.Arm.mrf_lever`, then per arm ``rotation_to(coords)``, of this update.
+            command: the command, ``(6,)`` or ``(n, 6)`` (kept), in ``coords`` axes.
+            coords: its axes.
+            jacobians: per arm :attr:`qprate.Arm.world_jacobian` of this update.
+        """
+        out = _NEW(cls)
+        out._rows = None
+        out._src = (qdot, values, kept, command, coords, jacobians)
+        out._built = [solutions] * len(jacobians)
+        return out
 
     def __len__(self) -> int:
         return len(self._built)
@@ -262,8 +276,14 @@ class SafeSolutions(Sequence):
         sol = self._built[i]
         if isinstance(sol, RateSolution):
             return sol
+        rows = self._rows
+        if rows is None:
+            qdot, _values, kept, command, coords, jacs = self._src
+            n = len(jacs)
+            tasks = ArmTasks(command, coords, jacs, kept[:n], kept[n:])
+            rows = self._rows = tuple(zip(qdot, (1.0,) * n, (False,) * n, tasks, strict=True))
         base = sol[i]
-        qd, f, rep, task = self._qdot[i], self._factors[i], self._replaced[i], self._tasks[i]
+        qd, f, rep, task = rows[i]
         scaling = 0.0 if rep and not np.any(qd) else base.scaling * f
         out = dataclasses.replace(base, qdot=qd, scaling=scaling, task_error=task.error(qd))
         self._built[i] = out
