@@ -1,9 +1,654 @@
 /*
  * Compiled per-step code of the control cycle (see kernel.h): functions registered in the
- * _kernel module through the table qprate_cell_methods.
+ * _kernel module through the table qprate_cell_methods. The beam cell's loop
+ * (qprate/multiarm/plant_loop.py, BeamCellLoop.step) calls them once per step each:
+ *
+ *   cell_encoders(qpos, qadr, resolution, offset, out)
+ *       out[i] = quantised qpos[qadr[i]] + offset[i]: the plant's encoder readings (rounded to
+ *       multiples of `resolution` [rad] when it is > 0, ties to even as numpy.round) plus the
+ *       controller's joint-zero offsets (qprate.sim.plant.Plant.read_joints_into).
+ *   cell_command(parts, offset, out) -> bool
+ *       out = concatenate(parts) - offset, when every value is finite (False: nothing written)
+ *       (qprate.sim.plant.Plant.command_joined).
+ *   cell_fma_step(scene, log, bufs, k, t, xdot, src0, src1, bias0, bias1, R_wrist0, R_wrist1,
+ *                 R_mrf0, R_mrf1, crf_R_world0, crf_R_world1, share_map, mrf_com, mass,
+ *                 load_scale, task_wrench, split, flags, command) -> int
+ *       both F/T readings, both force sources' contact wrench and FMA correction, the load
+ *       balancing, the FMA split, the rotation into CRF axes, the summing with the shared
+ *       twist, and the measurement fields of the log row (docs/architecture.md, "Several arms";
+ *       the oracle is tests/test_cell_native.py).
+ *   cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors)
+ *       the controller-side fields of the log row.
+ *
+ * Every input array is read in place (float64, native byte order, aligned, any strides);
+ * outputs must be writable, aligned, C-contiguous float64 (bool for the log's flags). Wrong
+ * types or shapes raise TypeError / ValueError; nothing is allocated per call.
  */
 #include "kernel.h"
 
+#include <math.h>
+#include <string.h>
+
+/* ------------------------------------------------------------------ argument helpers */
+
+/* A writable, aligned, C-contiguous native array of type `type` and `ndim` dimensions whose
+ * trailing dimensions are dims[1..] (dims[0] < 0: any leading length, returned in *lead). */
+static char *out_array(PyObject *obj, int type, int ndim, const npy_intp *dims, npy_intp *lead, const char *name) {
+    if (!PyArray_Check(obj)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a numpy array", name);
+        return NULL;
+    }
+    PyArrayObject *a = (PyArrayObject *)obj;
+    if (PyArray_TYPE(a) != type || !PyArray_ISNOTSWAPPED(a) || !PyArray_ISCARRAY(a) || PyArray_NDIM(a) != ndim) {
+        PyErr_Format(PyExc_TypeError, "%s must be a writable C-contiguous native %s array of %d dimensions", name,
+                     type == NPY_BOOL ? "bool" : "float64", ndim);
+        return NULL;
+    }
+    const npy_intp *d = PyArray_DIMS(a);
+    for (int i = 0; i < ndim; i++) {
+        if (dims[i] >= 0 && d[i] != dims[i]) {
+            PyErr_Format(PyExc_ValueError, "%s has the wrong shape (dimension %d is %zd, expected %zd)", name, i,
+                         (Py_ssize_t)d[i], (Py_ssize_t)dims[i]);
+            return NULL;
+        }
+    }
+    if (lead != NULL) *lead = d[0];
+    return (char *)PyArray_DATA(a);
+}
+
+/* A read-only view of a native float64 array of exactly `rows` x `cols` (cols = 0: 1-D). */
+static int in_array(PyObject *obj, Py_ssize_t rows, Py_ssize_t cols, In2 *v, const char *name) {
+    if (get_in(obj, rows, cols, v) != 0) {
+        if (cols == 0)
+            PyErr_Format(PyExc_TypeError, "%s must be a native float64 array of shape (%zd,)", name, rows);
+        else
+            PyErr_Format(PyExc_TypeError, "%s must be a native float64 array of shape (%zd, %zd)", name, rows, cols);
+        return -1;
+    }
+    return 0;
+}
+
+/* A native float64 1-D array of any length (its length in *n). */
+static int in_vector_any(PyObject *obj, In2 *v, Py_ssize_t *n, const char *name) {
+    if (!PyArray_Check(obj) || PyArray_NDIM((PyArrayObject *)obj) != 1) {
+        PyErr_Format(PyExc_TypeError, "%s must be a 1-D native float64 array", name);
+        return -1;
+    }
+    *n = PyArray_DIMS((PyArrayObject *)obj)[0];
+    return in_array(obj, *n, 0, v, name);
+}
+
+static int as_double(PyObject *o, double *x, const char *name) {
+    *x = PyFloat_AsDouble(o);
+    if (*x == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "%s must be a real number", name);
+        return -1;
+    }
+    return 0;
+}
+
+static int tuple_of(PyObject *o, Py_ssize_t n, const char *name) {
+    if (!PyTuple_Check(o) || PyTuple_GET_SIZE(o) != n) {
+        PyErr_Format(PyExc_TypeError, "%s must be a tuple of %zd items", name, n);
+        return -1;
+    }
+    return 0;
+}
+
+static void load3x3(const In2 *v, double r[9]) {
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) r[3 * i + j] = at2(v, i, j);
+}
+
+/* ------------------------------------------------------------------ cell_encoders */
+
+static PyObject *cell_encoders(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "cell_encoders(qpos, qadr, resolution, offset, out) takes 5 arguments");
+        return NULL;
+    }
+    In2 qpos, off;
+    Py_ssize_t nq;
+    if (in_vector_any(args[0], &qpos, &nq, "qpos") != 0) return NULL;
+    PyObject *qadr_o = args[1];
+    if (!PyArray_Check(qadr_o) || PyArray_TYPE((PyArrayObject *)qadr_o) != NPY_INT64 ||
+        PyArray_NDIM((PyArrayObject *)qadr_o) != 1 || !PyArray_ISCARRAY_RO((PyArrayObject *)qadr_o)) {
+        PyErr_SetString(PyExc_TypeError, "qadr must be a C-contiguous 1-D int64 array");
+        return NULL;
+    }
+    npy_intp n = PyArray_DIMS((PyArrayObject *)qadr_o)[0];
+    const int64_t *qadr = (const int64_t *)PyArray_DATA((PyArrayObject *)qadr_o);
+    double res;
+    if (as_double(args[2], &res, "resolution") != 0) return NULL;
+    int has_off = args[3] != Py_None;
+    if (has_off && in_array(args[3], n, 0, &off, "offset") != 0) return NULL;
+    npy_intp dims[1] = {n};
+    double *out = (double *)out_array(args[4], NPY_DOUBLE, 1, dims, NULL, "out");
+    if (out == NULL) return NULL;
+    for (npy_intp i = 0; i < n; i++) {
+        if (qadr[i] < 0 || qadr[i] >= nq) {
+            PyErr_Format(PyExc_ValueError, "qadr[%zd] = %lld is outside qpos (length %zd)", (Py_ssize_t)i,
+                         (long long)qadr[i], nq);
+            return NULL;
+        }
+    }
+    for (npy_intp i = 0; i < n; i++) {
+        double q = at1(&qpos, qadr[i]);
+        if (res > 0.0) {
+            q /= res;
+            q = nearbyint(q);
+            q *= res;
+        }
+        out[i] = has_off ? q + at1(&off, i) : q;
+    }
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------ cell_command */
+
+static PyObject *cell_command(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "cell_command(parts, offset, out) takes 3 arguments");
+        return NULL;
+    }
+    PyObject *parts = args[0];
+    if (!PyTuple_Check(parts) || PyTuple_GET_SIZE(parts) > MAX_BLOCKS) {
+        PyErr_Format(PyExc_TypeError, "parts must be a tuple of at most %d vectors", MAX_BLOCKS);
+        return NULL;
+    }
+    Py_ssize_t np_ = PyTuple_GET_SIZE(parts), total = 0;
+    In2 views[MAX_BLOCKS];
+    Py_ssize_t lens[MAX_BLOCKS];
+    for (Py_ssize_t p = 0; p < np_; p++) {
+        if (in_vector_any(PyTuple_GET_ITEM(parts, p), &views[p], &lens[p], "parts[i]") != 0) return NULL;
+        total += lens[p];
+    }
+    In2 off;
+    int has_off = args[1] != Py_None;
+    if (has_off && in_array(args[1], total, 0, &off, "offset") != 0) return NULL;
+    npy_intp dims[1] = {total};
+    double *out = (double *)out_array(args[2], NPY_DOUBLE, 1, dims, NULL, "out");
+    if (out == NULL) return NULL;
+    for (Py_ssize_t p = 0; p < np_; p++)
+        for (Py_ssize_t i = 0; i < lens[p]; i++) {
+            double v = at1(&views[p], i);
+            if (!isfinite(v)) Py_RETURN_FALSE;
+        }
+    Py_ssize_t j = 0;
+    for (Py_ssize_t p = 0; p < np_; p++)
+        for (Py_ssize_t i = 0; i < lens[p]; i++, j++) {
+            double v = at1(&views[p], i);
+            out[j] = has_off ? v - at1(&off, j) : v;
+        }
+    Py_RETURN_TRUE;
+}
+
+/* ------------------------------------------------------------------ cell_fma_step */
+
+/* The small products of the step, each summed in the order in which numpy (through OpenBLAS's
+ * x86-64 kernels) sums it for the arrays the loop hands over, so that the compiled step and the
+ * Python one (tests/test_cell_native.py) agree to the last bit there (elsewhere, to rounding). */
+static inline double dot6(const double *a, const double *x) { /* a (6,) row of a C-ordered matrix */
+    return (a[0] * x[0] + a[2] * x[2]) + (a[1] * x[1] + a[3] * x[3]) + fma(a[4], x[4], a[5] * x[5]);
+}
+static inline double dot3_xg(const double *a, const double *x) { /* a row of the C-ordered (6, 3) X G */
+    return fma(a[2], x[2], fma(a[0], x[0], a[1] * x[1]));
+}
+static inline double dot3_rot(const double *r, const double *u) { /* a row of a rotation, times u */
+    return fma(r[2], u[2], fma(r[1], u[1], r[0] * u[0]));
+}
+
+/* One force source's constants of the step: X (6, 6), X G (6, 3), gravity (3,), gains (6,), enabled. */
+typedef struct {
+    double x[36], xg[18], g[3], gains[6];
+    int enabled;
+} Source;
+
+static int read_source(PyObject *o, Source *s, const char *name) {
+    if (tuple_of(o, 5, name) != 0) return -1;
+    In2 v;
+    if (in_array(PyTuple_GET_ITEM(o, 0), 6, 6, &v, "X (MRF_T_S wrench action)") != 0) return -1;
+    for (int i = 0; i < 6; i++)
+        for (int j = 0; j < 6; j++) s->x[6 * i + j] = at2(&v, i, j);
+    if (in_array(PyTuple_GET_ITEM(o, 1), 6, 3, &v, "X G") != 0) return -1;
+    for (int i = 0; i < 6; i++)
+        for (int j = 0; j < 3; j++) s->xg[3 * i + j] = at2(&v, i, j);
+    if (in_array(PyTuple_GET_ITEM(o, 2), 3, 0, &v, "gravity") != 0) return -1;
+    for (int i = 0; i < 3; i++) s->g[i] = at1(&v, i);
+    if (in_array(PyTuple_GET_ITEM(o, 3), 6, 0, &v, "gains") != 0) return -1;
+    for (int i = 0; i < 6; i++) s->gains[i] = at1(&v, i);
+    int e = PyObject_IsTrue(PyTuple_GET_ITEM(o, 4));
+    if (e < 0) return -1;
+    s->enabled = e;
+    return 0;
+}
+
+static int all_finite6(const double *v) {
+    for (int i = 0; i < 6; i++)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+/* flags of cell_fma_step */
+#define CF_JOINT 1
+#define CF_PER_ARM 2
+#define CF_FMA 4
+#define CF_WELDED 8
+#define CF_GIVEN0 16 /* arm 0's reading is already in wrench_S[k, 0] (a noisy sensor, read in Python) */
+#define CF_GIVEN1 32
+/* return bits */
+#define CR_ACCEPTED0 1
+#define CR_ACCEPTED1 2
+#define CR_BAD_DESIRED 4 /* F_DES not finite: readings and contact wrenches written, nothing else */
+#define CR_BAD_TWIST (-1)
+
+enum {
+    L_TIME = 0, L_WRENCH, L_FMRF, L_FDES, L_FWORLD, L_INTERNAL, L_SQUEEZE, L_BEAMPOS, L_LOADSCALE, L_JOINT, L_WELDED,
+    N_LOG
+};
+
+static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs != 24) {
+        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 24 arguments (see qprate/_native/cell_fma.c)");
+        return NULL;
+    }
+    /* scene: (sensordata, site_xmat, xmat, xpos, iparams (7,) int64, tool_mass (2,)) */
+    PyObject *scene = args[0];
+    if (tuple_of(scene, 6, "scene") != 0) return NULL;
+    In2 sd, sxm, bxm, bxp, tmass;
+    Py_ssize_t nsd;
+    if (in_vector_any(PyTuple_GET_ITEM(scene, 0), &sd, &nsd, "sensordata") != 0) return NULL;
+    PyObject *o;
+    npy_intp nsite, nbody;
+    o = PyTuple_GET_ITEM(scene, 1);
+    if (!PyArray_Check(o) || PyArray_NDIM((PyArrayObject *)o) != 2) {
+        PyErr_SetString(PyExc_TypeError, "site_xmat must be a (nsite, 9) float64 array");
+        return NULL;
+    }
+    nsite = PyArray_DIMS((PyArrayObject *)o)[0];
+    if (in_array(o, nsite, 9, &sxm, "site_xmat") != 0) return NULL;
+    o = PyTuple_GET_ITEM(scene, 2);
+    if (!PyArray_Check(o) || PyArray_NDIM((PyArrayObject *)o) != 2) {
+        PyErr_SetString(PyExc_TypeError, "xmat must be a (nbody, 9) float64 array");
+        return NULL;
+    }
+    nbody = PyArray_DIMS((PyArrayObject *)o)[0];
+    if (in_array(o, nbody, 9, &bxm, "xmat") != 0) return NULL;
+    if (in_array(PyTuple_GET_ITEM(scene, 3), nbody, 3, &bxp, "xpos") != 0) return NULL;
+    o = PyTuple_GET_ITEM(scene, 4);
+    if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_INT64 || PyArray_NDIM((PyArrayObject *)o) != 1 ||
+        PyArray_DIMS((PyArrayObject *)o)[0] != 7 || !PyArray_ISCARRAY_RO((PyArrayObject *)o)) {
+        PyErr_SetString(PyExc_TypeError, "iparams must be a C-contiguous (7,) int64 array");
+        return NULL;
+    }
+    const int64_t *ip = (const int64_t *)PyArray_DATA((PyArrayObject *)o);
+    for (int i = 0; i < 4; i++)
+        if (ip[i] < 0 || ip[i] + 3 > nsd) {
+            PyErr_SetString(PyExc_ValueError, "a sensor address is outside sensordata");
+            return NULL;
+        }
+    if (ip[4] < 0 || ip[4] >= nsite || ip[5] < 0 || ip[5] >= nsite || ip[6] < 0 || ip[6] >= nbody) {
+        PyErr_SetString(PyExc_ValueError, "a site or body index is out of range");
+        return NULL;
+    }
+    if (in_array(PyTuple_GET_ITEM(scene, 5), 2, 0, &tmass, "tool_mass") != 0) return NULL;
+
+    /* log: the row fields (N leading rows) */
+    PyObject *log = args[1];
+    if (tuple_of(log, N_LOG, "log") != 0) return NULL;
+    Py_ssize_t k = PyLong_AsSsize_t(args[3]);
+    if (k == -1 && PyErr_Occurred()) return NULL;
+    static const int ndims[N_LOG] = {1, 3, 3, 3, 3, 2, 1, 2, 1, 1, 1};
+    static const npy_intp tails[N_LOG][3] = {{-1}, {-1, 2, 6}, {-1, 2, 6}, {-1, 2, 6}, {-1, 2, 3}, {-1, 3},
+                                             {-1}, {-1, 3}, {-1}, {-1}, {-1}};
+    static const char *lnames[N_LOG] = {"log time", "log wrench_S", "log f_mrf", "log f_des", "log force_world",
+                                        "log internal", "log squeeze", "log beam_pos", "log load_scale",
+                                        "log joint", "log welded"};
+    char *lp[N_LOG];
+    for (int f = 0; f < N_LOG; f++) {
+        npy_intp lead;
+        lp[f] = out_array(PyTuple_GET_ITEM(log, f), f >= L_JOINT ? NPY_BOOL : NPY_DOUBLE, ndims[f], tails[f], &lead,
+                          lnames[f]);
+        if (lp[f] == NULL) return NULL;
+        if (k < 0 || k >= lead) {
+            PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)lead);
+            return NULL;
+        }
+    }
+    double *w_s = (double *)lp[L_WRENCH] + 12 * k, *f_mrf = (double *)lp[L_FMRF] + 12 * k;
+    double *f_des = (double *)lp[L_FDES] + 12 * k;
+
+    /* the force sources' own buffers: (reading0, contact0, desired0, reading1, contact1, desired1) */
+    PyObject *bufs = args[2];
+    if (tuple_of(bufs, 6, "bufs") != 0) return NULL;
+    double *reading[2], *contact[2], *desired[2];
+    static const npy_intp six[1] = {6};
+    for (int i = 0; i < 2; i++) {
+        reading[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i), NPY_DOUBLE, 1, six, NULL, "reading buffer");
+        contact[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i + 1), NPY_DOUBLE, 1, six, NULL,
+                                         "contact buffer");
+        desired[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i + 2), NPY_DOUBLE, 1, six, NULL,
+                                         "desired buffer");
+        if (reading[i] == NULL || contact[i] == NULL || desired[i] == NULL) return NULL;
+    }
+    double t;
+    if (as_double(args[4], &t, "t") != 0) return NULL;
+    long flags = PyLong_AsLong(args[22]);
+    if (flags == -1 && PyErr_Occurred()) return NULL;
+    int joint = (flags & CF_JOINT) != 0;
+
+    /* the shared command: (6,) in joint mode, (2, 6) in separate mode */
+    double xs[12];
+    In2 v;
+    if (joint) {
+        if (in_array(args[5], 6, 0, &v, "xdot (joint mode)") != 0) return NULL;
+        for (int j = 0; j < 6; j++) xs[j] = xs[6 + j] = at1(&v, j);
+    } else {
+        if (in_array(args[5], 2, 6, &v, "xdot (separate mode)") != 0) return NULL;
+        for (int i = 0; i < 2; i++)
+            for (int j = 0; j < 6; j++) xs[6 * i + j] = at2(&v, i, j);
+    }
+    Source src[2];
+    if (read_source(args[6], &src[0], "src0") != 0 || read_source(args[7], &src[1], "src1") != 0) return NULL;
+    double bias[2][6];
+    for (int i = 0; i < 2; i++) {
+        if (in_array(args[8 + i], 6, 0, &v, "sensor bias") != 0) return NULL;
+        for (int j = 0; j < 6; j++) bias[i][j] = at1(&v, j);
+    }
+    double rw[2][9], rm[2][9], rc[2][9];
+    int has_crf[2];
+    for (int i = 0; i < 2; i++) {
+        if (in_array(args[10 + i], 3, 3, &v, "World_R_Wrist") != 0) return NULL;
+        load3x3(&v, rw[i]);
+        if (in_array(args[12 + i], 3, 3, &v, "World_R_MRF") != 0) return NULL;
+        load3x3(&v, rm[i]);
+        has_crf[i] = args[14 + i] != Py_None;
+        if (has_crf[i]) {
+            if (in_array(args[14 + i], 3, 3, &v, "CRF_R_World") != 0) return NULL;
+            load3x3(&v, rc[i]);
+        }
+    }
+    In2 com, tw;
+    o = args[16];
+    if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_DOUBLE || PyArray_NDIM((PyArrayObject *)o) != 3 ||
+        PyArray_DIMS((PyArrayObject *)o)[0] != 2 || PyArray_DIMS((PyArrayObject *)o)[1] != 6 ||
+        PyArray_DIMS((PyArrayObject *)o)[2] != 6 || !PyArray_ISCARRAY_RO((PyArrayObject *)o) ||
+        !PyArray_ISNOTSWAPPED((PyArrayObject *)o)) {
+        PyErr_SetString(PyExc_TypeError, "share_map must be a C-contiguous (2, 6, 6) float64 array");
+        return NULL;
+    }
+    const double *share = (const double *)PyArray_DATA((PyArrayObject *)o);
+    if (in_array(args[17], 3, 0, &com, "mrf_com") != 0) return NULL;
+    double mass, load_scale;
+    if (as_double(args[18], &mass, "mass") != 0 || as_double(args[19], &load_scale, "load_scale") != 0) return NULL;
+    if (in_array(args[20], 6, 0, &tw, "task_wrench") != 0) return NULL;
+    /* split: None or (beta (6,), max_linear, max_angular, capped) */
+    int has_split = args[21] != Py_None;
+    double beta[6] = {0}, max_lin = 0.0, max_ang = 0.0;
+    int capped = 0;
+    if (has_split) {
+        if (tuple_of(args[21], 4, "split") != 0) return NULL;
+        if (in_array(PyTuple_GET_ITEM(args[21], 0), 6, 0, &v, "split differential") != 0) return NULL;
+        for (int j = 0; j < 6; j++) beta[j] = at1(&v, j);
+        if (as_double(PyTuple_GET_ITEM(args[21], 1), &max_lin, "max_linear") != 0 ||
+            as_double(PyTuple_GET_ITEM(args[21], 2), &max_ang, "max_angular") != 0)
+            return NULL;
+        capped = PyObject_IsTrue(PyTuple_GET_ITEM(args[21], 3));
+        if (capped < 0) return NULL;
+    }
+    static const npy_intp two6[2] = {2, 6};
+    double *cmd = (double *)out_array(args[23], NPY_DOUBLE, 2, two6, NULL, "command");
+    if (cmd == NULL) return NULL;
+
+    /* --- 0. the command is checked before anything is written (check_twists) */
+    for (int j = 0; j < 12; j++)
+        if (!isfinite(xs[j])) return PyLong_FromLong(CR_BAD_TWIST);
+
+    /* --- 1. the F/T readings (qprate.sim.sensors.ForceTorqueSensor.read: bias - MuJoCo's wrench) and
+     * each source's reading (ForceSource.set_wrench: a reading with NaN or inf is dropped) */
+    long ret = 0;
+    for (int i = 0; i < 2; i++) {
+        double *w = w_s + 6 * i;
+        if (!(flags & (i == 0 ? CF_GIVEN0 : CF_GIVEN1))) {
+            int64_t fa = ip[2 * i], ta = ip[2 * i + 1];
+            for (int j = 0; j < 3; j++) w[j] = bias[i][j] - at1(&sd, fa + j);
+            for (int j = 0; j < 3; j++) w[3 + j] = bias[i][3 + j] - at1(&sd, ta + j);
+        }
+        if (all_finite6(w)) {
+            memcpy(reading[i], w, 6 * sizeof(double));
+            ret |= (i == 0 ? CR_ACCEPTED0 : CR_ACCEPTED1);
+        }
+        /* --- 2. Eq. 5: contact = X F_S - (X G) (g World_R_Wrist) (ForceSource._last_contact) */
+        const Source *s = &src[i];
+        double gw[3];
+        for (int j = 0; j < 3; j++) /* g World_R_Wrist (a Fortran-ordered view of the kinematics) */
+            gw[j] = fma(rw[i][6 + j], s->g[2], fma(rw[i][j], s->g[0], rw[i][3 + j] * s->g[1]));
+        const double *r = reading[i];
+        double *c = contact[i];
+        for (int a = 0; a < 6; a++) {
+            const double *xa = s->x + 6 * a, *ga = s->xg + 3 * a;
+            c[a] = dot6(xa, r) - dot3_xg(ga, gw);
+            f_mrf[6 * i + a] = -c[a]; /* F_MRF,i: the tool's wrench on the environment */
+        }
+    }
+
+    /* --- 3. load balancing: F_p = load_scale (weight_wrench) + task, F_DES,i = map_i F_p (joint mode) */
+    double fdes[12];
+    if (joint) {
+        const double *r0 = rm[0];
+        /* P_R_World g = g World_R_P, g = (0, 0, -9.81) (qprate.multiarm.load_balance.GRAVITY) */
+        double gx = 0.0 * r0[0] + 0.0 * r0[3] + -9.81 * r0[6];
+        double gy = 0.0 * r0[1] + 0.0 * r0[4] + -9.81 * r0[7];
+        double gz = 0.0 * r0[2] + 0.0 * r0[5] + -9.81 * r0[8];
+        double fx = gx * mass, fy = gy * mass, fz = gz * mass;
+        double cx = at1(&com, 0), cy = at1(&com, 1), cz = at1(&com, 2);
+        double fp[6] = {-fx, -fy, -fz, -(cy * fz - cz * fy), -(cz * fx - cx * fz), -(cx * fy - cy * fx)};
+        for (int j = 0; j < 6; j++) {
+            fp[j] *= load_scale;
+            fp[j] += at1(&tw, j);
+        }
+        for (int i = 0; i < 2; i++)
+            for (int a = 0; a < 6; a++) {
+                const double *m = share + 36 * i + 6 * a;
+                fdes[6 * i + a] = dot6(m, fp);
+            }
+        for (int j = 0; j < 12; j++)
+            if (!isfinite(fdes[j])) return PyLong_FromLong(ret | CR_BAD_DESIRED);
+    } else {
+        memset(fdes, 0, sizeof fdes);
+    }
+    for (int i = 0; i < 2; i++) memcpy(desired[i], fdes + 6 * i, 6 * sizeof(double));
+    memcpy(f_des, fdes, sizeof fdes);
+
+    /* --- 4. the FMA corrections K_F (F_DES - F_MRF) in MRF axes (RateSource._evaluate: zero when the
+     * source is disabled, its reading was bad, or the rate is not finite) */
+    int fma = (flags & CF_FMA) != 0;
+    double corr[12];
+    int valid[2] = {0, 0};
+    for (int i = 0; i < 2; i++) {
+        double *ci = corr + 6 * i;
+        memset(ci, 0, 6 * sizeof(double));
+        if (!fma) continue;
+        int accepted = (ret & (i == 0 ? CR_ACCEPTED0 : CR_ACCEPTED1)) != 0;
+        if (!src[i].enabled || !accepted) continue;
+        double rate[6];
+        for (int a = 0; a < 6; a++) rate[a] = src[i].gains[a] * (desired[i][a] + contact[i][a]);
+        if (!all_finite6(rate)) continue;
+        memcpy(ci, rate, sizeof rate);
+        valid[i] = 1;
+    }
+    /* the MRF -> CRF rotation of each arm: CRF_R_World World_R_MRF (rotation_between) */
+    double rot[2][9];
+    for (int i = 0; i < 2; i++) {
+        if (!has_crf[i]) {
+            memcpy(rot[i], rm[i], 9 * sizeof(double));
+        } else {
+            for (int a = 0; a < 3; a++)
+                for (int b = 0; b < 3; b++) {
+                    const double col[3] = {rm[i][b], rm[i][3 + b], rm[i][6 + b]};
+                    rot[i][3 * a + b] = dot3_rot(rc[i] + 3 * a, col);
+                }
+        }
+    }
+    int split = has_split && joint && (flags & CF_PER_ARM) && fma;
+    if (split) { /* qprate.multiarm.fma_split.FmaSplit.combine, then every arm's part into CRF axes */
+        double common[6], out[12];
+        for (int j = 0; j < 6; j++) {
+            common[j] = corr[j] + corr[6 + j];
+            common[j] *= 0.5;
+        }
+        for (int i = 0; i < 2; i++)
+            for (int j = 0; j < 6; j++) out[6 * i + j] = (corr[6 * i + j] - common[j]) * beta[j];
+        if (capped) {
+            double vx = common[0], vy = common[1], vz = common[2], wx = common[3], wy = common[4], wz = common[5];
+            double vn = sqrt(vx * vx + vy * vy + vz * vz), wn = sqrt(wx * wx + wy * wy + wz * wz);
+            double s = vn > max_lin ? max_lin / vn : 1.0;
+            if (wn > max_ang) {
+                double sa = max_ang / wn;
+                s = sa < s ? sa : s; /* min(s, sa): s when equal */
+            }
+            for (int j = 0; j < 6; j++) common[j] *= s;
+        }
+        for (int i = 0; i < 12; i++) out[i] += common[i % 6];
+        for (int i = 0; i < 2; i++)
+            for (int h = 0; h < 2; h++) {
+                const double *u = out + 6 * i + 3 * h;
+                const double *R = rot[i];
+                for (int a = 0; a < 3; a++) corr[6 * i + 3 * h + a] = dot3_rot(R + 3 * a, u);
+            }
+    } else {
+        for (int i = 0; i < 2; i++) {
+            if (!valid[i]) continue;
+            double u[6];
+            memcpy(u, corr + 6 * i, sizeof u);
+            const double *R = rot[i];
+            for (int h = 0; h < 2; h++)
+                for (int a = 0; a < 3; a++) corr[6 * i + 3 * h + a] = dot3_rot(R + 3 * a, u + 3 * h);
+        }
+    }
+    /* --- 5. the summing junction: the shared twist plus each arm's correction (or their mean) */
+    if (joint && !(flags & CF_PER_ARM)) {
+        for (int j = 0; j < 6; j++) cmd[j] = xs[j] + (corr[j] + corr[6 + j]) / 2.0;
+    } else {
+        for (int j = 0; j < 12; j++) cmd[j] = xs[j] + corr[j];
+    }
+
+    /* --- 6. the measurement fields of the log row (qprate.multiarm.beam_log.record_step) */
+    ((double *)lp[L_TIME])[k] = t;
+    double fw[2][3];
+    for (int i = 0; i < 2; i++) {
+        double r[9];
+        load3x3(&(In2){sxm.base + ip[4 + i] * sxm.s0, 3 * sxm.s1, sxm.s1}, r);
+        const double *f = w_s + 6 * i;
+        double m = at1(&tmass, i);
+        /* m g - World_R_S f, g = (0, 0, -9.81) */
+        fw[i][0] = m * 0.0 - (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]);
+        fw[i][1] = m * 0.0 - (r[3] * f[0] + r[4] * f[1] + r[5] * f[2]);
+        fw[i][2] = m * -9.81 - (r[6] * f[0] + r[7] * f[1] + r[8] * f[2]);
+        memcpy((double *)lp[L_FWORLD] + 6 * k + 3 * i, fw[i], 3 * sizeof(double));
+    }
+    double b[9];
+    load3x3(&(In2){bxm.base + ip[6] * bxm.s0, 3 * bxm.s1, bxm.s1}, b);
+    double f1x = fw[0][0] * b[0] + fw[0][1] * b[3] + fw[0][2] * b[6];
+    double f1y = fw[0][0] * b[1] + fw[0][1] * b[4] + fw[0][2] * b[7];
+    double f1z = fw[0][0] * b[2] + fw[0][1] * b[5] + fw[0][2] * b[8];
+    double f2x = fw[1][0] * b[0] + fw[1][1] * b[3] + fw[1][2] * b[6];
+    double f2y = fw[1][0] * b[1] + fw[1][1] * b[4] + fw[1][2] * b[7];
+    double f2z = fw[1][0] * b[2] + fw[1][1] * b[5] + fw[1][2] * b[8];
+    double *in = (double *)lp[L_INTERNAL] + 3 * k;
+    in[0] = 0.5 * (f1x - f2x);
+    in[1] = 0.5 * (f1y - f2y);
+    in[2] = 0.5 * (f1z - f2z);
+    ((double *)lp[L_SQUEEZE])[k] = 0.5 * (f2x - f1x);
+    double *bp = (double *)lp[L_BEAMPOS] + 3 * k;
+    for (int j = 0; j < 3; j++) bp[j] = at2(&bxp, ip[6], j);
+    ((double *)lp[L_LOADSCALE])[k] = load_scale;
+    ((npy_bool *)lp[L_JOINT])[k] = (npy_bool)joint;
+    ((npy_bool *)lp[L_WELDED])[k] = (npy_bool)((flags & CF_WELDED) != 0);
+    return PyLong_FromLong(ret);
+}
+
+/* ------------------------------------------------------------------ cell_log_result */
+
+enum { R_QDOT = 0, R_DIV, R_MISMATCH, R_REEST, R_MRF_ERROR, R_ARM_ERROR, N_RES };
+
+static PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError,
+                        "cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors) "
+                        "takes 9 arguments");
+        return NULL;
+    }
+    PyObject *log = args[0];
+    if (tuple_of(log, N_RES, "log") != 0) return NULL;
+    Py_ssize_t k = PyLong_AsSsize_t(args[1]);
+    if (k == -1 && PyErr_Occurred()) return NULL;
+    PyObject *qd = args[2];
+    if (tuple_of(qd, 2, "qdot") != 0) return NULL;
+    In2 q0, q1;
+    if (in_array(PyTuple_GET_ITEM(qd, 0), 7, 0, &q0, "qdot[0]") != 0 ||
+        in_array(PyTuple_GET_ITEM(qd, 1), 7, 0, &q1, "qdot[1]") != 0)
+        return NULL;
+    double pos, ang, tm;
+    if (as_double(args[3], &pos, "position") != 0 || as_double(args[4], &ang, "angle") != 0 ||
+        as_double(args[5], &tm, "twist_mismatch") != 0)
+        return NULL;
+    int re = PyObject_IsTrue(args[6]);
+    if (re < 0) return NULL;
+    static const int ndims[N_RES] = {3, 2, 1, 1, 2, 3};
+    static const npy_intp tails[N_RES][3] = {{-1, 2, 7}, {-1, 2}, {-1}, {-1}, {-1, 6}, {-1, 2, 6}};
+    static const char *names[N_RES] = {"log qdot", "log divergence", "log twist_mismatch", "log reestimated",
+                                       "log mrf_error", "log arm_error"};
+    char *lp[N_RES];
+    for (int f = 0; f < N_RES; f++) {
+        npy_intp lead;
+        lp[f] = out_array(PyTuple_GET_ITEM(log, f), f == R_REEST ? NPY_BOOL : NPY_DOUBLE, ndims[f], tails[f], &lead,
+                          names[f]);
+        if (lp[f] == NULL) return NULL;
+        if (k < 0 || k >= lead) {
+            PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)lead);
+            return NULL;
+        }
+    }
+    In2 e, es;
+    int has_e = args[7] != Py_None, has_es = args[8] != Py_None;
+    if (has_e && in_array(args[7], 6, 0, &e, "error") != 0) return NULL;
+    if (has_es && in_array(args[8], 2, 6, &es, "errors") != 0) return NULL;
+    double *q = (double *)lp[R_QDOT] + 14 * k;
+    for (int j = 0; j < 7; j++) {
+        q[j] = at1(&q0, j);
+        q[7 + j] = at1(&q1, j);
+    }
+    double *d = (double *)lp[R_DIV] + 2 * k;
+    d[0] = pos;
+    d[1] = ang;
+    ((double *)lp[R_MISMATCH])[k] = tm;
+    ((npy_bool *)lp[R_REEST])[k] = (npy_bool)re;
+    if (has_e) {
+        double *m = (double *)lp[R_MRF_ERROR] + 6 * k;
+        for (int j = 0; j < 6; j++) m[j] = at1(&e, j);
+    }
+    if (has_es) {
+        double *m = (double *)lp[R_ARM_ERROR] + 12 * k;
+        for (int i = 0; i < 2; i++)
+            for (int j = 0; j < 6; j++) m[6 * i + j] = at2(&es, i, j);
+    }
+    Py_RETURN_NONE;
+}
+
 PyMethodDef qprate_cell_methods[] = {
+    {"cell_encoders", (PyCFunction)(void (*)(void))cell_encoders, METH_FASTCALL,
+     "cell_encoders(qpos, qadr, resolution, offset, out): quantised encoder readings plus offsets, in place."},
+    {"cell_command", (PyCFunction)(void (*)(void))cell_command, METH_FASTCALL,
+     "cell_command(parts, offset, out) -> bool: out = concatenate(parts) - offset if all finite."},
+    {"cell_fma_step", (PyCFunction)(void (*)(void))cell_fma_step, METH_FASTCALL,
+     "cell_fma_step(...) -> int: the beam cell's F/T, FMA, load balancing and summing of one step."},
+    {"cell_log_result", (PyCFunction)(void (*)(void))cell_log_result, METH_FASTCALL,
+     "cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors)."},
     {NULL, NULL, 0, NULL},
 };

@@ -17,21 +17,15 @@ adds nothing to it while the beam is level (gravity has no component along the b
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from .load_balance import GRAVITY as _GRAVITY
+from .._native._kernel import cell_log_result
 from .motion import SeparateMotion, SharedMotion
 from .result import CellStepResult
-
-if TYPE_CHECKING:
-    from .beam_scene import BeamScene
-
-_G = tuple(_GRAVITY.tolist())
-
-
 
 
 class BeamLog:
@@ -87,6 +81,13 @@ class BeamLog:
         self.cycle_time = np.zeros(n)
         self.physics_time = np.zeros(n)
         self.count = 0
+        #: The fields of a row the loop's compiled step writes before the controller runs (in
+        #: this order; ``qprate/_native/cell_fma.c``, ``cell_fma_step``).
+        self.measurement_fields = (self.time, self.wrench_S, self.f_mrf, self.f_des, self.force_world, self.internal,
+                                   self.squeeze, self.beam_pos, self.load_scale, self.joint, self.welded)
+        #: The fields :func:`record_result` writes (in this order; ``cell_log_result``).
+        self.result_fields = (self.qdot, self.divergence, self.twist_mismatch, self.reestimated, self.mrf_error,
+                              self.arm_error)
 
     def view(self, name: str) -> np.ndarray:
         """The filled rows of field ``name``."""
@@ -100,61 +101,26 @@ def held_result(q_cmd: Sequence[np.ndarray]) -> CellStepResult:
                           divergence=None, twist_mismatch=float("nan"))
 
 
-def record_step(log: BeamLog, scene: BeamScene, k: int, t: float, res: CellStepResult, shared: Any,
-                f_des: np.ndarray, load_scale: float, joint: bool) -> None:
-    """Fill row ``k`` of ``log`` after a step (its ``wrench_S`` and ``f_mrf`` are already set).
+def record_result(log: BeamLog, k: int, res: CellStepResult, shared: Any) -> None:
+    """Fill the controller-side fields of row ``k`` of ``log`` after a step, and count the row.
+
+    The row's measurement fields (``time``, ``wrench_S``, ``f_mrf``, ``f_des``, ``force_world``,
+    ``internal``, ``squeeze``, ``beam_pos``, ``load_scale``, ``joint``, ``welded``; module doc) are
+    written by the loop's compiled step (:attr:`BeamLog.measurement_fields`) before the controller
+    runs; this writes ``divergence`` (NaN without one), ``qdot``, ``twist_mismatch``,
+    ``reestimated``, and ``mrf_error`` (a :class:`SharedMotion` command) or ``arm_error`` (a
+    :class:`SeparateMotion` command), in one compiled call (``qprate/_native/cell_fma.c``).
 
     Args:
         log: the loop's log.
-        scene: the plant scene (plant-side beam pose and sensor orientations).
         k: the row.
-        t: plant time of the measurement [s].
-        res: the step's result.
-        shared: the step's command (a :class:`SharedMotion` or :class:`SeparateMotion` logs its errors).
-        f_des: ``(2, 6)`` the arms' ``F_DES,i`` (MRF axes, MRF origin) [N, N m].
-        load_scale: fraction of the beam's weight carried [-].
-        joint: whether the cell was in joint mode.
+        res: the step's result (two arms of 7 joints).
+        shared: the step's command.
     """
-    log.time[k] = t
-    log.f_des[k] = f_des
-    d = scene.plant.data
-    (s1, s2) = scene.sensors
-    xmat = d.site_xmat
-    # Force part of the compensated reading (ToolLoad.compensate) in World axes on the beam:
-    # -World_R_S (f_S - m S_R_World g) = m g - World_R_S f_S (one arm's force_world row each).
-    fw1 = _applied_force(xmat[s1.site_id].tolist(), log.wrench_S[k, 0, :3].tolist(), s1.tool.mass)
-    fw2 = _applied_force(xmat[s2.site_id].tolist(), log.wrench_S[k, 1, :3].tolist(), s2.tool.mass)
-    log.force_world[k] = (fw1, fw2)
-    b = d.xmat[scene.beam_body].tolist()  # World_R_beam, row-major: beam axes are its columns
-    f1x, f1y, f1z = (fw1[0] * b[0] + fw1[1] * b[3] + fw1[2] * b[6], fw1[0] * b[1] + fw1[1] * b[4] + fw1[2] * b[7],
-                     fw1[0] * b[2] + fw1[1] * b[5] + fw1[2] * b[8])
-    f2x, f2y, f2z = (fw2[0] * b[0] + fw2[1] * b[3] + fw2[2] * b[6], fw2[0] * b[1] + fw2[1] * b[4] + fw2[2] * b[7],
-                     fw2[0] * b[2] + fw2[1] * b[5] + fw2[2] * b[8])
-    log.internal[k] = (0.5 * (f1x - f2x), 0.5 * (f1y - f2y), 0.5 * (f1z - f2z))
-    log.squeeze[k] = 0.5 * (f2x - f1x)
     div = res.divergence
-    row = log.divergence[k]
-    if div is None:
-        row[0] = row[1] = np.nan
-    else:
-        row[0], row[1] = div.position, div.angle
-    if isinstance(shared, SharedMotion):
-        log.mrf_error[k] = shared.error
-    elif isinstance(shared, SeparateMotion):
-        log.arm_error[k] = shared.errors
-    log.qdot[k] = res.qdot
-    log.joint[k] = joint
-    log.welded[k] = scene.grasped
-    log.load_scale[k] = load_scale
-    log.beam_pos[k] = d.xpos[scene.beam_body]
-    log.twist_mismatch[k] = res.twist_mismatch
-    log.reestimated[k] = res.reestimated
+    pos, ang = (math.nan, math.nan) if div is None else (div.position, div.angle)
+    error = shared.error if isinstance(shared, SharedMotion) else None
+    errors = shared.errors if error is None and isinstance(shared, SeparateMotion) else None
+    qdot = res.qdot if type(res.qdot) is tuple else tuple(res.qdot)
+    cell_log_result(log.result_fields, k, qdot, pos, ang, res.twist_mismatch, res.reestimated, error, errors)
     log.count = k + 1
-
-
-def _applied_force(r: list[float], f: list[float], mass: float) -> tuple[float, float, float]:
-    """``m g - World_R_S f`` for ``World_R_S`` row-major ``r`` (9 floats) and the sensed force ``f`` [N]."""
-    gx, gy, gz = _G
-    return (mass * gx - (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]),
-            mass * gy - (r[3] * f[0] + r[4] * f[1] + r[5] * f[2]),
-            mass * gz - (r[6] * f[0] + r[7] * f[1] + r[8] * f[2]))

@@ -62,6 +62,17 @@ class FmaSplit:
             object.__setattr__(self, name, float(v))
         object.__setattr__(self, "_common", np.zeros(6))  # the per-call buffer of combine
         object.__setattr__(self, "_capped", not (math.isinf(self.max_linear) and math.isinf(self.max_angular)))
+        object.__setattr__(self, "_constants", (beta, self.max_linear, self.max_angular, self._capped))  # type: ignore[attr-defined]
+
+    @property
+    def constants(self) -> tuple[np.ndarray, float, float, bool]:
+        """``(differential, max_linear, max_angular, capped)``: what a compiled :meth:`combine` needs.
+
+        ``capped`` is whether either cap is finite. The compiled step of
+        :class:`~qprate.multiarm.plant_loop.BeamCellLoop` (``cell_fma_step``) applies exactly
+        :meth:`combine` with these.
+        """
+        return self._constants  # type: ignore[attr-defined]
 
     @classmethod
     def per_arm(cls) -> FmaSplit:

@@ -83,14 +83,15 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from .._arm_kinematics import IDENTITY3
 from .._checks import positive_scalar
+from .._native._kernel import cell_fma_step
 from ..arm import Arm
 from ..control.protocols import CellController
-from ..errors import CellModeError, CellSizeError, InvalidParameterError
+from ..errors import CellModeError, CellSizeError, InvalidParameterError, NonFiniteInputError
 from ..models import load_arm
-from ..sources.base import rotation_between
 from ..sources.force import ForceSource
-from .beam_log import BeamLog, held_result, record_step
+from .beam_log import BeamLog, held_result, record_result
 from .beam_scene import BEAM_GRASPS, BEAM_MASS, PREFIXES, BeamScene
 from .calibration import (
     CalibrationError,
@@ -243,9 +244,11 @@ class BeamCellLoop:
         self._arm_slices = (slice(0, len(self._idx[0])), slice(len(self._idx[0]), len(self._idx_all)))
         self._delta_all = self._delta.reshape(-1)  # a view: the offsets as the calibration holds them
         self._all_servos = bool(np.array_equal(self._idx_all, np.arange(self.plant.n)))
-        self._rows, self._twists, self._corrections = np.zeros((3, 2, 6))  # per-step (2, 6) buffers
-        self._f_p = np.zeros(6)
-        self._fdes = np.zeros((2, 6))
+        self._rows, self._twists = np.zeros((2, 2, 6))  # per-step (2, 6) buffers
+        self._q_all = np.zeros(len(self._idx_all))  # the controller's angles of the step (all servos)
+        self._qs = [self._q_all[sl] for sl in self._arm_slices]
+        self._fs_buffers = tuple(b for fs in self.forces for b in fs.batch_buffers())
+        self._scene_args: tuple = ()
         #: ``(6,)`` extra wrench the arms are to apply to the beam on top of carrying it (MRF
         #: axes, about the MRF origin) [N, N m], e.g. an insertion force; added to ``F_p``
         #: before the load distribution. Zero by default.
@@ -303,11 +306,18 @@ class BeamCellLoop:
         self._rebalance()
         self.load_scale = 1.0
         self._grasp_poses = []
+        self._scene_args = self._compiled_scene()
         self.controller = self._build_controller(qs)
         self.safety = None if self._supervisor is None else self._supervisor(self.controller)
         self._phased = self.safety is not None and callable(getattr(self.safety, "update", None)) \
             and callable(getattr(self.safety, "step_updated", None))
         self.log.count = 0
+
+    def _compiled_scene(self) -> tuple:
+        """The plant's arrays and indices the compiled step reads in place (``cell_fma_step``)."""
+        d, (s1, s2) = self.plant.data, self.scene.sensors
+        ints = np.array([*s1.addresses, *s2.addresses, s1.site_id, s2.site_id, self.scene.beam_body], dtype=np.int64)
+        return d.sensordata, d.site_xmat, d.xmat, d.xpos, ints, np.array([s1.tool.mass, s2.tool.mass])
 
     def _rebalance(self) -> None:
         """The balancer for the current MRF definition and its linear map ``F_p -> F_DES,i``."""
@@ -513,11 +523,15 @@ class BeamCellLoop:
         """
         assert self.controller is not None, "call start() first"
         wall = perf_counter()
-        plant, cell, log, arms = self.plant, self.cell, self.log, self.arms
+        plant, cell, log, arms, forces = self.plant, self.cell, self.log, self.arms, self.forces
         t = plant.time
-        q_all = plant.read_joints().take(self._idx_all)
-        q_all += self._delta_all
-        qs = [q_all[sl] for sl in self._arm_slices]  # views of one new array
+        if self._all_servos:  # the arms' joints are the plant's servo joints, in plant order
+            qs = self._qs  # views of the step's buffer, written in place
+            plant.read_joints_into(self._q_all, self._delta_all)
+        else:
+            q_all = plant.read_joints().take(self._idx_all)
+            q_all += self._delta_all
+            qs = [q_all[sl] for sl in self._arm_slices]  # views of one new array
         safety = self.safety
         phased = safety is None or self._phased
         if phased:  # phase 1 once: the sources below and the solve use the same kinematics
@@ -526,41 +540,19 @@ class BeamCellLoop:
             for arm, q in zip(arms, qs, strict=True):
                 arm.update_trusted(q)  # encoder readings: finite floats; the supervisor checks them again
         joint = cell.mode == "joint"
-        xs = check_twists(cell, shared(t, cell), self._rows)  # (2, 6): the shared twist repeated, or one per arm
+        x = shared(t, cell)
+        if not joint:
+            x = check_twists(cell, x)  # (2, 6): one per arm
+        elif type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (6,):
+            x = check_twists(cell, x, self._rows)[0]
         k = log.count
-        wrench = log.wrench_S[k]
-        forces = self.forces
-        for i, s in enumerate(self.scene.sensors):
-            s.read(out=wrench[i])
-            forces[i].set_wrench(wrench[i], t)
-        fdes = self._fdes
-        if joint:
-            # Load balancing: F_p in MRF axes for the current orientation, F_DES,i = map_i F_p.
-            f_p = weight_wrench(BEAM_MASS, self.mrf_com, arms[0].world_R_mrf, out=self._f_p)
-            f_p *= self.load_scale
-            f_p += self.task_wrench
-            np.matmul(self._share_map, f_p, out=fdes)
-        else:
-            fdes[:] = 0.0  # nothing to carry: FMA only yields to contact
-        corr = self._corrections
-        f_mrf = log.f_mrf[k]
-        split = self.fma_split if joint and self._per_arm and self.fma else None
-        coords = "crf" if split is None else "mrf"
-        for i, (arm, fs) in enumerate(zip(arms, forces, strict=True)):
-            fs.set_desired(fdes[i])
-            np.negative(fs.contact_wrench(arm), out=f_mrf[i])  # F_MRF,i = -contact (applied_wrench)
-            if self.fma:
-                fs.contribution_into(arm, t, coords, corr[i])
-            else:
-                corr[i] = 0.0
-        if split is not None:  # common and differential parts (qprate.multiarm.fma_split), back to CRF axes
-            split.combine(corr, corr)
-            for i, arm in enumerate(arms):
-                np.dot(corr[i].reshape(2, 3), rotation_between(arm, "mrf", "crf").T, out=corr[i].reshape(2, 3))
-        if joint and not self._per_arm:
-            command = xs[0] + corr.mean(axis=0)  # the common part of the corrections (module doc)
-        else:
-            command = np.add(xs, corr, out=self._twists)
+        command, code = self._measure_and_sum(k, t, x, joint)
+        if code < 0:  # a non-finite command: the named error, before anything was written
+            check_twists(cell, x, self._rows)
+            raise NonFiniteInputError("the shared command xdot_mrf must be finite")
+        ForceSource.commit_batch(forces, arms, t, code)
+        if code & 4:  # F_DES not finite (e.g. the task wrench): set_desired raises the named error
+            self._desired_wrenches()
         if safety is not None:
             self.last_safety = safety.step_updated(command, "crf", t=t) if phased else \
                 safety.step(command, "crf", qs, t=t)
@@ -573,20 +565,63 @@ class BeamCellLoop:
         if res.reestimated:
             self._payload_T_grasps = self._grasps_after_reestimate()
             self._rebalance()
-        if self._all_servos:  # the arms' joints are the plant's servo joints, in plant order: one command
-            q_ref = np.concatenate(res.q_cmd)
-            q_ref -= self._delta_all
-            plant.command(q_ref)
+        if self._all_servos:  # one command
+            plant.command_joined(res.q_cmd if type(res.q_cmd) is tuple else tuple(res.q_cmd), self._delta_all)
         else:
             for i, arm in enumerate(arms):
                 plant.command(res.q_cmd[i] - self._delta[i], arm)
-        record_step(log, self.scene, k, t, res, shared, fdes, self.load_scale, joint)
+        record_result(log, k, res, shared)
         log.cycle_time[k] = perf_counter() - wall
         wall = perf_counter()
         plant.step()
         log.physics_time[k] = perf_counter() - wall
         self.last = res
         return res
+
+    def _measure_and_sum(self, k: int, t: float, x: np.ndarray, joint: bool) -> tuple[np.ndarray, int]:
+        """Steps 2-4 of the module doc in one compiled call; the row's measurement fields of the log.
+
+        Both F/T readings (written into ``log.wrench_S[k]``; a noisy sensor is read here first),
+        both force sources' reading, contact wrench (``log.f_mrf[k]`` its negative) and ``F_DES``
+        (``log.f_des[k]``, from the load balancing in joint mode, zero in separate mode) in their
+        :meth:`~qprate.sources.ForceSource.batch_buffers`, the FMA corrections (gains, switch,
+        bad samples as :meth:`~qprate.sources.RateSource.contribution_into`), the FMA split and
+        the rotation into CRF axes, and the sum with the shared twist ``x`` (``(6,)`` joint mode,
+        ``(2, 6)`` separate mode, CRF axes). ``qprate/_native/cell_fma.c`` (``cell_fma_step``).
+
+        Returns:
+            The command handed to the controller (``(2, 6)``, or ``(6,)`` for the mean of the
+            corrections) and the compiled step's code: < 0 for a non-finite ``x`` (nothing
+            written), else bit ``i`` whether arm ``i``'s reading was finite, bit 2 a non-finite ``F_DES``.
+        """
+        (a0, a1), (f0, f1), (s0, s1) = self.arms, self.forces, self.scene.sensors
+        per_arm, fma = self._per_arm, self.fma
+        split = self.fma_split
+        split = split.constants if split is not None and joint and per_arm and fma else None
+        flags = joint | per_arm << 1 | fma << 2 | self.scene.grasped << 3
+        if s0.noisy or s1.noisy:  # the sensor's random stream: read in Python
+            for i, s in enumerate(self.scene.sensors):
+                if s.noisy:
+                    s.read(out=self.log.wrench_S[k, i])
+                    flags |= 16 << i
+        r0, r1 = a0.rotation_to("crf"), a1.rotation_to("crf")
+        tw = self.task_wrench
+        if type(tw) is not np.ndarray or tw.dtype != np.float64 or tw.shape != (6,):
+            tw = np.broadcast_to(np.asarray(tw, dtype=float), (6,))
+        code = cell_fma_step(self._scene_args, self.log.measurement_fields, self._fs_buffers, k, t, x,
+                             f0.batch_inputs(a0), f1.batch_inputs(a1), s0.bias, s1.bias, a0.world_R_wrist,
+                             a1.world_R_wrist, a0.world_R_mrf, a1.world_R_mrf, None if r0 is IDENTITY3 else r0,
+                             None if r1 is IDENTITY3 else r1, self._share_map, self.mrf_com, BEAM_MASS,
+                             self.load_scale, tw, split, flags, self._twists)
+        return (self._twists if per_arm or not joint else self._twists[0]), code
+
+    def _desired_wrenches(self) -> None:
+        """``F_DES,i`` of the load balancing set on the force sources (raises for a non-finite one)."""
+        f_p = weight_wrench(BEAM_MASS, self.mrf_com, self.arms[0].world_R_mrf, out=np.zeros(6))
+        f_p *= self.load_scale
+        f_p += self.task_wrench
+        for fs, f in zip(self.forces, np.matmul(self._share_map, f_p), strict=True):
+            fs.set_desired(f)
 
     def _grasps_after_reestimate(self) -> list[pin.SE3]:
         mrf = self.cell.world_T_mrf()

@@ -48,6 +48,11 @@ import mujoco
 import numpy as np
 
 from .._checks import finite_values, float_array, positive_scalar
+
+try:
+    from .._native import _kernel
+except ImportError:  # pragma: no cover - only without a compiled build: the numpy fallbacks below
+    _kernel = None
 from ..errors import PlantError
 from ..models import SHIPPED, model_path
 from .scene import SceneItem, compose
@@ -195,6 +200,7 @@ class Plant:
         self._jid = np.array(joint_ids)
         self._act = np.array(act_ids)
         self._qadr = model.jnt_qposadr[self._jid].copy()
+        self._qadr64 = self._qadr.astype(np.int64)  # for the compiled encoder read
         self._dadr = model.jnt_dofadr[self._jid].copy()
         gear = model.actuator_gear[self._act, 0].copy()
         if np.any(gear == 0.0):
@@ -441,6 +447,53 @@ class Plant:
         if arm is None:
             return self._encoders()  # a new array in plant order
         return self._encoders()[self.joint_index(arm)]
+
+    def read_joints_into(self, out: np.ndarray, offset: np.ndarray | None = None) -> np.ndarray:
+        """Every servo joint's encoder reading plus ``offset``, plant order, written into ``out`` [rad].
+
+        :meth:`read_joints` (``arm`` None) without allocating: the compiled read of MuJoCo's
+        ``qpos`` in place, quantised as :meth:`read_joints` (``encoder_resolution``), then
+        ``+ offset`` (e.g. a controller's joint-zero errors) when given.
+
+        Args:
+            out: ``(n,)`` float64 C-contiguous writable array.
+            offset: ``(n,)`` float64 array [rad], or None.
+
+        Returns:
+            ``out``.
+
+        Raises:
+            PlantError: ``out`` or ``offset`` of the wrong shape or type (nothing written).
+        """
+        try:
+            if _kernel is None:  # pragma: no cover
+                np.add(self._encoders(), 0.0 if offset is None else offset, out=out)
+                return out
+            _kernel.cell_encoders(self.data.qpos, self._qadr64, self.encoder_resolution, offset, out)
+        except (TypeError, ValueError) as exc:
+            raise PlantError(f"read_joints_into needs out and offset as ({self.n},) float64 arrays: {exc}") from exc
+        return out
+
+    def command_joined(self, parts: tuple[np.ndarray, ...], offset: np.ndarray | None = None) -> None:
+        """:meth:`command` of every servo joint with ``concatenate(parts) - offset`` [rad], without allocating.
+
+        Args:
+            parts: a tuple of float64 vectors whose concatenation is ``(n,)`` in plant order
+                (e.g. a cell controller's per-arm commanded angles, arms in plant order).
+            offset: ``(n,)`` float64 array subtracted [rad], or None.
+
+        Raises:
+            PlantError: wrong shapes or types, or non-finite values (nothing changed).
+        """
+        if _kernel is None:  # pragma: no cover
+            self.command(np.concatenate(parts) - (0.0 if offset is None else offset))
+            return
+        try:
+            ok = _kernel.cell_command(parts, offset, self._ref_end)
+        except (TypeError, ValueError) as exc:
+            raise PlantError(f"q_cmd must be numeric of shape ({self.n},) in parts: {exc}") from exc
+        if not ok:
+            raise PlantError("q_cmd must be finite")
 
     def command(self, q_cmd: np.ndarray, arm: Arm | str | None = None) -> None:
         """Set the servo reference of ``arm``'s joints for the next control period.

@@ -154,6 +154,19 @@ class ForceTorqueSensor:
             out += std * self._rng.standard_normal(6)
         return out
 
+    @property
+    def addresses(self) -> tuple[int, int]:
+        """Where the force and the torque readings start in MuJoCo's ``sensordata`` (three values each)."""
+        return self._adr[0], self._adr[1]
+
+    @property
+    def noisy(self) -> bool:
+        """Whether :meth:`read` adds noise (some ``noise_std`` is not zero); else a reading is ``bias - MuJoCo's``."""
+        std = self.noise_std
+        if std is not self._std_seen:  # noise_std replaced: is it zero?
+            self._std_seen, self._noisy = std, bool(np.any(std))
+        return self._noisy
+
     def world_R_sensor(self) -> np.ndarray:
         """Plant-side ``World_R_S`` (for tests and plots; controllers use their own kinematics)."""
         return self.plant.data.site_xmat[self.site_id].reshape(3, 3).copy()

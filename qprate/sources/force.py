@@ -110,7 +110,7 @@ class ForceSource(RateSource):
         mass = positive_scalar(tool_mass, "tool_mass", allow_zero=True)
         com = as_vector(tool_com, 3, "tool_com")
         grav = as_vector(gravity, 3, "gravity")
-        des = np.zeros(6) if desired is None else as_vector(desired, 6, "desired wrench F_DES")
+        des = np.zeros(6) if desired is None else np.array(as_vector(desired, 6, "desired wrench F_DES"))
         tmo = None if timeout is None else positive_scalar(timeout, "timeout")
         super().__init__(name, gains, coords="mrf", enabled=enabled, clock=clock)
         self._sensor = sensor_spec
@@ -185,7 +185,7 @@ class ForceSource(RateSource):
 
     def set_desired(self, wrench_mrf: np.ndarray) -> None:
         """Command the wrench the tool is to exert on the environment (MRF axes, MRF origin) [N, N m]."""
-        self._desired = as_vector(wrench_mrf, 6, "desired wrench F_DES")
+        self._desired[:] = as_vector(wrench_mrf, 6, "desired wrench F_DES")  # in place: see batch_buffers
 
     # ------------------------------------------------------------------ measurement
     def set_wrench(self, wrench_S: np.ndarray, t: float | None = None) -> bool:
@@ -321,6 +321,54 @@ class ForceSource(RateSource):
     def error(self, arm: Arm) -> np.ndarray:
         """(6,) ``E = F_DES - F_MRF`` from the last good reading, MRF axes [N, N m]."""
         return self._desired + self.contact_wrench(arm)
+
+    # ------------------------------------------------------------------ compiled batch steps
+    def batch_buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The source's own ``(6,)`` arrays a compiled batch step works on: ``(reading, contact, desired)``.
+
+        ``reading`` is the last good raw reading (S axes about the S origin, zeros before the
+        first), ``contact`` the kept :meth:`contact_wrench` of it (MRF axes about the MRF origin)
+        and ``desired`` ``F_DES`` [N, N m]. They live as long as the source (every method writes
+        them in place). A compiled step (``qprate._native._kernel.cell_fma_step``, called by
+        :class:`~qprate.multiarm.plant_loop.BeamCellLoop`) reads and writes them exactly as
+        :meth:`set_wrench`, :meth:`set_desired` and :meth:`contact_wrench` would, and then hands the
+        step's outcome to :meth:`commit_batch`; nothing else may write them.
+        """
+        return self._reading, self._contact, self._desired
+
+    def batch_inputs(self, arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+        """What a compiled batch step needs of this source for ``arm``: ``(X, X G, gravity, gains, enabled)``.
+
+        ``X`` (6, 6) and ``X G`` (6, 3) are the constant maps of :meth:`contact_wrench`
+        (``X`` the action of ``MRF_T_S`` on a wrench, ``G`` the tool's weight in S from gravity in
+        Wrist axes; kept per MRF definition and tool), ``gravity`` (3,) World [m/s^2], ``gains``
+        ``K_F`` (6,). The arrays are the source's own (read-only).
+        """
+        action, _, xg = self._wrench_maps(arm)
+        return action, xg, self._gravity, self._gains, self._enabled
+
+    @staticmethod
+    def commit_batch(sources: tuple[ForceSource, ...], arms: tuple[Arm, ...], t: float, accepted: int) -> None:
+        """Complete a compiled batch step of ``sources`` (one per arm of ``arms``) at time ``t`` [s].
+
+        The step has delivered each source a reading and its desired wrench, and computed its
+        contact wrench, in its :meth:`batch_buffers`; bit ``i`` of ``accepted`` says whether source
+        ``i``'s reading was finite (:meth:`set_wrench`'s answer). This updates what
+        :meth:`set_wrench` updates besides the buffers (:attr:`bad_samples`, the time of the
+        reading, the source's status) and marks the contact wrench as that of the reading and of
+        the arm's current update, so that the state is exactly that of :meth:`set_wrench`,
+        :meth:`set_desired` and :meth:`contact_wrench` called in the step.
+        """
+        for i, (fs, arm) in enumerate(zip(sources, arms, strict=True)):
+            if accepted >> i & 1:
+                fs._readings += 1
+                fs._t_reading = t
+                fs._has_reading = True
+                fs._bad = False
+            else:
+                fs.bad_samples += 1
+                fs._bad = True
+            fs._contact_key = (arm, fs._readings, arm.update_count, arm.definition_version, fs._tool_version)
 
     # ------------------------------------------------------------------ evaluation
     def _command(self, arm: Arm, t: float, out: np.ndarray) -> str:
