@@ -10,9 +10,10 @@
  *   cell_command(parts, offset, out) -> bool
  *       out = concatenate(parts) - offset, when every value is finite (False: nothing written)
  *       (qprate.sim.plant.Plant.command_joined).
- *   cell_fma_step(scene, log, bufs, k, t, xdot, src0, src1, bias0, bias1, R_wrist0, R_wrist1,
- *                 R_mrf0, R_mrf1, crf_R_world0, crf_R_world1, share_map, mrf_com, mass,
- *                 load_scale, task_wrench, split, flags, command) -> int
+ *   cell_fma_step(scene, log, bufs, k, t, xdot, src0, src1, bias0, bias1, noise0, noise1,
+ *                 R_wrist0, R_wrist1, R_mrf0, R_mrf1, crf_R_world0, crf_R_world1, share_map,
+ *                 mrf_com, mass, load_scale, task_wrench, split, flags, command) -> int
+ *       (argument 0..25; the loop's BeamCellLoop._measure_and_sum documents each)
  *       both F/T readings, both force sources' contact wrench and FMA correction, the load
  *       balancing, the FMA split, the rotation into CRF axes, the summing with the shared
  *       twist, and the measurement fields of the log row (docs/architecture.md, "Several arms";
@@ -236,7 +237,6 @@ static int all_finite6(const double *v) {
 #define CF_JOINT 1
 #define CF_PER_ARM 2
 #define CF_FMA 4
-#define CF_WELDED 8
 #define CF_GIVEN0 16 /* arm 0's reading is already in wrench_S[k, 0] (a noisy sensor, read in Python) */
 #define CF_GIVEN1 32
 /* return bits */
@@ -244,6 +244,7 @@ static int all_finite6(const double *v) {
 #define CR_ACCEPTED1 2
 #define CR_BAD_DESIRED 4 /* F_DES not finite: readings and contact wrenches written, nothing else */
 #define CR_BAD_TWIST (-1)
+#define CR_NOISY (-2) /* a sensor has noise and its reading was not given: nothing written */
 
 enum {
     L_TIME = 0, L_WRENCH, L_FMRF, L_FDES, L_FWORLD, L_INTERNAL, L_SQUEEZE, L_BEAMPOS, L_LOADSCALE, L_JOINT, L_WELDED,
@@ -252,13 +253,14 @@ enum {
 
 static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
-    if (nargs != 24) {
-        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 24 arguments (see qprate/_native/cell_fma.c)");
+    if (nargs != 26) {
+        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 26 arguments (see qprate/_native/cell_fma.c)");
         return NULL;
     }
-    /* scene: (sensordata, site_xmat, xmat, xpos, iparams (7,) int64, tool_mass (2,)) */
+    /* scene: (sensordata, site_xmat, xmat, xpos, iparams (9,) int64, tool_mass (2,), eq_active (neq,) bool);
+     * iparams: force and torque addresses of sensor 0 and 1, their sites, the beam body, the two welds */
     PyObject *scene = args[0];
-    if (tuple_of(scene, 6, "scene") != 0) return NULL;
+    if (tuple_of(scene, 7, "scene") != 0) return NULL;
     In2 sd, sxm, bxm, bxp, tmass;
     Py_ssize_t nsd;
     if (in_vector_any(PyTuple_GET_ITEM(scene, 0), &sd, &nsd, "sensordata") != 0) return NULL;
@@ -281,8 +283,8 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     if (in_array(PyTuple_GET_ITEM(scene, 3), nbody, 3, &bxp, "xpos") != 0) return NULL;
     o = PyTuple_GET_ITEM(scene, 4);
     if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_INT64 || PyArray_NDIM((PyArrayObject *)o) != 1 ||
-        PyArray_DIMS((PyArrayObject *)o)[0] != 7 || !PyArray_ISCARRAY_RO((PyArrayObject *)o)) {
-        PyErr_SetString(PyExc_TypeError, "iparams must be a C-contiguous (7,) int64 array");
+        PyArray_DIMS((PyArrayObject *)o)[0] != 9 || !PyArray_ISCARRAY_RO((PyArrayObject *)o)) {
+        PyErr_SetString(PyExc_TypeError, "iparams must be a C-contiguous (9,) int64 array");
         return NULL;
     }
     const int64_t *ip = (const int64_t *)PyArray_DATA((PyArrayObject *)o);
@@ -296,6 +298,18 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         return NULL;
     }
     if (in_array(PyTuple_GET_ITEM(scene, 5), 2, 0, &tmass, "tool_mass") != 0) return NULL;
+    o = PyTuple_GET_ITEM(scene, 6);
+    if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_BOOL || PyArray_NDIM((PyArrayObject *)o) != 1 ||
+        !PyArray_ISCARRAY_RO((PyArrayObject *)o)) {
+        PyErr_SetString(PyExc_TypeError, "eq_active must be a C-contiguous 1-D bool array");
+        return NULL;
+    }
+    npy_intp neq = PyArray_DIMS((PyArrayObject *)o)[0];
+    if (ip[7] < 0 || ip[7] >= neq || ip[8] < 0 || ip[8] >= neq) {
+        PyErr_SetString(PyExc_ValueError, "a weld index is outside eq_active");
+        return NULL;
+    }
+    const npy_bool *eq_active = (const npy_bool *)PyArray_DATA((PyArrayObject *)o);
 
     /* log: the row fields (N leading rows) */
     PyObject *log = args[1];
@@ -337,7 +351,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     }
     double t;
     if (as_double(args[4], &t, "t") != 0) return NULL;
-    long flags = PyLong_AsLong(args[22]);
+    long flags = PyLong_AsLong(args[24]);
     if (flags == -1 && PyErr_Occurred()) return NULL;
     int joint = (flags & CF_JOINT) != 0;
 
@@ -355,25 +369,29 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     Source src[2];
     if (read_source(args[6], &src[0], "src0") != 0 || read_source(args[7], &src[1], "src1") != 0) return NULL;
     double bias[2][6];
+    int noisy = 0;
     for (int i = 0; i < 2; i++) {
         if (in_array(args[8 + i], 6, 0, &v, "sensor bias") != 0) return NULL;
         for (int j = 0; j < 6; j++) bias[i][j] = at1(&v, j);
+        if (in_array(args[10 + i], 6, 0, &v, "sensor noise_std") != 0) return NULL;
+        if (!(flags & (i == 0 ? CF_GIVEN0 : CF_GIVEN1)))
+            for (int j = 0; j < 6; j++) noisy |= at1(&v, j) != 0.0;
     }
     double rw[2][9], rm[2][9], rc[2][9];
     int has_crf[2];
     for (int i = 0; i < 2; i++) {
-        if (in_array(args[10 + i], 3, 3, &v, "World_R_Wrist") != 0) return NULL;
+        if (in_array(args[12 + i], 3, 3, &v, "World_R_Wrist") != 0) return NULL;
         load3x3(&v, rw[i]);
-        if (in_array(args[12 + i], 3, 3, &v, "World_R_MRF") != 0) return NULL;
+        if (in_array(args[14 + i], 3, 3, &v, "World_R_MRF") != 0) return NULL;
         load3x3(&v, rm[i]);
-        has_crf[i] = args[14 + i] != Py_None;
+        has_crf[i] = args[16 + i] != Py_None;
         if (has_crf[i]) {
-            if (in_array(args[14 + i], 3, 3, &v, "CRF_R_World") != 0) return NULL;
+            if (in_array(args[16 + i], 3, 3, &v, "CRF_R_World") != 0) return NULL;
             load3x3(&v, rc[i]);
         }
     }
     In2 com, tw;
-    o = args[16];
+    o = args[18];
     if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_DOUBLE || PyArray_NDIM((PyArrayObject *)o) != 3 ||
         PyArray_DIMS((PyArrayObject *)o)[0] != 2 || PyArray_DIMS((PyArrayObject *)o)[1] != 6 ||
         PyArray_DIMS((PyArrayObject *)o)[2] != 6 || !PyArray_ISCARRAY_RO((PyArrayObject *)o) ||
@@ -382,31 +400,32 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         return NULL;
     }
     const double *share = (const double *)PyArray_DATA((PyArrayObject *)o);
-    if (in_array(args[17], 3, 0, &com, "mrf_com") != 0) return NULL;
+    if (in_array(args[19], 3, 0, &com, "mrf_com") != 0) return NULL;
     double mass, load_scale;
-    if (as_double(args[18], &mass, "mass") != 0 || as_double(args[19], &load_scale, "load_scale") != 0) return NULL;
-    if (in_array(args[20], 6, 0, &tw, "task_wrench") != 0) return NULL;
+    if (as_double(args[20], &mass, "mass") != 0 || as_double(args[21], &load_scale, "load_scale") != 0) return NULL;
+    if (in_array(args[22], 6, 0, &tw, "task_wrench") != 0) return NULL;
     /* split: None or (beta (6,), max_linear, max_angular, capped) */
-    int has_split = args[21] != Py_None;
+    int has_split = args[23] != Py_None;
     double beta[6] = {0}, max_lin = 0.0, max_ang = 0.0;
     int capped = 0;
     if (has_split) {
-        if (tuple_of(args[21], 4, "split") != 0) return NULL;
-        if (in_array(PyTuple_GET_ITEM(args[21], 0), 6, 0, &v, "split differential") != 0) return NULL;
+        if (tuple_of(args[23], 4, "split") != 0) return NULL;
+        if (in_array(PyTuple_GET_ITEM(args[23], 0), 6, 0, &v, "split differential") != 0) return NULL;
         for (int j = 0; j < 6; j++) beta[j] = at1(&v, j);
-        if (as_double(PyTuple_GET_ITEM(args[21], 1), &max_lin, "max_linear") != 0 ||
-            as_double(PyTuple_GET_ITEM(args[21], 2), &max_ang, "max_angular") != 0)
+        if (as_double(PyTuple_GET_ITEM(args[23], 1), &max_lin, "max_linear") != 0 ||
+            as_double(PyTuple_GET_ITEM(args[23], 2), &max_ang, "max_angular") != 0)
             return NULL;
-        capped = PyObject_IsTrue(PyTuple_GET_ITEM(args[21], 3));
+        capped = PyObject_IsTrue(PyTuple_GET_ITEM(args[23], 3));
         if (capped < 0) return NULL;
     }
     static const npy_intp two6[2] = {2, 6};
-    double *cmd = (double *)out_array(args[23], NPY_DOUBLE, 2, two6, NULL, "command");
+    double *cmd = (double *)out_array(args[25], NPY_DOUBLE, 2, two6, NULL, "command");
     if (cmd == NULL) return NULL;
 
     /* --- 0. the command is checked before anything is written (check_twists) */
     for (int j = 0; j < 12; j++)
         if (!isfinite(xs[j])) return PyLong_FromLong(CR_BAD_TWIST);
+    if (noisy) return PyLong_FromLong(CR_NOISY);
 
     /* --- 1. the F/T readings (qprate.sim.sensors.ForceTorqueSensor.read: bias - MuJoCo's wrench) and
      * each source's reading (ForceSource.set_wrench: a reading with NaN or inf is dropped) */
@@ -568,7 +587,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     for (int j = 0; j < 3; j++) bp[j] = at2(&bxp, ip[6], j);
     ((double *)lp[L_LOADSCALE])[k] = load_scale;
     ((npy_bool *)lp[L_JOINT])[k] = (npy_bool)joint;
-    ((npy_bool *)lp[L_WELDED])[k] = (npy_bool)((flags & CF_WELDED) != 0);
+    ((npy_bool *)lp[L_WELDED])[k] = (npy_bool)(eq_active[ip[7]] && eq_active[ip[8]]);
     return PyLong_FromLong(ret);
 }
 

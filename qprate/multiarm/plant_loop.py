@@ -249,6 +249,7 @@ class BeamCellLoop:
         self._qs = [self._q_all[sl] for sl in self._arm_slices]
         self._fs_buffers = tuple(b for fs in self.forces for b in fs.batch_buffers())
         self._scene_args: tuple = ()
+        self._wrist_R: tuple = ()
         #: ``(6,)`` extra wrench the arms are to apply to the beam on top of carrying it (MRF
         #: axes, about the MRF origin) [N, N m], e.g. an insertion force; added to ``F_p``
         #: before the load distribution. Zero by default.
@@ -307,6 +308,7 @@ class BeamCellLoop:
         self.load_scale = 1.0
         self._grasp_poses = []
         self._scene_args = self._compiled_scene()
+        self._wrist_R = tuple(a.world_R_wrist for a in self.arms)  # live views, refreshed by every update
         self.controller = self._build_controller(qs)
         self.safety = None if self._supervisor is None else self._supervisor(self.controller)
         self._phased = self.safety is not None and callable(getattr(self.safety, "update", None)) \
@@ -316,8 +318,9 @@ class BeamCellLoop:
     def _compiled_scene(self) -> tuple:
         """The plant's arrays and indices the compiled step reads in place (``cell_fma_step``)."""
         d, (s1, s2) = self.plant.data, self.scene.sensors
-        ints = np.array([*s1.addresses, *s2.addresses, s1.site_id, s2.site_id, self.scene.beam_body], dtype=np.int64)
-        return d.sensordata, d.site_xmat, d.xmat, d.xpos, ints, np.array([s1.tool.mass, s2.tool.mass])
+        ints = np.array([*s1.addresses, *s2.addresses, s1.site_id, s2.site_id, self.scene.beam_body, *self.scene.welds],
+                        dtype=np.int64)
+        return d.sensordata, d.site_xmat, d.xmat, d.xpos, ints, np.array([s1.tool.mass, s2.tool.mass]), d.eq_active
 
     def _rebalance(self) -> None:
         """The balancer for the current MRF definition and its linear map ``F_p -> F_DES,i``."""
@@ -594,26 +597,28 @@ class BeamCellLoop:
             corrections) and the compiled step's code: < 0 for a non-finite ``x`` (nothing
             written), else bit ``i`` whether arm ``i``'s reading was finite, bit 2 a non-finite ``F_DES``.
         """
-        (a0, a1), (f0, f1), (s0, s1) = self.arms, self.forces, self.scene.sensors
+        (a0, a1), (f0, f1), (s0, s1), (w0, w1) = self.arms, self.forces, self.scene.sensors, self._wrist_R
         per_arm, fma = self._per_arm, self.fma
         split = self.fma_split
         split = split.constants if split is not None and joint and per_arm and fma else None
-        flags = joint | per_arm << 1 | fma << 2 | self.scene.grasped << 3
-        if s0.noisy or s1.noisy:  # the sensor's random stream: read in Python
-            for i, s in enumerate(self.scene.sensors):
-                if s.noisy:
-                    s.read(out=self.log.wrench_S[k, i])
-                    flags |= 16 << i
         r0, r1 = a0.rotation_to("crf"), a1.rotation_to("crf")
         tw = self.task_wrench
         if type(tw) is not np.ndarray or tw.dtype != np.float64 or tw.shape != (6,):
             tw = np.broadcast_to(np.asarray(tw, dtype=float), (6,))
-        code = cell_fma_step(self._scene_args, self.log.measurement_fields, self._fs_buffers, k, t, x,
-                             f0.batch_inputs(a0), f1.batch_inputs(a1), s0.bias, s1.bias, a0.world_R_wrist,
-                             a1.world_R_wrist, a0.world_R_mrf, a1.world_R_mrf, None if r0 is IDENTITY3 else r0,
-                             None if r1 is IDENTITY3 else r1, self._share_map, self.mrf_com, BEAM_MASS,
-                             self.load_scale, tw, split, flags, self._twists)
-        return (self._twists if per_arm or not joint else self._twists[0]), code
+        flags = joint | per_arm << 1 | fma << 2
+        b0, b1 = f0.batch_inputs(a0), f1.batch_inputs(a1)
+        while True:
+            code = cell_fma_step(self._scene_args, self.log.measurement_fields, self._fs_buffers, k, t, x, b0, b1,
+                                 s0.bias, s1.bias, s0.noise_std, s1.noise_std, w0, w1,
+                                 a0.world_R_mrf, a1.world_R_mrf, None if r0 is IDENTITY3 else r0,
+                                 None if r1 is IDENTITY3 else r1, self._share_map, self.mrf_com, BEAM_MASS,
+                                 self.load_scale, tw, split, flags, self._twists)
+            if code != -2:
+                return (self._twists if per_arm or not joint else self._twists[0]), code
+            for i, s in enumerate(self.scene.sensors):  # noisy sensors: their random stream, read here
+                if s.noisy:
+                    s.read(out=self.log.wrench_S[k, i])
+                    flags |= 16 << i
 
     def _desired_wrenches(self) -> None:
         """``F_DES,i`` of the load balancing set on the force sources (raises for a non-finite one)."""

@@ -128,6 +128,7 @@ class ForceSource(RateSource):
         self._bad = False
         self._sensor_cache: tuple[pin.Model, pin.SE3] | None = None
         self._maps_key: tuple | None = None
+        self._batch_arm: tuple = (None, 0, 0)  # (arm, update_count, definition_version) of batch_inputs
         self._maps: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros((6, 6)), np.zeros((6, 3)), np.zeros((6, 3)))
 
     # ------------------------------------------------------------------ configuration
@@ -342,10 +343,13 @@ class ForceSource(RateSource):
         ``X`` (6, 6) and ``X G`` (6, 3) are the constant maps of :meth:`contact_wrench`
         (``X`` the action of ``MRF_T_S`` on a wrench, ``G`` the tool's weight in S from gravity in
         Wrist axes; kept per MRF definition and tool), ``gravity`` (3,) World [m/s^2], ``gains``
-        ``K_F`` (6,). The arrays are the source's own (read-only).
+        ``K_F`` (6,). The arrays are the source's own (read-only). The arm's update and MRF definition
+        are noted for :meth:`commit_batch`, which must follow in the same step.
         """
-        action, _, xg = self._wrench_maps(arm)
-        return action, xg, self._gravity, self._gains, self._enabled
+        version = arm.definition_version
+        maps = self._maps if (arm, version, self._tool_version) == self._maps_key else self._wrench_maps(arm)
+        self._batch_arm = (arm, arm.update_count, version)  # the arm's state of the batch step (commit_batch)
+        return maps[0], maps[2], self._gravity, self._gains, self._enabled
 
     @staticmethod
     def commit_batch(sources: tuple[ForceSource, ...], arms: tuple[Arm, ...], t: float, accepted: int) -> None:
@@ -359,16 +363,21 @@ class ForceSource(RateSource):
         the arm's current update, so that the state is exactly that of :meth:`set_wrench`,
         :meth:`set_desired` and :meth:`contact_wrench` called in the step.
         """
-        for i, (fs, arm) in enumerate(zip(sources, arms, strict=True)):
+        for i in range(len(sources)):
+            fs = sources[i]
+            arm, updates, version = fs._batch_arm
+            if arm is not arms[i]:
+                raise InvalidParameterError(f"commit_batch of source {fs.name!r} without its batch_inputs for this arm")
             if accepted >> i & 1:
-                fs._readings += 1
+                n = fs._readings = fs._readings + 1
                 fs._t_reading = t
                 fs._has_reading = True
                 fs._bad = False
             else:
+                n = fs._readings
                 fs.bad_samples += 1
                 fs._bad = True
-            fs._contact_key = (arm, fs._readings, arm.update_count, arm.definition_version, fs._tool_version)
+            fs._contact_key = (arm, n, updates, version, fs._tool_version)
 
     # ------------------------------------------------------------------ evaluation
     def _command(self, arm: Arm, t: float, out: np.ndarray) -> str:

@@ -7,15 +7,17 @@ each public phase the loop calls, so that the parts add up to the cycle that
 * ``kinematics``: the safety layer's ``update`` (both arms' Pinocchio kinematics at the readings);
 * ``sources``: the shared command ``shared(t, cell)`` (the position source with the scripted
   joystick, the vision source's twist, or zero in the force phase);
-* ``F/T and FMA``: both sensors' ``read``, both force sources' ``set_wrench``, ``set_desired``,
-  ``contact_wrench`` and ``contribution_into`` (the FMA corrections);
+* ``F/T and FMA``: the loop's compiled measurement step ``BeamCellLoop._measure_and_sum`` (both
+  sensors' readings, both force sources' reading, contact wrench and FMA correction, the load
+  balancing, the FMA split and the MRF -> CRF rotation, the sum with the shared twist, and the log
+  row's measurement fields) and ``ForceSource.commit_batch`` (the sources' counters and status);
 * ``QP solve``: the cell controller's ``solve`` (both arms' compiled kernel);
 * ``commit``: the cell controller's ``commit`` (integration, divergence, re-estimation, twist mismatch);
 * ``safety filters``: the safety layer's ``step_updated`` less ``solve`` and ``commit`` (ramp,
   holds, singularity filter, speed cap, the step's record);
-* ``log row``: ``record_step``;
-* ``rest of the loop``: the cycle less all of the above (encoder read, load balancing, the FMA
-  split, summing, the plant command, the loop's own bookkeeping).
+* ``log row``: ``record_result`` (the row's controller-side fields: rates, divergence, errors);
+* ``rest of the loop``: the cycle less all of the above (encoder read, the twist check, the plant
+  command, the loop's own bookkeeping).
 
 Beside the cycle, the task's own per-step work outside it (the online stiffness estimate and the
 task's log row) is timed too, since the demo's real-time factor pays for it. Means per step, in
@@ -52,6 +54,7 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
         {"stiffness estimate", "task log row"}: mean µs per step, "steps", "success"}``.
     """
     import qprate.multiarm.plant_loop as plant_loop
+    from qprate.sources.force import ForceSource
     from qprate.tasks.cell import BeamInsertion
     from qprate.tasks.cell_script import load_beam_task
 
@@ -59,7 +62,8 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
     run = BeamInsertion(load_beam_task(None), resolver=mode, video=False)
     loop = run.loop
     start, loop_step, task_step = loop.start, loop.step, run.step
-    record = plant_loop.record_step
+    record = plant_loop.record_result
+    commit_batch = ForceSource.commit_batch
 
     def instrumented_start() -> None:
         start()
@@ -69,11 +73,7 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
         safety.step_updated = _timed(step_updated, acc, "safety step")
         ctl.solve = _timed(ctl.solve, acc, "QP solve")
         ctl.commit = _timed(ctl.commit, acc, "commit")
-        for sensor in loop.scene.sensors:
-            sensor.read = _timed(sensor.read, acc, "F/T and FMA")
-        for fs in loop.forces:
-            for name in ("set_wrench", "set_desired", "contact_wrench", "contribution_into"):
-                setattr(fs, name, _timed(getattr(fs, name), acc, "F/T and FMA"))
+        loop._measure_and_sum = _timed(loop._measure_and_sum, acc, "F/T and FMA")
         run.stiffness.update = _timed(run.stiffness.update, acc, "stiffness estimate")
 
     def instrumented_loop_step(shared: Any) -> Any:
@@ -93,11 +93,13 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
     loop.start = instrumented_start
     loop.step = instrumented_loop_step
     run.step = instrumented_task_step
-    plant_loop.record_step = _timed(record, acc, "log row")
+    plant_loop.record_result = _timed(record, acc, "log row")
+    ForceSource.commit_batch = staticmethod(_timed(commit_batch, acc, "F/T and FMA"))  # type: ignore[method-assign]
     try:
         report = run.run()
     finally:
-        plant_loop.record_step = record
+        plant_loop.record_result = record
+        ForceSource.commit_batch = staticmethod(commit_batch)  # type: ignore[method-assign]
         run.close()
     log = loop.log
     n = int(log.count)
