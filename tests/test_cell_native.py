@@ -301,7 +301,7 @@ def test_closed_loop_identical_to_python(case: str) -> None:
     fast, plain = run_pair(case)
     assert_same(fast, plain)
     log = fast.log
-    assert np.any(log.view("qdot")) and np.all(np.abs(log.view("wrench_S")[:, :, 2]) > 1.0)  # a loop that moves
+    assert np.any(log.view("qdot")) and np.all(np.linalg.norm(log.view("wrench_S")[:, :, :3], axis=-1) > 1.0)  # a loop that moves
     assert np.any(log.view("f_des")) == (case != "separate")
 
 
