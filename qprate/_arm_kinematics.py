@@ -88,7 +88,7 @@ class UpdatedKinematics:
 
     def _mrf_redefined(self) -> None:
         """Called by every MRF definition: forget what depends on ``Wrist_T_MRF``."""
-        self._wrist_M_mrf = np.column_stack([self._wrist_R_mrf, self._mrf_offset])
+        self._wrist_M_mrf = read_only(np.column_stack([self._wrist_R_mrf, self._mrf_offset]))
         self._world_R_mrf: np.ndarray | None = None
         self._mrf_lever: np.ndarray | None = None
         self._lever: tuple[float, float, float] | None = None
@@ -102,6 +102,19 @@ class UpdatedKinematics:
 
     def jacobian(self, coords: Coords = "world", frame: str | None = None) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
+
+    @property
+    def wrist_R_mrf(self) -> np.ndarray:
+        """``(3, 3)`` read-only ``Wrist_R_MRF`` of the current MRF definition (a new array at every redefinition)."""
+        return self._wrist_R_mrf
+
+    @property
+    def wrist_M_mrf(self) -> np.ndarray:
+        """``(3, 4)`` read-only ``[Wrist_R_MRF | Wrist_p_MRF]`` [-, m] of the current MRF definition.
+
+        A new array at every redefinition (:meth:`~qprate.arm.Arm.set_mrf`), never changed in place.
+        """
+        return self._wrist_M_mrf
 
     @property
     def update_count(self) -> int:

@@ -1,9 +1,448 @@
 /*
  * Compiled per-step code of the control cycle (see kernel.h): functions registered in the
  * _kernel module through the table qprate_motion_methods.
+ *
+ *   mrf_mean2     the cell's MRF estimate of a two-arm cell (qprate.multiarm.cell.se3_mean of the
+ *                 MRF seen through both arms), from the arms' Pinocchio data read in place
+ *   path_twist    the shared MRF twist of qprate.multiarm.motion.SharedMotion.twist_at: a
+ *                 minimum-jerk path pose plus pose feedback (docs/equations.md, Eq. 3 / Eq. 4)
+ *   divergence2   Cell.divergence of a two-arm cell (position [m], angle [rad])
+ *   rate_shape    the rate-mode joystick's gain, finiteness check and slew limiter
+ *
+ * Every function repeats the operations of the Python it replaces in the same order, so that
+ * the results are the same to the last bit: Pinocchio's SE3 products, log3 / exp3 / log6 /
+ * exp6 (Eigen, separate multiply and add), and numpy's 3 x 3 matrix products (OpenBLAS: each
+ * entry a chain of fused multiply-adds over k = 0, 1, 2) where the Python used them. The
+ * Python oracles are in tests/test_motion_kernel.py.
  */
 #include "kernel.h"
 
+#include <math.h>
+
+#define EPS 2.220446049250313080847263336181640625e-16
+#define PI_D 3.14159265358979323846264338327950288
+
+/* ------------------------------------------------------------------ argument helpers */
+
+/* A read-only native float64 view of shape (rows,) or (rows, cols), or a TypeError naming it. */
+static int in_arg(PyObject *o, Py_ssize_t rows, Py_ssize_t cols, In2 *v, const char *name) {
+    if (get_in(o, rows, cols, v) == 0) return 0;
+    if (cols)
+        PyErr_Format(PyExc_TypeError, "%s must be a native float64 array of shape (%zd, %zd)", name, rows, cols);
+    else
+        PyErr_Format(PyExc_TypeError, "%s must be a native float64 array of shape (%zd,)", name, rows);
+    return -1;
+}
+
+/* A writable C-contiguous native float64 1-D array of n entries, or a TypeError naming it. */
+static double *out_arg(PyObject *o, Py_ssize_t n, const char *name) {
+    if (PyArray_Check(o)) {
+        PyArrayObject *a = (PyArrayObject *)o;
+        if (PyArray_TYPE(a) == NPY_DOUBLE && PyArray_ISNOTSWAPPED(a) && PyArray_ISCARRAY(a) &&
+            PyArray_SIZE(a) == n && PyArray_NDIM(a) >= 1)
+            return (double *)PyArray_DATA(a);
+    }
+    PyErr_Format(PyExc_TypeError, "%s must be a writable C-contiguous native float64 array of %zd entries", name, n);
+    return NULL;
+}
+
+static int float_arg(PyObject *o, double *x, const char *name) {
+    *x = PyFloat_AsDouble(o);
+    if (*x == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "%s must be a real number", name);
+        return -1;
+    }
+    return 0;
+}
+
+static int nargs_is(Py_ssize_t nargs, Py_ssize_t want, const char *fn) {
+    if (nargs == want) return 0;
+    PyErr_Format(PyExc_TypeError, "%s takes %zd arguments (%zd given)", fn, want, nargs);
+    return -1;
+}
+
+/* m[3 i + j] = M(i, j) (row-major 3 x 3) from a view */
+static void load33(const In2 *a, double *m) {
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) m[3 * i + j] = at2(a, i, j);
+}
+
+static void load3(const In2 *a, double *v) {
+    for (int i = 0; i < 3; i++) v[i] = at1(a, i);
+}
+
+/* ------------------------------------------------------------------ Eigen / Pinocchio operations */
+
+static double sqn3(const double *v) { return (v[0] * v[0] + v[1] * v[1]) + v[2] * v[2]; }
+
+static void cross3(const double *a, const double *b, double *c) {
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* Eigen's 3 x 3 product c = a b (separate multiply and add): rows 0 and 1 as one packet, k ascending; row 2 by
+ * Eigen's unrolled reduction, a0 b0 + (a1 b1 + a2 b2) */
+static void mul33(const double *a, const double *b, double *c) {
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 3; j++) c[3 * i + j] = (a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j]) + a[3 * i + 2] * b[6 + j];
+    for (int j = 0; j < 3; j++) c[6 + j] = a[6] * b[j] + (a[7] * b[3 + j] + a[8] * b[6 + j]);
+}
+
+/* Eigen's a^T b */
+static void mul33t(const double *a, const double *b, double *c) {
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) c[3 * i + j] = (a[i] * b[j] + a[3 + i] * b[3 + j]) + a[6 + i] * b[6 + j];
+}
+
+static void mv33(const double *a, const double *v, double *c) {
+    for (int i = 0; i < 2; i++) c[i] = (a[3 * i] * v[0] + a[3 * i + 1] * v[1]) + a[3 * i + 2] * v[2];
+    c[2] = a[6] * v[0] + (a[7] * v[1] + a[8] * v[2]);
+}
+
+/* numpy's own matrix-vector loop (separate multiply and add, k ascending) */
+static void np_mv33(const double *a, const double *v, double *c) {
+    for (int i = 0; i < 3; i++) c[i] = (a[3 * i] * v[0] + a[3 * i + 1] * v[1]) + a[3 * i + 2] * v[2];
+}
+
+static void mv33t(const double *a, const double *v, double *c) {
+    for (int i = 0; i < 3; i++) c[i] = (a[i] * v[0] + a[3 + i] * v[1]) + a[6 + i] * v[2];
+}
+
+/* numpy's (OpenBLAS) 3 x 3 products: each entry fma(a2, b2, fma(a1, b1, a0 b0)) */
+static void np_mul33(const double *a, const double *b, double *c) {
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            c[3 * i + j] = fma(a[3 * i + 2], b[6 + j], fma(a[3 * i + 1], b[3 + j], a[3 * i] * b[j]));
+}
+
+static void np_mul33t(const double *a, const double *b, double *c) {
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) c[3 * i + j] = fma(a[6 + i], b[6 + j], fma(a[3 + i], b[3 + j], a[i] * b[j]));
+}
+
+static void unskew(const double *m, double *v) {
+    v[0] = 0.5 * (m[7] - m[5]);
+    v[1] = 0.5 * (m[2] - m[6]);
+    v[2] = 0.5 * (m[3] - m[1]);
+}
+
+/* Eigen's unrolled reduction of the diagonal: d0 + (d1 + d2) */
+static double trace33(const double *m) { return m[0] + (m[4] + m[8]); }
+
+/* Pinocchio's internal::compute_theta_axis<i0> */
+static void theta_axis(int i0, double val, const double *r, double *angle, double *axis) {
+    int i1 = (i0 + 1) % 3, i2 = (i0 + 2) % 3;
+    double s = sqrt((val + EPS) + EPS * EPS) * (r[3 * i2 + i1] >= r[3 * i1 + i2] ? 1.0 : -1.0);
+    axis[i0] = s / 2.0;
+    axis[i1] = 1.0 / (2.0 * s) * (r[3 * i1 + i0] + r[3 * i0 + i1]);
+    axis[i2] = 1.0 / (2.0 * s) * (r[3 * i2 + i0] + r[3 * i0 + i2]);
+    double w = 1.0 / (2.0 * s) * (r[3 * i2 + i1] - r[3 * i1 + i2]);
+    double n = sqrt(sqn3(axis));
+    *angle = 2.0 * atan2(n, w);
+    axis[0] /= n;
+    axis[1] /= n;
+    axis[2] /= n;
+}
+
+/* Pinocchio's log3 (with renormalize_rotation_matrix); theta out */
+static void log3(const double *r_in, double *out, double *theta) {
+    static double prec = 0.0;
+    if (prec == 0.0) prec = pow(EPS, 1.0 / 3.0);
+    double c0[3], c1[3], c2[3], r[9];
+    double n0 = sqrt((r_in[0] * r_in[0] + r_in[3] * r_in[3]) + r_in[6] * r_in[6]);
+    double n1 = sqrt((r_in[1] * r_in[1] + r_in[4] * r_in[4]) + r_in[7] * r_in[7]);
+    for (int i = 0; i < 3; i++) {
+        c0[i] = r_in[3 * i] / n0;
+        c1[i] = r_in[3 * i + 1] / n1;
+    }
+    cross3(c0, c1, c2);
+    cross3(c1, c2, c0);
+    for (int i = 0; i < 3; i++) {
+        r[3 * i] = c0[i];
+        r[3 * i + 1] = c1[i];
+        r[3 * i + 2] = c2[i];
+    }
+    double tr = trace33(r);
+    double cos_value = (tr - 1.0) / 2.0;
+    double vs[3], ax[3][3], th[3];
+    for (int k = 0; k < 3; k++) vs[k] = (2.0 * r[4 * k] - tr) + 1.0;
+    for (int k = 0; k < 3; k++) theta_axis(k, vs[k], r, &th[k], ax[k]);
+    int pick = vs[0] >= vs[1] ? (vs[0] >= vs[2] ? 0 : 2) : (vs[1] >= vs[2] ? 1 : 2);
+    double theta_singular = th[pick];
+    double acos_expansion = sqrt(2.0 * (1.0 - cos_value) + EPS * EPS);
+    double theta_nominal = tr <= 3.0 - prec ? (tr >= -1.0 + prec ? acos(cos_value) : PI_D - acos_expansion)
+                                            : acos_expansion;
+    double anti[3];
+    unskew(r, anti);
+    double n2 = sqn3(anti);
+    double t = theta_nominal >= prec ? theta_nominal / sin(theta_nominal)
+                                     : (1.0 + n2 / 6.0) + n2 * n2 * 3.0 / 40.0;
+    int nominal = cos_value >= -1.0 + prec;
+    *theta = nominal ? theta_nominal : theta_singular;
+    for (int k = 0; k < 3; k++) out[k] = nominal ? t * anti[k] : theta_singular * ax[pick][k];
+}
+
+/* Pinocchio's exp3 */
+static void exp3(const double *v, double *res) {
+    static double prec = 0.0;
+    if (prec == 0.0) prec = pow(EPS, 1.0 / 4.0);
+    double t2 = sqn3(v) + EPS * EPS;
+    double t = sqrt(t2);
+    double st = sin(t), ct = cos(t);
+    double a_vxvx = t > prec ? (1 - ct) / t2 : 1.0 / 2.0 - t2 / 24;
+    double a_vx = t > prec ? st / t : 1.0 - t2 / 6;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) res[3 * i + j] = a_vxvx * v[i] * v[j];
+    res[1] -= a_vx * v[2];
+    res[3] += a_vx * v[2];
+    res[2] += a_vx * v[1];
+    res[6] -= a_vx * v[1];
+    res[5] -= a_vx * v[0];
+    res[7] += a_vx * v[0];
+    ct = t > prec ? ct : 1.0 - t2 / 2;
+    res[0] += ct;
+    res[4] += ct;
+    res[8] += ct;
+}
+
+/* Pinocchio's log6 of (R, p): out = (linear, angular) */
+static void log6(const double *r, const double *p, double *out) {
+    static double prec = 0.0;
+    if (prec == 0.0) prec = pow(EPS, 1.0 / 3.0);
+    double anti[3], w[3], theta, c[3];
+    unskew(r, anti);
+    double t2 = sqn3(anti);
+    double tr = trace33(r);
+    log3(r, w, &theta);
+    double st = sin(theta), ct = cos(theta);
+    int small = tr >= 3.0 - prec;
+    double alpha = small ? (1.0 - t2 / 12.0) - t2 * t2 / 720.0 : theta * st / (2.0 * (1.0 - ct));
+    double beta = small ? 1.0 / 12.0 + t2 / 720.0 : 1.0 / (theta * theta) - st / (2.0 * theta * (1.0 - ct));
+    cross3(w, p, c);
+    double d = beta * ((w[0] * p[0] + w[1] * p[1]) + w[2] * p[2]);
+    for (int i = 0; i < 3; i++) {
+        out[i] = (alpha * p[i] - 0.5 * c[i]) + d * w[i];
+        out[3 + i] = w[i];
+    }
+}
+
+/* Pinocchio's exp6 of (v, w) = nu: rotation r, translation p */
+static void exp6(const double *nu, double *r, double *p) {
+    static double prec = 0.0;
+    if (prec == 0.0) prec = pow(EPS, 1.0 / 4.0);
+    const double *v = nu, *w = nu + 3;
+    double t2 = sqn3(w) + EPS * EPS;
+    double t = sqrt(t2);
+    double st = sin(t), ct = cos(t);
+    double inv_t2 = 1.0 / t2;
+    int small = t < prec;
+    double a_wxv = small ? 1.0 / 2.0 - t2 / 24 : (1.0 - ct) * inv_t2;
+    double a_v = small ? 1.0 - t2 / 6 : st / t;
+    double a_w = small ? 1.0 / 6.0 - t2 / 120 : (1.0 - a_v) * inv_t2;
+    double diag = small ? 1.0 - t2 / 2 : ct;
+    double c[3];
+    cross3(w, v, c);
+    double d = a_w * ((w[0] * v[0] + w[1] * v[1]) + w[2] * v[2]);
+    for (int i = 0; i < 3; i++) p[i] = (a_v * v[i] + d * w[i]) + a_wxv * c[i];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) r[3 * i + j] = a_wxv * w[i] * w[j];
+    r[1] -= a_v * w[2];
+    r[3] += a_v * w[2];
+    r[2] += a_v * w[1];
+    r[6] -= a_v * w[1];
+    r[5] -= a_v * w[0];
+    r[7] += a_v * w[0];
+    r[0] += diag;
+    r[4] += diag;
+    r[8] += diag;
+}
+
+/* Pinocchio's SE3 product (ra, pa) (rb, pb) */
+static void se3_mul(const double *ra, const double *pa, const double *rb, const double *pb, double *r, double *p) {
+    double t[3];
+    mul33(ra, rb, r);
+    mv33(ra, pb, t);
+    for (int i = 0; i < 3; i++) p[i] = pa[i] + t[i];
+}
+
+/* ------------------------------------------------------------------ mrf_mean2 */
+
+/* World_T_MRF seen through one arm: oMf[wrist] * Wrist_T_MRF (Pinocchio's product) */
+static int mrf_pose(PyObject *const *args, const char *const *names, double *r, double *p) {
+    In2 rw, pw, rm, tm;
+    if (in_arg(args[0], 3, 3, &rw, names[0]) || in_arg(args[1], 3, 0, &pw, names[1]) ||
+        in_arg(args[2], 3, 3, &rm, names[2]) || in_arg(args[3], 3, 0, &tm, names[3]))
+        return -1;
+    double a[9], b[9], pa[3], pb[3];
+    load33(&rw, a);
+    load3(&pw, pa);
+    load33(&rm, b);
+    load3(&tm, pb);
+    se3_mul(a, pa, b, pb, r, p);
+    return 0;
+}
+
+static PyObject *mrf_mean2(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    static const char *const n0[] = {"world_R_wrist[0]", "world_p_wrist[0]", "wrist_R_mrf[0]", "mrf_offset[0]"};
+    static const char *const n1[] = {"world_R_wrist[1]", "world_p_wrist[1]", "wrist_R_mrf[1]", "mrf_offset[1]"};
+    if (nargs_is(nargs, 10, "mrf_mean2")) return NULL;
+    double r0[9], p0[3], r1[9], p1[3];
+    if (mrf_pose(args, n0, r0, p0) || mrf_pose(args + 4, n1, r1, p1)) return NULL;
+    double *ro = out_arg(args[8], 9, "rotation_out"), *po = out_arg(args[9], 3, "position_out");
+    if (ro == NULL || po == NULL) return NULL;
+    /* se3_mean of two poses: P0 exp6(log6(P0^-1 P1) / 2) */
+    double rr[9], d[3], pr[3], nu[6], re[9], pe[3];
+    mul33t(r0, r1, rr);
+    for (int i = 0; i < 3; i++) d[i] = p1[i] - p0[i];
+    mv33t(r0, d, pr);
+    log6(rr, pr, nu);
+    for (int i = 0; i < 6; i++) nu[i] *= 0.5;
+    exp6(nu, re, pe);
+    se3_mul(r0, p0, re, pe, ro, po);
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------ path_twist */
+
+static PyObject *path_twist(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs_is(nargs, 12, "path_twist")) return NULL;
+    double t, t0, duration;
+    In2 rot0, pos0, w, dp, gains, rot, pos;
+    if (float_arg(args[0], &t, "t") || float_arg(args[1], &t0, "t0") || float_arg(args[2], &duration, "duration"))
+        return NULL;
+    if (!(duration > 0.0) || !isfinite(duration)) {
+        PyErr_SetString(PyExc_ValueError, "duration must be finite and > 0");
+        return NULL;
+    }
+    if (in_arg(args[3], 3, 3, &rot0, "start_rotation") || in_arg(args[4], 3, 0, &pos0, "start_position") ||
+        in_arg(args[5], 3, 0, &w, "rotation_vector") || in_arg(args[6], 3, 0, &dp, "displacement") ||
+        in_arg(args[7], 6, 0, &gains, "gains") || in_arg(args[8], 3, 3, &rot, "rotation") ||
+        in_arg(args[9], 3, 0, &pos, "position"))
+        return NULL;
+    double *out = out_arg(args[10], 6, "out"), *err = out_arg(args[11], 6, "error");
+    if (out == NULL || err == NULL) return NULL;
+    /* minimum_jerk((t - t0) / duration) */
+    double x = (t - t0) / duration;
+    x = fmin(fmax(x, 0.0), 1.0);
+    /* Python's x**k is libm's pow(x, k); the volatile exponents keep the compiler from replacing pow(x, 2) by
+     * x * x, which differs from glibc's pow in the last bit for some x */
+    static volatile double k2 = 2.0, k3 = 3.0, k4 = 4.0, k5 = 5.0;
+    double x2 = pow(x, k2), x3 = pow(x, k3), x4 = pow(x, k4), x5 = pow(x, k5);
+    double s = (10 * x3 - 15 * x4) + 6 * x5;
+    double ds = (30 * x2 - 60 * x3) + 30 * x4;
+    double wv[3], dv[3], sw[3], e3[9], r0[9], des[9], r[9], rel[9], lg[3], theta, p[3];
+    load3(&w, wv);
+    load3(&dp, dv);
+    load33(&rot0, r0);
+    load33(&rot, r);
+    load3(&pos, p);
+    for (int i = 0; i < 3; i++) sw[i] = s * wv[i];
+    exp3(sw, e3);
+    np_mul33(e3, r0, des); /* pin.exp3(s w) @ rot0 */
+    double rate = ds / duration;
+    for (int i = 0; i < 3; i++) {
+        double des_p = at1(&pos0, i) + s * dv[i];
+        err[i] = des_p - p[i];
+    }
+    np_mul33t(r, des, rel); /* np.dot(R^T, des) */
+    log3(rel, lg, &theta);
+    np_mv33(r, lg, err + 3); /* np.dot(R, log3(...)) */
+    for (int i = 0; i < 3; i++) {
+        out[i] = at1(&gains, i) * err[i] + rate * dv[i];
+        out[3 + i] = at1(&gains, 3 + i) * err[3 + i] + rate * wv[i];
+    }
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------ divergence2 */
+
+/* World_R_MRF and the MRF origin of one arm: np.dot(World_R_Wrist, [Wrist_R_MRF | Wrist_p_MRF]) (numpy: fused
+ * multiply-adds), the origin the wrist origin plus the lever. */
+static int mrf_frame_np(PyObject *rw_o, PyObject *pw_o, PyObject *m_o, int k, double *r, double *p) {
+    In2 rw, pw, m;
+    char n0[32], n1[32], n2[32];
+    snprintf(n0, sizeof n0, "world_R_wrist[%d]", k);
+    snprintf(n1, sizeof n1, "world_p_wrist[%d]", k);
+    snprintf(n2, sizeof n2, "wrist_M_mrf[%d]", k);
+    if (in_arg(rw_o, 3, 3, &rw, n0) || in_arg(pw_o, 3, 0, &pw, n1) || in_arg(m_o, 3, 4, &m, n2)) return -1;
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 4; j++) {
+            double v = fma(at2(&rw, i, 2), at2(&m, 2, j), fma(at2(&rw, i, 1), at2(&m, 1, j), at2(&rw, i, 0) * at2(&m, 0, j)));
+            if (j < 3)
+                r[3 * i + j] = v;
+            else
+                p[i] = at1(&pw, i) + v;
+        }
+    }
+    return 0;
+}
+
+static PyObject *divergence2(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs_is(nargs, 6, "divergence2")) return NULL;
+    double ra[9], pa[3], rb[9], pb[3];
+    if (mrf_frame_np(args[0], args[1], args[2], 0, ra, pa) || mrf_frame_np(args[3], args[4], args[5], 1, rb, pb))
+        return NULL;
+    double fro = 0.0;
+    for (int i = 0; i < 3; i++) {
+        double dx = ra[3 * i] - rb[3 * i], dy = ra[3 * i + 1] - rb[3 * i + 1], dz = ra[3 * i + 2] - rb[3 * i + 2];
+        fro += dx * dx + dy * dy + dz * dz;
+    }
+    double dx = pa[0] - pb[0], dy = pa[1] - pb[1], dz = pa[2] - pb[2];
+    double pos = sqrt(dx * dx + dy * dy + dz * dz);
+    double q = sqrt(fro) / (2.0 * sqrt(2.0));
+    double ang = 2.0 * asin(fmin(q, 1.0));
+    if (isnan(q)) ang = 2.0 * asin(q);
+    return Py_BuildValue("(dd)", pos, ang);
+}
+
+/* ------------------------------------------------------------------ rate_shape */
+
+static PyObject *rate_shape(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs_is(nargs, 5, "rate_shape")) return NULL;
+    In2 u, g, slew;
+    double dt;
+    if (in_arg(args[0], 6, 0, &u, "u") || in_arg(args[1], 6, 0, &g, "gains")) return NULL;
+    int has_slew = args[2] != Py_None;
+    if (has_slew && in_arg(args[2], 6, 0, &slew, "max_rate_change")) return NULL;
+    if (float_arg(args[3], &dt, "dt")) return NULL;
+    double *prev = out_arg(args[4], 6, "previous_rate");
+    if (prev == NULL) return NULL;
+    double rate[6];
+    for (int i = 0; i < 6; i++) {
+        rate[i] = at1(&g, i) * at1(&u, i);
+        if (!isfinite(rate[i])) return PyLong_FromLong(1); /* nothing written */
+    }
+    if (has_slew) { /* numpy's maximum / minimum on finite values: (a >= b) ? a : b, (a <= b) ? a : b */
+        for (int i = 0; i < 6; i++) {
+            double lim = at1(&slew, i) * dt, neg = -lim;
+            double step = rate[i] - prev[i];
+            step = step >= neg ? step : neg;
+            step = step <= lim ? step : lim;
+            rate[i] = prev[i] + step;
+        }
+    }
+    for (int i = 0; i < 6; i++) prev[i] = rate[i];
+    return PyLong_FromLong(0);
+}
+
 PyMethodDef qprate_motion_methods[] = {
+    {"mrf_mean2", (PyCFunction)(void (*)(void))mrf_mean2, METH_FASTCALL,
+     "mrf_mean2(R_w0, p_w0, R_m0, t_m0, R_w1, p_w1, R_m1, t_m1, R_out, p_out): the SE3 mean (geodesic midpoint) "
+     "of the MRF seen through two arms, World_T_Wrist_i Wrist_i_T_MRF, written into R_out (3, 3), p_out (3,)."},
+    {"path_twist", (PyCFunction)(void (*)(void))path_twist, METH_FASTCALL,
+     "path_twist(t, t0, duration, R_start, p_start, w, dp, gains, R, p, out, error): SharedMotion.twist_at: "
+     "the minimum-jerk path twist plus gains * pose error of the MRF at (R, p), written into out (6,) and error (6,)."},
+    {"divergence2", (PyCFunction)(void (*)(void))divergence2, METH_FASTCALL,
+     "divergence2(R_w0, p_w0, M0, R_w1, p_w1, M1) -> (position, angle): Cell.divergence of two arms from their "
+     "wrist poses and [Wrist_R_MRF | Wrist_p_MRF] (3, 4)."},
+    {"rate_shape", (PyCFunction)(void (*)(void))rate_shape, METH_FASTCALL,
+     "rate_shape(u, gains, max_rate_change or None, dt, previous) -> 0, or 1 (non-finite, nothing written): "
+     "previous[:] = the slew-limited gains * u."},
     {NULL, NULL, 0, NULL},
 };

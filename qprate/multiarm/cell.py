@@ -35,6 +35,11 @@ from .._checks import positive_scalar
 from ..arm import Arm, as_se3
 from ..errors import CellModeError, CellSizeError, DuplicateArmError, InputShapeError
 
+try:  # the compiled per-step helpers (qprate/_native/motion.c); the NumPy code below without them
+    from .._native import _kernel as _K
+except ImportError:  # pragma: no cover - only without a compiled build
+    _K = None
+
 Mode = Literal["joint", "separate"]
 _TWO_SQRT2 = 2.0 * math.sqrt(2.0)
 logger = logging.getLogger("qprate.multiarm")
@@ -312,6 +317,28 @@ class Cell:
         """The cell's MRF estimate: the mean pose over the arms (Karcher mean on SE3)."""
         return se3_mean(self.mrf_poses())
 
+    def world_T_mrf_into(self, rotation: np.ndarray, position: np.ndarray) -> None:
+        """:meth:`world_T_mrf` written into ``World_R_MRF`` ``rotation`` (3, 3) and ``position`` (3,) [m].
+
+        The same values to the last bit; for two arms computed in place from their kinematics of the
+        last update (the compiled ``mrf_mean2``, no SE3 objects), the control cycle's hot path.
+
+        Args:
+            rotation: writable C-contiguous float64 ``(3, 3)`` array.
+            position: writable C-contiguous float64 ``(3,)`` array.
+
+        Raises:
+            KinematicsNotUpdatedError: an arm was never updated.
+        """
+        if self.n == 2 and _K is not None:
+            a, b = self.arms
+            _K.mrf_mean2(a.world_R_wrist, a.world_p_wrist, a.wrist_R_mrf, a.mrf_offset,
+                         b.world_R_wrist, b.world_p_wrist, b.wrist_R_mrf, b.mrf_offset, rotation, position)
+            return
+        mean = self.world_T_mrf()
+        rotation[:] = mean.rotation
+        position[:] = mean.translation
+
     def divergence(self) -> Divergence:
         """Largest pairwise disagreement of :meth:`mrf_seen_by` over the arms.
 
@@ -319,6 +346,11 @@ class Cell:
             CellModeError: in separate mode (there is no shared MRF).
         """
         self._require_joint("divergence")
+        if self.n == 2 and _K is not None:  # compiled: the same floats from the arms' data in place
+            a, b = self.arms
+            pos, ang = _K.divergence2(a.world_R_wrist, a.world_p_wrist, a.wrist_M_mrf,
+                                      b.world_R_wrist, b.world_p_wrist, b.wrist_M_mrf)
+            return Divergence(pos, ang)
         if self.n == 2:  # from the arms' MRF poses of this update, in floats (no SE3 products)
             a, b = self.arms
             (ax, ay, az), (bx, by, bz) = a.world_p_mrf.tolist(), b.world_p_mrf.tolist()

@@ -23,6 +23,11 @@ from ..errors import CellModeError, CellSizeError, InputShapeError, InvalidParam
 from ..sources.joystick import JoystickSource
 from .cell import Cell
 
+try:  # the compiled per-step helpers (qprate/_native/motion.c); the NumPy code below without them
+    from .._native import _kernel as _K
+except ImportError:  # pragma: no cover - only without a compiled build
+    _K = None
+
 #: ``command(t, cell)``: the MRF twist(s) of a step, CRF axes [m/s, rad/s]: ``(6,)`` shared
 #: in joint mode, ``(n, 6)`` one per arm in separate mode.
 SharedCommand = Callable[[float, Cell], np.ndarray]
@@ -66,6 +71,7 @@ class SharedMotion:
         self._rot0, self._pos0 = np.array(start.rotation), np.array(start.translation)
         self._profile: tuple[float, float] | None = None  # (s, ds) of the path pose below
         self._des_rot, self._des_pos, self._ff = np.eye(3), np.zeros(3), np.zeros(6)
+        self._cur_rot, self._cur_pos = np.eye(3), np.zeros(3)  # the cell's MRF estimate of a call
 
     def _path(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(World_R_DES, p_DES, twist)`` of :meth:`pose` at ``t`` as arrays (kept while the profile is constant)."""
@@ -94,7 +100,17 @@ class SharedMotion:
         return self.twist_at(t, current.rotation, current.translation)
 
     def twist_at(self, t: float, rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
-        """:meth:`twist` for an MRF at ``World_R_MRF`` ``(3, 3)`` and ``p_MRF`` ``(3,)`` [m] (World)."""
+        """:meth:`twist` for an MRF at ``World_R_MRF`` ``(3, 3)`` and ``p_MRF`` ``(3,)`` [m] (World).
+
+        Compiled (``path_twist``, the same floats) for native float64 arrays; NumPy otherwise.
+        """
+        if _K is not None and type(rotation) is np.ndarray and type(position) is np.ndarray:
+            try:
+                _K.path_twist(t, self.t0, self.duration, self._rot0, self._pos0, self._w, self._dp, self.gains,
+                              rotation, position, self._out, self.error)
+                return self._out
+            except TypeError:  # another dtype or shape: NumPy below converts it or raises
+                pass
         des_rot, des_pos, ff = self._path(t)
         e = self.error
         np.subtract(des_pos, position, out=e[:3])
@@ -104,8 +120,10 @@ class SharedMotion:
         return self._out
 
     def __call__(self, t: float, cell: Cell) -> np.ndarray:
-        """The shared twist at ``t`` for the cell's current MRF estimate [m/s, rad/s]."""
-        return self.twist(t, cell.world_T_mrf())
+        """The shared twist at ``t`` for the cell's current MRF estimate [m/s, rad/s] (reused by the next call)."""
+        rot, pos = self._cur_rot, self._cur_pos
+        cell.world_T_mrf_into(rot, pos)
+        return self.twist_at(t, rot, pos)
 
 
 def hold(pose: pin.SE3, gains: float | np.ndarray = 2.0) -> SharedMotion:

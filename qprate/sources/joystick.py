@@ -46,7 +46,9 @@ from .._checks import as_vector, finite_values, nonnegative_vector, positive_sca
 from ..arm import Arm
 from ..errors import InputShapeError, InvalidParameterError, NonFiniteInputError, TraceFormatError
 from .base import (
+    STATUS_DISABLED,
     STATUS_NO_INPUT,
+    STATUS_NON_FINITE,
     STATUS_OK,
     STATUS_STALE,
     Clock,
@@ -56,6 +58,11 @@ from .base import (
     rotation_between,
 )
 from .position import PositionSource
+
+try:  # the compiled per-step helpers (qprate/_native/motion.c); the NumPy code of the base class without them
+    from .._native import _kernel as _K
+except ImportError:  # pragma: no cover - only without a compiled build
+    _K = None
 
 JoystickMode = Literal["rate", "pose"]
 PoseMode = Literal["incremental", "absolute"]
@@ -400,6 +407,50 @@ class JoystickSource(RateSource):
             self.dropped += 1
 
     # ------------------------------------------------------------------ evaluation
+    def contribution_into(self, arm: Arm, t: float | None, coords: str, out: np.ndarray) -> str:
+        """:meth:`RateSource.contribution_into <qprate.sources.base.RateSource.contribution_into>`.
+
+        In rate mode the gain, the finiteness check and the slew limiter are one compiled call
+        (``rate_shape``, the same floats as :meth:`_evaluate`); pose mode is the base class's.
+        """
+        if self.mode != "rate" or _K is None:
+            return super().contribution_into(arm, t, coords, out)
+        t = self.now(t)
+        if not self._enabled:
+            status = STATUS_DISABLED
+        else:
+            self._poll(t)
+            if not self._has_sample:
+                status = STATUS_NO_INPUT
+            elif t - self._t_sample > self.timeout:
+                status = STATUS_STALE
+            else:
+                status = self._rate_into(t)
+        if status != STATUS_OK:
+            self._on_invalid(t)
+            out[:] = 0.0
+            return status
+        rate = self._prev_rate  # the step's contribution (the slew limiter's state)
+        if coords == self._coords:
+            out[:] = rate
+        else:
+            np.dot(rate.reshape(2, 3), rotation_between(arm, self._coords, coords).T, out=out.reshape(2, 3))
+        return status
+
+    def _rate_into(self, t: float) -> str:
+        """Rate mode, a fresh sample at ``t``: ``K_HC * u`` slew-limited into ``_prev_rate``; the status."""
+        if not self._live:
+            self._live = True
+            self._prev_rate[:] = 0.0
+        u = self._sample if self._deadband_zero else apply_deadband(self._sample, self._deadband, out=self._u)
+        self._t_cmd = t
+        slew = self.max_rate_change
+        dt = 0.0 if slew is None or self._t_prev is None else max(t - self._t_prev, 0.0)
+        if _K.rate_shape(u, self._gains, slew, dt, self._prev_rate):
+            return STATUS_NON_FINITE
+        self._t_prev = t
+        return STATUS_OK
+
     def _command(self, arm: Arm, t: float, out: np.ndarray) -> str:
         self._poll(t)
         if not self._has_sample:
