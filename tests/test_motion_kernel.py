@@ -1,0 +1,256 @@
+"""The compiled per-step helpers of qprate/_native/motion.c against their Python oracles, bit for bit.
+
+Each oracle is the NumPy / Pinocchio code the compiled function replaced (the shared motion's
+twist, the two-arm MRF mean, the cell's divergence, the rate-mode joystick's shaping), so the
+closed loop's log does not change; plus bad-argument tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import qprate
+from qprate._native import _kernel as K
+from qprate.multiarm import Cell
+from qprate.multiarm.cell import se3_mean
+from qprate.multiarm.motion import SharedMotion, minimum_jerk
+from qprate.sources.base import RateSource
+from qprate.sources.joystick import JoystickSource, TraceInput
+
+_TWO_SQRT2 = 2.0 * math.sqrt(2.0)
+SCALES = (1e-9, 1e-4, 0.01, 1.0, 3.0, 3.14159)
+
+
+# ---------------------------------------------------------------------------- oracles
+def oracle_twist_at(m: SharedMotion, t: float, rotation: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``SharedMotion.twist_at`` as NumPy and Pinocchio compute it: ``(twist, error)``."""
+    s, ds = minimum_jerk((t - m.t0) / m.duration)
+    des_rot = pin.exp3(s * m._w) @ m._rot0
+    des_pos = m._pos0 + s * m._dp
+    rate = ds / m.duration
+    ff = np.concatenate([np.multiply(rate, m._dp), np.multiply(rate, m._w)])
+    e = np.zeros(6)
+    np.subtract(des_pos, position, out=e[:3])
+    np.dot(rotation, pin.log3(np.dot(rotation.T, des_rot)), out=e[3:])
+    out = np.multiply(m.gains, e)
+    out += ff
+    return out, e
+
+
+def oracle_divergence(a: qprate.Arm, b: qprate.Arm) -> tuple[float, float]:
+    """``Cell.divergence`` of two arms, in floats from their MRF poses (the Python of the two-arm case)."""
+    both = [np.dot(x.world_R_wrist, x.wrist_M_mrf) for x in (a, b)]
+    (ax, ay, az), (bx, by, bz) = [(x.world_p_wrist + m[:, 3]).tolist() for x, m in zip((a, b), both, strict=True)]
+    (r0, r1, r2), (s0, s1, s2) = both[0][:, :3].tolist(), both[1][:, :3].tolist()
+    fro = 0.0
+    for u, v in ((r0, s0), (r1, s1), (r2, s2)):
+        dx, dy, dz = u[0] - v[0], u[1] - v[1], u[2] - v[2]
+        fro += dx * dx + dy * dy + dz * dz
+    dx, dy, dz = ax - bx, ay - by, az - bz
+    return math.sqrt(dx * dx + dy * dy + dz * dz), 2.0 * math.asin(min(math.sqrt(fro) / _TWO_SQRT2, 1.0))
+
+
+def rand_se3(rng: np.random.Generator, scale: float = math.pi) -> pin.SE3:
+    return pin.SE3(pin.exp3(rng.standard_normal(3) * scale / 2.0), rng.standard_normal(3))
+
+
+def dual_arms() -> tuple[qprate.Arm, qprate.Arm]:
+    return qprate.load_arm("dual_panda", "left_"), qprate.load_arm("dual_panda", "right_")
+
+
+# ---------------------------------------------------------------------------- mrf_mean2
+def test_mrf_mean2_equals_se3_mean_of_the_two_mrf_poses() -> None:
+    rng = np.random.default_rng(11)
+    rot, pos = np.zeros((3, 3)), np.zeros(3)
+    for k in range(3000):
+        w0, m0, m1 = rand_se3(rng), rand_se3(rng, 1.0), rand_se3(rng, 1.0)
+        w1 = pin.SE3(w0.rotation @ pin.exp3(rng.standard_normal(3) * SCALES[k % len(SCALES)]), rng.standard_normal(3))
+        ref = se3_mean([w0 * m0, w1 * m1])
+        K.mrf_mean2(w0.rotation, w0.translation, m0.rotation, m0.translation,
+                    w1.rotation, w1.translation, m1.rotation, m1.translation, rot, pos)
+        assert np.array_equal(rot, ref.rotation) and np.array_equal(pos, ref.translation)
+
+
+def test_cell_world_T_mrf_into_equals_world_T_mrf_two_and_three_arms() -> None:
+    rng = np.random.default_rng(3)
+    arms = dual_arms()
+    cell = Cell(arms)
+    rot, pos = np.zeros((3, 3)), np.zeros(3)
+    for _ in range(50):
+        cell.update([a.random_configuration(rng) for a in arms])
+        for a in arms:
+            a.set_mrf(rand_se3(rng, 1.0))
+        ref = cell.world_T_mrf()
+        cell.world_T_mrf_into(rot, pos)
+        assert np.array_equal(rot, ref.rotation) and np.array_equal(pos, ref.translation)
+    quad = [qprate.load_arm("quad_panda", p) for p in ("a_", "b_", "c_")]
+    cell3 = Cell(quad)
+    cell3.update([a.random_configuration(rng) for a in quad])
+    ref = cell3.world_T_mrf()
+    cell3.world_T_mrf_into(rot, pos)
+    assert np.array_equal(rot, ref.rotation) and np.array_equal(pos, ref.translation)
+
+
+# ---------------------------------------------------------------------------- path_twist
+def test_path_twist_equals_the_numpy_law_on_and_off_the_path() -> None:
+    rng = np.random.default_rng(5)
+    for k in range(3000):
+        start, goal = rand_se3(rng), rand_se3(rng)
+        if k % 7 == 0:
+            goal = start  # hold(): zero rotation vector
+        m = SharedMotion(start, goal, 0.3, 1.5, rng.uniform(0.0, 3.0, 6))
+        t = float(rng.uniform(0.0, 2.2))  # before, on and after the path
+        cur = rand_se3(rng) if k % 2 else pin.SE3(goal.rotation @ pin.exp3(rng.standard_normal(3) *
+                                                                             SCALES[k % len(SCALES)]),
+                                                  goal.translation)
+        ref, err = oracle_twist_at(m, t, cur.rotation, cur.translation)
+        got = m.twist_at(t, cur.rotation, cur.translation)
+        assert np.array_equal(got, ref) and np.array_equal(m.error, err)
+        c_rot = np.ascontiguousarray(cur.rotation)  # the layout SharedMotion.__call__ hands it
+        assert np.array_equal(m.twist_at(t, c_rot, cur.translation.copy()), ref)
+
+
+def test_shared_motion_call_equals_twist_of_the_cell_estimate() -> None:
+    rng = np.random.default_rng(8)
+    arms = dual_arms()
+    cell = Cell(arms)
+    cell.update([a.random_configuration(rng) for a in arms])
+    cell.grasp(rand_se3(rng))
+    m = SharedMotion(cell.world_T_mrf(), rand_se3(rng), 0.0, 1.0, 2.0)
+    for t in np.linspace(-0.1, 1.2, 40).tolist():
+        cell.update([a.random_configuration(rng) for a in arms])
+        est = cell.world_T_mrf()
+        ref, err = oracle_twist_at(m, t, est.rotation, est.translation)
+        assert np.array_equal(m(t, cell), ref) and np.array_equal(m.error, err)
+
+
+def test_twist_at_of_other_dtypes_takes_the_numpy_path() -> None:
+    m = SharedMotion(pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.1, 0.0, 0.0])), 0.0, 1.0)
+    ref, _ = oracle_twist_at(m, 0.5, np.eye(3), np.zeros(3))
+    assert np.array_equal(m.twist_at(0.5, np.eye(3, dtype=np.float32), np.zeros(3)), ref)
+
+
+# ---------------------------------------------------------------------------- divergence2
+def test_divergence2_equals_the_float_code_of_cell_divergence() -> None:
+    rng = np.random.default_rng(21)
+    arms = dual_arms()
+    cell = Cell(arms)
+    cell.update([a.random_configuration(rng) for a in arms])
+    cell.grasp(rand_se3(rng))
+    for k in range(300):
+        cell.update([a.random_configuration(rng) for a in arms])
+        if k % 3 == 0:
+            arms[k % 2].set_mrf(rand_se3(rng, 2.0 * math.pi))  # large angles: the asin clamp
+        div = cell.divergence()
+        assert (div.position, div.angle) == oracle_divergence(*arms)
+
+
+# ---------------------------------------------------------------------------- rate_shape
+def _pair(**kw: object) -> tuple[JoystickSource, JoystickSource]:
+    return JoystickSource(**kw), JoystickSource(**kw)  # type: ignore[arg-type]
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # the oracle's overflowing product
+@pytest.mark.parametrize("kw", [
+    {"gains": np.array([0.0, 0.0, 0.1, 0.0, 0.0, 0.0]), "max_rate_change": 0.5},
+    {"gains": np.array([0.3, 0.2, 0.1, 0.5, 0.4, 0.6]), "max_rate_change": np.array([1, 2, 3, 4, 5, 6.0]),
+     "deadband": 0.2},
+    {"gains": 0.7},
+    {"gains": 2.0, "coords": "world", "deadband": np.array([0, 0.1, 0.2, 0, 0.5, 0])},
+])
+def test_rate_mode_joystick_equals_the_base_class_evaluation(kw: dict) -> None:
+    rng = np.random.default_rng(4)
+    fast, ref = _pair(**kw, timeout=0.05)
+    arm = qprate.load_arm("panda")
+    arm.update(arm.random_configuration(rng))
+    arm.set_crf(rand_se3(rng))  # CRF axes differ from World: the "world" contribution is rotated
+    out_fast, out_ref = np.zeros(6), np.zeros(6)
+    t = 0.0
+    seen = set()
+    for k in range(600):
+        t += float(rng.choice([0.004, 0.004, 0.0, 0.02, 0.08]))
+        if k % 5 != 4:
+            sample = rng.uniform(-1.2, 1.2, 6) * (k % 11 != 0)
+            if k % 97 == 0:
+                sample[2] = 1.7e308  # gains 2 * u overflows: non-finite, zero contribution
+            for js in (fast, ref):
+                js.push(sample, t)
+        if k == 300:
+            for js in (fast, ref):
+                js.disable()
+        if k == 320:
+            for js in (fast, ref):
+                js.enable()
+        coords = ("crf", "world", "mrf")[k % 3]
+        s1 = fast.contribution_into(arm, t, coords, out_fast)
+        s2 = RateSource.contribution_into(ref, arm, t, coords, out_ref)
+        assert s1 == s2
+        seen.add(s1)
+        assert np.array_equal(out_fast, out_ref)
+        assert np.array_equal(fast._prev_rate, ref._prev_rate) and fast._t_prev == ref._t_prev
+        assert fast._live == ref._live and fast._t_cmd == ref._t_cmd
+    assert {"ok", "stale", "disabled"} <= seen
+    assert ("non_finite" in seen) == (np.max(kw["gains"]) > 1.0)
+
+
+def test_rate_mode_joystick_with_trace_provider_matches() -> None:
+    trace = TraceInput(np.arange(50) * 0.01, np.random.default_rng(1).uniform(-1, 1, (50, 6)), interpolation="hold")
+    fast, ref = _pair(gains=0.2, provider=trace, max_rate_change=2.0, timeout=0.03)
+    arm = qprate.load_arm("panda")
+    arm.update(arm.neutral())
+    a, b = np.zeros(6), np.zeros(6)
+    for t in (np.arange(200) * 0.004 - 0.05).tolist():
+        assert fast.contribution_into(arm, t, "crf", a) == RateSource.contribution_into(ref, arm, t, "crf", b)
+        assert np.array_equal(a, b)
+
+
+# ---------------------------------------------------------------------------- bad arguments
+def test_bad_arguments_raise_from_c() -> None:
+    z3, z33, z6 = np.zeros(3), np.eye(3), np.zeros(6)
+    with pytest.raises(TypeError, match="10 arguments"):
+        K.mrf_mean2(z33, z3)
+    with pytest.raises(TypeError, match=r"world_R_wrist\[0\]"):
+        K.mrf_mean2(np.eye(4), z3, z33, z3, z33, z3, z33, z3, np.zeros((3, 3)), np.zeros(3))
+    with pytest.raises(TypeError, match=r"mrf_offset\[1\]"):
+        K.mrf_mean2(z33, z3, z33, z3, z33, z3, z33, np.zeros(3, dtype=np.float32), np.zeros((3, 3)), np.zeros(3))
+    ro = np.zeros((3, 3))
+    ro.flags.writeable = False
+    with pytest.raises(TypeError, match="rotation_out"):
+        K.mrf_mean2(z33, z3, z33, z3, z33, z3, z33, z3, ro, np.zeros(3))
+    with pytest.raises(TypeError, match="position_out"):
+        K.mrf_mean2(z33, z3, z33, z3, z33, z3, z33, z3, np.zeros((3, 3)), np.zeros(4))
+    args = [0.5, 0.0, 1.0, z33, z3, z3, z3, np.ones(6), z33, z3, np.zeros(6), np.zeros(6)]
+    K.path_twist(*args)
+    with pytest.raises(TypeError, match="12 arguments"):
+        K.path_twist(*args[:-1])
+    with pytest.raises(TypeError, match="t must be a real number"):
+        K.path_twist("x", *args[1:])
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="duration"):
+            K.path_twist(args[0], args[1], bad, *args[3:])
+    with pytest.raises(TypeError, match="gains"):
+        K.path_twist(*args[:7], np.ones(5), *args[8:])
+    with pytest.raises(TypeError, match="error"):
+        K.path_twist(*args[:11], np.zeros(6)[::2].copy())
+    with pytest.raises(TypeError, match="out"):
+        K.path_twist(*args[:10], np.zeros(12)[::2], args[11])
+    m34 = np.zeros((3, 4))
+    with pytest.raises(TypeError, match="6 arguments"):
+        K.divergence2(z33, z3, m34)
+    with pytest.raises(TypeError, match=r"wrist_M_mrf\[1\]"):
+        K.divergence2(z33, z3, m34, z33, z3, z33)
+    with pytest.raises(TypeError, match="5 arguments"):
+        K.rate_shape(z6, z6)
+    with pytest.raises(TypeError, match="max_rate_change"):
+        K.rate_shape(z6, z6, z3, 0.1, np.zeros(6))
+    with pytest.raises(TypeError, match="previous_rate"):
+        K.rate_shape(z6, z6, None, 0.1, (0.0,) * 6)
+    with pytest.raises(TypeError, match="dt"):
+        K.rate_shape(z6, z6, None, None, np.zeros(6))
+    prev = np.full(6, 7.0)
+    assert K.rate_shape(np.full(6, np.inf), np.ones(6), None, 0.0, prev) == 1
+    assert np.array_equal(prev, np.full(6, 7.0))  # nothing written
