@@ -206,6 +206,11 @@ class Arm(UpdatedKinematics):
         self._q: np.ndarray | None = None
         self._world_T_crf = pin.SE3.Identity()
         self._crf_R_world: np.ndarray = IDENTITY3
+        # Frame placements: an update computes those of the Wrist (and of a frame-attached CRF, and of the Base if
+        # a joint of the arm moves it); a Base on the universe never moves and is placed once here; every other
+        # frame is placed when it is asked for (frame_pose), from the joint placements of the last update.
+        self._base_moves = self.model.frames[self._base_id].parentJoint != 0
+        pin.updateFramePlacement(self.model, self.data, self._base_id)
         self._init_derived()
 
     def _setup_coordinates(self) -> None:
@@ -426,7 +431,7 @@ class Arm(UpdatedKinematics):
         """
         q = self.check_configuration(q)
         pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
+        self._place_frames()
         self._q = q
         self._refresh_crf()
         self._updated()
@@ -440,7 +445,9 @@ class Arm(UpdatedKinematics):
         """
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
+        pin.updateFramePlacement(model, data, self._wrist_id)  # _place_frames, inline on this hot path
+        if self._base_moves:
+            pin.updateFramePlacement(model, data, self._base_id)
         mine = self._q
         if mine is None or mine is q or mine.shape != q.shape:
             self._q = q.copy()
@@ -451,9 +458,19 @@ class Arm(UpdatedKinematics):
         self._updates += 1  # UpdatedKinematics._updated, inline on this hot path
         self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
 
+    def _place_frames(self) -> None:
+        """The frame placements every update computes (the Wrist, a moving Base; the CRF in :meth:`_refresh_crf`).
+
+        ``data.oMf`` of any other frame is brought up to date when it is read (:meth:`frame_pose`), so that an
+        update does not place every frame of the model (the frames of a cell's other arms included).
+        """
+        pin.updateFramePlacement(self.model, self.data, self._wrist_id)
+        if self._base_moves:
+            pin.updateFramePlacement(self.model, self.data, self._base_id)
+
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:
-            self._world_T_crf = self.data.oMf[self._crf_frame_id].copy()
+            self._world_T_crf = pin.updateFramePlacement(self.model, self.data, self._crf_frame_id).copy()
             self._crf_R_world = crf_rotation(self._world_T_crf)
         else:  # CRF_R_World was set with the fixed pose
             assert self._crf_fixed is not None  # invariant: exactly one of the two is set
@@ -472,9 +489,9 @@ class Arm(UpdatedKinematics):
         return self._q.copy()
 
     def frame_pose(self, name: str) -> pin.SE3:
-        """``World_T_frame`` at the last updated configuration."""
+        """``World_T_frame`` at the last updated configuration (placed on request, ``docs/architecture.md``)."""
         self.require_updated()
-        return self.data.oMf[self.frame_id(name)].copy()
+        return pin.updateFramePlacement(self.model, self.data, self.frame_id(name)).copy()
 
     @property
     def world_T_base(self) -> pin.SE3:

@@ -893,3 +893,47 @@ def test_jacobian_fd_property(arm_spec: str, arm_loader: Callable[[str], Arm], u
     rot = coords_rotations(fk, arm, q, CRF_POSE, MRF_OFFSET)[coords]
     err = float(np.abs(arm.jacobian(coords) - rotate(rot, j_fd)).max())  # type: ignore[arg-type]
     assert err < FD_TOL
+
+
+# ---------------------------------------------------------------------------- frames placed on request
+def _full_update(arm: Arm, q: np.ndarray) -> pin.Data:
+    """Every frame placed: the kinematics of the arm's model as a full update computes them."""
+    data = arm.model.createData()
+    pin.computeJointJacobians(arm.model, data, q)
+    pin.updateFramePlacements(arm.model, data)
+    return data
+
+
+@pytest.mark.parametrize("spec", [("dual_panda", "left_"), ("dual_panda", "right_"), ("panda", ""), ("puma560", "")])
+@pytest.mark.parametrize("trusted", [False, True])
+def test_every_frame_read_equals_a_full_update(spec: tuple[str, str], trusted: bool) -> None:
+    """The wrist, base, CRF frame and any frame asked for equal a full ``updateFramePlacements``, bit for bit."""
+    arm = qprate.load_arm(spec[0], spec[1]) if spec[1] else qprate.load_arm(spec[0])
+    rng = np.random.default_rng(7)
+    frames = [f.name for f in arm.model.frames]
+    wrist_R, wrist_p = arm.data.oMf[arm.wrist_id].rotation, arm.data.oMf[arm.wrist_id].translation  # live views
+    for k in range(12):
+        q = arm.random_configuration(rng)
+        if k == 4:
+            arm.set_crf(frames[len(frames) // 2])  # a CRF on a frame of the model, re-placed by every update
+        if k == 8:
+            arm.set_crf(pin.SE3(pin.exp3(rng.standard_normal(3)), rng.standard_normal(3)))
+        (arm.update_trusted if trusted else arm.update)(q)
+        ref = _full_update(arm, q)
+        assert np.array_equal(wrist_R, ref.oMf[arm.wrist_id].rotation)
+        assert np.array_equal(wrist_p, ref.oMf[arm.wrist_id].translation)
+        assert np.array_equal(arm.world_T_wrist.homogeneous, ref.oMf[arm.wrist_id].homogeneous)
+        base = ref.oMf[arm.model.getFrameId(arm.base_frame)]
+        assert np.array_equal(arm.world_T_base.homogeneous, base.homogeneous)
+        assert np.array_equal(arm.rotation_to("base"), base.rotation.T)
+        crf = ref.oMf[arm.frame_id(arm.crf_frame)] if arm.crf_frame is not None else arm.crf_fixed_pose
+        assert np.array_equal(arm.world_T_crf.homogeneous, crf.homogeneous)
+        assert np.array_equal(arm.crf_T_mrf().homogeneous,
+                              crf.actInv(base * base.actInv(ref.oMf[arm.wrist_id]) * arm.wrist_T_mrf).homogeneous)
+        for name in frames[k::4]:
+            assert np.array_equal(arm.frame_pose(name).homogeneous, ref.oMf[arm.frame_id(name)].homogeneous), name
+            assert np.array_equal(arm.jacobian("world", name),
+                                  pin.getFrameJacobian(arm.model, ref, arm.frame_id(name), pin.LOCAL_WORLD_ALIGNED))
+        assert np.array_equal(arm.world_jacobian, pin.getFrameJacobian(arm.model, ref, arm.wrist_id,
+                                                                       pin.LOCAL_WORLD_ALIGNED))
+        assert np.array_equal(arm.data.J, ref.J)

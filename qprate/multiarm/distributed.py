@@ -250,6 +250,14 @@ class CellControllerBase:
             PhaseError: no solve since the last commit.
             CellSizeError / InputShapeError / NonFiniteInputError: malformed ``qdot`` (nothing changed).
         """
+        if qdot is None and self._fused:  # the control loop's case: one compiled engine, its solved rates
+            eng = self._engines[0]
+            if not eng.solved:
+                raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
+            self._t += self.dt
+            method = self.plan.method
+            return finish_step(self.cell, eng.commit_batch(None), method,
+                               self.plan.failure if method != self.method else "", self.auto_reestimate, self._t)
         if not all(e.solved for e in self._engines):
             raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
         if qdot is not None:
@@ -337,7 +345,11 @@ def finish_step(cell: Cell, results: StepBatch, method: str, failure: str, auto_
     """
     if cell.mode == "joint":
         div = cell.divergence()
-        mismatch = largest_difference([a.mrf_twist_values(qd) for a, qd in zip(cell.arms, results.qdot, strict=True)])
+        arms, qdots = cell.arms, results.qdot
+        if len(arms) == 2:
+            mismatch = largest_difference([arms[0].mrf_twist_values(qdots[0]), arms[1].mrf_twist_values(qdots[1])])
+        else:
+            mismatch = largest_difference([a.mrf_twist_values(qd) for a, qd in zip(arms, qdots, strict=True)])
         # reestimate acts only above the tolerances, judged on the same poses as div: skip it below them
         exceeds = div.position > cell.position_tolerance or div.angle > cell.angle_tolerance
         rec = cell.reestimate(t) if auto_reestimate and exceeds else None

@@ -185,6 +185,17 @@ class CompiledEngine(StepEngine):
             return
         super().integrate()
 
+    def commit_batch(self, qdots: Sequence[np.ndarray] | None = None) -> StepBatch:
+        """:meth:`StepEngine.commit_batch <qprate.qp.engine.StepEngine.commit_batch>`, compiled.
+
+        The solved rates of ``nq == nv`` arms are integrated by the kernel in one call (the control
+        loop's commit); given rates take the general path.
+        """
+        if qdots is None and self.same_q and self.kernel.integrate(self.qstack, self.dt) == 0:
+            self.solved = False
+            return self.batch()
+        return super().commit_batch(qdots)
+
     def step(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False) -> bool:
         """Solve and integrate in one call (nq == nv arms); returns whether the kernel integrated."""
         if not self.same_q:
