@@ -254,3 +254,28 @@ def test_bad_arguments_raise_from_c() -> None:
     prev = np.full(6, 7.0)
     assert K.rate_shape(np.full(6, np.inf), np.ones(6), None, 0.0, prev) == 1
     assert np.array_equal(prev, np.full(6, 7.0))  # nothing written
+
+
+@pytest.mark.parametrize("interpolation", ["hold", "linear"])
+def test_trace_polling_equals_poll_and_push(interpolation: str) -> None:
+    """The joystick's trace polling (no push checks) keeps push's samples, stamps, refusals and drops."""
+    rng = np.random.default_rng(2)
+    samples = rng.uniform(-1, 1, (40, 6))
+    samples[20:22, 3] = np.finfo(float).max  # the largest samples: interpolated, still finite (not dropped)
+    trace = TraceInput(np.arange(40) * 0.01 + 0.02, samples, interpolation=interpolation)  # type: ignore[arg-type]
+    fast = JoystickSource(0.1, provider=trace, timeout=0.05)
+    ref = JoystickSource(0.1, timeout=0.05)
+    times = np.concatenate([np.arange(150) * 0.004, [0.3, 0.25, 0.31], np.arange(20) * 0.01 + 0.4]).tolist()
+    for t in times:  # includes times going backwards: older stamps are refused
+        fast._poll(t)
+        reading = trace.poll(t)
+        if reading is not None:
+            try:
+                ref.push(reading[0], reading[1])
+            except qprate.NonFiniteInputError:
+                ref.dropped += 1
+        assert fast.sample_time == ref.sample_time and fast.dropped == ref.dropped
+        assert (fast.sample is None) == (ref.sample is None)
+        if ref.sample is not None:
+            assert np.array_equal(fast.sample, ref.sample)
+    assert fast.dropped == 0

@@ -196,6 +196,10 @@ class CellControllerBase:
 
     def update_trusted(self, q_measured: Sequence[np.ndarray]) -> None:
         """:meth:`update` for one ``(nq_i,)`` configuration per arm the caller has validated (native float64)."""
+        if self._fused:  # one engine over every arm: each arm's kinematics at its reading
+            for arm, q in zip(self.cell.arms, q_measured, strict=True):
+                arm.update_trusted(q)
+            return
         if len(self._engines) == 1:
             self._engines[0].update(q_measured)
         else:
@@ -226,14 +230,15 @@ class CellControllerBase:
             InputShapeError / NonFiniteInputError / FrameError: before any state changes.
         """
         xs = self._twists(xdot_mrf)
-        coords = checked_coords(coords)
+        if coords not in _COORDS:
+            checked_coords(coords)  # raises FrameError
         coupled = self._coupled and self.cell.mode == "joint"
         if len(self._engines) == 1:
             self._engines[0].solve(xs, coords, coupled)
         else:
             for eng, x in zip(self._engines, xs, strict=True):
                 eng.solve((x,), coords)
-        self.plan.method = self._method_of_step()
+        self.plan.method = self._method_of_step() if self._coupled else self.method
         return self.plan
 
     def _method_of_step(self) -> str:

@@ -154,7 +154,9 @@ class CompiledEngine(StepEngine):
         t0 = _perf()
         z = tuple(combined_gradient(self._objectives, a) for a in self.arms) if self._objectives else None
         q = self.qstack if self.same_q else self.coordinates_into_stack()
-        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, tuple(xdots),
+        # an (n_arms, 6) array goes to the kernel as it is (it reads row b for arm b), anything else as a tuple
+        xs = xdots if type(xdots) is np.ndarray and xdots.ndim == 2 else tuple(xdots)
+        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, xs,
                                 z, q, self.dt, self.qdot if self._accel else None, q_out, coupled, self._wrist_pos)
         self.last_code = code
         self.solve_time = _perf() - t0

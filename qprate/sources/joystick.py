@@ -174,6 +174,13 @@ class TraceInput:
         idx = np.clip(np.searchsorted(self.times, ts, side="right") - 1, 0, self.times.size - 1)
         return self.samples[idx].copy()
 
+    def stamp(self, t: float) -> float | None:
+        """The stamp :meth:`poll` gives its sample at ``t`` [s] (``t``, or the last time); None before the start."""
+        times = self._time_list
+        if t < times[0]:
+            return None
+        return float(t) if t <= times[-1] else times[-1]
+
     def poll(self, t: float) -> tuple[np.ndarray, float] | None:
         """The sample at ``t`` and its stamp (see the class doc), or None before the trace starts."""
         times = self._time_list
@@ -323,6 +330,7 @@ class JoystickSource(RateSource):
         self.provider = provider
         self.dropped = 0
         self._sample = np.zeros(6)
+        self._polled = np.zeros(6)
         self._t_sample = -np.inf
         self._has_sample = False
         self._live = False
@@ -395,9 +403,24 @@ class JoystickSource(RateSource):
         return None if self._des is None else self._des.copy()
 
     def _poll(self, t: float) -> None:
-        if self.provider is None:
+        provider = self.provider
+        if provider is None:
             return
-        reading = self.provider.poll(t)
+        if type(provider) is TraceInput:  # poll and push in one: the same sample, stamp and refusals
+            stamp = provider.stamp(t)
+            if stamp is None:
+                return
+            buf = provider.value(t, out=self._polled)  # poll's sample (value(t) clamps to the last one after the end)
+            if provider.interpolation == "linear" and not finite_values(buf):  # held samples are the trace's, finite
+                self.dropped += 1
+                return
+            if self._has_sample and stamp < self._t_sample:
+                return  # push's refusal of an older sample
+            self._sample[:] = buf
+            self._t_sample = stamp
+            self._has_sample = True
+            return
+        reading = provider.poll(t)
         if reading is None:
             return
         value, stamp = reading
