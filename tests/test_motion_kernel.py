@@ -279,3 +279,49 @@ def test_trace_polling_equals_poll_and_push(interpolation: str) -> None:
         if ref.sample is not None:
             assert np.array_equal(fast.sample, ref.sample)
     assert fast.dropped == 0
+
+
+# ---------------------------------------------------------------------------- step_metrics2
+def test_step_metrics2_equals_divergence_and_largest_difference() -> None:
+    """finish_step's one compiled call: Cell.divergence and the twist mismatch of the step's rates."""
+    from qprate._fastmath import largest_difference
+
+    rng = np.random.default_rng(31)
+    arms = dual_arms()
+    cell = Cell(arms)
+    cell.update([a.random_configuration(rng) for a in arms])
+    cell.grasp(rand_se3(rng))
+    for k in range(300):
+        cell.update([a.random_configuration(rng) for a in arms])
+        if k % 3 == 0:
+            arms[k % 2].set_mrf(rand_se3(rng, 2.0 * math.pi))
+        qd = [rng.standard_normal(7) for _ in arms]
+        if k % 50 == 7:
+            qd[1][3] = np.nan  # a NaN rate: NaN mismatch, as largest_difference gives it
+        if k % 50 == 9:
+            qd[0][2] = np.inf
+        a, b = arms
+        got = K.step_metrics2(a.world_R_wrist, a.world_p_wrist, a.wrist_M_mrf, a.wrist_twist_values(qd[0]),
+                              a.mrf_lever, b.world_R_wrist, b.world_p_wrist, b.wrist_M_mrf,
+                              b.wrist_twist_values(qd[1]), b.mrf_lever)
+        ref_mismatch = largest_difference([x.mrf_twist_values(q) for x, q in zip(arms, qd, strict=True)])
+        assert got[:2] == oracle_divergence(a, b)
+        assert got[2] == ref_mismatch or (math.isnan(got[2]) and math.isnan(ref_mismatch))
+
+
+def test_step_metrics2_bad_arguments() -> None:
+    a, b = dual_arms()
+    a.update(a.neutral())
+    b.update(b.neutral())
+    tw = a.wrist_twist_values(np.zeros(7))
+    good = [a.world_R_wrist, a.world_p_wrist, a.wrist_M_mrf, tw, a.mrf_lever,
+            b.world_R_wrist, b.world_p_wrist, b.wrist_M_mrf, tw, b.mrf_lever]
+    assert K.step_metrics2(*good)[2] == 0.0
+    with pytest.raises(TypeError, match="10 arguments"):
+        K.step_metrics2(*good[:9])
+    with pytest.raises(TypeError, match=r"wrist_twist\[0\]"):
+        K.step_metrics2(*good[:3], list(tw), *good[4:])
+    with pytest.raises(TypeError, match=r"wrist_twist\[1\]"):
+        K.step_metrics2(*good[:8], (*tw[:5], 1), good[9])
+    with pytest.raises(TypeError, match=r"mrf_lever\[1\]"):
+        K.step_metrics2(*good[:9], np.zeros(4))

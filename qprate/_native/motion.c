@@ -7,6 +7,7 @@
  *   path_twist    the shared MRF twist of qprate.multiarm.motion.SharedMotion.twist_at: a
  *                 minimum-jerk path pose plus pose feedback (docs/equations.md, Eq. 3 / Eq. 4)
  *   divergence2   Cell.divergence of a two-arm cell (position [m], angle [rad])
+ *   step_metrics2 divergence2 and the twist mismatch of a cell step (qprate.multiarm.distributed.finish_step)
  *   rate_shape    the rate-mode joystick's gain, finiteness check and slew limiter
  *
  * Every function repeats the operations of the Python it replaces in the same order, so that
@@ -400,6 +401,69 @@ static PyObject *divergence2(PyObject *mod, PyObject *const *args, Py_ssize_t na
     return Py_BuildValue("(dd)", pos, ang);
 }
 
+/* ------------------------------------------------------------------ step_metrics2 */
+
+/* Six floats of a tuple (a wrist twist of Arm.wrist_twist_values), or a TypeError naming it. */
+static int tuple6(PyObject *o, double *v, const char *name) {
+    if (!PyTuple_Check(o) || PyTuple_GET_SIZE(o) != 6) {
+        PyErr_Format(PyExc_TypeError, "%s must be a tuple of 6 floats", name);
+        return -1;
+    }
+    for (int i = 0; i < 6; i++) {
+        PyObject *x = PyTuple_GET_ITEM(o, i);
+        if (!PyFloat_CheckExact(x)) {
+            PyErr_Format(PyExc_TypeError, "%s must be a tuple of 6 floats", name);
+            return -1;
+        }
+        v[i] = PyFloat_AS_DOUBLE(x);
+    }
+    return 0;
+}
+
+/* Arm.mrf_twist_values from the wrist twist w and the lever r: v + w x r, w (the same float operations) */
+static void mrf_twist(const double *w, const In2 *r, double *out) {
+    double rx = at1(r, 0), ry = at1(r, 1), rz = at1(r, 2);
+    out[0] = w[0] + (w[4] * rz - w[5] * ry);
+    out[1] = w[1] + (w[5] * rx - w[3] * rz);
+    out[2] = w[2] + (w[3] * ry - w[4] * rx);
+    for (int i = 3; i < 6; i++) out[i] = w[i];
+}
+
+static PyObject *step_metrics2(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs_is(nargs, 10, "step_metrics2")) return NULL;
+    double ra[9], pa[3], rb[9], pb[3], wa[6], wb[6], ma[6], mb[6];
+    In2 la, lb;
+    if (mrf_frame_np(args[0], args[1], args[2], 0, ra, pa) || tuple6(args[3], wa, "wrist_twist[0]") ||
+        in_arg(args[4], 3, 0, &la, "mrf_lever[0]") || mrf_frame_np(args[5], args[6], args[7], 1, rb, pb) ||
+        tuple6(args[8], wb, "wrist_twist[1]") || in_arg(args[9], 3, 0, &lb, "mrf_lever[1]"))
+        return NULL;
+    double fro = 0.0;
+    for (int i = 0; i < 3; i++) {
+        double dx = ra[3 * i] - rb[3 * i], dy = ra[3 * i + 1] - rb[3 * i + 1], dz = ra[3 * i + 2] - rb[3 * i + 2];
+        fro += dx * dx + dy * dy + dz * dz;
+    }
+    double dx = pa[0] - pb[0], dy = pa[1] - pb[1], dz = pa[2] - pb[2];
+    double pos = sqrt(dx * dx + dy * dy + dz * dz);
+    double q = sqrt(fro) / (2.0 * sqrt(2.0));
+    double ang = 2.0 * asin(isnan(q) ? q : fmin(q, 1.0));
+    /* _fastmath.largest_difference of the two MRF twists: the largest |b_k - a_k|, NaN at the first NaN */
+    mrf_twist(wa, &la, ma);
+    mrf_twist(wb, &lb, mb);
+    double worst = 0.0;
+    for (int k = 0; k < 6; k++) {
+        double d = fabs(mb[k] - ma[k]);
+        if (!(d <= worst)) {
+            if (isnan(d)) {
+                worst = d;
+                break;
+            }
+            worst = d;
+        }
+    }
+    return Py_BuildValue("(ddd)", pos, ang, worst);
+}
+
 /* ------------------------------------------------------------------ rate_shape */
 
 static PyObject *rate_shape(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
@@ -441,6 +505,9 @@ PyMethodDef qprate_motion_methods[] = {
     {"divergence2", (PyCFunction)(void (*)(void))divergence2, METH_FASTCALL,
      "divergence2(R_w0, p_w0, M0, R_w1, p_w1, M1) -> (position, angle): Cell.divergence of two arms from their "
      "wrist poses and [Wrist_R_MRF | Wrist_p_MRF] (3, 4)."},
+    {"step_metrics2", (PyCFunction)(void (*)(void))step_metrics2, METH_FASTCALL,
+     "step_metrics2(R_w0, p_w0, M0, twist0, lever0, R_w1, p_w1, M1, twist1, lever1) -> (position, angle, mismatch): "
+     "divergence2 and the largest difference of the arms' MRF twists (wrist twist tuples shifted by the levers)."},
     {"rate_shape", (PyCFunction)(void (*)(void))rate_shape, METH_FASTCALL,
      "rate_shape(u, gains, max_rate_change or None, dt, previous) -> 0, or 1 (non-finite, nothing written): "
      "previous[:] = the slew-limited gains * u."},

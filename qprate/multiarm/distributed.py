@@ -29,7 +29,7 @@ from ..errors import CellSizeError, InputShapeError, InvalidParameterError, Phas
 from ..qp.compiled import CompiledEngine, kernel_available, kernel_module
 from ..qp.step import RatePlan, StepBatch, StepResult
 from ..resolvers import Path, QPResolver, ReferenceResolver
-from .cell import Cell, mrf_jacobian
+from .cell import Cell, Divergence, mrf_jacobian
 from .result import CellStepResult, StepSolutions
 
 _K = kernel_module() if kernel_available() else None
@@ -349,11 +349,15 @@ def finish_step(cell: Cell, results: StepBatch, method: str, failure: str, auto_
     shifted by Eq. 1 (:meth:`qprate.Arm.mrf_twist_values`, no MRF Jacobian).
     """
     if cell.mode == "joint":
-        div = cell.divergence()
         arms, qdots = cell.arms, results.qdot
-        if len(arms) == 2:
-            mismatch = largest_difference([arms[0].mrf_twist_values(qdots[0]), arms[1].mrf_twist_values(qdots[1])])
+        if len(arms) == 2 and _K is not None:  # Cell.divergence and the mismatch below in one compiled call
+            a, b = arms
+            pos, ang, mismatch = _K.step_metrics2(
+                a.world_R_wrist, a.world_p_wrist, a.wrist_M_mrf, a.wrist_twist_values(qdots[0]), a.mrf_lever,
+                b.world_R_wrist, b.world_p_wrist, b.wrist_M_mrf, b.wrist_twist_values(qdots[1]), b.mrf_lever)
+            div = Divergence(pos, ang)
         else:
+            div = cell.divergence()
             mismatch = largest_difference([a.mrf_twist_values(qd) for a, qd in zip(arms, qdots, strict=True)])
         # reestimate acts only above the tolerances, judged on the same poses as div: skip it below them
         exceeds = div.position > cell.position_tolerance or div.angle > cell.angle_tolerance
