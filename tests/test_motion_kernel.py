@@ -325,3 +325,59 @@ def test_step_metrics2_bad_arguments() -> None:
         K.step_metrics2(*good[:8], (*tw[:5], 1), good[9])
     with pytest.raises(TypeError, match=r"mrf_lever\[1\]"):
         K.step_metrics2(*good[:9], np.zeros(4))
+
+
+# ---------------------------------------------------------------------------- batch_copies
+def test_batch_copies_equals_numpy_copies_and_views() -> None:
+    rng = np.random.default_rng(9)
+    q, qd = rng.standard_normal(14), rng.standard_normal(14)
+    state = rng.integers(0, 255, 300).astype(np.uint8)
+    for n0 in (0, 7, 14):
+        (q0, q1), (d0, d1), raw = K.batch_copies(q, qd, state, n0)
+        assert raw == state.tobytes()
+        assert np.array_equal(q0, q[:n0]) and np.array_equal(q1, q[n0:])
+        assert np.array_equal(d0, qd[:n0]) and np.array_equal(d1, qd[n0:])
+        for v in (q0, q1, d0, d1):
+            assert v.dtype == np.float64 and v.flags.c_contiguous and v.flags.writeable
+        assert q0.base is q1.base and d0.base is d1.base and q0.base is not d0.base
+        assert not np.shares_memory(q0.base, q) and not np.shares_memory(d0.base, qd)
+        before = q.copy()
+        q1[...] = 0.0  # a copy: the engine's buffer is unchanged
+        assert np.array_equal(q, before)
+
+
+def test_compiled_engine_batch_equals_the_general_batch() -> None:
+    from qprate.qp.engine import StepEngine
+
+    rng = np.random.default_rng(12)
+    arms = dual_arms()
+    cell = Cell(arms)
+    q0 = [np.array([-0.5, 0.3, 0.0, -2.0, 0.0, 2.3, 0.8]), np.array([0.5, 0.3, 0.0, -2.0, 0.0, 2.3, 0.8])]
+    cell.update(q0)
+    cell.grasp(cell.world_T_mrf())
+    ctl = qprate.multiarm.DistributedCellController(cell, "qp", 0.004, q0)
+    for _ in range(5):
+        ctl.update(q0)
+        ctl.solve(rng.standard_normal((2, 6)) * 0.02, "crf")
+        eng = ctl._engines[0]
+        res = ctl.commit()
+        ref = StepEngine.batch(eng)
+        got = eng.batch()
+        for a, b in zip((*got.q_cmd, *got.qdot), (*ref.q_cmd, *ref.qdot), strict=True):
+            assert np.array_equal(a, b)
+        assert got._snaps == ref._snaps
+        assert [np.array_equal(x, y) for x, y in zip(res.q_cmd, got.q_cmd, strict=True)] == [True, True]
+
+
+def test_batch_copies_bad_arguments() -> None:
+    q = np.zeros(14)
+    with pytest.raises(TypeError, match="4 arguments"):
+        K.batch_copies(q, q, q)
+    with pytest.raises(TypeError, match="q must be"):
+        K.batch_copies(q[::2], q, q, 3)
+    with pytest.raises(TypeError, match="qdot must be"):
+        K.batch_copies(q, np.zeros(13), q, 3)
+    with pytest.raises(TypeError, match="state"):
+        K.batch_copies(q, q, [1, 2], 3)
+    with pytest.raises(ValueError, match="n0"):
+        K.batch_copies(q, q, q, 15)

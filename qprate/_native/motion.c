@@ -8,6 +8,8 @@
  *                 minimum-jerk path pose plus pose feedback (docs/equations.md, Eq. 3 / Eq. 4)
  *   divergence2   Cell.divergence of a two-arm cell (position [m], angle [rad])
  *   step_metrics2 divergence2 and the twist mismatch of a cell step (qprate.multiarm.distributed.finish_step)
+ *   batch_copies  a two-arm engine's committed configurations and rates (views of one copy each) and its
+ *                 report buffer as bytes (qprate.qp.compiled.CompiledEngine.batch)
  *   rate_shape    the rate-mode joystick's gain, finiteness check and slew limiter
  *
  * Every function repeats the operations of the Python it replaces in the same order, so that
@@ -19,6 +21,7 @@
 #include "kernel.h"
 
 #include <math.h>
+#include <string.h>
 
 #define EPS 2.220446049250313080847263336181640625e-16
 #define PI_D 3.14159265358979323846264338327950288
@@ -464,6 +467,76 @@ static PyObject *step_metrics2(PyObject *mod, PyObject *const *args, Py_ssize_t 
     return Py_BuildValue("(ddd)", pos, ang, worst);
 }
 
+/* ------------------------------------------------------------------ batch_copies */
+
+/* A writable 1-D float64 view of `len` entries of `base` from `start` (base's reference taken). */
+static PyObject *view_of(PyObject *base, npy_intp start, npy_intp len) {
+    npy_intp dims[1] = {len};
+    double *data = (double *)PyArray_DATA((PyArrayObject *)base) + start;
+    PyObject *v = PyArray_New(&PyArray_Type, 1, dims, NPY_DOUBLE, NULL, data, 0, NPY_ARRAY_CARRAY, NULL);
+    if (v == NULL) return NULL;
+    Py_INCREF(base);
+    if (PyArray_SetBaseObject((PyArrayObject *)v, base) < 0) {
+        Py_DECREF(v);
+        return NULL;
+    }
+    return v;
+}
+
+/* A new float64 copy of a C-contiguous (n,) array. */
+static PyObject *copy_of(PyObject *o, npy_intp n) {
+    npy_intp dims[1] = {n};
+    PyObject *c = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    if (c != NULL) memcpy(PyArray_DATA((PyArrayObject *)c), PyArray_DATA((PyArrayObject *)o), sizeof(double) * n);
+    return c;
+}
+
+static PyObject *batch_copies(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs_is(nargs, 4, "batch_copies")) return NULL;
+    npy_intp n = -1;
+    for (int k = 0; k < 2; k++) {
+        PyObject *o = args[k];
+        if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_DOUBLE ||
+            !PyArray_ISNOTSWAPPED((PyArrayObject *)o) || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)o) ||
+            !PyArray_ISALIGNED((PyArrayObject *)o) || PyArray_NDIM((PyArrayObject *)o) != 1 ||
+            (k == 1 && PyArray_DIMS((PyArrayObject *)o)[0] != n)) {
+            PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous native float64 (n,) array%s",
+                         k ? "qdot" : "q", k ? " of the size of q" : "");
+            return NULL;
+        }
+        n = PyArray_DIMS((PyArrayObject *)o)[0];
+    }
+    if (!PyArray_Check(args[2]) || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)args[2])) {
+        PyErr_SetString(PyExc_TypeError, "state must be a C-contiguous numpy array");
+        return NULL;
+    }
+    Py_ssize_t n0 = PyLong_AsSsize_t(args[3]);
+    if (n0 == -1 && PyErr_Occurred()) return NULL;
+    if (n0 < 0 || n0 > n) {
+        PyErr_Format(PyExc_ValueError, "n0 must be in [0, %zd]; got %zd", (Py_ssize_t)n, n0);
+        return NULL;
+    }
+    PyObject *state = PyBytes_FromStringAndSize(PyArray_DATA((PyArrayObject *)args[2]),
+                                                PyArray_NBYTES((PyArrayObject *)args[2]));
+    PyObject *q = copy_of(args[0], n), *qd = copy_of(args[1], n);
+    PyObject *out = NULL;
+    if (state != NULL && q != NULL && qd != NULL) {
+        PyObject *q0 = view_of(q, 0, n0), *q1 = view_of(q, n0, n - n0);
+        PyObject *d0 = view_of(qd, 0, n0), *d1 = view_of(qd, n0, n - n0);
+        if (q0 != NULL && q1 != NULL && d0 != NULL && d1 != NULL)
+            out = Py_BuildValue("((OO)(OO)O)", q0, q1, d0, d1, state);
+        Py_XDECREF(q0);
+        Py_XDECREF(q1);
+        Py_XDECREF(d0);
+        Py_XDECREF(d1);
+    }
+    Py_XDECREF(state);
+    Py_XDECREF(q);
+    Py_XDECREF(qd);
+    return out;
+}
+
 /* ------------------------------------------------------------------ rate_shape */
 
 static PyObject *rate_shape(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
@@ -508,6 +581,9 @@ PyMethodDef qprate_motion_methods[] = {
     {"step_metrics2", (PyCFunction)(void (*)(void))step_metrics2, METH_FASTCALL,
      "step_metrics2(R_w0, p_w0, M0, twist0, lever0, R_w1, p_w1, M1, twist1, lever1) -> (position, angle, mismatch): "
      "divergence2 and the largest difference of the arms' MRF twists (wrist twist tuples shifted by the levers)."},
+    {"batch_copies", (PyCFunction)(void (*)(void))batch_copies, METH_FASTCALL,
+     "batch_copies(q, qdot, state, n0) -> ((q[:n0], q[n0:]), (qdot[:n0], qdot[n0:]), bytes(state)): a two-arm "
+     "step's results, views of one new copy of q and one of qdot, and the report buffer as bytes."},
     {"rate_shape", (PyCFunction)(void (*)(void))rate_shape, METH_FASTCALL,
      "rate_shape(u, gains, max_rate_change or None, dt, previous) -> 0, or 1 (non-finite, nothing written): "
      "previous[:] = the slew-limited gains * u."},

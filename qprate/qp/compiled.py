@@ -272,18 +272,19 @@ class CompiledEngine(StepEngine):
         """:meth:`StepEngine.batch <qprate.qp.engine.StepEngine.batch>` for ``nq == nv`` arms (two arms unrolled)."""
         if not self.same_q:
             return super().batch(scales)
-        state = self._state.tobytes()
         base, st = self.base, self.solve_time
         bits, thr, layout, sl = self.kernel.deferred_bits, self.threshold, self._layout, self.slices
-        q_all, qd_all = self.qstack.copy(), self.qdot.copy()  # one copy each; the results hold views of them
-        if len(sl) == 2:
+        if len(sl) == 2:  # the kernel's copies: q and qdot once each (the results hold views), the report bytes
+            qs, qds, state = _kernel.batch_copies(self.qstack, self.qdot, self._state, sl[0].stop)
             s0, s1 = sl
             sc0, sc1 = (None, None) if scales is None else scales
-            return StepBatch((q_all[s0], q_all[s1]), (qd_all[s0], qd_all[s1]),
+            return StepBatch(qs, qds,
                              ((state, layout, 0, s0.start, s0.stop, base[0] is None and bool(bits & 1), thr, base[0],
                                sc0, st),
                               (state, layout, 1, s1.start, s1.stop, base[1] is None and bool(bits & 2), thr, base[1],
                                sc1, st)))
+        state = self._state.tobytes()
+        q_all, qd_all = self.qstack.copy(), self.qdot.copy()  # one copy each; the results hold views of them
         return StepBatch(tuple([q_all[s] for s in sl]), tuple([qd_all[s] for s in sl]),
                          tuple([(state, layout, b, s.start, s.stop, base[b] is None and bool(bits >> b & 1), thr,
                                  base[b], None if scales is None else scales[b], st) for b, s in enumerate(sl)]))
