@@ -29,7 +29,7 @@ from ..errors import CellSizeError, InputShapeError, InvalidParameterError, Phas
 from ..qp.compiled import CompiledEngine, kernel_available, kernel_module
 from ..qp.step import RatePlan, StepBatch, StepResult
 from ..resolvers import Path, QPResolver, ReferenceResolver
-from .cell import Cell, mrf_jacobian
+from .cell import Cell, Divergence, mrf_jacobian
 from .result import CellStepResult, StepSolutions
 
 _K = kernel_module() if kernel_available() else None
@@ -196,6 +196,10 @@ class CellControllerBase:
 
     def update_trusted(self, q_measured: Sequence[np.ndarray]) -> None:
         """:meth:`update` for one ``(nq_i,)`` configuration per arm the caller has validated (native float64)."""
+        if self._fused:  # one engine over every arm: each arm's kinematics at its reading
+            for arm, q in zip(self.cell.arms, q_measured, strict=True):
+                arm.update_trusted(q)
+            return
         if len(self._engines) == 1:
             self._engines[0].update(q_measured)
         else:
@@ -226,14 +230,15 @@ class CellControllerBase:
             InputShapeError / NonFiniteInputError / FrameError: before any state changes.
         """
         xs = self._twists(xdot_mrf)
-        coords = checked_coords(coords)
+        if coords not in _COORDS:
+            checked_coords(coords)  # raises FrameError
         coupled = self._coupled and self.cell.mode == "joint"
         if len(self._engines) == 1:
             self._engines[0].solve(xs, coords, coupled)
         else:
             for eng, x in zip(self._engines, xs, strict=True):
                 eng.solve((x,), coords)
-        self.plan.method = self._method_of_step()
+        self.plan.method = self._method_of_step() if self._coupled else self.method
         return self.plan
 
     def _method_of_step(self) -> str:
@@ -250,6 +255,14 @@ class CellControllerBase:
             PhaseError: no solve since the last commit.
             CellSizeError / InputShapeError / NonFiniteInputError: malformed ``qdot`` (nothing changed).
         """
+        if qdot is None and self._fused:  # the control loop's case: one compiled engine, its solved rates
+            eng = self._engines[0]
+            if not eng.solved:
+                raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
+            self._t += self.dt
+            method = self.plan.method
+            return finish_step(self.cell, eng.commit_batch(None), method,
+                               self.plan.failure if method != self.method else "", self.auto_reestimate, self._t)
         if not all(e.solved for e in self._engines):
             raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
         if qdot is not None:
@@ -336,8 +349,16 @@ def finish_step(cell: Cell, results: StepBatch, method: str, failure: str, auto_
     shifted by Eq. 1 (:meth:`qprate.Arm.mrf_twist_values`, no MRF Jacobian).
     """
     if cell.mode == "joint":
-        div = cell.divergence()
-        mismatch = largest_difference([a.mrf_twist_values(qd) for a, qd in zip(cell.arms, results.qdot, strict=True)])
+        arms, qdots = cell.arms, results.qdot
+        if len(arms) == 2 and _K is not None:  # Cell.divergence and the mismatch below in one compiled call
+            a, b = arms
+            pos, ang, mismatch = _K.step_metrics2(
+                a.world_R_wrist, a.world_p_wrist, a.wrist_M_mrf, a.wrist_twist_values(qdots[0]), a.mrf_lever,
+                b.world_R_wrist, b.world_p_wrist, b.wrist_M_mrf, b.wrist_twist_values(qdots[1]), b.mrf_lever)
+            div = Divergence(pos, ang)
+        else:
+            div = cell.divergence()
+            mismatch = largest_difference([a.mrf_twist_values(qd) for a, qd in zip(arms, qdots, strict=True)])
         # reestimate acts only above the tolerances, judged on the same poses as div: skip it below them
         exceeds = div.position > cell.position_tolerance or div.angle > cell.angle_tolerance
         rec = cell.reestimate(t) if auto_reestimate and exceeds else None

@@ -154,7 +154,9 @@ class CompiledEngine(StepEngine):
         t0 = _perf()
         z = tuple(combined_gradient(self._objectives, a) for a in self.arms) if self._objectives else None
         q = self.qstack if self.same_q else self.coordinates_into_stack()
-        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, tuple(xdots),
+        # an (n_arms, 6) array goes to the kernel as it is (it reads row b for arm b), anything else as a tuple
+        xs = xdots if type(xdots) is np.ndarray and xdots.ndim == 2 else tuple(xdots)
+        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, xs,
                                 z, q, self.dt, self.qdot if self._accel else None, q_out, coupled, self._wrist_pos)
         self.last_code = code
         self.solve_time = _perf() - t0
@@ -184,6 +186,17 @@ class CompiledEngine(StepEngine):
             self.solved = False
             return
         super().integrate()
+
+    def commit_batch(self, qdots: Sequence[np.ndarray] | None = None) -> StepBatch:
+        """:meth:`StepEngine.commit_batch <qprate.qp.engine.StepEngine.commit_batch>`, compiled.
+
+        The solved rates of ``nq == nv`` arms are integrated by the kernel in one call (the control
+        loop's commit); given rates take the general path.
+        """
+        if qdots is None and self.same_q and self.kernel.integrate(self.qstack, self.dt) == 0:
+            self.solved = False
+            return self.batch()
+        return super().commit_batch(qdots)
 
     def step(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False) -> bool:
         """Solve and integrate in one call (nq == nv arms); returns whether the kernel integrated."""
@@ -259,18 +272,19 @@ class CompiledEngine(StepEngine):
         """:meth:`StepEngine.batch <qprate.qp.engine.StepEngine.batch>` for ``nq == nv`` arms (two arms unrolled)."""
         if not self.same_q:
             return super().batch(scales)
-        state = self._state.tobytes()
         base, st = self.base, self.solve_time
         bits, thr, layout, sl = self.kernel.deferred_bits, self.threshold, self._layout, self.slices
-        q_all, qd_all = self.qstack.copy(), self.qdot.copy()  # one copy each; the results hold views of them
-        if len(sl) == 2:
+        if len(sl) == 2:  # the kernel's copies: q and qdot once each (the results hold views), the report bytes
+            qs, qds, state = _kernel.batch_copies(self.qstack, self.qdot, self._state, sl[0].stop)
             s0, s1 = sl
             sc0, sc1 = (None, None) if scales is None else scales
-            return StepBatch((q_all[s0], q_all[s1]), (qd_all[s0], qd_all[s1]),
+            return StepBatch(qs, qds,
                              ((state, layout, 0, s0.start, s0.stop, base[0] is None and bool(bits & 1), thr, base[0],
                                sc0, st),
                               (state, layout, 1, s1.start, s1.stop, base[1] is None and bool(bits & 2), thr, base[1],
                                sc1, st)))
+        state = self._state.tobytes()
+        q_all, qd_all = self.qstack.copy(), self.qdot.copy()  # one copy each; the results hold views of them
         return StepBatch(tuple([q_all[s] for s in sl]), tuple([qd_all[s] for s in sl]),
                          tuple([(state, layout, b, s.start, s.stop, base[b] is None and bool(bits >> b & 1), thr,
                                  base[b], None if scales is None else scales[b], st) for b, s in enumerate(sl)]))
