@@ -22,7 +22,7 @@ import pytest
 from qprate._fastmath import largest_difference
 from qprate.multiarm import CoupledCellController, DistributedCellController
 from qprate.qp.compiled import kernel_module
-from qprate.safety import SafeCellController, SingularityMonitor, SpeedCap
+from qprate.safety import SafeCellController, SafeCellStep, SingularityMonitor, SpeedCap
 from qprate.safety.cell_fast import FastCellPath
 from qprate.safety.filters import is_zero
 from qprate.safety.speed import _chord_bound
@@ -331,14 +331,15 @@ def test_compiled_step_gives_the_records_of_the_filters(method: str, mode: str,
         assert (safe._fast is not None) == compiled
         runs.append((cell, ctl, safe))
     taken = {"compiled": 0, "filters": 0}
-    finish = FastCellPath.finish
+    fast_step = FastCellPath.step
 
     def counted(self: FastCellPath, *args: Any) -> Any:
-        got = finish(self, *args)
-        taken["compiled" if got is not None else "filters"] += 1
+        got = fast_step(self, *args)
+        if got is not None:
+            taken["compiled" if type(got) is SafeCellStep else "filters"] += 1
         return got
 
-    monkeypatch.setattr(FastCellPath, "finish", counted)
+    monkeypatch.setattr(FastCellPath, "step", counted)
     n = 2
     for k in range(240):
         if k % 40 == 0:

@@ -55,10 +55,15 @@ class FastCellPath:
         monitor: the supervisor's singularity monitor.
         cap: the supervisor's speed cap (its points resolved on every arm).
         dt: the controller's period [s], > 0.
+        fresh_results: the controller's ``commit`` returns a new :class:`~qprate.multiarm.CellStepResult` that
+            nobody else holds (the library's controllers): the record takes it with the safety layer's solutions
+            instead of a copy.
     """
 
-    def __init__(self, arms: tuple[Any, ...], monitor: SingularityMonitor, cap: SpeedCap, dt: float) -> None:
+    def __init__(self, arms: tuple[Any, ...], monitor: SingularityMonitor, cap: SpeedCap, dt: float,
+                 fresh_results: bool = False) -> None:
         self.arms = tuple(arms)
+        self.fresh_results = bool(fresh_results)
         n = len(self.arms)
         self.t2, self.relative = monitor.proof_threshold()
         self.measure = monitor.measure
@@ -74,39 +79,38 @@ class FastCellPath:
         """Whether the compiled calls serve these arms: the kernel is built and every point is rigid with its wrist."""
         return _K is not None and 0 < len(arms) <= MAX_ARMS and all(cap.wrist_levers(a) is not None for a in arms)
 
-    def clear(self, x: np.ndarray) -> tuple[np.ndarray, ...] | None:
-        """The arms' wrist Jacobians when every arm's twist of ``x`` is nonzero and proven NORMAL, else None.
+    def step(self, ctl: Any, x: np.ndarray, coords: str, joint: bool, t: float) -> Any:
+        """Steps 1.-4. of the module doc on the updated cell: the record, the solved plan, or None.
 
         Args:
-            x: the validated command, ``(6,)`` or ``(n, 6)`` [m/s, rad/s]; the arms are updated.
-        """
-        got = _K.safety_command(x, self.arms, self.t2, self.relative)
-        return got if type(got) is tuple else None
-
-    def finish(self, ctl: Any, plan: Any, x: np.ndarray, coords: str, jacs: tuple[np.ndarray, ...], joint: bool,
-               t: float) -> SafeCellStep | None:
-        """The speed cap's proof on the solved ``plan``, ``commit``, the record; None (nothing changed): the filters.
-
-        Args:
-            ctl: the cell controller, solved.
-            plan: its cell plan (``plans``: per arm ``qdot``, ``lb``, ``ub``).
-            x: the command that was solved (kept by the record).
+            ctl: the cell controller, updated.
+            x: the validated command, ``(6,)`` or ``(n, 6)`` [m/s, rad/s] (kept by the record).
             coords: its axes.
-            jacs: the Jacobians of :meth:`clear`.
             joint: whether the cell is in joint mode.
             t: the step's time [s].
+
+        Returns:
+            The step's :class:`~qprate.safety.SafeCellStep`; or the controller's plan, solved for ``x`` and
+            unchanged, when its rates need the Python filters; or None (nothing done) when the command does.
         """
+        jacs = _K.safety_command(x, self.arms, self.t2, self.relative)
+        if type(jacs) is not tuple:
+            return None
+        plan = ctl.solve(x, coords)
         out = self._out
         kept = _K.safety_rates(plan.plans, self.arms, jacs, self.levers, self.reaches, ctl.q_cmd, coords, self.dt,
                                self.v_max, joint, out)
         if kept is None:
-            return None
+            return plan
         res = ctl.commit()
         vals = out.tolist()
         solutions = SafeSolutions.deferred(res.solutions, res.qdot, vals, kept, x, coords, jacs)
         if type(res) is CellStepResult:
-            res = CellStepResult(res.q_cmd, res.qdot, solutions, res.method, res.divergence, res.twist_mismatch,
-                                 res.failure, res.reestimated)
+            if self.fresh_results:  # the library's controllers return a new result per commit
+                res.solutions = solutions
+            else:
+                res = CellStepResult(res.q_cmd, res.qdot, solutions, res.method, res.divergence, res.twist_mismatch,
+                                     res.failure, res.reestimated)
         else:
             res = dataclasses.replace(res, solutions=solutions)
         return SafeCellStep.deferred(res, t, vals, jacs, self.measure, joint)

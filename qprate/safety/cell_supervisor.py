@@ -122,8 +122,8 @@ class SafeCellController(SafetyLayer):
         self._nq = tuple(a.nq for a in arms) if _K is not None and all(a.nq == a.nv for a in arms) else None
         monitor, cap = self.singularity, self.speed_cap
         # the compiled steady-state step (qprate.safety.cell_fast), when both filters are on and the kernel is built
-        self._fast = FastCellPath(arms, monitor, cap, self.dt) if monitor is not None and cap is not None \
-            and FastCellPath.usable(arms, cap) else None
+        self._fast = FastCellPath(arms, monitor, cap, self.dt, isinstance(controller, CellControllerBase)) \
+            if monitor is not None and cap is not None and FastCellPath.usable(arms, cap) else None
 
     # ------------------------------------------------------------------ commands
     def halt(self) -> None:
@@ -206,6 +206,17 @@ class SafeCellController(SafetyLayer):
         if not (type(t) is float and t - t == 0.0 and t >= self._t_last):  # else a finite, monotonic float
             t = step_time(t, self.clock, self._t_last)
         self._updated = False
+        fast = self._fast
+        if fast is not None and self.ramp.factor >= 1.0 and not self.latch.halted and self.watchdog.timeout is None \
+                and not self.filters:  # the steady state without a heartbeat (module doc, 2.-3. act not)
+            self._t_last = t
+            self._stopped = False
+            joint = self.cell.mode == "joint"
+            done = fast.step(self.controller, x, coords, joint, t)
+            if type(done) is SafeCellStep:
+                return done
+            if done is not None:
+                return self._after_solve(done, self._filter_twist(x, coords), coords, joint, t)
         return self._step(x, coords, self._q_updated, t, False)
 
     def _update_controller(self, qm: list[np.ndarray] | None) -> None:
@@ -254,14 +265,11 @@ class SafeCellController(SafetyLayer):
             self._update_controller(qm)
         fast = self._fast
         if fast is not None and self.ramp.factor >= 1.0 and not self.filters:
-            jacs = fast.clear(x)
-            if jacs is not None:  # the filters would pass x unchanged: solve it, the speed cap compiled
-                plan = ctl.solve(x, coords)
-                done = fast.finish(ctl, plan, x, coords, jacs, joint, t)
-                if done is not None:
-                    return done
-                # a case for the Python rate filters: their notes of the (unchanged) command first
-                return self._after_solve(plan, self._filter_twist(x, coords), coords, joint, t)
+            done = fast.step(ctl, x, coords, joint, t)
+            if type(done) is SafeCellStep:
+                return done
+            if done is not None:  # solved, for the Python rate filters: their notes of the (unchanged) command first
+                return self._after_solve(done, self._filter_twist(x, coords), coords, joint, t)
         command = self._filter_twist(x, coords)
         return self._after_solve(ctl.solve(command, coords), command, coords, joint, t)
 
