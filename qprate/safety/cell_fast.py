@@ -1,9 +1,9 @@
 """The steady-state step of the cell supervisor in two compiled calls.
 
-:class:`~qprate.safety.SafeCellController` takes this path when nothing but the speed cap can act
+:class:`~qprate.safety.SafeCellController` takes this path when no filter acts
 (``docs/architecture.md``, "Safety"): no halt latch, no watchdog stop, the resume ramp at 1, no
-extra filters, every arm's commanded twist nonzero and every arm proven outside the singularity
-decelerate band. The step is then
+extra filters, every arm's commanded twist nonzero, every arm proven outside the singularity
+decelerate band and every tool point within the speed cap. The step is then
 
 1. ``safety_command`` (compiled): per arm, whether its twist is zero and whether the
    singularity monitor's Cholesky proof (:meth:`~qprate.safety.SingularityMonitor.proves_normal`)
@@ -17,9 +17,10 @@ decelerate band. The step is then
    the cap (whose factor the chord evaluation then decides: the bound of a capped step exceeds
    ``v_max (1 - 1e-9)`` by its reach term) or a chord the bound does not prove are left to the
    Python filters: nothing is changed and the supervisor runs its filters on the plan;
-4. the controller's ``commit`` and the step's record, whose per-arm parts (singularity statuses,
-   the speed cap's factors and speeds, the solutions with their task errors) are built on first
-   access (:meth:`~qprate.safety.SafeCellStep.deferred`, :class:`~qprate.safety.state.ArmTasks`).
+4. the controller's ``commit`` and the step's record (every factor 1, every arm NORMAL), whose
+   per-arm parts (singularity statuses, tool speeds, the solutions with their task errors) are built
+   on first access (:meth:`~qprate.safety.SafeCellStep.deferred`,
+   :meth:`~qprate.safety.state.SafeSolutions.deferred`).
 
 The record and the rates are those of the filters (the oracle tests in ``tests/`` compare them on
 random inputs); only the sums of ``J qdot`` may round differently from numpy's. This path does not
@@ -54,21 +55,19 @@ class FastCellPath:
         arms: the cell's arms.
         monitor: the supervisor's singularity monitor.
         cap: the supervisor's speed cap (its points resolved on every arm).
-        dt: the controller's period [s], > 0.
         fresh_results: the controller's ``commit`` returns a new :class:`~qprate.multiarm.CellStepResult` that
             nobody else holds (the library's controllers): the record takes it with the safety layer's solutions
             instead of a copy.
     """
 
-    def __init__(self, arms: tuple[Any, ...], monitor: SingularityMonitor, cap: SpeedCap, dt: float,
+    def __init__(self, arms: tuple[Any, ...], monitor: SingularityMonitor, cap: SpeedCap,
                  fresh_results: bool = False) -> None:
         self.arms = tuple(arms)
         self.fresh_results = bool(fresh_results)
         n = len(self.arms)
         self.t2, self.relative = monitor.proof_threshold()
         self.measure = monitor.measure
-        self.v_max = cap.v_max
-        self.dt = dt
+        self.cap = cap
         self.levers = tuple(cap.wrist_levers(a) for a in self.arms)
         reach = [cap.reach(a) for a in self.arms]
         self.reaches = np.array([_NAN if r is None else r for r in reach])
@@ -98,8 +97,8 @@ class FastCellPath:
             return None
         plan = ctl.solve(x, coords)
         out = self._out
-        kept = _K.safety_rates(plan.plans, self.arms, jacs, self.levers, self.reaches, ctl.q_cmd, coords, self.dt,
-                               self.v_max, joint, out)
+        kept = _K.safety_rates(plan.plans, self.arms, jacs, self.levers, self.reaches, ctl.q_cmd, coords,
+                               float(ctl.dt), self.cap.v_max, joint, out)
         if kept is None:
             return plan
         res = ctl.commit()

@@ -50,7 +50,10 @@ The singularity filter takes an SVD only inside the decelerate band
 (:meth:`~qprate.safety.SingularityMonitor.proves_normal`, the compiled kernel's Cholesky test), the
 speed cap evaluates the chord only when its bound does not prove it within the cap
 (:meth:`~qprate.safety.SpeedCap.chord_bound`), and the step's per-arm reports are built on first
-access (:class:`~qprate.safety.state.SafeSolutions`).
+access (:class:`~qprate.safety.state.SafeSolutions`). When no filter acts (no latch, heartbeat stop,
+ramp or extra filter; every arm's twist nonzero and proven NORMAL; no tool point at the cap) the
+step is two compiled calls around ``solve`` and a record built on access
+(:mod:`qprate.safety.cell_fast`); any other case runs the filters.
 """
 
 from __future__ import annotations
@@ -122,7 +125,7 @@ class SafeCellController(SafetyLayer):
         self._nq = tuple(a.nq for a in arms) if _K is not None and all(a.nq == a.nv for a in arms) else None
         monitor, cap = self.singularity, self.speed_cap
         # the compiled steady-state step (qprate.safety.cell_fast), when both filters are on and the kernel is built
-        self._fast = FastCellPath(arms, monitor, cap, self.dt, isinstance(controller, CellControllerBase)) \
+        self._fast = FastCellPath(arms, monitor, cap, isinstance(controller, CellControllerBase)) \
             if monitor is not None and cap is not None and FastCellPath.usable(arms, cap) else None
 
     # ------------------------------------------------------------------ commands
