@@ -268,7 +268,8 @@ def test_safety_copies_are_validated_copies() -> None:
     assert got is not x and np.array_equal(got, x) and got.flags.c_contiguous and got.flags.writeable
     assert np.array_equal(K.safety_copy(x[0], 6, 0), x[0])
     assert np.array_equal(K.safety_copy(np.asfortranarray(x), 2, 6), x)
-    for bad in (x.astype(np.float32), x.astype(">f8"), x[:, :5], x.tolist(), None):
+    sub = type("Sub", (np.ndarray,), {})
+    for bad in (x.astype(np.float32), x.astype(">f8"), x[:, :5], x.tolist(), None, x.view(sub)):
         assert K.safety_copy(bad, 2, 6) is None
     y = x.copy()
     y[1, 3] = np.inf

@@ -365,11 +365,11 @@ fail:
     return NULL;
 }
 
-/* A new C-ordered copy of `obj` if it is a native float64 array of shape (rows, cols) (cols 0: 1-D) with
- * finite entries; NULL (no error set) otherwise. */
+/* A new C-ordered copy of `obj` if it is a numpy.ndarray (not a subclass) of native float64 of shape
+ * (rows, cols) (cols 0: 1-D) with finite entries; NULL (no error set) otherwise. */
 static PyObject *finite_copy(PyObject *obj, Py_ssize_t rows, Py_ssize_t cols) {
     In2 a;
-    if (get_in(obj, rows, cols, &a) != 0) return NULL;
+    if (!PyArray_CheckExact(obj) || get_in(obj, rows, cols, &a) != 0) return NULL; /* no subclass (np.matrix) */
     const Py_ssize_t nc = cols == 0 ? 1 : cols;
     for (Py_ssize_t i = 0; i < rows; i++)
         for (Py_ssize_t j = 0; j < nc; j++)
@@ -445,10 +445,10 @@ PyMethodDef qprate_safety_methods[] = {
      "out = (top speed per arm, closed-chain residual (NaN unless joint)), the rates unchanged, and the result holds "
      "each arm's mrf_lever, then each arm's rotation_to(coords)."},
     {"safety_copy", (PyCFunction)(void (*)(void))safety_copy, METH_FASTCALL,
-     "safety_copy(x, rows, cols) -> array or None: a C-ordered copy of x if it is a native float64 array of shape "
-     "(rows, cols) (cols 0: (rows,)) with finite entries, else None."},
+     "safety_copy(x, rows, cols) -> array or None: a C-ordered copy of x if it is a numpy.ndarray (no subclass) of "
+     "native float64 of shape (rows, cols) (cols 0: (rows,)) with finite entries, else None."},
     {"safety_copies", (PyCFunction)(void (*)(void))safety_copies, METH_FASTCALL,
-     "safety_copies(xs, sizes) -> list or None: copies of the native float64 finite vectors xs[i] of shape "
-     "(sizes[i],) (xs a tuple or list of len(sizes)), else None."},
+     "safety_copies(xs, sizes) -> list or None: copies (as safety_copy) of the vectors xs[i] of shape (sizes[i],) "
+     "(xs a tuple or list of len(sizes)), else None."},
     {NULL, NULL, 0, NULL},
 };
