@@ -52,6 +52,7 @@ class PythonBeamCellLoop(BeamCellLoop):
         self._corrections = np.zeros((2, 6))
         self._f_p = np.zeros(6)
         self._fdes = np.zeros((2, 6))
+        self._twists = np.zeros((2, 6))
 
     def step(self, shared: Any) -> Any:
         assert self.controller is not None, "call start() first"
@@ -350,7 +351,7 @@ def test_bad_commands_raise_before_anything_is_written() -> None:
     loop.step(lambda t, cell: [0.0, 0.001, 0.0, 0.0, 0.0, 0.0])  # a list is converted, as by check_twists
     assert loop.log.count == 2
     loop.task_wrench = np.array([0.0, 0.0, np.inf, 0.0, 0.0, 0.0])
-    with pytest.raises(NonFiniteInputError):
+    with pytest.raises(NonFiniteInputError), np.errstate(invalid="ignore"):  # the check sums inf - inf
         loop.step(cmd)
     assert loop.log.count == 2
 

@@ -83,16 +83,14 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .._arm_kinematics import IDENTITY3
 from .._checks import positive_scalar
-from .._native._kernel import cell_fma_step
 from ..arm import Arm
 from ..control.protocols import CellController
 from ..errors import CellModeError, CellSizeError, InvalidParameterError, NonFiniteInputError
 from ..models import load_arm
 from ..sources.force import ForceSource
 from .beam_log import BeamLog, held_result, record_result
-from .beam_scene import BEAM_GRASPS, BEAM_MASS, PREFIXES, BeamScene
+from .beam_scene import BEAM_GRASPS, PREFIXES, BeamScene
 from .calibration import (
     CalibrationError,
     beam_weights,
@@ -101,10 +99,11 @@ from .calibration import (
     weights_for_vertical_share,
 )
 from .cell import Cell, se3_mean
+from .cell_step import BAD_DESIRED, BAD_TWIST, CellMeasurement
 from .coupled import check_coupled_resolver
 from .distributed import DistributedCellController, check_twists
 from .fma_split import FmaSplit
-from .load_balance import LoadBalancer, weight_wrench
+from .load_balance import LoadBalancer
 from .motion import ScriptedTwist, SeparateMotion, SharedCommand, SharedMotion, hold, minimum_jerk
 from .result import CellStepResult
 
@@ -244,12 +243,11 @@ class BeamCellLoop:
         self._arm_slices = (slice(0, len(self._idx[0])), slice(len(self._idx[0]), len(self._idx_all)))
         self._delta_all = self._delta.reshape(-1)  # a view: the offsets as the calibration holds them
         self._all_servos = bool(np.array_equal(self._idx_all, np.arange(self.plant.n)))
-        self._rows, self._twists = np.zeros((2, 2, 6))  # per-step (2, 6) buffers
+        self._rows = np.zeros((2, 6))  # a per-step (2, 6) buffer
         self._q_all = np.zeros(len(self._idx_all))  # the controller's angles of the step (all servos)
         self._qs = [self._q_all[sl] for sl in self._arm_slices]
-        self._fs_buffers = tuple(b for fs in self.forces for b in fs.batch_buffers())
-        self._scene_args: tuple = ()
-        self._wrist_R: tuple = ()
+        #: Steps 2-4 of a step in one compiled call (built by :meth:`start`).
+        self.measurement: CellMeasurement | None = None
         #: ``(6,)`` extra wrench the arms are to apply to the beam on top of carrying it (MRF
         #: axes, about the MRF origin) [N, N m], e.g. an insertion force; added to ``F_p``
         #: before the load distribution. Zero by default.
@@ -307,20 +305,12 @@ class BeamCellLoop:
         self._rebalance()
         self.load_scale = 1.0
         self._grasp_poses = []
-        self._scene_args = self._compiled_scene()
-        self._wrist_R = tuple(a.world_R_wrist for a in self.arms)  # live views, refreshed by every update
+        self.measurement = CellMeasurement(self.scene, self.arms, self.forces, self.log, self._share_map)
         self.controller = self._build_controller(qs)
         self.safety = None if self._supervisor is None else self._supervisor(self.controller)
         self._phased = self.safety is not None and callable(getattr(self.safety, "update", None)) \
             and callable(getattr(self.safety, "step_updated", None))
         self.log.count = 0
-
-    def _compiled_scene(self) -> tuple:
-        """The plant's arrays and indices the compiled step reads in place (``cell_fma_step``)."""
-        d, (s1, s2) = self.plant.data, self.scene.sensors
-        ints = np.array([*s1.addresses, *s2.addresses, s1.site_id, s2.site_id, self.scene.beam_body, *self.scene.welds],
-                        dtype=np.int64)
-        return d.sensordata, d.site_xmat, d.xmat, d.xpos, ints, np.array([s1.tool.mass, s2.tool.mass]), d.eq_active
 
     def _rebalance(self) -> None:
         """The balancer for the current MRF definition and its linear map ``F_p -> F_DES,i``."""
@@ -546,16 +536,21 @@ class BeamCellLoop:
         x = shared(t, cell)
         if not joint:
             x = check_twists(cell, x)  # (2, 6): one per arm
-        elif type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (6,):
-            x = check_twists(cell, x, self._rows)[0]
         k = log.count
-        command, code = self._measure_and_sum(k, t, x, joint)
-        if code < 0:  # a non-finite command: the named error, before anything was written
+        run = self.measurement.run  # type: ignore[union-attr]
+        try:
+            command, code = run(k, t, x, joint, self._per_arm, self.fma, self.fma_split, self.mrf_com,
+                                self.load_scale, self.task_wrench)
+        except TypeError:  # not a float64 (6,) array: converted (or refused) as by check_twists
+            x = check_twists(cell, x, self._rows)[0]
+            command, code = run(k, t, x, joint, self._per_arm, self.fma, self.fma_split, self.mrf_com,
+                                self.load_scale, self.task_wrench)
+        if code == BAD_TWIST:  # a non-finite command: the named error, before anything was written
             check_twists(cell, x, self._rows)
             raise NonFiniteInputError("the shared command xdot_mrf must be finite")
         ForceSource.commit_batch(forces, arms, t, code)
-        if code & 4:  # F_DES not finite (e.g. the task wrench): set_desired raises the named error
-            self._desired_wrenches()
+        if code & BAD_DESIRED:  # F_DES not finite (e.g. the task wrench): set_desired raises the named error
+            self.measurement.set_desired(self.mrf_com, self.load_scale, self.task_wrench)  # type: ignore[union-attr]
         if safety is not None:
             self.last_safety = safety.step_updated(command, "crf", t=t) if phased else \
                 safety.step(command, "crf", qs, t=t)
@@ -580,53 +575,6 @@ class BeamCellLoop:
         log.physics_time[k] = perf_counter() - wall
         self.last = res
         return res
-
-    def _measure_and_sum(self, k: int, t: float, x: np.ndarray, joint: bool) -> tuple[np.ndarray, int]:
-        """Steps 2-4 of the module doc in one compiled call; the row's measurement fields of the log.
-
-        Both F/T readings (written into ``log.wrench_S[k]``; a noisy sensor is read here first),
-        both force sources' reading, contact wrench (``log.f_mrf[k]`` its negative) and ``F_DES``
-        (``log.f_des[k]``, from the load balancing in joint mode, zero in separate mode) in their
-        :meth:`~qprate.sources.ForceSource.batch_buffers`, the FMA corrections (gains, switch,
-        bad samples as :meth:`~qprate.sources.RateSource.contribution_into`), the FMA split and
-        the rotation into CRF axes, and the sum with the shared twist ``x`` (``(6,)`` joint mode,
-        ``(2, 6)`` separate mode, CRF axes). ``qprate/_native/cell_fma.c`` (``cell_fma_step``).
-
-        Returns:
-            The command handed to the controller (``(2, 6)``, or ``(6,)`` for the mean of the
-            corrections) and the compiled step's code: < 0 for a non-finite ``x`` (nothing
-            written), else bit ``i`` whether arm ``i``'s reading was finite, bit 2 a non-finite ``F_DES``.
-        """
-        (a0, a1), (f0, f1), (s0, s1), (w0, w1) = self.arms, self.forces, self.scene.sensors, self._wrist_R
-        per_arm, fma = self._per_arm, self.fma
-        split = self.fma_split
-        split = split.constants if split is not None and joint and per_arm and fma else None
-        r0, r1 = a0.rotation_to("crf"), a1.rotation_to("crf")
-        tw = self.task_wrench
-        if type(tw) is not np.ndarray or tw.dtype != np.float64 or tw.shape != (6,):
-            tw = np.broadcast_to(np.asarray(tw, dtype=float), (6,))
-        flags = joint | per_arm << 1 | fma << 2
-        b0, b1 = f0.batch_inputs(a0), f1.batch_inputs(a1)
-        while True:
-            code = cell_fma_step(self._scene_args, self.log.measurement_fields, self._fs_buffers, k, t, x, b0, b1,
-                                 s0.bias, s1.bias, s0.noise_std, s1.noise_std, w0, w1,
-                                 a0.world_R_mrf, a1.world_R_mrf, None if r0 is IDENTITY3 else r0,
-                                 None if r1 is IDENTITY3 else r1, self._share_map, self.mrf_com, BEAM_MASS,
-                                 self.load_scale, tw, split, flags, self._twists)
-            if code != -2:
-                return (self._twists if per_arm or not joint else self._twists[0]), code
-            for i, s in enumerate(self.scene.sensors):  # noisy sensors: their random stream, read here
-                if s.noisy:
-                    s.read(out=self.log.wrench_S[k, i])
-                    flags |= 16 << i
-
-    def _desired_wrenches(self) -> None:
-        """``F_DES,i`` of the load balancing set on the force sources (raises for a non-finite one)."""
-        f_p = weight_wrench(BEAM_MASS, self.mrf_com, self.arms[0].world_R_mrf, out=np.zeros(6))
-        f_p *= self.load_scale
-        f_p += self.task_wrench
-        for fs, f in zip(self.forces, np.matmul(self._share_map, f_p), strict=True):
-            fs.set_desired(f)
 
     def _grasps_after_reestimate(self) -> list[pin.SE3]:
         mrf = self.cell.world_T_mrf()

@@ -363,16 +363,15 @@ class ForceSource(RateSource):
         the arm's current update, so that the state is exactly that of :meth:`set_wrench`,
         :meth:`set_desired` and :meth:`contact_wrench` called in the step.
         """
-        for i in range(len(sources)):
-            fs = sources[i]
+        for i, fs in enumerate(sources):
             arm, updates, version = fs._batch_arm
             if arm is not arms[i]:
                 raise InvalidParameterError(f"commit_batch of source {fs.name!r} without its batch_inputs for this arm")
             if accepted >> i & 1:
                 n = fs._readings = fs._readings + 1
                 fs._t_reading = t
-                fs._has_reading = True
-                fs._bad = False
+                if fs._bad or not fs._has_reading:
+                    fs._has_reading, fs._bad = True, False
             else:
                 n = fs._readings
                 fs.bad_samples += 1

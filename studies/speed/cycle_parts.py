@@ -7,7 +7,7 @@ each public phase the loop calls, so that the parts add up to the cycle that
 * ``kinematics``: the safety layer's ``update`` (both arms' Pinocchio kinematics at the readings);
 * ``sources``: the shared command ``shared(t, cell)`` (the position source with the scripted
   joystick, the vision source's twist, or zero in the force phase);
-* ``F/T and FMA``: the loop's compiled measurement step ``BeamCellLoop._measure_and_sum`` (both
+* ``F/T and FMA``: the loop's compiled measurement step ``CellMeasurement.run`` (both
   sensors' readings, both force sources' reading, contact wrench and FMA correction, the load
   balancing, the FMA split and the MRF -> CRF rotation, the sum with the shared twist, and the log
   row's measurement fields) and ``ForceSource.commit_batch`` (the sources' counters and status);
@@ -73,7 +73,7 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
         safety.step_updated = _timed(step_updated, acc, "safety step")
         ctl.solve = _timed(ctl.solve, acc, "QP solve")
         ctl.commit = _timed(ctl.commit, acc, "commit")
-        loop._measure_and_sum = _timed(loop._measure_and_sum, acc, "F/T and FMA")
+        loop.measurement.run = _timed(loop.measurement.run, acc, "F/T and FMA")
         run.stiffness.update = _timed(run.stiffness.update, acc, "stiffness estimate")
 
     def instrumented_loop_step(shared: Any) -> Any:
