@@ -22,6 +22,7 @@ import pinocchio as pin
 import pytest
 
 import qprate
+from qprate._arm_kinematics import IDENTITY3
 from qprate._native import _kernel
 from qprate.errors import InvalidParameterError, NonFiniteInputError, PlantError
 from qprate.multiarm.beam_log import BeamLog, held_result
@@ -302,7 +303,8 @@ def test_closed_loop_identical_to_python(case: str) -> None:
     fast, plain = run_pair(case)
     assert_same(fast, plain)
     log = fast.log
-    assert np.any(log.view("qdot")) and np.all(np.linalg.norm(log.view("wrench_S")[:, :, :3], axis=-1) > 1.0)  # a loop that moves
+    force = np.linalg.norm(log.view("wrench_S")[:, :, :3], axis=-1)
+    assert np.any(log.view("qdot")) and np.all(force > 1.0)  # a loop that moves and senses
     assert np.any(log.view("f_des")) == (case != "separate")
 
 
@@ -361,7 +363,7 @@ def oracle_fma_step(scene: tuple, bufs: list[np.ndarray], t: float, x: np.ndarra
                     rw: list, rm: list, rc: list, share: np.ndarray, com: np.ndarray, mass: float, scale: float,
                     tw: np.ndarray, split: FmaSplit | None, joint: bool, per_arm: bool, fma: bool) -> dict:
     """The step of ``cell_fma_step`` in plain numpy (the loop's former Python code, inputs as arrays)."""
-    sd, site_xmat, xmat, xpos, ints, tool_mass, eq_active = scene
+    sd, site_xmat, xmat, xpos, ints, tool_mass, eq_active, identity = scene
     out: dict[str, Any] = {"accepted": [], "w": np.zeros((2, 6)), "f_mrf": np.zeros((2, 6))}
     corr = np.zeros((2, 6))
     for i in range(2):
@@ -389,7 +391,7 @@ def oracle_fma_step(scene: tuple, bufs: list[np.ndarray], t: float, x: np.ndarra
             rate = gains * (fdes[i] + bufs[3 * i + 1])
             if np.all(np.isfinite(rate)):
                 corr[i] = rate
-    rots = [rm[i] if rc[i] is None else rc[i] @ rm[i] for i in range(2)]
+    rots = [rm[i] if rc[i] is None or rc[i] is identity else rc[i] @ rm[i] for i in range(2)]
     if split is not None and joint and per_arm and fma:
         corr = split.combine(corr, np.zeros((2, 6)))
     corr = np.array([(c.reshape(2, 3) @ r.T).reshape(6) for c, r in zip(corr, rots, strict=True)])
@@ -415,7 +417,7 @@ def random_inputs(rng: np.random.Generator, joint: bool, per_arm: bool, fma: boo
     ints = np.array([0, 3, 8, 9 + 1, 1, 3, 2, 0, 1], dtype=np.int64)  # a non-contiguous torque for sensor 1
     scene = (sd, np.array([random_rotation(rng).ravel() for _ in range(4)]),
              np.array([random_rotation(rng).ravel() for _ in range(3)]), rng.normal(size=(3, 3)), ints,
-             np.array([0.7, 0.4]), np.array([True, bool(rng.integers(2))]))
+             np.array([0.7, 0.4]), np.array([True, bool(rng.integers(2))]), IDENTITY3)
     srcs = []
     for _ in range(2):
         X = rng.normal(size=(6, 6))
@@ -427,7 +429,7 @@ def random_inputs(rng: np.random.Generator, joint: bool, per_arm: bool, fma: boo
         "biases": [rng.normal(size=6) for _ in range(2)],
         "rw": [np.asfortranarray(random_rotation(rng)) for _ in range(2)],
         "rm": [np.pad(random_rotation(rng), ((0, 1), (0, 1)))[:3, :3] for _ in range(2)],
-        "rc": [random_rotation(rng) if with_crf else None, None],
+        "rc": [random_rotation(rng) if with_crf else None, IDENTITY3],
         "share": rng.normal(size=(2, 6, 6)), "com": rng.normal(size=3), "mass": 2.0, "scale": float(rng.uniform()),
         "tw": rng.normal(size=6),
         "split": FmaSplit(rng.uniform(size=6), max_linear=1e-3, max_angular=2e-3) if with_split else None,
@@ -436,13 +438,11 @@ def random_inputs(rng: np.random.Generator, joint: bool, per_arm: bool, fma: boo
 
 
 def call_compiled(inp: dict, log: BeamLog, k: int, bufs: list[np.ndarray], command: np.ndarray,
-                  noise: tuple[np.ndarray, np.ndarray] = (np.zeros(6), np.zeros(6)), flags_extra: int = 0) -> int:
-    s = inp["split"]
-    flags = int(inp["joint"]) | int(inp["per_arm"]) << 1 | int(inp["fma"]) << 2 | flags_extra
+                  noise: tuple[np.ndarray, np.ndarray] = (np.zeros(6), np.zeros(6)), given: int = 0) -> int:
     return _kernel.cell_fma_step(inp["scene"], log.measurement_fields, tuple(bufs), k, inp["t"], inp["x"],
                                  inp["srcs"][0], inp["srcs"][1], *inp["biases"], *noise, *inp["rw"], *inp["rm"],
                                  *inp["rc"], inp["share"], inp["com"], inp["mass"], inp["scale"], inp["tw"],
-                                 None if s is None else s.constants, flags, command)
+                                 inp["split"], inp["joint"], inp["per_arm"], inp["fma"], given, command)
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -490,13 +490,25 @@ def test_fma_step_codes_and_given_readings() -> None:
     assert not np.any(log.wrench_S) and not any(np.any(b) for b in bufs)
     # given: the reading in wrench_S[k, 1] is used as it is
     log.wrench_S[0, 1] = np.arange(6.0)
-    code = call_compiled(inp, log, 0, bufs, command, noise=(np.zeros(6), np.full(6, 0.1)), flags_extra=32)
+    code = call_compiled(inp, log, 0, bufs, command, noise=(np.zeros(6), np.full(6, 0.1)), given=32)
     assert code == 3 and np.array_equal(bufs[3], np.arange(6.0))
     # a non-finite twist: -1, nothing written
     log2, bufs2 = BeamLog(2), [np.zeros(6) for _ in range(6)]
     inp["x"] = np.array([0.0, 0.0, np.inf, 0.0, 0.0, 0.0])
     assert call_compiled(inp, log2, 0, bufs2, command) == -1
     assert not np.any(log2.wrench_S) and not any(np.any(b) for b in bufs2)
+    # a task wrench that is no float64 (6,) array: converted as numpy would add it (a scalar is broadcast)
+    inp["x"] = np.zeros(6)
+    for tw, want in (([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], np.arange(1.0, 7.0)), (2.5, np.full(6, 2.5)),
+                     (np.arange(6, dtype=np.float32), np.arange(6.0))):
+        log3, bufs3 = BeamLog(1), [np.zeros(6) for _ in range(6)]
+        call_compiled(dict(inp, tw=tw), log3, 0, bufs3, command)
+        ref = oracle_fma_step(inp["scene"], [np.zeros(6) for _ in range(6)], inp["t"], inp["x"], inp["srcs"],
+                              inp["biases"], inp["rw"], inp["rm"], inp["rc"], inp["share"], inp["com"], inp["mass"],
+                              inp["scale"], want, None, True, True, True)
+        np.testing.assert_allclose(log3.f_des[0], ref["f_des"], rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="task_wrench"):
+        call_compiled(dict(inp, tw=np.zeros(5)), BeamLog(1), 0, bufs3, command)
     # a non-finite desired wrench: bit 2, readings and contacts written, F_DES not
     inp["x"] = np.zeros(6)
     inp["tw"] = np.array([np.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -529,11 +541,11 @@ def test_fma_step_bad_arguments() -> None:
     bad = dict(inp, srcs=[(np.zeros((6, 5)), *inp["srcs"][0][1:]), inp["srcs"][1]])
     with pytest.raises(TypeError, match="X"):
         call_compiled(bad, log, 0, bufs, command)
-    sd, sx, xm, xp, ints, tm, eq = inp["scene"]
-    bad = dict(inp, scene=(sd, sx, xm, xp, np.array([0, 3, 8, 99, 1, 3, 2, 0, 1]), tm, eq))
+    sd, sx, xm, xp, ints, tm, eq, ident = inp["scene"]
+    bad = dict(inp, scene=(sd, sx, xm, xp, np.array([0, 3, 8, 99, 1, 3, 2, 0, 1]), tm, eq, ident))
     with pytest.raises(ValueError, match="sensordata"):
         call_compiled(bad, log, 0, bufs, command)
-    bad = dict(inp, scene=(sd, sx, xm, xp, ints.astype(np.int32), tm, eq))
+    bad = dict(inp, scene=(sd, sx, xm, xp, ints.astype(np.int32), tm, eq, ident))
     with pytest.raises(TypeError, match="iparams"):
         call_compiled(bad, log, 0, bufs, command)
     assert not np.any(log.wrench_S) and not any(np.any(b) for b in bufs)

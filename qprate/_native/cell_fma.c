@@ -12,8 +12,9 @@
  *       (qprate.sim.plant.Plant.command_joined).
  *   cell_fma_step(scene, log, bufs, k, t, xdot, src0, src1, bias0, bias1, noise0, noise1,
  *                 R_wrist0, R_wrist1, R_mrf0, R_mrf1, crf_R_world0, crf_R_world1, share_map,
- *                 mrf_com, mass, load_scale, task_wrench, split, flags, command) -> int
- *       (argument 0..25; the loop's BeamCellLoop._measure_and_sum documents each)
+ *                 mrf_com, mass, load_scale, task_wrench, split, joint, per_arm, fma, given,
+ *                 command) -> int
+ *       (qprate.multiarm.cell_step.CellMeasurement.run documents the arguments)
  *       both F/T readings, both force sources' contact wrench and FMA correction, the load
  *       balancing, the FMA split, the rotation into CRF axes, the summing with the shared
  *       twist, and the measurement fields of the log row (docs/architecture.md, "Several arms";
@@ -253,14 +254,16 @@ enum {
 
 static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
-    if (nargs != 26) {
-        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 26 arguments (see qprate/_native/cell_fma.c)");
+    if (nargs != 29) {
+        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 29 arguments (see qprate/_native/cell_fma.c)");
         return NULL;
     }
-    /* scene: (sensordata, site_xmat, xmat, xpos, iparams (9,) int64, tool_mass (2,), eq_active (neq,) bool);
-     * iparams: force and torque addresses of sensor 0 and 1, their sites, the beam body, the two welds */
+    /* scene: (sensordata, site_xmat, xmat, xpos, iparams (9,) int64, tool_mass (2,), eq_active (neq,) bool,
+     * identity): iparams: force and torque addresses of sensor 0 and 1, their sites, the beam body, the two
+     * welds; identity: the object that stands for a CRF with World's axes (qprate._arm_kinematics.IDENTITY3) */
     PyObject *scene = args[0];
-    if (tuple_of(scene, 7, "scene") != 0) return NULL;
+    if (tuple_of(scene, 8, "scene") != 0) return NULL;
+    PyObject *identity = PyTuple_GET_ITEM(scene, 7);
     In2 sd, sxm, bxm, bxp, tmass;
     Py_ssize_t nsd;
     if (in_vector_any(PyTuple_GET_ITEM(scene, 0), &sd, &nsd, "sensordata") != 0) return NULL;
@@ -351,8 +354,13 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     }
     double t;
     if (as_double(args[4], &t, "t") != 0) return NULL;
-    long flags = PyLong_AsLong(args[24]);
+    long flags = PyLong_AsLong(args[27]);
     if (flags == -1 && PyErr_Occurred()) return NULL;
+    for (int f = 0; f < 3; f++) {
+        int b = PyObject_IsTrue(args[24 + f]);
+        if (b < 0) return NULL;
+        if (b) flags |= (f == 0 ? CF_JOINT : f == 1 ? CF_PER_ARM : CF_FMA);
+    }
     int joint = (flags & CF_JOINT) != 0;
 
     /* the shared command: (6,) in joint mode, (2, 6) in separate mode */
@@ -384,7 +392,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         load3x3(&v, rw[i]);
         if (in_array(args[14 + i], 3, 3, &v, "World_R_MRF") != 0) return NULL;
         load3x3(&v, rm[i]);
-        has_crf[i] = args[16 + i] != Py_None;
+        has_crf[i] = args[16 + i] != Py_None && args[16 + i] != identity;
         if (has_crf[i]) {
             if (in_array(args[16 + i], 3, 3, &v, "CRF_R_World") != 0) return NULL;
             load3x3(&v, rc[i]);
@@ -403,23 +411,46 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     if (in_array(args[19], 3, 0, &com, "mrf_com") != 0) return NULL;
     double mass, load_scale;
     if (as_double(args[20], &mass, "mass") != 0 || as_double(args[21], &load_scale, "load_scale") != 0) return NULL;
-    if (in_array(args[22], 6, 0, &tw, "task_wrench") != 0) return NULL;
-    /* split: None or (beta (6,), max_linear, max_angular, capped) */
-    int has_split = args[23] != Py_None;
+    double twv[6];
+    if (get_in(args[22], 6, 0, &tw) == 0) {
+        for (int j = 0; j < 6; j++) twv[j] = at1(&tw, j);
+    } else { /* anything numpy can add to a (6,) wrench: converted (a new array, outside the usual path) */
+        PyArrayObject *c = (PyArrayObject *)PyArray_FROMANY(args[22], NPY_DOUBLE, 0, 1, NPY_ARRAY_CARRAY_RO);
+        if (c == NULL) return NULL;
+        npy_intp sz = PyArray_SIZE(c);
+        if (sz != 1 && sz != 6) {
+            Py_DECREF(c);
+            PyErr_SetString(PyExc_ValueError, "task_wrench must be 6 numbers (or one)");
+            return NULL;
+        }
+        const double *cd = (const double *)PyArray_DATA(c);
+        for (int j = 0; j < 6; j++) twv[j] = cd[sz == 6 ? j : 0];
+        Py_DECREF(c);
+    }
+    /* split: None, or an FmaSplit (its constants: (beta (6,), max_linear, max_angular, capped)), used in
+     * joint mode with per-arm FMA on */
+    int has_split = args[23] != Py_None && joint && (flags & CF_PER_ARM) && (flags & CF_FMA);
     double beta[6] = {0}, max_lin = 0.0, max_ang = 0.0;
     int capped = 0;
     if (has_split) {
-        if (tuple_of(args[23], 4, "split") != 0) return NULL;
-        if (in_array(PyTuple_GET_ITEM(args[23], 0), 6, 0, &v, "split differential") != 0) return NULL;
-        for (int j = 0; j < 6; j++) beta[j] = at1(&v, j);
-        if (as_double(PyTuple_GET_ITEM(args[23], 1), &max_lin, "max_linear") != 0 ||
-            as_double(PyTuple_GET_ITEM(args[23], 2), &max_ang, "max_angular") != 0)
-            return NULL;
-        capped = PyObject_IsTrue(PyTuple_GET_ITEM(args[23], 3));
-        if (capped < 0) return NULL;
+        PyObject *cons = PyObject_GetAttrString(args[23], "constants");
+        if (cons == NULL) return NULL;
+        int bad = tuple_of(cons, 4, "split.constants") != 0 ||
+                  in_array(PyTuple_GET_ITEM(cons, 0), 6, 0, &v, "split differential") != 0;
+        if (!bad) {
+            for (int j = 0; j < 6; j++) beta[j] = at1(&v, j);
+            bad = as_double(PyTuple_GET_ITEM(cons, 1), &max_lin, "max_linear") != 0 ||
+                  as_double(PyTuple_GET_ITEM(cons, 2), &max_ang, "max_angular") != 0;
+        }
+        if (!bad) {
+            capped = PyObject_IsTrue(PyTuple_GET_ITEM(cons, 3));
+            bad = capped < 0;
+        }
+        Py_DECREF(cons);
+        if (bad) return NULL;
     }
     static const npy_intp two6[2] = {2, 6};
-    double *cmd = (double *)out_array(args[25], NPY_DOUBLE, 2, two6, NULL, "command");
+    double *cmd = (double *)out_array(args[28], NPY_DOUBLE, 2, two6, NULL, "command");
     if (cmd == NULL) return NULL;
 
     /* --- 0. the command is checked before anything is written (check_twists) */
@@ -468,7 +499,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         double fp[6] = {-fx, -fy, -fz, -(cy * fz - cz * fy), -(cz * fx - cx * fz), -(cx * fy - cy * fx)};
         for (int j = 0; j < 6; j++) {
             fp[j] *= load_scale;
-            fp[j] += at1(&tw, j);
+            fp[j] += twv[j];
         }
         for (int i = 0; i < 2; i++)
             for (int a = 0; a < 6; a++) {
@@ -513,7 +544,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
                 }
         }
     }
-    int split = has_split && joint && (flags & CF_PER_ARM) && fma;
+    int split = has_split;
     if (split) { /* qprate.multiarm.fma_split.FmaSplit.combine, then every arm's part into CRF axes */
         double common[6], out[12];
         for (int j = 0; j < 6; j++) {

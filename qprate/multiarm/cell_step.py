@@ -74,7 +74,7 @@ class CellMeasurement:
         ints = np.array([*s1.addresses, *s2.addresses, s1.site_id, s2.site_id, scene.beam_body, *scene.welds],
                         dtype=np.int64)
         self._scene = (d.sensordata, d.site_xmat, d.xmat, d.xpos, ints, np.array([s1.tool.mass, s2.tool.mass]),
-                       d.eq_active)
+                       d.eq_active, IDENTITY3)
         self._sensors = (s1, s2)
         self._arms = (arms[0], arms[1])
         self._forces = (forces[0], forces[1])
@@ -111,25 +111,23 @@ class CellMeasurement:
             TypeError: ``x`` is no float64 array of the mode's shape (nothing written).
         """
         (a0, a1), (f0, f1), (s0, s1), (w0, w1) = self._arms, self._forces, self._sensors, self._wrist_R
-        cons = split.constants if split is not None and joint and per_arm and fma else None
-        r0, r1 = a0.rotation_to("crf"), a1.rotation_to("crf")
-        tw = task_wrench
-        if type(tw) is not np.ndarray or tw.dtype != np.float64 or tw.shape != (6,):
-            tw = np.broadcast_to(np.asarray(tw, dtype=float), (6,))
-        flags = joint | per_arm << 1 | fma << 2
         b0, b1 = f0.batch_inputs(a0), f1.batch_inputs(a1)
         cmd = self.command
-        while True:
-            code = cell_fma_step(self._scene, self._log.measurement_fields, self._buffers, k, t, x, b0, b1,
-                                 s0.bias, s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf,
-                                 a1.world_R_mrf, None if r0 is IDENTITY3 else r0, None if r1 is IDENTITY3 else r1,
-                                 self._share_map, mrf_com, BEAM_MASS, load_scale, tw, cons, flags, cmd)
-            if code != _NOISY:
-                return (cmd if per_arm or not joint else cmd[0]), code
-            for i, s in enumerate(self._sensors):  # noisy sensors: their random stream, read here
+        code = cell_fma_step(self._scene, self._log.measurement_fields, self._buffers, k, t, x, b0, b1, s0.bias,
+                             s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
+                             a0.rotation_to("crf"), a1.rotation_to("crf"), self._share_map, mrf_com, BEAM_MASS,
+                             load_scale, task_wrench, split, joint, per_arm, fma, 0, cmd)
+        if code == _NOISY:  # noisy sensors: their random stream, read here, then the step with these readings
+            given = 0
+            for i, s in enumerate(self._sensors):
                 if s.noisy:
                     s.read(out=self._log.wrench_S[k, i])
-                    flags |= 16 << i
+                    given |= 16 << i
+            code = cell_fma_step(self._scene, self._log.measurement_fields, self._buffers, k, t, x, b0, b1, s0.bias,
+                                 s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
+                                 a0.rotation_to("crf"), a1.rotation_to("crf"), self._share_map, mrf_com, BEAM_MASS,
+                                 load_scale, task_wrench, split, joint, per_arm, fma, given, cmd)
+        return (cmd if per_arm or not joint else cmd[0]), code
 
     def set_desired(self, mrf_com: np.ndarray, load_scale: float, task_wrench: Any) -> None:
         """``F_DES,i`` of the load balancing set on the force sources as the Python step did (raises for a bad one).
