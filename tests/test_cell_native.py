@@ -437,10 +437,27 @@ def random_inputs(rng: np.random.Generator, joint: bool, per_arm: bool, fma: boo
     }
 
 
+def new_bufs(start: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Two sources' (18,) batch buffers (ForceSource.batch_buffers) as six (6,) views: reading, contact, desired."""
+    blocks = [np.zeros(18), np.zeros(18)]
+    views = [b[6 * j:6 * j + 6] for b in blocks for j in range(3)]
+    for v, s in zip(views, start or [], strict=False):
+        v[:] = s
+    return views
+
+
+def packed(src: tuple) -> np.ndarray:
+    """A source's constants as ForceSource.batch_inputs packs them."""
+    X, XG, g, gains, enabled = src
+    return np.concatenate([np.ravel(X), np.ravel(XG), g, gains, [1.0 if enabled else 0.0]])
+
+
 def call_compiled(inp: dict, log: BeamLog, k: int, bufs: list[np.ndarray], command: np.ndarray,
                   noise: tuple[np.ndarray, np.ndarray] = (np.zeros(6), np.zeros(6)), given: int = 0) -> int:
-    return _kernel.cell_fma_step(inp["scene"], log.measurement_fields, tuple(bufs), k, inp["t"], inp["x"],
-                                 inp["srcs"][0], inp["srcs"][1], *inp["biases"], *noise, *inp["rw"], *inp["rm"],
+    blocks = tuple(bufs) if len(bufs) == 2 else (bufs[0].base, bufs[3].base)
+    return _kernel.cell_fma_step(inp["scene"], log.blocks, blocks, k, inp["t"], inp["x"],
+                                 packed(inp["srcs"][0]), packed(inp["srcs"][1]), *inp["biases"], *noise, *inp["rw"],
+                                 *inp["rm"],
                                  *inp["rc"], inp["share"], inp["com"], inp["mass"], inp["scale"], inp["tw"],
                                  inp["split"], inp["joint"], inp["per_arm"], inp["fma"], given, command)
 
@@ -453,10 +470,10 @@ def test_fma_step_matches_numpy_on_random_inputs(seed: int) -> None:
     inp = random_inputs(rng, joint, per_arm, fma, with_split, with_crf, bad)
     log, k = BeamLog(4), int(rng.integers(4))
     start = [rng.normal(size=6) for _ in range(6)]
-    bufs = [b.copy() for b in start]
+    bufs = new_bufs(start)
     command = np.full((2, 6), 7.0)
     code = call_compiled(inp, log, k, bufs, command)
-    ref_bufs = [b.copy() for b in start]
+    ref_bufs = new_bufs(start)
     ref = oracle_fma_step(inp["scene"], ref_bufs, inp["t"], inp["x"], inp["srcs"], inp["biases"], inp["rw"],
                           inp["rm"], inp["rc"], inp["share"], inp["com"], inp["mass"], inp["scale"], inp["tw"],
                           inp["split"], joint, per_arm, fma)
@@ -484,7 +501,7 @@ def test_fma_step_matches_numpy_on_random_inputs(seed: int) -> None:
 def test_fma_step_codes_and_given_readings() -> None:
     rng = np.random.default_rng(7)
     inp = random_inputs(rng, True, True, True, False, False, -1)
-    log, bufs, command = BeamLog(2), [np.zeros(6) for _ in range(6)], np.zeros((2, 6))
+    log, bufs, command = BeamLog(2), new_bufs(), np.zeros((2, 6))
     # a noisy sensor whose reading is not given: nothing written, code -2
     assert call_compiled(inp, log, 0, bufs, command, noise=(np.zeros(6), np.full(6, 0.1))) == -2
     assert not np.any(log.wrench_S) and not any(np.any(b) for b in bufs)
@@ -493,7 +510,7 @@ def test_fma_step_codes_and_given_readings() -> None:
     code = call_compiled(inp, log, 0, bufs, command, noise=(np.zeros(6), np.full(6, 0.1)), given=32)
     assert code == 3 and np.array_equal(bufs[3], np.arange(6.0))
     # a non-finite twist: -1, nothing written
-    log2, bufs2 = BeamLog(2), [np.zeros(6) for _ in range(6)]
+    log2, bufs2 = BeamLog(2), new_bufs()
     inp["x"] = np.array([0.0, 0.0, np.inf, 0.0, 0.0, 0.0])
     assert call_compiled(inp, log2, 0, bufs2, command) == -1
     assert not np.any(log2.wrench_S) and not any(np.any(b) for b in bufs2)
@@ -501,9 +518,9 @@ def test_fma_step_codes_and_given_readings() -> None:
     inp["x"] = np.zeros(6)
     for tw, want in (([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], np.arange(1.0, 7.0)), (2.5, np.full(6, 2.5)),
                      (np.arange(6, dtype=np.float32), np.arange(6.0))):
-        log3, bufs3 = BeamLog(1), [np.zeros(6) for _ in range(6)]
+        log3, bufs3 = BeamLog(1), new_bufs()
         call_compiled(dict(inp, tw=tw), log3, 0, bufs3, command)
-        ref = oracle_fma_step(inp["scene"], [np.zeros(6) for _ in range(6)], inp["t"], inp["x"], inp["srcs"],
+        ref = oracle_fma_step(inp["scene"], new_bufs(), inp["t"], inp["x"], inp["srcs"],
                               inp["biases"], inp["rw"], inp["rm"], inp["rc"], inp["share"], inp["com"], inp["mass"],
                               inp["scale"], want, None, True, True, True)
         np.testing.assert_allclose(log3.f_des[0], ref["f_des"], rtol=1e-12, atol=1e-12)
@@ -520,7 +537,7 @@ def test_fma_step_codes_and_given_readings() -> None:
 def test_fma_step_bad_arguments() -> None:
     rng = np.random.default_rng(3)
     inp = random_inputs(rng, True, True, True, True, False, -1)
-    log, bufs, command = BeamLog(2), [np.zeros(6) for _ in range(6)], np.zeros((2, 6))
+    log, bufs, command = BeamLog(2), new_bufs(), np.zeros((2, 6))
     with pytest.raises(TypeError):
         _kernel.cell_fma_step(1, 2, 3)
     with pytest.raises(ValueError, match="outside the log"):
@@ -534,13 +551,15 @@ def test_fma_step_bad_arguments() -> None:
         ro.flags.writeable = False
         call_compiled(inp, log, 0, bufs, ro)
     with pytest.raises(ValueError, match="buffer"):
-        call_compiled(inp, log, 0, [np.zeros(5), *bufs[1:]], command)
+        call_compiled(inp, log, 0, [np.zeros(5), bufs[3].base], command)  # a (5,) buffer where an (18,) one goes
     bad = dict(inp, x=np.zeros((2, 6)))
     with pytest.raises(TypeError, match="joint mode"):
         call_compiled(bad, log, 0, bufs, command)
-    bad = dict(inp, srcs=[(np.zeros((6, 5)), *inp["srcs"][0][1:]), inp["srcs"][1]])
-    with pytest.raises(TypeError, match="X"):
-        call_compiled(bad, log, 0, bufs, command)
+    with pytest.raises(TypeError, match="src0"):
+        _kernel.cell_fma_step(inp["scene"], log.blocks, (bufs[0].base, bufs[3].base), 0, 0.0, np.zeros(6),
+                              np.zeros(63), packed(inp["srcs"][1]), *inp["biases"], np.zeros(6), np.zeros(6),
+                              *inp["rw"], *inp["rm"], *inp["rc"], inp["share"], inp["com"], 2.0, 1.0, inp["tw"], None,
+                              True, True, True, 0, command)
     sd, sx, xm, xp, ints, tm, eq, ident = inp["scene"]
     bad = dict(inp, scene=(sd, sx, xm, xp, np.array([0, 3, 8, 99, 1, 3, 2, 0, 1]), tm, eq, ident))
     with pytest.raises(ValueError, match="sensordata"):
@@ -602,19 +621,19 @@ def test_log_result_matches_python() -> None:
     log = BeamLog(3)
     qdot = (rng.normal(size=7), rng.normal(size=7))
     err = rng.normal(size=6)
-    _kernel.cell_log_result(log.result_fields, 1, qdot, 0.5, 0.25, 1e-3, True, err, None)
+    _kernel.cell_log_result(log.blocks, 1, qdot, 0.5, 0.25, 1e-3, True, err, None)
     assert np.array_equal(log.qdot[1], np.array(qdot)) and np.array_equal(log.mrf_error[1], err)
     assert tuple(log.divergence[1]) == (0.5, 0.25) and log.twist_mismatch[1] == 1e-3 and log.reestimated[1]
     assert not np.any(log.arm_error) and not np.any(log.qdot[[0, 2]])
     errs = rng.normal(size=(2, 6))
-    _kernel.cell_log_result(log.result_fields, 2, qdot, math.nan, math.nan, math.nan, False, None, errs)
+    _kernel.cell_log_result(log.blocks, 2, qdot, math.nan, math.nan, math.nan, False, None, errs)
     assert np.array_equal(log.arm_error[2], errs) and np.isnan(log.divergence[2]).all()
     with pytest.raises(ValueError, match="outside the log"):
-        _kernel.cell_log_result(log.result_fields, 3, qdot, 0.0, 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 3, qdot, 0.0, 0.0, 0.0, False, None, None)
     with pytest.raises(TypeError):
-        _kernel.cell_log_result(log.result_fields, 0, (qdot[0], np.zeros(6)), 0.0, 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 0, (qdot[0], np.zeros(6)), 0.0, 0.0, 0.0, False, None, None)
     with pytest.raises(TypeError):
-        _kernel.cell_log_result(log.result_fields, 0, qdot, "a", 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 0, qdot, "a", 0.0, 0.0, False, None, None)
 
 
 def test_plant_wrappers_raise_plant_errors() -> None:
@@ -640,10 +659,20 @@ def test_force_source_batch_methods() -> None:
     arms = loop.arms
     fa = ForceSource.from_tool_load(loop.scene.sensors[0].tool, 0.01, sensor=f"{PREFIXES[0]}ft_sensor")
     fb = ForceSource.from_tool_load(loop.scene.sensors[0].tool, 0.01, sensor=f"{PREFIXES[0]}ft_sensor")
-    reading, contact, desired = fa.batch_buffers()
+    block = fa.batch_buffers()
+    reading, contact, desired = block[:6], block[6:12], block[12:]
     w = np.array([1.0, -2.0, 30.0, 0.1, 0.2, -0.3])
-    X, XG, g, gains, enabled = fa.batch_inputs(arms[0])
-    assert enabled and np.array_equal(gains, fa.gains) and np.array_equal(g, fa.gravity)
+    c = fa.batch_inputs(arms[0])
+    X, XG, g = c[:36].reshape(6, 6), c[36:54].reshape(6, 3), c[54:57]
+    assert np.array_equal(c[57:63], fa.gains) and np.array_equal(g, fa.gravity) and c[63] == 1.0
+    assert np.array_equal(X, fa._wrench_maps(arms[0])[0]) and np.array_equal(XG, fa._wrench_maps(arms[0])[2])
+    fa.set_gains(0.5)
+    fa.disable()
+    c = fa.batch_inputs(arms[0])  # refreshed: new gains, switched off
+    assert np.all(c[57:63] == 0.5) and c[63] == 0.0
+    fa.set_gains(0.01)
+    fa.enable()
+    fa.batch_inputs(arms[0])
     reading[:] = w
     contact[:] = X @ w - XG @ (g @ arms[0].world_R_wrist)
     desired[:] = 0.5
@@ -657,9 +686,8 @@ def test_force_source_batch_methods() -> None:
     assert fa.bad_samples == 1 and fa.contribution(arms[0], 1.1).status == "bad_sample"
     with pytest.raises(InvalidParameterError):
         ForceSource.commit_batch((fa,), (arms[1],), 1.2, 1)  # batch_inputs was for arms[0]
-    desired_before = fa.batch_buffers()[2]
     fa.set_desired(np.arange(6.0))
-    assert fa.batch_buffers()[2] is desired_before and np.array_equal(fa.desired, np.arange(6.0))
+    assert fa.batch_buffers() is block and np.array_equal(block[12:], np.arange(6.0))
 
 
 def test_fma_split_constants() -> None:

@@ -20,7 +20,7 @@
  *       twist, and the measurement fields of the log row (docs/architecture.md, "Several arms";
  *       the oracle is tests/test_cell_native.py).
  *   cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors)
- *       the controller-side fields of the log row.
+ *       the controller-side fields of the log row; log = (BeamLog.rows, BeamLog.flags).
  *
  * Every input array is read in place (float64, native byte order, aligned, any strides);
  * outputs must be writable, aligned, C-contiguous float64 (bool for the log's flags). Wrong
@@ -209,22 +209,16 @@ typedef struct {
     int enabled;
 } Source;
 
+/* A force source's (64,) packed constants (ForceSource.batch_inputs): X (6, 6) row-major, X G (6, 3) row-major,
+ * gravity (3,), gains (6,), enabled (1 or 0). */
 static int read_source(PyObject *o, Source *s, const char *name) {
-    if (tuple_of(o, 5, name) != 0) return -1;
     In2 v;
-    if (in_array(PyTuple_GET_ITEM(o, 0), 6, 6, &v, "X (MRF_T_S wrench action)") != 0) return -1;
-    for (int i = 0; i < 6; i++)
-        for (int j = 0; j < 6; j++) s->x[6 * i + j] = at2(&v, i, j);
-    if (in_array(PyTuple_GET_ITEM(o, 1), 6, 3, &v, "X G") != 0) return -1;
-    for (int i = 0; i < 6; i++)
-        for (int j = 0; j < 3; j++) s->xg[3 * i + j] = at2(&v, i, j);
-    if (in_array(PyTuple_GET_ITEM(o, 2), 3, 0, &v, "gravity") != 0) return -1;
-    for (int i = 0; i < 3; i++) s->g[i] = at1(&v, i);
-    if (in_array(PyTuple_GET_ITEM(o, 3), 6, 0, &v, "gains") != 0) return -1;
-    for (int i = 0; i < 6; i++) s->gains[i] = at1(&v, i);
-    int e = PyObject_IsTrue(PyTuple_GET_ITEM(o, 4));
-    if (e < 0) return -1;
-    s->enabled = e;
+    if (in_array(o, 64, 0, &v, name) != 0) return -1;
+    for (int i = 0; i < 36; i++) s->x[i] = at1(&v, i);
+    for (int i = 0; i < 18; i++) s->xg[i] = at1(&v, 36 + i);
+    for (int i = 0; i < 3; i++) s->g[i] = at1(&v, 54 + i);
+    for (int i = 0; i < 6; i++) s->gains[i] = at1(&v, 57 + i);
+    s->enabled = at1(&v, 63) != 0.0;
     return 0;
 }
 
@@ -247,10 +241,31 @@ static int all_finite6(const double *v) {
 #define CR_BAD_TWIST (-1)
 #define CR_NOISY (-2) /* a sensor has noise and its reading was not given: nothing written */
 
+/* columns of BeamLog.rows (qprate.multiarm.beam_log.COLUMNS) and of BeamLog.flags */
 enum {
-    L_TIME = 0, L_WRENCH, L_FMRF, L_FDES, L_FWORLD, L_INTERNAL, L_SQUEEZE, L_BEAMPOS, L_LOADSCALE, L_JOINT, L_WELDED,
-    N_LOG
+    C_TIME = 0, C_WRENCH = 1, C_FMRF = 13, C_FDES = 25, C_FWORLD = 37, C_INTERNAL = 43, C_SQUEEZE = 46,
+    C_BEAMPOS = 47, C_LOADSCALE = 50, C_QDOT = 51, C_DIV = 65, C_MISMATCH = 67, C_MRF_ERROR = 68, C_ARM_ERROR = 74,
+    LOG_WIDTH = 86
 };
+enum { B_JOINT = 0, B_WELDED, B_REESTIMATED, N_FLAGS };
+
+/* Row k of a log given as (rows (N, LOG_WIDTH) float64, flags (N, N_FLAGS) bool), both C-contiguous. */
+static int log_row(PyObject *log, Py_ssize_t k, double **row, npy_bool **frow) {
+    if (tuple_of(log, 2, "log") != 0) return -1;
+    static const npy_intp rdims[2] = {-1, LOG_WIDTH}, fdims[2] = {-1, N_FLAGS};
+    npy_intp n, nf;
+    char *r = out_array(PyTuple_GET_ITEM(log, 0), NPY_DOUBLE, 2, rdims, &n, "log rows");
+    if (r == NULL) return -1;
+    char *f = out_array(PyTuple_GET_ITEM(log, 1), NPY_BOOL, 2, fdims, &nf, "log flags");
+    if (f == NULL) return -1;
+    if (k < 0 || k >= n || k >= nf) {
+        PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)n);
+        return -1;
+    }
+    *row = (double *)r + LOG_WIDTH * k;
+    *frow = (npy_bool *)f + N_FLAGS * k;
+    return 0;
+}
 
 static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
@@ -314,43 +329,24 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     }
     const npy_bool *eq_active = (const npy_bool *)PyArray_DATA((PyArrayObject *)o);
 
-    /* log: the row fields (N leading rows) */
-    PyObject *log = args[1];
-    if (tuple_of(log, N_LOG, "log") != 0) return NULL;
+    /* log: (rows (N, LOG_WIDTH) float64, flags (N, 3) bool) of qprate.multiarm.beam_log.BeamLog */
     Py_ssize_t k = PyLong_AsSsize_t(args[3]);
     if (k == -1 && PyErr_Occurred()) return NULL;
-    static const int ndims[N_LOG] = {1, 3, 3, 3, 3, 2, 1, 2, 1, 1, 1};
-    static const npy_intp tails[N_LOG][3] = {{-1}, {-1, 2, 6}, {-1, 2, 6}, {-1, 2, 6}, {-1, 2, 3}, {-1, 3},
-                                             {-1}, {-1, 3}, {-1}, {-1}, {-1}};
-    static const char *lnames[N_LOG] = {"log time", "log wrench_S", "log f_mrf", "log f_des", "log force_world",
-                                        "log internal", "log squeeze", "log beam_pos", "log load_scale",
-                                        "log joint", "log welded"};
-    char *lp[N_LOG];
-    for (int f = 0; f < N_LOG; f++) {
-        npy_intp lead;
-        lp[f] = out_array(PyTuple_GET_ITEM(log, f), f >= L_JOINT ? NPY_BOOL : NPY_DOUBLE, ndims[f], tails[f], &lead,
-                          lnames[f]);
-        if (lp[f] == NULL) return NULL;
-        if (k < 0 || k >= lead) {
-            PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)lead);
-            return NULL;
-        }
-    }
-    double *w_s = (double *)lp[L_WRENCH] + 12 * k, *f_mrf = (double *)lp[L_FMRF] + 12 * k;
-    double *f_des = (double *)lp[L_FDES] + 12 * k;
+    double *row;
+    npy_bool *frow;
+    if (log_row(args[1], k, &row, &frow) != 0) return NULL;
+    double *w_s = row + C_WRENCH, *f_mrf = row + C_FMRF, *f_des = row + C_FDES;
 
-    /* the force sources' own buffers: (reading0, contact0, desired0, reading1, contact1, desired1) */
+    /* the force sources' own (18,) buffers (ForceSource.batch_buffers: reading, contact, desired) */
     PyObject *bufs = args[2];
-    if (tuple_of(bufs, 6, "bufs") != 0) return NULL;
+    if (tuple_of(bufs, 2, "bufs") != 0) return NULL;
     double *reading[2], *contact[2], *desired[2];
-    static const npy_intp six[1] = {6};
+    static const npy_intp n18[1] = {18};
     for (int i = 0; i < 2; i++) {
-        reading[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i), NPY_DOUBLE, 1, six, NULL, "reading buffer");
-        contact[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i + 1), NPY_DOUBLE, 1, six, NULL,
-                                         "contact buffer");
-        desired[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i + 2), NPY_DOUBLE, 1, six, NULL,
-                                         "desired buffer");
-        if (reading[i] == NULL || contact[i] == NULL || desired[i] == NULL) return NULL;
+        reading[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, i), NPY_DOUBLE, 1, n18, NULL, "force source buffer");
+        if (reading[i] == NULL) return NULL;
+        contact[i] = reading[i] + 6;
+        desired[i] = reading[i] + 12;
     }
     double t;
     if (as_double(args[4], &t, "t") != 0) return NULL;
@@ -587,8 +583,8 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         for (int j = 0; j < 12; j++) cmd[j] = xs[j] + corr[j];
     }
 
-    /* --- 6. the measurement fields of the log row (qprate.multiarm.beam_log.record_step) */
-    ((double *)lp[L_TIME])[k] = t;
+    /* --- 6. the measurement fields of the log row (qprate.multiarm.beam_log; the Python step's record_step) */
+    row[C_TIME] = t;
     double fw[2][3];
     for (int i = 0; i < 2; i++) {
         double r[9];
@@ -599,7 +595,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         fw[i][0] = m * 0.0 - (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]);
         fw[i][1] = m * 0.0 - (r[3] * f[0] + r[4] * f[1] + r[5] * f[2]);
         fw[i][2] = m * -9.81 - (r[6] * f[0] + r[7] * f[1] + r[8] * f[2]);
-        memcpy((double *)lp[L_FWORLD] + 6 * k + 3 * i, fw[i], 3 * sizeof(double));
+        memcpy(row + C_FWORLD + 3 * i, fw[i], 3 * sizeof(double));
     }
     double b[9];
     load3x3(&(In2){bxm.base + ip[6] * bxm.s0, 3 * bxm.s1, bxm.s1}, b);
@@ -609,22 +605,18 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     double f2x = fw[1][0] * b[0] + fw[1][1] * b[3] + fw[1][2] * b[6];
     double f2y = fw[1][0] * b[1] + fw[1][1] * b[4] + fw[1][2] * b[7];
     double f2z = fw[1][0] * b[2] + fw[1][1] * b[5] + fw[1][2] * b[8];
-    double *in = (double *)lp[L_INTERNAL] + 3 * k;
-    in[0] = 0.5 * (f1x - f2x);
-    in[1] = 0.5 * (f1y - f2y);
-    in[2] = 0.5 * (f1z - f2z);
-    ((double *)lp[L_SQUEEZE])[k] = 0.5 * (f2x - f1x);
-    double *bp = (double *)lp[L_BEAMPOS] + 3 * k;
-    for (int j = 0; j < 3; j++) bp[j] = at2(&bxp, ip[6], j);
-    ((double *)lp[L_LOADSCALE])[k] = load_scale;
-    ((npy_bool *)lp[L_JOINT])[k] = (npy_bool)joint;
-    ((npy_bool *)lp[L_WELDED])[k] = (npy_bool)(eq_active[ip[7]] && eq_active[ip[8]]);
+    row[C_INTERNAL] = 0.5 * (f1x - f2x);
+    row[C_INTERNAL + 1] = 0.5 * (f1y - f2y);
+    row[C_INTERNAL + 2] = 0.5 * (f1z - f2z);
+    row[C_SQUEEZE] = 0.5 * (f2x - f1x);
+    for (int j = 0; j < 3; j++) row[C_BEAMPOS + j] = at2(&bxp, ip[6], j);
+    row[C_LOADSCALE] = load_scale;
+    frow[B_JOINT] = (npy_bool)joint;
+    frow[B_WELDED] = (npy_bool)(eq_active[ip[7]] && eq_active[ip[8]]);
     return PyLong_FromLong(ret);
 }
 
 /* ------------------------------------------------------------------ cell_log_result */
-
-enum { R_QDOT = 0, R_DIV, R_MISMATCH, R_REEST, R_MRF_ERROR, R_ARM_ERROR, N_RES };
 
 static PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
@@ -634,10 +626,11 @@ static PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_
                         "takes 9 arguments");
         return NULL;
     }
-    PyObject *log = args[0];
-    if (tuple_of(log, N_RES, "log") != 0) return NULL;
     Py_ssize_t k = PyLong_AsSsize_t(args[1]);
     if (k == -1 && PyErr_Occurred()) return NULL;
+    double *row;
+    npy_bool *frow;
+    if (log_row(args[0], k, &row, &frow) != 0) return NULL;
     PyObject *qd = args[2];
     if (tuple_of(qd, 2, "qdot") != 0) return NULL;
     In2 q0, q1;
@@ -650,44 +643,23 @@ static PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_
         return NULL;
     int re = PyObject_IsTrue(args[6]);
     if (re < 0) return NULL;
-    static const int ndims[N_RES] = {3, 2, 1, 1, 2, 3};
-    static const npy_intp tails[N_RES][3] = {{-1, 2, 7}, {-1, 2}, {-1}, {-1}, {-1, 6}, {-1, 2, 6}};
-    static const char *names[N_RES] = {"log qdot", "log divergence", "log twist_mismatch", "log reestimated",
-                                       "log mrf_error", "log arm_error"};
-    char *lp[N_RES];
-    for (int f = 0; f < N_RES; f++) {
-        npy_intp lead;
-        lp[f] = out_array(PyTuple_GET_ITEM(log, f), f == R_REEST ? NPY_BOOL : NPY_DOUBLE, ndims[f], tails[f], &lead,
-                          names[f]);
-        if (lp[f] == NULL) return NULL;
-        if (k < 0 || k >= lead) {
-            PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)lead);
-            return NULL;
-        }
-    }
     In2 e, es;
     int has_e = args[7] != Py_None, has_es = args[8] != Py_None;
     if (has_e && in_array(args[7], 6, 0, &e, "error") != 0) return NULL;
     if (has_es && in_array(args[8], 2, 6, &es, "errors") != 0) return NULL;
-    double *q = (double *)lp[R_QDOT] + 14 * k;
     for (int j = 0; j < 7; j++) {
-        q[j] = at1(&q0, j);
-        q[7 + j] = at1(&q1, j);
+        row[C_QDOT + j] = at1(&q0, j);
+        row[C_QDOT + 7 + j] = at1(&q1, j);
     }
-    double *d = (double *)lp[R_DIV] + 2 * k;
-    d[0] = pos;
-    d[1] = ang;
-    ((double *)lp[R_MISMATCH])[k] = tm;
-    ((npy_bool *)lp[R_REEST])[k] = (npy_bool)re;
-    if (has_e) {
-        double *m = (double *)lp[R_MRF_ERROR] + 6 * k;
-        for (int j = 0; j < 6; j++) m[j] = at1(&e, j);
-    }
-    if (has_es) {
-        double *m = (double *)lp[R_ARM_ERROR] + 12 * k;
+    row[C_DIV] = pos;
+    row[C_DIV + 1] = ang;
+    row[C_MISMATCH] = tm;
+    frow[B_REESTIMATED] = (npy_bool)re;
+    if (has_e)
+        for (int j = 0; j < 6; j++) row[C_MRF_ERROR + j] = at1(&e, j);
+    if (has_es)
         for (int i = 0; i < 2; i++)
-            for (int j = 0; j < 6; j++) m[6 * i + j] = at2(&es, i, j);
-    }
+            for (int j = 0; j < 6; j++) row[C_ARM_ERROR + 6 * i + j] = at2(&es, i, j);
     Py_RETURN_NONE;
 }
 

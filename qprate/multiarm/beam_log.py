@@ -27,6 +27,19 @@ from .._native._kernel import cell_log_result
 from .motion import SeparateMotion, SharedMotion
 from .result import CellStepResult
 
+#: Each float field of :class:`BeamLog`: its first column in :attr:`BeamLog.rows` and its shape per row.
+#: The measurement fields come first (written by the loop's compiled step before the controller
+#: runs, ``qprate/_native/cell_fma.c``), then the controller-side ones (:func:`record_result`).
+COLUMNS: dict[str, tuple[int, tuple[int, ...]]] = {
+    "time": (0, ()), "wrench_S": (1, (2, 6)), "f_mrf": (13, (2, 6)), "f_des": (25, (2, 6)),
+    "force_world": (37, (2, 3)), "internal": (43, (3,)), "squeeze": (46, ()), "beam_pos": (47, (3,)),
+    "load_scale": (50, ()),
+    "qdot": (51, (2, 7)), "divergence": (65, (2,)), "twist_mismatch": (67, ()), "mrf_error": (68, (6,)),
+    "arm_error": (74, (2, 6)),
+}
+#: Columns of :attr:`BeamLog.rows`.
+ROW_WIDTH = 86
+
 
 class BeamLog:
     """Preallocated per-step records of a :class:`BeamCellLoop` (rows ``0..count-1`` filled).
@@ -57,37 +70,43 @@ class BeamLog:
             sources, load balancing, safety layer, cell controller, MRF bookkeeping, commands
             and this record, i.e. everything of :meth:`BeamCellLoop.step` but the physics.
         physics_time: (N,) wall time of the step's physics (:meth:`Plant.step`) [s].
+
+    The float fields are views of the columns of one ``(N, ROW_WIDTH)`` block :attr:`rows`
+    (:data:`COLUMNS`), the bool ones of the ``(N, 3)`` block :attr:`flags`, so that a step's row
+    is one contiguous piece of memory (the compiled step writes it in place).
     """
+
+    time: np.ndarray
+    wrench_S: np.ndarray
+    f_mrf: np.ndarray
+    f_des: np.ndarray
+    force_world: np.ndarray
+    internal: np.ndarray
+    squeeze: np.ndarray
+    beam_pos: np.ndarray
+    load_scale: np.ndarray
+    qdot: np.ndarray
+    divergence: np.ndarray
+    twist_mismatch: np.ndarray
+    mrf_error: np.ndarray
+    arm_error: np.ndarray
 
     def __init__(self, steps: int) -> None:
         n = int(steps)
-        self.time = np.zeros(n)
-        self.wrench_S = np.zeros((n, 2, 6))
-        self.f_mrf = np.zeros((n, 2, 6))
-        self.f_des = np.zeros((n, 2, 6))
-        self.force_world = np.zeros((n, 2, 3))
-        self.squeeze = np.zeros(n)
-        self.internal = np.zeros((n, 3))
-        self.divergence = np.zeros((n, 2))
-        self.mrf_error = np.zeros((n, 6))
-        self.beam_pos = np.zeros((n, 3))
-        self.twist_mismatch = np.zeros(n)
-        self.reestimated = np.zeros(n, dtype=bool)
-        self.qdot = np.zeros((n, 2, 7))
-        self.joint = np.zeros(n, dtype=bool)
-        self.welded = np.zeros(n, dtype=bool)
-        self.load_scale = np.zeros(n)
-        self.arm_error = np.zeros((n, 2, 6))
+        #: ``(N, ROW_WIDTH)`` float64: every float field's row in one contiguous block (the fields
+        #: are views of it, columns :data:`COLUMNS`), so that a step writes one block of memory.
+        self.rows = np.zeros((n, ROW_WIDTH))
+        #: ``(N, 3)`` bool: ``joint``, ``welded``, ``reestimated`` (the fields are its columns).
+        self.flags = np.zeros((n, 3), dtype=bool)
+        for name, (start, shape) in COLUMNS.items():
+            width = int(np.prod(shape))
+            setattr(self, name, self.rows[:, start:start + width].reshape(n, *shape) if shape else self.rows[:, start])
+        self.joint, self.welded, self.reestimated = self.flags[:, 0], self.flags[:, 1], self.flags[:, 2]
+        #: ``(rows, flags)``: what the compiled step and :func:`record_result` write row ``k`` of.
+        self.blocks = (self.rows, self.flags)
         self.cycle_time = np.zeros(n)
         self.physics_time = np.zeros(n)
         self.count = 0
-        #: The fields of a row the loop's compiled step writes before the controller runs (in
-        #: this order; ``qprate/_native/cell_fma.c``, ``cell_fma_step``).
-        self.measurement_fields = (self.time, self.wrench_S, self.f_mrf, self.f_des, self.force_world, self.internal,
-                                   self.squeeze, self.beam_pos, self.load_scale, self.joint, self.welded)
-        #: The fields :func:`record_result` writes (in this order; ``cell_log_result``).
-        self.result_fields = (self.qdot, self.divergence, self.twist_mismatch, self.reestimated, self.mrf_error,
-                              self.arm_error)
 
     def view(self, name: str) -> np.ndarray:
         """The filled rows of field ``name``."""
@@ -106,7 +125,7 @@ def record_result(log: BeamLog, k: int, res: CellStepResult, shared: Any) -> Non
 
     The row's measurement fields (``time``, ``wrench_S``, ``f_mrf``, ``f_des``, ``force_world``,
     ``internal``, ``squeeze``, ``beam_pos``, ``load_scale``, ``joint``, ``welded``; module doc) are
-    written by the loop's compiled step (:attr:`BeamLog.measurement_fields`) before the controller
+    written by the loop's compiled step (:data:`COLUMNS`) before the controller
     runs; this writes ``divergence`` (NaN without one), ``qdot``, ``twist_mismatch``,
     ``reestimated``, and ``mrf_error`` (a :class:`SharedMotion` command) or ``arm_error`` (a
     :class:`SeparateMotion` command), in one compiled call (``qprate/_native/cell_fma.c``).
@@ -122,5 +141,5 @@ def record_result(log: BeamLog, k: int, res: CellStepResult, shared: Any) -> Non
     error = shared.error if isinstance(shared, SharedMotion) else None
     errors = shared.errors if error is None and isinstance(shared, SeparateMotion) else None
     qdot = res.qdot if type(res.qdot) is tuple else tuple(res.qdot)
-    cell_log_result(log.result_fields, k, qdot, pos, ang, res.twist_mismatch, res.reestimated, error, errors)
+    cell_log_result(log.blocks, k, qdot, pos, ang, res.twist_mismatch, res.reestimated, error, errors)
     log.count = k + 1

@@ -21,7 +21,7 @@ describes as its steps 2 to 4 (frames and units as there, ``docs/architecture.md
   bad sample or a non-finite rate), the :class:`~qprate.multiarm.fma_split.FmaSplit` when one
   is set (joint mode, per-arm FMA), the rotation from each arm's MRF axes into its CRF axes, and
   the sum with the shared twist (per arm, or the mean of the corrections);
-* the log row's measurement fields (:attr:`~qprate.multiarm.beam_log.BeamLog.measurement_fields`).
+* the log row's measurement fields (:data:`~qprate.multiarm.beam_log.COLUMNS`).
 
 Every small product is summed in numpy's order for these arrays, so the compiled step gives the
 numbers of the Python one (``tests/test_cell_native.py``).
@@ -78,7 +78,7 @@ class CellMeasurement:
         self._sensors = (s1, s2)
         self._arms = (arms[0], arms[1])
         self._forces = (forces[0], forces[1])
-        self._buffers = tuple(b for fs in self._forces for b in fs.batch_buffers())
+        self._buffers = tuple(fs.batch_buffers() for fs in self._forces)
         self._wrist_R = tuple(a.world_R_wrist for a in self._arms)  # live views, refreshed by every update
         self._log = log
         self._share_map = share_map
@@ -113,7 +113,7 @@ class CellMeasurement:
         (a0, a1), (f0, f1), (s0, s1), (w0, w1) = self._arms, self._forces, self._sensors, self._wrist_R
         b0, b1 = f0.batch_inputs(a0), f1.batch_inputs(a1)
         cmd = self.command
-        code = cell_fma_step(self._scene, self._log.measurement_fields, self._buffers, k, t, x, b0, b1, s0.bias,
+        code = cell_fma_step(self._scene, self._log.blocks, self._buffers, k, t, x, b0, b1, s0.bias,
                              s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
                              a0.rotation_to("crf"), a1.rotation_to("crf"), self._share_map, mrf_com, BEAM_MASS,
                              load_scale, task_wrench, split, joint, per_arm, fma, 0, cmd)
@@ -123,7 +123,7 @@ class CellMeasurement:
                 if s.noisy:
                     s.read(out=self._log.wrench_S[k, i])
                     given |= 16 << i
-            code = cell_fma_step(self._scene, self._log.measurement_fields, self._buffers, k, t, x, b0, b1, s0.bias,
+            code = cell_fma_step(self._scene, self._log.blocks, self._buffers, k, t, x, b0, b1, s0.bias,
                                  s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
                                  a0.rotation_to("crf"), a1.rotation_to("crf"), self._share_map, mrf_com, BEAM_MASS,
                                  load_scale, task_wrench, split, joint, per_arm, fma, given, cmd)

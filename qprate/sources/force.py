@@ -116,13 +116,17 @@ class ForceSource(RateSource):
         self._sensor = sensor_spec
         self._tool_version = 0
         self._tool_mass, self._tool_com, self._gravity = mass, _frozen(com), _frozen(grav)
-        self._desired = des
+        #: ``(18,)``: the last good reading, its contact wrench and F_DES (see :meth:`batch_buffers`).
+        self._batch = np.zeros(18)
+        self._reading, self._contact, self._desired = self._batch[:6], self._batch[6:12], self._batch[12:]
+        self._desired[:] = des
+        self._consts = np.zeros(64)  # batch_inputs' packed constants
+        self._consts_key: tuple | None = None
+        self._consts_version = 0  # counts replaced gains and gravity (a key of the packed constants)
         self.timeout = tmo
         self.bad_samples = 0
-        self._reading = np.zeros(6)
         self._readings = 0  # counts accepted readings (a key of the contact-wrench cache)
         self._contact_key: tuple | None = None
-        self._contact = np.zeros(6)
         self._t_reading = -np.inf
         self._has_reading = False
         self._bad = False
@@ -178,6 +182,12 @@ class ForceSource(RateSource):
     def gravity(self, value: np.ndarray) -> None:
         self._gravity = _frozen(as_vector(value, 3, "gravity"))
         self._tool_version += 1
+        self._consts_version += 1
+
+    def set_gains(self, gains: float | np.ndarray) -> None:
+        """Replace the gains ``K_F`` (validated first; unchanged on error). Zeros disable axes."""
+        super().set_gains(gains)
+        self._consts_version += 1
 
     @property
     def desired(self) -> np.ndarray:
@@ -324,32 +334,39 @@ class ForceSource(RateSource):
         return self._desired + self.contact_wrench(arm)
 
     # ------------------------------------------------------------------ compiled batch steps
-    def batch_buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The source's own ``(6,)`` arrays a compiled batch step works on: ``(reading, contact, desired)``.
+    def batch_buffers(self) -> np.ndarray:
+        """The source's own ``(18,)`` array a compiled batch step works on: ``(reading, contact, desired)``.
 
-        ``reading`` is the last good raw reading (S axes about the S origin, zeros before the
-        first), ``contact`` the kept :meth:`contact_wrench` of it (MRF axes about the MRF origin)
-        and ``desired`` ``F_DES`` [N, N m]. They live as long as the source (every method writes
-        them in place). A compiled step (``qprate._native._kernel.cell_fma_step``, called by
-        :class:`~qprate.multiarm.plant_loop.BeamCellLoop`) reads and writes them exactly as
+        ``[0:6]`` the last good raw reading (S axes about the S origin, zeros before the first),
+        ``[6:12]`` the kept :meth:`contact_wrench` of it (MRF axes about the MRF origin) and
+        ``[12:18]`` ``F_DES`` [N, N m]. It lives as long as the source (every method writes it in
+        place). A compiled step (``qprate._native._kernel.cell_fma_step``, called by
+        :class:`~qprate.multiarm.cell_step.CellMeasurement`) reads and writes it exactly as
         :meth:`set_wrench`, :meth:`set_desired` and :meth:`contact_wrench` would, and then hands the
-        step's outcome to :meth:`commit_batch`; nothing else may write them.
+        step's outcome to :meth:`commit_batch`; nothing else may write it.
         """
-        return self._reading, self._contact, self._desired
+        return self._batch
 
-    def batch_inputs(self, arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
-        """What a compiled batch step needs of this source for ``arm``: ``(X, X G, gravity, gains, enabled)``.
+    def batch_inputs(self, arm: Arm) -> np.ndarray:
+        """What a compiled batch step needs of this source for ``arm``: ``(64,)`` packed constants.
 
-        ``X`` (6, 6) and ``X G`` (6, 3) are the constant maps of :meth:`contact_wrench`
-        (``X`` the action of ``MRF_T_S`` on a wrench, ``G`` the tool's weight in S from gravity in
-        Wrist axes; kept per MRF definition and tool), ``gravity`` (3,) World [m/s^2], ``gains``
-        ``K_F`` (6,). The arrays are the source's own (read-only). The arm's update and MRF definition
-        are noted for :meth:`commit_batch`, which must follow in the same step.
+        ``[0:36]`` ``X`` and ``[36:54]`` ``X G`` (row-major), the constant maps of
+        :meth:`contact_wrench` (``X`` the action of ``MRF_T_S`` on a wrench, ``G`` the tool's weight
+        in S from gravity in Wrist axes; kept per MRF definition and tool), ``[54:57]`` gravity in
+        World [m/s^2], ``[57:63]`` the gains ``K_F``, ``[63]`` 1 if enabled else 0. The source's own
+        array (refreshed when any of these changes; not to be modified). The arm's update and MRF
+        definition are noted for :meth:`commit_batch`, which must follow in the same step.
         """
         version = arm.definition_version
-        maps = self._maps if (arm, version, self._tool_version) == self._maps_key else self._wrench_maps(arm)
+        key = (arm, version, self._tool_version, self._consts_version, self._enabled)
+        if key != self._consts_key:
+            action, _, xg = self._wrench_maps(arm)
+            c = self._consts
+            c[:36], c[36:54], c[54:57], c[57:63] = action.ravel(), xg.ravel(), self._gravity, self._gains
+            c[63] = 1.0 if self._enabled else 0.0
+            self._consts_key = key
         self._batch_arm = (arm, arm.update_count, version)  # the arm's state of the batch step (commit_batch)
-        return maps[0], maps[2], self._gravity, self._gains, self._enabled
+        return self._consts
 
     @staticmethod
     def commit_batch(sources: tuple[ForceSource, ...], arms: tuple[Arm, ...], t: float, accepted: int) -> None:
