@@ -36,7 +36,7 @@ from qprate.multiarm.plant_loop import BeamCellLoop, CalibrationError
 from qprate.multiarm.result import CellStepResult
 from qprate.safety import SafeCellController
 from qprate.sources.base import rotation_between
-from qprate.sources.force import ForceSource
+from qprate.sources.force import BATCH_SIZE, CONSTS_SIZE, ForceSource
 
 _G = tuple(_GRAVITY.tolist())
 BEAM_CENTRE = np.array([0.45, 0.0, 0.30])
@@ -439,7 +439,7 @@ def random_inputs(rng: np.random.Generator, joint: bool, per_arm: bool, fma: boo
 
 def new_bufs(start: list[np.ndarray] | None = None) -> list[np.ndarray]:
     """Two sources' (18,) batch buffers (ForceSource.batch_buffers) as six (6,) views: reading, contact, desired."""
-    blocks = [np.zeros(18), np.zeros(18)]
+    blocks = [np.zeros(BATCH_SIZE), np.zeros(BATCH_SIZE)]
     views = [b[6 * j:6 * j + 6] for b in blocks for j in range(3)]
     for v, s in zip(views, start or [], strict=False):
         v[:] = s
@@ -449,7 +449,7 @@ def new_bufs(start: list[np.ndarray] | None = None) -> list[np.ndarray]:
 def packed(src: tuple) -> np.ndarray:
     """A source's constants as ForceSource.batch_inputs packs them."""
     X, XG, g, gains, enabled = src
-    return np.concatenate([np.ravel(X), np.ravel(XG), g, gains, [1.0 if enabled else 0.0]])
+    return np.concatenate([np.ravel(X), np.ravel(XG), g, gains, [1.0 if enabled else 0.0, 3.0, 4.0, 5.0]])
 
 
 def call_compiled(inp: dict, log: BeamLog, k: int, bufs: list[np.ndarray], command: np.ndarray,
@@ -481,6 +481,10 @@ def test_fma_step_matches_numpy_on_random_inputs(seed: int) -> None:
     tol = {"rtol": 1e-12, "atol": 1e-12}
     for got, want in zip(bufs, ref_bufs, strict=True):
         np.testing.assert_allclose(got, want, **tol)
+    for i, ok in enumerate(ref["accepted"]):  # set_wrench's counters and the contact wrench's key
+        state = bufs[3 * i].base[18:]
+        want = [float(ok), inp["t"] if ok else 0.0, float(ok), float(not ok), float(not ok), float(ok), 3.0, 4.0, 5.0]
+        assert state.tolist() == want
     np.testing.assert_array_equal(log.wrench_S[k], ref["w"])
     np.testing.assert_allclose(log.f_mrf[k], ref["f_mrf"], **tol)
     np.testing.assert_allclose(log.f_des[k], ref["f_des"], **tol)
@@ -557,7 +561,7 @@ def test_fma_step_bad_arguments() -> None:
         call_compiled(bad, log, 0, bufs, command)
     with pytest.raises(TypeError, match="src0"):
         _kernel.cell_fma_step(inp["scene"], log.blocks, (bufs[0].base, bufs[3].base), 0, 0.0, np.zeros(6),
-                              np.zeros(63), packed(inp["srcs"][1]), *inp["biases"], np.zeros(6), np.zeros(6),
+                              np.zeros(66), packed(inp["srcs"][1]), *inp["biases"], np.zeros(6), np.zeros(6),
                               *inp["rw"], *inp["rm"], *inp["rc"], inp["share"], inp["com"], 2.0, 1.0, inp["tw"], None,
                               True, True, True, 0, command)
     sd, sx, xm, xp, ints, tm, eq, ident = inp["scene"]
@@ -654,40 +658,35 @@ def test_plant_wrappers_raise_plant_errors() -> None:
 
 
 def test_force_source_batch_methods() -> None:
-    """batch_buffers are the source's own arrays; commit_batch completes the state as set_wrench would."""
+    """batch_inputs packs the source's constants; the state array is the one every method keeps its state in."""
     loop = make(BeamCellLoop)
     arms = loop.arms
     fa = ForceSource.from_tool_load(loop.scene.sensors[0].tool, 0.01, sensor=f"{PREFIXES[0]}ft_sensor")
-    fb = ForceSource.from_tool_load(loop.scene.sensors[0].tool, 0.01, sensor=f"{PREFIXES[0]}ft_sensor")
-    block = fa.batch_buffers()
-    reading, contact, desired = block[:6], block[6:12], block[12:]
-    w = np.array([1.0, -2.0, 30.0, 0.1, 0.2, -0.3])
     c = fa.batch_inputs(arms[0])
     X, XG, g = c[:36].reshape(6, 6), c[36:54].reshape(6, 3), c[54:57]
+    assert c.shape == (CONSTS_SIZE,) and fa.batch_buffers().shape == (BATCH_SIZE,)
     assert np.array_equal(c[57:63], fa.gains) and np.array_equal(g, fa.gravity) and c[63] == 1.0
     assert np.array_equal(X, fa._wrench_maps(arms[0])[0]) and np.array_equal(XG, fa._wrench_maps(arms[0])[2])
+    assert tuple(c[64:67]) == (arms[0].update_count, arms[0].definition_version, 0)
     fa.set_gains(0.5)
     fa.disable()
     c = fa.batch_inputs(arms[0])  # refreshed: new gains, switched off
     assert np.all(c[57:63] == 0.5) and c[63] == 0.0
-    fa.set_gains(0.01)
+    fa.gravity = np.array([0.0, 0.0, -9.8])
     fa.enable()
-    fa.batch_inputs(arms[0])
-    reading[:] = w
-    contact[:] = X @ w - XG @ (g @ arms[0].world_R_wrist)
-    desired[:] = 0.5
-    ForceSource.commit_batch((fa,), (arms[0],), 1.0, 1)
-    fb.set_wrench(w, 1.0)
-    fb.set_desired(np.full(6, 0.5))
-    np.testing.assert_allclose(fa.contact_wrench(arms[0]), fb.contact_wrench(arms[0]), rtol=1e-13, atol=1e-12)
-    assert np.array_equal(fa.reading, fb.reading) and np.array_equal(fa.desired, fb.desired)
-    assert fa.contribution(arms[0], 1.0).status == fb.contribution(arms[0], 1.0).status == "ok"
-    ForceSource.commit_batch((fa,), (arms[0],), 1.1, 0)  # a dropped reading
-    assert fa.bad_samples == 1 and fa.contribution(arms[0], 1.1).status == "bad_sample"
-    with pytest.raises(InvalidParameterError):
-        ForceSource.commit_batch((fa,), (arms[1],), 1.2, 1)  # batch_inputs was for arms[0]
+    assert fa.batch_inputs(arms[0])[56] == -9.8
+    block = fa.batch_buffers()
+    w = np.array([1.0, -2.0, 30.0, 0.1, 0.2, -0.3])
+    assert fa.set_wrench(w, 1.0) and np.array_equal(block[:6], w) and fa.reading is not None
     fa.set_desired(np.arange(6.0))
-    assert fa.batch_buffers() is block and np.array_equal(block[12:], np.arange(6.0))
+    assert fa.batch_buffers() is block and np.array_equal(block[12:18], np.arange(6.0))
+    assert np.array_equal(fa.contact_wrench(arms[0]), block[6:12])
+    assert not fa.set_wrench(np.full(6, np.nan), 1.1) and fa.bad_samples == 1
+    assert fa.contribution(arms[0], 1.1).status == "bad_sample"
+    fa.bad_samples = 0
+    assert fa.bad_samples == 0
+    with pytest.raises(InvalidParameterError):
+        fa.bad_samples = -1
 
 
 def test_fma_split_constants() -> None:

@@ -207,13 +207,19 @@ static inline double dot3_rot(const double *r, const double *u) { /* a row of a 
 typedef struct {
     double x[36], xg[18], g[3], gains[6];
     int enabled;
+    double key[3]; /* the arm's update count and MRF definition, the tool's version */
 } Source;
 
-/* A force source's (64,) packed constants (ForceSource.batch_inputs): X (6, 6) row-major, X G (6, 3) row-major,
- * gravity (3,), gains (6,), enabled (1 or 0). */
+/* ForceSource.batch_buffers: reading [0:6], contact [6:12], F_DES [12:18], then these (qprate/sources/force.py) */
+enum { S_READINGS = 18, S_T_READING, S_HAS_READING, S_BAD, S_BAD_SAMPLES, S_KEY, S_SIZE = 27 };
+#define CONSTS_SIZE 67
+
+/* A force source's packed constants (ForceSource.batch_inputs): X (6, 6) row-major, X G (6, 3) row-major,
+ * gravity (3,), gains (6,), enabled (1 or 0), the key of the contact wrench (3). */
 static int read_source(PyObject *o, Source *s, const char *name) {
     In2 v;
-    if (in_array(o, 64, 0, &v, name) != 0) return -1;
+    if (in_array(o, CONSTS_SIZE, 0, &v, name) != 0) return -1;
+    for (int i = 0; i < 3; i++) s->key[i] = at1(&v, 64 + i);
     for (int i = 0; i < 36; i++) s->x[i] = at1(&v, i);
     for (int i = 0; i < 18; i++) s->xg[i] = at1(&v, 36 + i);
     for (int i = 0; i < 3; i++) s->g[i] = at1(&v, 54 + i);
@@ -337,13 +343,14 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     if (log_row(args[1], k, &row, &frow) != 0) return NULL;
     double *w_s = row + C_WRENCH, *f_mrf = row + C_FMRF, *f_des = row + C_FDES;
 
-    /* the force sources' own (18,) buffers (ForceSource.batch_buffers: reading, contact, desired) */
+    /* the force sources' own state arrays (ForceSource.batch_buffers) */
     PyObject *bufs = args[2];
     if (tuple_of(bufs, 2, "bufs") != 0) return NULL;
-    double *reading[2], *contact[2], *desired[2];
-    static const npy_intp n18[1] = {18};
+    double *reading[2], *contact[2], *desired[2], *state[2];
+    static const npy_intp nstate[1] = {S_SIZE};
     for (int i = 0; i < 2; i++) {
-        reading[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, i), NPY_DOUBLE, 1, n18, NULL, "force source buffer");
+        reading[i] = state[i] =
+            (double *)out_array(PyTuple_GET_ITEM(bufs, i), NPY_DOUBLE, 1, nstate, NULL, "force source buffer");
         if (reading[i] == NULL) return NULL;
         contact[i] = reading[i] + 6;
         desired[i] = reading[i] + 12;
@@ -480,6 +487,19 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
             c[a] = dot6(xa, r) - dot3_xg(ga, gw);
             f_mrf[6 * i + a] = -c[a]; /* F_MRF,i: the tool's wrench on the environment */
         }
+        /* the rest of set_wrench's state, and the key of the kept contact wrench (ForceSource._last_contact) */
+        double *st = state[i];
+        if (ret & (i == 0 ? CR_ACCEPTED0 : CR_ACCEPTED1)) {
+            st[S_READINGS] += 1.0;
+            st[S_T_READING] = t;
+            st[S_HAS_READING] = 1.0;
+            st[S_BAD] = 0.0;
+        } else {
+            st[S_BAD_SAMPLES] += 1.0;
+            st[S_BAD] = 1.0;
+        }
+        st[S_KEY] = st[S_READINGS];
+        for (int j = 0; j < 3; j++) st[S_KEY + 1 + j] = s->key[j];
     }
 
     /* --- 3. load balancing: F_p = load_scale (weight_wrench) + task, F_DES,i = map_i F_p (joint mode) */

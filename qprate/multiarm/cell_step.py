@@ -104,8 +104,8 @@ class CellMeasurement:
         Returns:
             The command for the controller (:attr:`command`, or its first row for the mean) and
             the compiled step's answer: :data:`BAD_TWIST`, or bit ``i`` whether arm ``i``'s reading
-            was finite plus :data:`BAD_DESIRED`; complete it with
-            :meth:`~qprate.sources.ForceSource.commit_batch`.
+            was finite plus :data:`BAD_DESIRED`. The force sources' state is then that of
+            ``set_wrench``, ``set_desired`` and ``contact_wrench`` called in the step.
 
         Raises:
             TypeError: ``x`` is no float64 array of the mode's shape (nothing written).

@@ -516,7 +516,7 @@ class BeamCellLoop:
         """
         assert self.controller is not None, "call start() first"
         wall = perf_counter()
-        plant, cell, log, arms, forces = self.plant, self.cell, self.log, self.arms, self.forces
+        plant, cell, log, arms = self.plant, self.cell, self.log, self.arms
         t = plant.time
         if self._all_servos:  # the arms' joints are the plant's servo joints, in plant order
             qs = self._qs  # views of the step's buffer, written in place
@@ -548,7 +548,6 @@ class BeamCellLoop:
         if code == BAD_TWIST:  # a non-finite command: the named error, before anything was written
             check_twists(cell, x, self._rows)
             raise NonFiniteInputError("the shared command xdot_mrf must be finite")
-        ForceSource.commit_batch(forces, arms, t, code)
         if code & BAD_DESIRED:  # F_DES not finite (e.g. the task wrench): set_desired raises the named error
             self.measurement.set_desired(self.mrf_com, self.load_scale, self.task_wrench)  # type: ignore[union-attr]
         if safety is not None:

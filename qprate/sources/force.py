@@ -65,6 +65,11 @@ GRAVITY = np.array([0.0, 0.0, -9.81])
 GRAVITY.flags.writeable = False
 _IDENTITY = pin.SE3.Identity()
 
+#: Length of :meth:`ForceSource.batch_buffers` and of :meth:`ForceSource.batch_inputs` (``qprate/_native/cell_fma.c``).
+BATCH_SIZE, CONSTS_SIZE = 27, 67
+# Places in the state array after the reading, contact wrench and F_DES (cell_fma.c: S_* the same).
+_READINGS, _T_READING, _HAS_READING, _BAD, _BAD_SAMPLES, _KEY = 18, 19, 20, 21, 22, 23
+
 
 class ForceSource(RateSource):
     """``Xdot_F = K_F * (F_DES - F_MRF)`` from a wrist-mounted six-axis F/T sensor.
@@ -116,23 +121,20 @@ class ForceSource(RateSource):
         self._sensor = sensor_spec
         self._tool_version = 0
         self._tool_mass, self._tool_com, self._gravity = mass, _frozen(com), _frozen(grav)
-        #: ``(18,)``: the last good reading, its contact wrench and F_DES (see :meth:`batch_buffers`).
-        self._batch = np.zeros(18)
-        self._reading, self._contact, self._desired = self._batch[:6], self._batch[6:12], self._batch[12:]
+        # The measurement state, in one array (batch_buffers): the last good reading, its contact
+        # wrench, F_DES, the counters and flags of set_wrench, and the key of the kept contact wrench.
+        self._batch = np.zeros(BATCH_SIZE)
+        self._reading, self._contact, self._desired = self._batch[:6], self._batch[6:12], self._batch[12:18]
         self._desired[:] = des
-        self._consts = np.zeros(64)  # batch_inputs' packed constants
+        self._batch[_T_READING] = -np.inf
+        self._batch[_KEY] = -1.0  # no contact wrench kept
+        self._contact_arm: Arm | None = None  # the arm of the kept contact wrench
+        self._consts = np.zeros(CONSTS_SIZE)  # batch_inputs' packed constants
         self._consts_key: tuple | None = None
         self._consts_version = 0  # counts replaced gains and gravity (a key of the packed constants)
         self.timeout = tmo
-        self.bad_samples = 0
-        self._readings = 0  # counts accepted readings (a key of the contact-wrench cache)
-        self._contact_key: tuple | None = None
-        self._t_reading = -np.inf
-        self._has_reading = False
-        self._bad = False
         self._sensor_cache: tuple[pin.Model, pin.SE3] | None = None
         self._maps_key: tuple | None = None
-        self._batch_arm: tuple = (None, 0, 0)  # (arm, update_count, definition_version) of batch_inputs
         self._maps: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros((6, 6)), np.zeros((6, 3)), np.zeros((6, 3)))
 
     # ------------------------------------------------------------------ configuration
@@ -223,21 +225,33 @@ class ForceSource(RateSource):
             if arr.shape != (6,):
                 raise InputShapeError(f"wrench_S of source {self.name!r} must have shape (6,); got {arr.shape}")
         t = self.now(t)
+        b = self._batch
         if not finite_values(arr):
-            self.bad_samples += 1
-            self._bad = True
+            b[_BAD_SAMPLES] += 1.0
+            b[_BAD] = 1.0
             return False
         self._reading[:] = arr
-        self._readings += 1
-        self._t_reading = t
-        self._has_reading = True
-        self._bad = False
+        b[_READINGS] += 1.0
+        b[_T_READING] = t
+        b[_HAS_READING] = 1.0
+        b[_BAD] = 0.0
         return True
+
+    @property
+    def bad_samples(self) -> int:
+        """How many readings were dropped for NaN or inf (assignable, e.g. to reset it)."""
+        return int(self._batch[_BAD_SAMPLES])
+
+    @bad_samples.setter
+    def bad_samples(self, value: int) -> None:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise InvalidParameterError(f"bad_samples must be an integer >= 0; got {value!r}")
+        self._batch[_BAD_SAMPLES] = float(value)
 
     @property
     def reading(self) -> np.ndarray | None:
         """The last good raw reading (6,) in S [N, N m] (a copy), or None."""
-        return self._reading.copy() if self._has_reading else None
+        return self._reading.copy() if self._batch[_HAS_READING] else None
 
     def wrist_T_sensor(self, arm: Arm) -> pin.SE3:
         """``Wrist_T_S`` for ``arm`` (a copy)."""
@@ -317,12 +331,15 @@ class ForceSource(RateSource):
 
     def _last_contact(self, arm: Arm) -> np.ndarray:
         """:meth:`contact_wrench` of the last reading, the cached array itself (not to be modified)."""
-        key = (arm, self._readings, arm.update_count, arm.definition_version, self._tool_version)
-        if key != self._contact_key:  # X (F_S - G g_W) = X F_S - (X G) g_W, g_W = World_R_Wrist^T g
+        b = self._batch
+        if not (arm is self._contact_arm and b[_KEY] == b[_READINGS] and b[_KEY + 1] == arm.update_count
+                and b[_KEY + 2] == arm.definition_version and b[_KEY + 3] == self._tool_version):
+            # X (F_S - G g_W) = X F_S - (X G) g_W, g_W = World_R_Wrist^T g
             action, _, xg = self._wrench_maps(arm)
             out = np.dot(action, self._reading, out=self._contact)
             out -= np.dot(xg, np.dot(self._gravity, arm.world_R_wrist))
-            self._contact_key = key
+            b[_KEY:_KEY + 4] = (b[_READINGS], arm.update_count, arm.definition_version, self._tool_version)
+            self._contact_arm = arm
         return self._contact
 
     def applied_wrench(self, arm: Arm, wrench_S: np.ndarray | None = None) -> np.ndarray:
@@ -335,73 +352,56 @@ class ForceSource(RateSource):
 
     # ------------------------------------------------------------------ compiled batch steps
     def batch_buffers(self) -> np.ndarray:
-        """The source's own ``(18,)`` array a compiled batch step works on: ``(reading, contact, desired)``.
+        """The source's own ``(BATCH_SIZE,)`` state array, which a compiled batch step reads and writes.
 
         ``[0:6]`` the last good raw reading (S axes about the S origin, zeros before the first),
-        ``[6:12]`` the kept :meth:`contact_wrench` of it (MRF axes about the MRF origin) and
-        ``[12:18]`` ``F_DES`` [N, N m]. It lives as long as the source (every method writes it in
-        place). A compiled step (``qprate._native._kernel.cell_fma_step``, called by
-        :class:`~qprate.multiarm.cell_step.CellMeasurement`) reads and writes it exactly as
-        :meth:`set_wrench`, :meth:`set_desired` and :meth:`contact_wrench` would, and then hands the
-        step's outcome to :meth:`commit_batch`; nothing else may write it.
+        ``[6:12]`` the kept :meth:`contact_wrench` of it (MRF axes about the MRF origin), ``[12:18]``
+        ``F_DES`` [N, N m], then what :meth:`set_wrench` counts and flags (accepted readings, the
+        last one's time [s], whether there is one, whether the last reading was bad,
+        :attr:`bad_samples`) and the key of the kept contact wrench (the accepted readings, the
+        arm's update count and MRF definition, the tool's version it was computed at). The
+        array lives as long as the source; every method of the source keeps its state there.
+        A compiled step (``qprate._native._kernel.cell_fma_step``, called by
+        :class:`~qprate.multiarm.cell_step.CellMeasurement`, after :meth:`batch_inputs` of the same
+        step) updates it exactly as :meth:`set_wrench`, :meth:`set_desired` and
+        :meth:`contact_wrench` would; nothing else may write it.
         """
         return self._batch
 
     def batch_inputs(self, arm: Arm) -> np.ndarray:
-        """What a compiled batch step needs of this source for ``arm``: ``(64,)`` packed constants.
+        """What a compiled batch step needs of this source for ``arm``: ``(CONSTS_SIZE,)`` packed values.
 
         ``[0:36]`` ``X`` and ``[36:54]`` ``X G`` (row-major), the constant maps of
         :meth:`contact_wrench` (``X`` the action of ``MRF_T_S`` on a wrench, ``G`` the tool's weight
         in S from gravity in Wrist axes; kept per MRF definition and tool), ``[54:57]`` gravity in
-        World [m/s^2], ``[57:63]`` the gains ``K_F``, ``[63]`` 1 if enabled else 0. The source's own
-        array (refreshed when any of these changes; not to be modified). The arm's update and MRF
-        definition are noted for :meth:`commit_batch`, which must follow in the same step.
+        World [m/s^2], ``[57:63]`` the gains ``K_F``, ``[63]`` 1 if enabled else 0, ``[64:67]`` the
+        arm's update count and MRF definition and the tool's version (the key the step gives the
+        contact wrench it computes). The source's own array (not to be modified); call it in
+        the step, after the arm's update and right before the compiled step.
         """
         version = arm.definition_version
         key = (arm, version, self._tool_version, self._consts_version, self._enabled)
+        c = self._consts
         if key != self._consts_key:
             action, _, xg = self._wrench_maps(arm)
-            c = self._consts
             c[:36], c[36:54], c[54:57], c[57:63] = action.ravel(), xg.ravel(), self._gravity, self._gains
             c[63] = 1.0 if self._enabled else 0.0
+            c[65], c[66] = version, self._tool_version
             self._consts_key = key
-        self._batch_arm = (arm, arm.update_count, version)  # the arm's state of the batch step (commit_batch)
-        return self._consts
-
-    @staticmethod
-    def commit_batch(sources: tuple[ForceSource, ...], arms: tuple[Arm, ...], t: float, accepted: int) -> None:
-        """Complete a compiled batch step of ``sources`` (one per arm of ``arms``) at time ``t`` [s].
-
-        The step has delivered each source a reading and its desired wrench, and computed its
-        contact wrench, in its :meth:`batch_buffers`; bit ``i`` of ``accepted`` says whether source
-        ``i``'s reading was finite (:meth:`set_wrench`'s answer). This updates what
-        :meth:`set_wrench` updates besides the buffers (:attr:`bad_samples`, the time of the
-        reading, the source's status) and marks the contact wrench as that of the reading and of
-        the arm's current update, so that the state is exactly that of :meth:`set_wrench`,
-        :meth:`set_desired` and :meth:`contact_wrench` called in the step.
-        """
-        for i, fs in enumerate(sources):
-            arm, updates, version = fs._batch_arm
-            if arm is not arms[i]:
-                raise InvalidParameterError(f"commit_batch of source {fs.name!r} without its batch_inputs for this arm")
-            if accepted >> i & 1:
-                n = fs._readings = fs._readings + 1
-                fs._t_reading = t
-                if fs._bad or not fs._has_reading:
-                    fs._has_reading, fs._bad = True, False
-            else:
-                n = fs._readings
-                fs.bad_samples += 1
-                fs._bad = True
-            fs._contact_key = (arm, n, updates, version, fs._tool_version)
+        c[64] = arm.update_count
+        if arm is not self._contact_arm:  # the step's contact wrench is this arm's
+            self._batch[_KEY] = -1.0
+            self._contact_arm = arm
+        return c
 
     # ------------------------------------------------------------------ evaluation
     def _command(self, arm: Arm, t: float, out: np.ndarray) -> str:
-        if self._bad:
+        b = self._batch
+        if b[_BAD]:
             return STATUS_BAD_SAMPLE
-        if not self._has_reading:
+        if not b[_HAS_READING]:
             return STATUS_NO_INPUT
-        if self.timeout is not None and t - self._t_reading > self.timeout:
+        if self.timeout is not None and t - b[_T_READING] > self.timeout:
             return STATUS_STALE
         np.add(self._desired, self._last_contact(arm), out=out)
         return STATUS_OK

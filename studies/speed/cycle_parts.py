@@ -10,7 +10,7 @@ each public phase the loop calls, so that the parts add up to the cycle that
 * ``F/T and FMA``: the loop's compiled measurement step ``CellMeasurement.run`` (both
   sensors' readings, both force sources' reading, contact wrench and FMA correction, the load
   balancing, the FMA split and the MRF -> CRF rotation, the sum with the shared twist, and the log
-  row's measurement fields) and ``ForceSource.commit_batch`` (the sources' counters and status);
+  row's measurement fields, the sources' counters and status);
 * ``QP solve``: the cell controller's ``solve`` (both arms' compiled kernel);
 * ``commit``: the cell controller's ``commit`` (integration, divergence, re-estimation, twist mismatch);
 * ``safety filters``: the safety layer's ``step_updated`` less ``solve`` and ``commit`` (ramp,
@@ -54,7 +54,6 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
         {"stiffness estimate", "task log row"}: mean µs per step, "steps", "success"}``.
     """
     import qprate.multiarm.plant_loop as plant_loop
-    from qprate.sources.force import ForceSource
     from qprate.tasks.cell import BeamInsertion
     from qprate.tasks.cell_script import load_beam_task
 
@@ -63,7 +62,6 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
     loop = run.loop
     start, loop_step, task_step = loop.start, loop.step, run.step
     record = plant_loop.record_result
-    commit_batch = ForceSource.commit_batch
 
     def instrumented_start() -> None:
         start()
@@ -94,12 +92,10 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
     loop.step = instrumented_loop_step
     run.step = instrumented_task_step
     plant_loop.record_result = _timed(record, acc, "log row")
-    ForceSource.commit_batch = staticmethod(_timed(commit_batch, acc, "F/T and FMA"))  # type: ignore[method-assign]
     try:
         report = run.run()
     finally:
         plant_loop.record_result = record
-        ForceSource.commit_batch = staticmethod(commit_batch)  # type: ignore[method-assign]
         run.close()
     log = loop.log
     n = int(log.count)
