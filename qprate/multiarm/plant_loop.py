@@ -48,6 +48,13 @@ it can pass on; see ``docs/architecture.md``).
 
 Logged per step: :class:`BeamLog` (preallocated; :mod:`qprate.multiarm.beam_log`).
 
+**Compiled per-step code.** Steps 2-4 and the log row's measurement fields run in one compiled
+call (:class:`~qprate.multiarm.cell_step.CellMeasurement`, ``qprate/_native/cell_fma.c``), the
+encoders are read and the plant commanded in place (:meth:`Plant.read_joints_into`,
+:meth:`Plant.command_joined`) and the row's controller-side fields are one more call
+(:func:`~qprate.multiarm.beam_log.record_result`): the numbers are those of the sources' own
+methods (``tests/test_cell_native.py`` runs the Python step beside it, in every configuration).
+
 **Squeeze (internal) force.** See :mod:`qprate.multiarm.beam_log`.
 
 **Separate motion, release and re-grasp.** :meth:`BeamCellLoop.release` opens both welds in
