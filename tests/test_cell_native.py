@@ -12,8 +12,10 @@ arguments raise.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
+import pickle
 from time import perf_counter
 from typing import Any
 
@@ -620,6 +622,17 @@ def test_command_matches_numpy() -> None:
         _kernel.cell_command(parts, None, np.zeros(15))
 
 
+def test_beam_log_fields_are_views_of_one_block() -> None:
+    log = BeamLog(3)
+    log.f_mrf[1, 1, 2] = 5.0
+    log.reestimated[2] = True
+    assert log.rows[1, 13 + 6 + 2] == 5.0 and log.flags[2, 2]
+    twin = pickle.loads(pickle.dumps(log))
+    twin.time[0] = 9.0
+    assert twin.rows[0, 0] == 9.0 and log.time[0] == 0.0 and twin.f_mrf[1, 1, 2] == 5.0 and twin.reestimated[2]
+    assert twin.blocks[0] is twin.rows
+
+
 def test_log_result_matches_python() -> None:
     rng = np.random.default_rng(13)
     log = BeamLog(3)
@@ -687,6 +700,10 @@ def test_force_source_batch_methods() -> None:
     assert fa.bad_samples == 0
     with pytest.raises(InvalidParameterError):
         fa.bad_samples = -1
+    twin = copy.deepcopy(fa)  # a copy keeps its state in its own array, views included
+    twin.set_desired(np.ones(6))
+    assert np.array_equal(twin.batch_buffers()[12:18], np.ones(6)) and np.array_equal(fa.desired, np.arange(6.0))
+    assert np.array_equal(twin.reading, fa.reading)
 
 
 def test_fma_split_constants() -> None:

@@ -98,15 +98,29 @@ class BeamLog:
         self.rows = np.zeros((n, ROW_WIDTH))
         #: ``(N, 3)`` bool: ``joint``, ``welded``, ``reestimated`` (the fields are its columns).
         self.flags = np.zeros((n, 3), dtype=bool)
+        self._make_views()
+        self.cycle_time = np.zeros(n)
+        self.physics_time = np.zeros(n)
+        self.count = 0
+
+    def _make_views(self) -> None:
+        """The fields as views of :attr:`rows` and :attr:`flags`."""
+        n = self.rows.shape[0]
         for name, (start, shape) in COLUMNS.items():
             width = int(np.prod(shape))
             setattr(self, name, self.rows[:, start:start + width].reshape(n, *shape) if shape else self.rows[:, start])
         self.joint, self.welded, self.reestimated = self.flags[:, 0], self.flags[:, 1], self.flags[:, 2]
         #: ``(rows, flags)``: what the compiled step and :func:`record_result` write row ``k`` of.
         self.blocks = (self.rows, self.flags)
-        self.cycle_time = np.zeros(n)
-        self.physics_time = np.zeros(n)
-        self.count = 0
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The state without the views (a copy or a pickle makes its own, of its own blocks)."""
+        keep = ("rows", "flags", "cycle_time", "physics_time", "count")
+        return {k: v for k, v in self.__dict__.items() if k in keep}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._make_views()
 
     def view(self, name: str) -> np.ndarray:
         """The filled rows of field ``name``."""

@@ -548,7 +548,9 @@ class BeamCellLoop:
         try:
             command, code = run(k, t, x, joint, self._per_arm, self.fma, self.fma_split, self.mrf_com,
                                 self.load_scale, self.task_wrench)
-        except TypeError:  # not a float64 (6,) array: converted (or refused) as by check_twists
+        except TypeError:  # joint mode: not a float64 (6,) array, converted (or refused) as by check_twists
+            if not joint:
+                raise
             x = check_twists(cell, x, self._rows)[0]
             command, code = run(k, t, x, joint, self._per_arm, self.fma, self.fma_split, self.mrf_com,
                                 self.load_scale, self.task_wrench)

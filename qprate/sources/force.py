@@ -124,7 +124,7 @@ class ForceSource(RateSource):
         # The measurement state, in one array (batch_buffers): the last good reading, its contact
         # wrench, F_DES, the counters and flags of set_wrench, and the key of the kept contact wrench.
         self._batch = np.zeros(BATCH_SIZE)
-        self._reading, self._contact, self._desired = self._batch[:6], self._batch[6:12], self._batch[12:18]
+        self._make_views()
         self._desired[:] = des
         self._batch[_T_READING] = -np.inf
         self._batch[_KEY] = -1.0  # no contact wrench kept
@@ -136,6 +136,21 @@ class ForceSource(RateSource):
         self._sensor_cache: tuple[pin.Model, pin.SE3] | None = None
         self._maps_key: tuple | None = None
         self._maps: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros((6, 6)), np.zeros((6, 3)), np.zeros((6, 3)))
+
+    def _make_views(self) -> None:
+        """The reading, contact wrench and ``F_DES`` as views of the state array."""
+        b = self._batch
+        self._reading, self._contact, self._desired = b[:6], b[6:12], b[12:18]
+
+    def __getstate__(self) -> dict[str, object]:
+        """The state without the views (a copy or a pickle makes its own, of its own state array)."""
+        state = self.__dict__.copy()
+        del state["_reading"], state["_contact"], state["_desired"]
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._make_views()
 
     # ------------------------------------------------------------------ configuration
     @classmethod
