@@ -27,8 +27,9 @@ import qprate
 from qprate._arm_kinematics import IDENTITY3
 from qprate._native import _kernel
 from qprate.errors import InvalidParameterError, NonFiniteInputError, PlantError
-from qprate.multiarm.beam_log import BeamLog, held_result
+from qprate.multiarm.beam_log import BeamLog, held_result, record_result
 from qprate.multiarm.beam_scene import BEAM_MASS, PREFIXES, BeamScene, tool_ik
+from qprate.multiarm.cell import Divergence
 from qprate.multiarm.distributed import check_twists
 from qprate.multiarm.fma_split import FmaSplit
 from qprate.multiarm.load_balance import GRAVITY as _GRAVITY
@@ -637,20 +638,30 @@ def test_log_result_matches_python() -> None:
     rng = np.random.default_rng(13)
     log = BeamLog(3)
     qdot = (rng.normal(size=7), rng.normal(size=7))
+    res = CellStepResult(q_cmd=qdot, qdot=qdot, solutions=(), method="distributed", divergence=Divergence(0.5, 0.25),
+                         twist_mismatch=1e-3, reestimated=True)
     err = rng.normal(size=6)
-    _kernel.cell_log_result(log.blocks, 1, qdot, 0.5, 0.25, 1e-3, True, err, None)
+    _kernel.cell_log_result(log.blocks, 1, res, err, None)
     assert np.array_equal(log.qdot[1], np.array(qdot)) and np.array_equal(log.mrf_error[1], err)
     assert tuple(log.divergence[1]) == (0.5, 0.25) and log.twist_mismatch[1] == 1e-3 and log.reestimated[1]
     assert not np.any(log.arm_error) and not np.any(log.qdot[[0, 2]])
     errs = rng.normal(size=(2, 6))
-    _kernel.cell_log_result(log.blocks, 2, qdot, math.nan, math.nan, math.nan, False, None, errs)
+    held = held_result(qdot)  # no divergence, NaN mismatch, not re-estimated
+    _kernel.cell_log_result(log.blocks, 2, held, None, errs)
     assert np.array_equal(log.arm_error[2], errs) and np.isnan(log.divergence[2]).all()
+    assert np.isnan(log.twist_mismatch[2]) and not log.reestimated[2] and not np.any(log.qdot[2])
+    record_result(log, 0, res, hold(pin.SE3.Identity()))  # the Python entry: a SharedMotion's error, the count
+    assert log.count == 1 and np.array_equal(log.qdot[0], log.qdot[1]) and not np.any(log.mrf_error[0])
     with pytest.raises(ValueError, match="outside the log"):
-        _kernel.cell_log_result(log.blocks, 3, qdot, 0.0, 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 3, res, None, None)
+    bad = CellStepResult(q_cmd=qdot, qdot=(qdot[0], np.zeros(6)), solutions=(), method="distributed",
+                         divergence=None, twist_mismatch=0.0)
     with pytest.raises(TypeError):
-        _kernel.cell_log_result(log.blocks, 0, (qdot[0], np.zeros(6)), 0.0, 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 0, bad, None, None)
+    with pytest.raises(AttributeError):
+        _kernel.cell_log_result(log.blocks, 0, object(), None, None)
     with pytest.raises(TypeError):
-        _kernel.cell_log_result(log.blocks, 0, qdot, "a", 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 0, res, np.zeros(5), None)
 
 
 def test_plant_wrappers_raise_plant_errors() -> None:

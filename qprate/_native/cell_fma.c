@@ -19,8 +19,10 @@
  *       balancing, the FMA split, the rotation into CRF axes, the summing with the shared
  *       twist, and the measurement fields of the log row (docs/architecture.md, "Several arms";
  *       the oracle is tests/test_cell_native.py).
- *   cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors)
- *       the controller-side fields of the log row; log = (BeamLog.rows, BeamLog.flags).
+ *   cell_log_result(log, k, result, error, errors)
+ *       the controller-side fields of the log row from a CellStepResult (its qdot, divergence,
+ *       twist_mismatch, reestimated) and the command's pose error(s) (None: not written);
+ *       log = (BeamLog.rows, BeamLog.flags).
  *
  * Every input array is read in place (float64, native byte order, aligned, any strides);
  * outputs must be writable, aligned, C-contiguous float64 (bool for the log's flags). Wrong
@@ -638,39 +640,72 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
 
 /* ------------------------------------------------------------------ cell_log_result */
 
+static PyObject *s_qdot, *s_divergence, *s_position, *s_angle, *s_twist_mismatch, *s_reestimated;
+
+static int intern_names(void) {
+    if (s_qdot != NULL) return 0;
+    s_qdot = PyUnicode_InternFromString("qdot");
+    s_divergence = PyUnicode_InternFromString("divergence");
+    s_position = PyUnicode_InternFromString("position");
+    s_angle = PyUnicode_InternFromString("angle");
+    s_twist_mismatch = PyUnicode_InternFromString("twist_mismatch");
+    s_reestimated = PyUnicode_InternFromString("reestimated");
+    return (s_qdot && s_divergence && s_position && s_angle && s_twist_mismatch && s_reestimated) ? 0 : -1;
+}
+
+/* A float attribute of o (a new reference is read and released). */
+static int float_attr(PyObject *o, PyObject *name, double *x) {
+    PyObject *v = PyObject_GetAttr(o, name);
+    if (v == NULL) return -1;
+    int r = as_double(v, x, PyUnicode_AsUTF8(name));
+    Py_DECREF(v);
+    return r;
+}
+
 static PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError,
-                        "cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors) "
-                        "takes 9 arguments");
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "cell_log_result(log, k, result, error, errors) takes 5 arguments");
         return NULL;
     }
+    if (intern_names() != 0) return NULL;
     Py_ssize_t k = PyLong_AsSsize_t(args[1]);
     if (k == -1 && PyErr_Occurred()) return NULL;
     double *row;
     npy_bool *frow;
     if (log_row(args[0], k, &row, &frow) != 0) return NULL;
-    PyObject *qd = args[2];
-    if (tuple_of(qd, 2, "qdot") != 0) return NULL;
-    In2 q0, q1;
-    if (in_array(PyTuple_GET_ITEM(qd, 0), 7, 0, &q0, "qdot[0]") != 0 ||
-        in_array(PyTuple_GET_ITEM(qd, 1), 7, 0, &q1, "qdot[1]") != 0)
-        return NULL;
-    double pos, ang, tm;
-    if (as_double(args[3], &pos, "position") != 0 || as_double(args[4], &ang, "angle") != 0 ||
-        as_double(args[5], &tm, "twist_mismatch") != 0)
-        return NULL;
-    int re = PyObject_IsTrue(args[6]);
+    PyObject *res = args[2];
+    /* result.qdot: two (7,) rates; divergence: None or (position, angle); twist_mismatch; reestimated */
+    double q[14], pos = NAN, ang = NAN, tm;
+    PyObject *qd = PyObject_GetAttr(res, s_qdot);
+    if (qd == NULL) return NULL;
+    PyObject *seq = PySequence_Fast(qd, "result.qdot must be a sequence of two rate vectors");
+    Py_DECREF(qd);
+    if (seq == NULL) return NULL;
+    int bad = PySequence_Fast_GET_SIZE(seq) != 2;
+    if (bad) PyErr_SetString(PyExc_TypeError, "result.qdot must hold two rate vectors");
+    for (int i = 0; i < 2 && !bad; i++) {
+        In2 v;
+        bad = in_array(PySequence_Fast_GET_ITEM(seq, i), 7, 0, &v, "result.qdot[i]") != 0;
+        for (int j = 0; j < 7 && !bad; j++) q[7 * i + j] = at1(&v, j);
+    }
+    Py_DECREF(seq);
+    if (bad) return NULL;
+    PyObject *div = PyObject_GetAttr(res, s_divergence);
+    if (div == NULL) return NULL;
+    bad = div != Py_None && (float_attr(div, s_position, &pos) != 0 || float_attr(div, s_angle, &ang) != 0);
+    Py_DECREF(div);
+    if (bad || float_attr(res, s_twist_mismatch, &tm) != 0) return NULL;
+    PyObject *ro = PyObject_GetAttr(res, s_reestimated);
+    if (ro == NULL) return NULL;
+    int re = PyObject_IsTrue(ro);
+    Py_DECREF(ro);
     if (re < 0) return NULL;
     In2 e, es;
-    int has_e = args[7] != Py_None, has_es = args[8] != Py_None;
-    if (has_e && in_array(args[7], 6, 0, &e, "error") != 0) return NULL;
-    if (has_es && in_array(args[8], 2, 6, &es, "errors") != 0) return NULL;
-    for (int j = 0; j < 7; j++) {
-        row[C_QDOT + j] = at1(&q0, j);
-        row[C_QDOT + 7 + j] = at1(&q1, j);
-    }
+    int has_e = args[3] != Py_None, has_es = args[4] != Py_None;
+    if (has_e && in_array(args[3], 6, 0, &e, "error") != 0) return NULL;
+    if (has_es && in_array(args[4], 2, 6, &es, "errors") != 0) return NULL;
+    memcpy(row + C_QDOT, q, sizeof q);
     row[C_DIV] = pos;
     row[C_DIV + 1] = ang;
     row[C_MISMATCH] = tm;
@@ -691,6 +726,6 @@ PyMethodDef qprate_cell_methods[] = {
     {"cell_fma_step", (PyCFunction)(void (*)(void))cell_fma_step, METH_FASTCALL,
      "cell_fma_step(...) -> int: the beam cell's F/T, FMA, load balancing and summing of one step."},
     {"cell_log_result", (PyCFunction)(void (*)(void))cell_log_result, METH_FASTCALL,
-     "cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors)."},
+     "cell_log_result(log, k, result, error, errors): the controller-side fields of a log row."},
     {NULL, NULL, 0, NULL},
 };

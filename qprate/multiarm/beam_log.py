@@ -17,7 +17,6 @@ adds nothing to it while the beam is level (gravity has no component along the b
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -150,10 +149,7 @@ def record_result(log: BeamLog, k: int, res: CellStepResult, shared: Any) -> Non
         res: the step's result (two arms of 7 joints).
         shared: the step's command.
     """
-    div = res.divergence
-    pos, ang = (math.nan, math.nan) if div is None else (div.position, div.angle)
     error = shared.error if isinstance(shared, SharedMotion) else None
     errors = shared.errors if error is None and isinstance(shared, SeparateMotion) else None
-    qdot = res.qdot if type(res.qdot) is tuple else tuple(res.qdot)
-    cell_log_result(log.blocks, k, qdot, pos, ang, res.twist_mismatch, res.reestimated, error, errors)
+    cell_log_result(log.blocks, k, res, error, errors)
     log.count = k + 1
