@@ -10,7 +10,9 @@ each public phase the loop calls, so that the parts add up to the cycle that
 * ``F/T and FMA``: the loop's compiled measurement step ``CellMeasurement.run`` (both
   sensors' readings, both force sources' reading, contact wrench and FMA correction, the load
   balancing, the FMA split and the MRF -> CRF rotation, the sum with the shared twist, and the log
-  row's measurement fields, the sources' counters and status);
+  row's measurement fields, the sources' counters and status); it asks the arms first for their
+  ``World_R_MRF`` of the update, so it also pays for the arms' computing it (kept for the rest of
+  the step: the safety layer's filters and the cell's divergence read it afterwards);
 * ``QP solve``: the cell controller's ``solve`` (both arms' compiled kernel);
 * ``commit``: the cell controller's ``commit`` (integration, divergence, re-estimation, twist mismatch);
 * ``safety filters``: the safety layer's ``step_updated`` less ``solve`` and ``commit`` (ramp,
