@@ -12,8 +12,10 @@ arguments raise.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
+import pickle
 from time import perf_counter
 from typing import Any
 
@@ -22,10 +24,12 @@ import pinocchio as pin
 import pytest
 
 import qprate
+from qprate._arm_kinematics import IDENTITY3
 from qprate._native import _kernel
 from qprate.errors import InvalidParameterError, NonFiniteInputError, PlantError
-from qprate.multiarm.beam_log import BeamLog, held_result
+from qprate.multiarm.beam_log import BeamLog, held_result, record_result
 from qprate.multiarm.beam_scene import BEAM_MASS, PREFIXES, BeamScene, tool_ik
+from qprate.multiarm.cell import Divergence
 from qprate.multiarm.distributed import check_twists
 from qprate.multiarm.fma_split import FmaSplit
 from qprate.multiarm.load_balance import GRAVITY as _GRAVITY
@@ -35,7 +39,7 @@ from qprate.multiarm.plant_loop import BeamCellLoop, CalibrationError
 from qprate.multiarm.result import CellStepResult
 from qprate.safety import SafeCellController
 from qprate.sources.base import rotation_between
-from qprate.sources.force import ForceSource
+from qprate.sources.force import BATCH_SIZE, CONSTS_SIZE, ForceSource
 
 _G = tuple(_GRAVITY.tolist())
 BEAM_CENTRE = np.array([0.45, 0.0, 0.30])
@@ -52,6 +56,7 @@ class PythonBeamCellLoop(BeamCellLoop):
         self._corrections = np.zeros((2, 6))
         self._f_p = np.zeros(6)
         self._fdes = np.zeros((2, 6))
+        self._twists = np.zeros((2, 6))
 
     def step(self, shared: Any) -> Any:
         assert self.controller is not None, "call start() first"
@@ -301,7 +306,8 @@ def test_closed_loop_identical_to_python(case: str) -> None:
     fast, plain = run_pair(case)
     assert_same(fast, plain)
     log = fast.log
-    assert np.any(log.view("qdot")) and np.all(np.linalg.norm(log.view("wrench_S")[:, :, :3], axis=-1) > 1.0)  # a loop that moves
+    force = np.linalg.norm(log.view("wrench_S")[:, :, :3], axis=-1)
+    assert np.any(log.view("qdot")) and np.all(force > 1.0)  # a loop that moves and senses
     assert np.any(log.view("f_des")) == (case != "separate")
 
 
@@ -350,7 +356,7 @@ def test_bad_commands_raise_before_anything_is_written() -> None:
     loop.step(lambda t, cell: [0.0, 0.001, 0.0, 0.0, 0.0, 0.0])  # a list is converted, as by check_twists
     assert loop.log.count == 2
     loop.task_wrench = np.array([0.0, 0.0, np.inf, 0.0, 0.0, 0.0])
-    with pytest.raises(NonFiniteInputError):
+    with pytest.raises(NonFiniteInputError), np.errstate(invalid="ignore"):  # the check sums inf - inf
         loop.step(cmd)
     assert loop.log.count == 2
 
@@ -360,7 +366,7 @@ def oracle_fma_step(scene: tuple, bufs: list[np.ndarray], t: float, x: np.ndarra
                     rw: list, rm: list, rc: list, share: np.ndarray, com: np.ndarray, mass: float, scale: float,
                     tw: np.ndarray, split: FmaSplit | None, joint: bool, per_arm: bool, fma: bool) -> dict:
     """The step of ``cell_fma_step`` in plain numpy (the loop's former Python code, inputs as arrays)."""
-    sd, site_xmat, xmat, xpos, ints, tool_mass, eq_active = scene
+    sd, site_xmat, xmat, xpos, ints, tool_mass, eq_active, identity = scene
     out: dict[str, Any] = {"accepted": [], "w": np.zeros((2, 6)), "f_mrf": np.zeros((2, 6))}
     corr = np.zeros((2, 6))
     for i in range(2):
@@ -388,7 +394,7 @@ def oracle_fma_step(scene: tuple, bufs: list[np.ndarray], t: float, x: np.ndarra
             rate = gains * (fdes[i] + bufs[3 * i + 1])
             if np.all(np.isfinite(rate)):
                 corr[i] = rate
-    rots = [rm[i] if rc[i] is None else rc[i] @ rm[i] for i in range(2)]
+    rots = [rm[i] if rc[i] is None or rc[i] is identity else rc[i] @ rm[i] for i in range(2)]
     if split is not None and joint and per_arm and fma:
         corr = split.combine(corr, np.zeros((2, 6)))
     corr = np.array([(c.reshape(2, 3) @ r.T).reshape(6) for c, r in zip(corr, rots, strict=True)])
@@ -414,7 +420,7 @@ def random_inputs(rng: np.random.Generator, joint: bool, per_arm: bool, fma: boo
     ints = np.array([0, 3, 8, 9 + 1, 1, 3, 2, 0, 1], dtype=np.int64)  # a non-contiguous torque for sensor 1
     scene = (sd, np.array([random_rotation(rng).ravel() for _ in range(4)]),
              np.array([random_rotation(rng).ravel() for _ in range(3)]), rng.normal(size=(3, 3)), ints,
-             np.array([0.7, 0.4]), np.array([True, bool(rng.integers(2))]))
+             np.array([0.7, 0.4]), np.array([True, bool(rng.integers(2))]), IDENTITY3)
     srcs = []
     for _ in range(2):
         X = rng.normal(size=(6, 6))
@@ -426,7 +432,7 @@ def random_inputs(rng: np.random.Generator, joint: bool, per_arm: bool, fma: boo
         "biases": [rng.normal(size=6) for _ in range(2)],
         "rw": [np.asfortranarray(random_rotation(rng)) for _ in range(2)],
         "rm": [np.pad(random_rotation(rng), ((0, 1), (0, 1)))[:3, :3] for _ in range(2)],
-        "rc": [random_rotation(rng) if with_crf else None, None],
+        "rc": [random_rotation(rng) if with_crf else None, IDENTITY3],
         "share": rng.normal(size=(2, 6, 6)), "com": rng.normal(size=3), "mass": 2.0, "scale": float(rng.uniform()),
         "tw": rng.normal(size=6),
         "split": FmaSplit(rng.uniform(size=6), max_linear=1e-3, max_angular=2e-3) if with_split else None,
@@ -434,14 +440,29 @@ def random_inputs(rng: np.random.Generator, joint: bool, per_arm: bool, fma: boo
     }
 
 
+def new_bufs(start: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Two sources' (18,) batch buffers (ForceSource.batch_buffers) as six (6,) views: reading, contact, desired."""
+    blocks = [np.zeros(BATCH_SIZE), np.zeros(BATCH_SIZE)]
+    views = [b[6 * j:6 * j + 6] for b in blocks for j in range(3)]
+    for v, s in zip(views, start or [], strict=False):
+        v[:] = s
+    return views
+
+
+def packed(src: tuple) -> np.ndarray:
+    """A source's constants as ForceSource.batch_inputs packs them."""
+    X, XG, g, gains, enabled = src
+    return np.concatenate([np.ravel(X), np.ravel(XG), g, gains, [1.0 if enabled else 0.0, 3.0, 4.0, 5.0]])
+
+
 def call_compiled(inp: dict, log: BeamLog, k: int, bufs: list[np.ndarray], command: np.ndarray,
-                  noise: tuple[np.ndarray, np.ndarray] = (np.zeros(6), np.zeros(6)), flags_extra: int = 0) -> int:
-    s = inp["split"]
-    flags = int(inp["joint"]) | int(inp["per_arm"]) << 1 | int(inp["fma"]) << 2 | flags_extra
-    return _kernel.cell_fma_step(inp["scene"], log.measurement_fields, tuple(bufs), k, inp["t"], inp["x"],
-                                 inp["srcs"][0], inp["srcs"][1], *inp["biases"], *noise, *inp["rw"], *inp["rm"],
+                  noise: tuple[np.ndarray, np.ndarray] = (np.zeros(6), np.zeros(6)), given: int = 0) -> int:
+    blocks = tuple(bufs) if len(bufs) == 2 else (bufs[0].base, bufs[3].base)
+    return _kernel.cell_fma_step(inp["scene"], log.blocks, blocks, k, inp["t"], inp["x"],
+                                 packed(inp["srcs"][0]), packed(inp["srcs"][1]), *inp["biases"], *noise, *inp["rw"],
+                                 *inp["rm"],
                                  *inp["rc"], inp["share"], inp["com"], inp["mass"], inp["scale"], inp["tw"],
-                                 None if s is None else s.constants, flags, command)
+                                 inp["split"], inp["joint"], inp["per_arm"], inp["fma"], given, command)
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -452,10 +473,10 @@ def test_fma_step_matches_numpy_on_random_inputs(seed: int) -> None:
     inp = random_inputs(rng, joint, per_arm, fma, with_split, with_crf, bad)
     log, k = BeamLog(4), int(rng.integers(4))
     start = [rng.normal(size=6) for _ in range(6)]
-    bufs = [b.copy() for b in start]
+    bufs = new_bufs(start)
     command = np.full((2, 6), 7.0)
     code = call_compiled(inp, log, k, bufs, command)
-    ref_bufs = [b.copy() for b in start]
+    ref_bufs = new_bufs(start)
     ref = oracle_fma_step(inp["scene"], ref_bufs, inp["t"], inp["x"], inp["srcs"], inp["biases"], inp["rw"],
                           inp["rm"], inp["rc"], inp["share"], inp["com"], inp["mass"], inp["scale"], inp["tw"],
                           inp["split"], joint, per_arm, fma)
@@ -463,6 +484,10 @@ def test_fma_step_matches_numpy_on_random_inputs(seed: int) -> None:
     tol = {"rtol": 1e-12, "atol": 1e-12}
     for got, want in zip(bufs, ref_bufs, strict=True):
         np.testing.assert_allclose(got, want, **tol)
+    for i, ok in enumerate(ref["accepted"]):  # set_wrench's counters and the contact wrench's key
+        state = bufs[3 * i].base[18:]
+        want = [float(ok), inp["t"] if ok else 0.0, float(ok), float(not ok), float(not ok), float(ok), 3.0, 4.0, 5.0]
+        assert state.tolist() == want
     np.testing.assert_array_equal(log.wrench_S[k], ref["w"])
     np.testing.assert_allclose(log.f_mrf[k], ref["f_mrf"], **tol)
     np.testing.assert_allclose(log.f_des[k], ref["f_des"], **tol)
@@ -483,19 +508,31 @@ def test_fma_step_matches_numpy_on_random_inputs(seed: int) -> None:
 def test_fma_step_codes_and_given_readings() -> None:
     rng = np.random.default_rng(7)
     inp = random_inputs(rng, True, True, True, False, False, -1)
-    log, bufs, command = BeamLog(2), [np.zeros(6) for _ in range(6)], np.zeros((2, 6))
+    log, bufs, command = BeamLog(2), new_bufs(), np.zeros((2, 6))
     # a noisy sensor whose reading is not given: nothing written, code -2
     assert call_compiled(inp, log, 0, bufs, command, noise=(np.zeros(6), np.full(6, 0.1))) == -2
     assert not np.any(log.wrench_S) and not any(np.any(b) for b in bufs)
     # given: the reading in wrench_S[k, 1] is used as it is
     log.wrench_S[0, 1] = np.arange(6.0)
-    code = call_compiled(inp, log, 0, bufs, command, noise=(np.zeros(6), np.full(6, 0.1)), flags_extra=32)
+    code = call_compiled(inp, log, 0, bufs, command, noise=(np.zeros(6), np.full(6, 0.1)), given=32)
     assert code == 3 and np.array_equal(bufs[3], np.arange(6.0))
     # a non-finite twist: -1, nothing written
-    log2, bufs2 = BeamLog(2), [np.zeros(6) for _ in range(6)]
+    log2, bufs2 = BeamLog(2), new_bufs()
     inp["x"] = np.array([0.0, 0.0, np.inf, 0.0, 0.0, 0.0])
     assert call_compiled(inp, log2, 0, bufs2, command) == -1
     assert not np.any(log2.wrench_S) and not any(np.any(b) for b in bufs2)
+    # a task wrench that is no float64 (6,) array: converted as numpy would add it (a scalar is broadcast)
+    inp["x"] = np.zeros(6)
+    for tw, want in (([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], np.arange(1.0, 7.0)), (2.5, np.full(6, 2.5)),
+                     (np.arange(6, dtype=np.float32), np.arange(6.0))):
+        log3, bufs3 = BeamLog(1), new_bufs()
+        call_compiled(dict(inp, tw=tw), log3, 0, bufs3, command)
+        ref = oracle_fma_step(inp["scene"], new_bufs(), inp["t"], inp["x"], inp["srcs"],
+                              inp["biases"], inp["rw"], inp["rm"], inp["rc"], inp["share"], inp["com"], inp["mass"],
+                              inp["scale"], want, None, True, True, True)
+        np.testing.assert_allclose(log3.f_des[0], ref["f_des"], rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="task_wrench"):
+        call_compiled(dict(inp, tw=np.zeros(5)), BeamLog(1), 0, bufs3, command)
     # a non-finite desired wrench: bit 2, readings and contacts written, F_DES not
     inp["x"] = np.zeros(6)
     inp["tw"] = np.array([np.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -507,7 +544,7 @@ def test_fma_step_codes_and_given_readings() -> None:
 def test_fma_step_bad_arguments() -> None:
     rng = np.random.default_rng(3)
     inp = random_inputs(rng, True, True, True, True, False, -1)
-    log, bufs, command = BeamLog(2), [np.zeros(6) for _ in range(6)], np.zeros((2, 6))
+    log, bufs, command = BeamLog(2), new_bufs(), np.zeros((2, 6))
     with pytest.raises(TypeError):
         _kernel.cell_fma_step(1, 2, 3)
     with pytest.raises(ValueError, match="outside the log"):
@@ -521,18 +558,20 @@ def test_fma_step_bad_arguments() -> None:
         ro.flags.writeable = False
         call_compiled(inp, log, 0, bufs, ro)
     with pytest.raises(ValueError, match="buffer"):
-        call_compiled(inp, log, 0, [np.zeros(5), *bufs[1:]], command)
+        call_compiled(inp, log, 0, [np.zeros(5), bufs[3].base], command)  # a (5,) buffer where an (18,) one goes
     bad = dict(inp, x=np.zeros((2, 6)))
     with pytest.raises(TypeError, match="joint mode"):
         call_compiled(bad, log, 0, bufs, command)
-    bad = dict(inp, srcs=[(np.zeros((6, 5)), *inp["srcs"][0][1:]), inp["srcs"][1]])
-    with pytest.raises(TypeError, match="X"):
-        call_compiled(bad, log, 0, bufs, command)
-    sd, sx, xm, xp, ints, tm, eq = inp["scene"]
-    bad = dict(inp, scene=(sd, sx, xm, xp, np.array([0, 3, 8, 99, 1, 3, 2, 0, 1]), tm, eq))
+    with pytest.raises(TypeError, match="src0"):
+        _kernel.cell_fma_step(inp["scene"], log.blocks, (bufs[0].base, bufs[3].base), 0, 0.0, np.zeros(6),
+                              np.zeros(66), packed(inp["srcs"][1]), *inp["biases"], np.zeros(6), np.zeros(6),
+                              *inp["rw"], *inp["rm"], *inp["rc"], inp["share"], inp["com"], 2.0, 1.0, inp["tw"], None,
+                              True, True, True, 0, command)
+    sd, sx, xm, xp, ints, tm, eq, ident = inp["scene"]
+    bad = dict(inp, scene=(sd, sx, xm, xp, np.array([0, 3, 8, 99, 1, 3, 2, 0, 1]), tm, eq, ident))
     with pytest.raises(ValueError, match="sensordata"):
         call_compiled(bad, log, 0, bufs, command)
-    bad = dict(inp, scene=(sd, sx, xm, xp, ints.astype(np.int32), tm, eq))
+    bad = dict(inp, scene=(sd, sx, xm, xp, ints.astype(np.int32), tm, eq, ident))
     with pytest.raises(TypeError, match="iparams"):
         call_compiled(bad, log, 0, bufs, command)
     assert not np.any(log.wrench_S) and not any(np.any(b) for b in bufs)
@@ -584,24 +623,45 @@ def test_command_matches_numpy() -> None:
         _kernel.cell_command(parts, None, np.zeros(15))
 
 
+def test_beam_log_fields_are_views_of_one_block() -> None:
+    log = BeamLog(3)
+    log.f_mrf[1, 1, 2] = 5.0
+    log.reestimated[2] = True
+    assert log.rows[1, 13 + 6 + 2] == 5.0 and log.flags[2, 2]
+    twin = pickle.loads(pickle.dumps(log))
+    twin.time[0] = 9.0
+    assert twin.rows[0, 0] == 9.0 and log.time[0] == 0.0 and twin.f_mrf[1, 1, 2] == 5.0 and twin.reestimated[2]
+    assert twin.blocks[0] is twin.rows
+
+
 def test_log_result_matches_python() -> None:
     rng = np.random.default_rng(13)
     log = BeamLog(3)
     qdot = (rng.normal(size=7), rng.normal(size=7))
+    res = CellStepResult(q_cmd=qdot, qdot=qdot, solutions=(), method="distributed", divergence=Divergence(0.5, 0.25),
+                         twist_mismatch=1e-3, reestimated=True)
     err = rng.normal(size=6)
-    _kernel.cell_log_result(log.result_fields, 1, qdot, 0.5, 0.25, 1e-3, True, err, None)
+    _kernel.cell_log_result(log.blocks, 1, res, err, None)
     assert np.array_equal(log.qdot[1], np.array(qdot)) and np.array_equal(log.mrf_error[1], err)
     assert tuple(log.divergence[1]) == (0.5, 0.25) and log.twist_mismatch[1] == 1e-3 and log.reestimated[1]
     assert not np.any(log.arm_error) and not np.any(log.qdot[[0, 2]])
     errs = rng.normal(size=(2, 6))
-    _kernel.cell_log_result(log.result_fields, 2, qdot, math.nan, math.nan, math.nan, False, None, errs)
+    held = held_result(qdot)  # no divergence, NaN mismatch, not re-estimated
+    _kernel.cell_log_result(log.blocks, 2, held, None, errs)
     assert np.array_equal(log.arm_error[2], errs) and np.isnan(log.divergence[2]).all()
+    assert np.isnan(log.twist_mismatch[2]) and not log.reestimated[2] and not np.any(log.qdot[2])
+    record_result(log, 0, res, hold(pin.SE3.Identity()))  # the Python entry: a SharedMotion's error, the count
+    assert log.count == 1 and np.array_equal(log.qdot[0], log.qdot[1]) and not np.any(log.mrf_error[0])
     with pytest.raises(ValueError, match="outside the log"):
-        _kernel.cell_log_result(log.result_fields, 3, qdot, 0.0, 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 3, res, None, None)
+    bad = CellStepResult(q_cmd=qdot, qdot=(qdot[0], np.zeros(6)), solutions=(), method="distributed",
+                         divergence=None, twist_mismatch=0.0)
     with pytest.raises(TypeError):
-        _kernel.cell_log_result(log.result_fields, 0, (qdot[0], np.zeros(6)), 0.0, 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 0, bad, None, None)
+    with pytest.raises(AttributeError):
+        _kernel.cell_log_result(log.blocks, 0, object(), None, None)
     with pytest.raises(TypeError):
-        _kernel.cell_log_result(log.result_fields, 0, qdot, "a", 0.0, 0.0, False, None, None)
+        _kernel.cell_log_result(log.blocks, 0, res, np.zeros(5), None)
 
 
 def test_plant_wrappers_raise_plant_errors() -> None:
@@ -622,31 +682,39 @@ def test_plant_wrappers_raise_plant_errors() -> None:
 
 
 def test_force_source_batch_methods() -> None:
-    """batch_buffers are the source's own arrays; commit_batch completes the state as set_wrench would."""
+    """batch_inputs packs the source's constants; the state array is the one every method keeps its state in."""
     loop = make(BeamCellLoop)
     arms = loop.arms
     fa = ForceSource.from_tool_load(loop.scene.sensors[0].tool, 0.01, sensor=f"{PREFIXES[0]}ft_sensor")
-    fb = ForceSource.from_tool_load(loop.scene.sensors[0].tool, 0.01, sensor=f"{PREFIXES[0]}ft_sensor")
-    reading, contact, desired = fa.batch_buffers()
+    c = fa.batch_inputs(arms[0])
+    X, XG, g = c[:36].reshape(6, 6), c[36:54].reshape(6, 3), c[54:57]
+    assert c.shape == (CONSTS_SIZE,) and fa.batch_buffers().shape == (BATCH_SIZE,)
+    assert np.array_equal(c[57:63], fa.gains) and np.array_equal(g, fa.gravity) and c[63] == 1.0
+    assert np.array_equal(X, fa._wrench_maps(arms[0])[0]) and np.array_equal(XG, fa._wrench_maps(arms[0])[2])
+    assert tuple(c[64:67]) == (arms[0].update_count, arms[0].definition_version, 0)
+    fa.set_gains(0.5)
+    fa.disable()
+    c = fa.batch_inputs(arms[0])  # refreshed: new gains, switched off
+    assert np.all(c[57:63] == 0.5) and c[63] == 0.0
+    fa.gravity = np.array([0.0, 0.0, -9.8])
+    fa.enable()
+    assert fa.batch_inputs(arms[0])[56] == -9.8
+    block = fa.batch_buffers()
     w = np.array([1.0, -2.0, 30.0, 0.1, 0.2, -0.3])
-    X, XG, g, gains, enabled = fa.batch_inputs(arms[0])
-    assert enabled and np.array_equal(gains, fa.gains) and np.array_equal(g, fa.gravity)
-    reading[:] = w
-    contact[:] = X @ w - XG @ (g @ arms[0].world_R_wrist)
-    desired[:] = 0.5
-    ForceSource.commit_batch((fa,), (arms[0],), 1.0, 1)
-    fb.set_wrench(w, 1.0)
-    fb.set_desired(np.full(6, 0.5))
-    np.testing.assert_allclose(fa.contact_wrench(arms[0]), fb.contact_wrench(arms[0]), rtol=1e-13, atol=1e-12)
-    assert np.array_equal(fa.reading, fb.reading) and np.array_equal(fa.desired, fb.desired)
-    assert fa.contribution(arms[0], 1.0).status == fb.contribution(arms[0], 1.0).status == "ok"
-    ForceSource.commit_batch((fa,), (arms[0],), 1.1, 0)  # a dropped reading
-    assert fa.bad_samples == 1 and fa.contribution(arms[0], 1.1).status == "bad_sample"
-    with pytest.raises(InvalidParameterError):
-        ForceSource.commit_batch((fa,), (arms[1],), 1.2, 1)  # batch_inputs was for arms[0]
-    desired_before = fa.batch_buffers()[2]
+    assert fa.set_wrench(w, 1.0) and np.array_equal(block[:6], w) and fa.reading is not None
     fa.set_desired(np.arange(6.0))
-    assert fa.batch_buffers()[2] is desired_before and np.array_equal(fa.desired, np.arange(6.0))
+    assert fa.batch_buffers() is block and np.array_equal(block[12:18], np.arange(6.0))
+    assert np.array_equal(fa.contact_wrench(arms[0]), block[6:12])
+    assert not fa.set_wrench(np.full(6, np.nan), 1.1) and fa.bad_samples == 1
+    assert fa.contribution(arms[0], 1.1).status == "bad_sample"
+    fa.bad_samples = 0
+    assert fa.bad_samples == 0
+    with pytest.raises(InvalidParameterError):
+        fa.bad_samples = -1
+    twin = copy.deepcopy(fa)  # a copy keeps its state in its own array, views included
+    twin.set_desired(np.ones(6))
+    assert np.array_equal(twin.batch_buffers()[12:18], np.ones(6)) and np.array_equal(fa.desired, np.arange(6.0))
+    assert np.array_equal(twin.reading, fa.reading)
 
 
 def test_fma_split_constants() -> None:

@@ -12,14 +12,17 @@
  *       (qprate.sim.plant.Plant.command_joined).
  *   cell_fma_step(scene, log, bufs, k, t, xdot, src0, src1, bias0, bias1, noise0, noise1,
  *                 R_wrist0, R_wrist1, R_mrf0, R_mrf1, crf_R_world0, crf_R_world1, share_map,
- *                 mrf_com, mass, load_scale, task_wrench, split, flags, command) -> int
- *       (argument 0..25; the loop's BeamCellLoop._measure_and_sum documents each)
+ *                 mrf_com, mass, load_scale, task_wrench, split, joint, per_arm, fma, given,
+ *                 command) -> int
+ *       (qprate.multiarm.cell_step.CellMeasurement.run documents the arguments)
  *       both F/T readings, both force sources' contact wrench and FMA correction, the load
  *       balancing, the FMA split, the rotation into CRF axes, the summing with the shared
  *       twist, and the measurement fields of the log row (docs/architecture.md, "Several arms";
  *       the oracle is tests/test_cell_native.py).
- *   cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors)
- *       the controller-side fields of the log row.
+ *   cell_log_result(log, k, result, error, errors)
+ *       the controller-side fields of the log row from a CellStepResult (its qdot, divergence,
+ *       twist_mismatch, reestimated) and the command's pose error(s) (None: not written);
+ *       log = (BeamLog.rows, BeamLog.flags).
  *
  * Every input array is read in place (float64, native byte order, aligned, any strides);
  * outputs must be writable, aligned, C-contiguous float64 (bool for the log's flags). Wrong
@@ -206,24 +209,24 @@ static inline double dot3_rot(const double *r, const double *u) { /* a row of a 
 typedef struct {
     double x[36], xg[18], g[3], gains[6];
     int enabled;
+    double key[3]; /* the arm's update count and MRF definition, the tool's version */
 } Source;
 
+/* ForceSource.batch_buffers: reading [0:6], contact [6:12], F_DES [12:18], then these (qprate/sources/force.py) */
+enum { S_READINGS = 18, S_T_READING, S_HAS_READING, S_BAD, S_BAD_SAMPLES, S_KEY, S_SIZE = 27 };
+#define CONSTS_SIZE 67
+
+/* A force source's packed constants (ForceSource.batch_inputs): X (6, 6) row-major, X G (6, 3) row-major,
+ * gravity (3,), gains (6,), enabled (1 or 0), the key of the contact wrench (3). */
 static int read_source(PyObject *o, Source *s, const char *name) {
-    if (tuple_of(o, 5, name) != 0) return -1;
     In2 v;
-    if (in_array(PyTuple_GET_ITEM(o, 0), 6, 6, &v, "X (MRF_T_S wrench action)") != 0) return -1;
-    for (int i = 0; i < 6; i++)
-        for (int j = 0; j < 6; j++) s->x[6 * i + j] = at2(&v, i, j);
-    if (in_array(PyTuple_GET_ITEM(o, 1), 6, 3, &v, "X G") != 0) return -1;
-    for (int i = 0; i < 6; i++)
-        for (int j = 0; j < 3; j++) s->xg[3 * i + j] = at2(&v, i, j);
-    if (in_array(PyTuple_GET_ITEM(o, 2), 3, 0, &v, "gravity") != 0) return -1;
-    for (int i = 0; i < 3; i++) s->g[i] = at1(&v, i);
-    if (in_array(PyTuple_GET_ITEM(o, 3), 6, 0, &v, "gains") != 0) return -1;
-    for (int i = 0; i < 6; i++) s->gains[i] = at1(&v, i);
-    int e = PyObject_IsTrue(PyTuple_GET_ITEM(o, 4));
-    if (e < 0) return -1;
-    s->enabled = e;
+    if (in_array(o, CONSTS_SIZE, 0, &v, name) != 0) return -1;
+    for (int i = 0; i < 3; i++) s->key[i] = at1(&v, 64 + i);
+    for (int i = 0; i < 36; i++) s->x[i] = at1(&v, i);
+    for (int i = 0; i < 18; i++) s->xg[i] = at1(&v, 36 + i);
+    for (int i = 0; i < 3; i++) s->g[i] = at1(&v, 54 + i);
+    for (int i = 0; i < 6; i++) s->gains[i] = at1(&v, 57 + i);
+    s->enabled = at1(&v, 63) != 0.0;
     return 0;
 }
 
@@ -246,21 +249,44 @@ static int all_finite6(const double *v) {
 #define CR_BAD_TWIST (-1)
 #define CR_NOISY (-2) /* a sensor has noise and its reading was not given: nothing written */
 
+/* columns of BeamLog.rows (qprate.multiarm.beam_log.COLUMNS) and of BeamLog.flags */
 enum {
-    L_TIME = 0, L_WRENCH, L_FMRF, L_FDES, L_FWORLD, L_INTERNAL, L_SQUEEZE, L_BEAMPOS, L_LOADSCALE, L_JOINT, L_WELDED,
-    N_LOG
+    C_TIME = 0, C_WRENCH = 1, C_FMRF = 13, C_FDES = 25, C_FWORLD = 37, C_INTERNAL = 43, C_SQUEEZE = 46,
+    C_BEAMPOS = 47, C_LOADSCALE = 50, C_QDOT = 51, C_DIV = 65, C_MISMATCH = 67, C_MRF_ERROR = 68, C_ARM_ERROR = 74,
+    LOG_WIDTH = 86
 };
+enum { B_JOINT = 0, B_WELDED, B_REESTIMATED, N_FLAGS };
+
+/* Row k of a log given as (rows (N, LOG_WIDTH) float64, flags (N, N_FLAGS) bool), both C-contiguous. */
+static int log_row(PyObject *log, Py_ssize_t k, double **row, npy_bool **frow) {
+    if (tuple_of(log, 2, "log") != 0) return -1;
+    static const npy_intp rdims[2] = {-1, LOG_WIDTH}, fdims[2] = {-1, N_FLAGS};
+    npy_intp n, nf;
+    char *r = out_array(PyTuple_GET_ITEM(log, 0), NPY_DOUBLE, 2, rdims, &n, "log rows");
+    if (r == NULL) return -1;
+    char *f = out_array(PyTuple_GET_ITEM(log, 1), NPY_BOOL, 2, fdims, &nf, "log flags");
+    if (f == NULL) return -1;
+    if (k < 0 || k >= n || k >= nf) {
+        PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)n);
+        return -1;
+    }
+    *row = (double *)r + LOG_WIDTH * k;
+    *frow = (npy_bool *)f + N_FLAGS * k;
+    return 0;
+}
 
 static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
-    if (nargs != 26) {
-        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 26 arguments (see qprate/_native/cell_fma.c)");
+    if (nargs != 29) {
+        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 29 arguments (see qprate/_native/cell_fma.c)");
         return NULL;
     }
-    /* scene: (sensordata, site_xmat, xmat, xpos, iparams (9,) int64, tool_mass (2,), eq_active (neq,) bool);
-     * iparams: force and torque addresses of sensor 0 and 1, their sites, the beam body, the two welds */
+    /* scene: (sensordata, site_xmat, xmat, xpos, iparams (9,) int64, tool_mass (2,), eq_active (neq,) bool,
+     * identity): iparams: force and torque addresses of sensor 0 and 1, their sites, the beam body, the two
+     * welds; identity: the object that stands for a CRF with World's axes (qprate._arm_kinematics.IDENTITY3) */
     PyObject *scene = args[0];
-    if (tuple_of(scene, 7, "scene") != 0) return NULL;
+    if (tuple_of(scene, 8, "scene") != 0) return NULL;
+    PyObject *identity = PyTuple_GET_ITEM(scene, 7);
     In2 sd, sxm, bxm, bxp, tmass;
     Py_ssize_t nsd;
     if (in_vector_any(PyTuple_GET_ITEM(scene, 0), &sd, &nsd, "sensordata") != 0) return NULL;
@@ -311,48 +337,35 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     }
     const npy_bool *eq_active = (const npy_bool *)PyArray_DATA((PyArrayObject *)o);
 
-    /* log: the row fields (N leading rows) */
-    PyObject *log = args[1];
-    if (tuple_of(log, N_LOG, "log") != 0) return NULL;
+    /* log: (rows (N, LOG_WIDTH) float64, flags (N, 3) bool) of qprate.multiarm.beam_log.BeamLog */
     Py_ssize_t k = PyLong_AsSsize_t(args[3]);
     if (k == -1 && PyErr_Occurred()) return NULL;
-    static const int ndims[N_LOG] = {1, 3, 3, 3, 3, 2, 1, 2, 1, 1, 1};
-    static const npy_intp tails[N_LOG][3] = {{-1}, {-1, 2, 6}, {-1, 2, 6}, {-1, 2, 6}, {-1, 2, 3}, {-1, 3},
-                                             {-1}, {-1, 3}, {-1}, {-1}, {-1}};
-    static const char *lnames[N_LOG] = {"log time", "log wrench_S", "log f_mrf", "log f_des", "log force_world",
-                                        "log internal", "log squeeze", "log beam_pos", "log load_scale",
-                                        "log joint", "log welded"};
-    char *lp[N_LOG];
-    for (int f = 0; f < N_LOG; f++) {
-        npy_intp lead;
-        lp[f] = out_array(PyTuple_GET_ITEM(log, f), f >= L_JOINT ? NPY_BOOL : NPY_DOUBLE, ndims[f], tails[f], &lead,
-                          lnames[f]);
-        if (lp[f] == NULL) return NULL;
-        if (k < 0 || k >= lead) {
-            PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)lead);
-            return NULL;
-        }
-    }
-    double *w_s = (double *)lp[L_WRENCH] + 12 * k, *f_mrf = (double *)lp[L_FMRF] + 12 * k;
-    double *f_des = (double *)lp[L_FDES] + 12 * k;
+    double *row;
+    npy_bool *frow;
+    if (log_row(args[1], k, &row, &frow) != 0) return NULL;
+    double *w_s = row + C_WRENCH, *f_mrf = row + C_FMRF, *f_des = row + C_FDES;
 
-    /* the force sources' own buffers: (reading0, contact0, desired0, reading1, contact1, desired1) */
+    /* the force sources' own state arrays (ForceSource.batch_buffers) */
     PyObject *bufs = args[2];
-    if (tuple_of(bufs, 6, "bufs") != 0) return NULL;
-    double *reading[2], *contact[2], *desired[2];
-    static const npy_intp six[1] = {6};
+    if (tuple_of(bufs, 2, "bufs") != 0) return NULL;
+    double *reading[2], *contact[2], *desired[2], *state[2];
+    static const npy_intp nstate[1] = {S_SIZE};
     for (int i = 0; i < 2; i++) {
-        reading[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i), NPY_DOUBLE, 1, six, NULL, "reading buffer");
-        contact[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i + 1), NPY_DOUBLE, 1, six, NULL,
-                                         "contact buffer");
-        desired[i] = (double *)out_array(PyTuple_GET_ITEM(bufs, 3 * i + 2), NPY_DOUBLE, 1, six, NULL,
-                                         "desired buffer");
-        if (reading[i] == NULL || contact[i] == NULL || desired[i] == NULL) return NULL;
+        reading[i] = state[i] =
+            (double *)out_array(PyTuple_GET_ITEM(bufs, i), NPY_DOUBLE, 1, nstate, NULL, "force source buffer");
+        if (reading[i] == NULL) return NULL;
+        contact[i] = reading[i] + 6;
+        desired[i] = reading[i] + 12;
     }
     double t;
     if (as_double(args[4], &t, "t") != 0) return NULL;
-    long flags = PyLong_AsLong(args[24]);
+    long flags = PyLong_AsLong(args[27]);
     if (flags == -1 && PyErr_Occurred()) return NULL;
+    for (int f = 0; f < 3; f++) {
+        int b = PyObject_IsTrue(args[24 + f]);
+        if (b < 0) return NULL;
+        if (b) flags |= (f == 0 ? CF_JOINT : f == 1 ? CF_PER_ARM : CF_FMA);
+    }
     int joint = (flags & CF_JOINT) != 0;
 
     /* the shared command: (6,) in joint mode, (2, 6) in separate mode */
@@ -384,7 +397,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         load3x3(&v, rw[i]);
         if (in_array(args[14 + i], 3, 3, &v, "World_R_MRF") != 0) return NULL;
         load3x3(&v, rm[i]);
-        has_crf[i] = args[16 + i] != Py_None;
+        has_crf[i] = args[16 + i] != Py_None && args[16 + i] != identity;
         if (has_crf[i]) {
             if (in_array(args[16 + i], 3, 3, &v, "CRF_R_World") != 0) return NULL;
             load3x3(&v, rc[i]);
@@ -403,23 +416,46 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     if (in_array(args[19], 3, 0, &com, "mrf_com") != 0) return NULL;
     double mass, load_scale;
     if (as_double(args[20], &mass, "mass") != 0 || as_double(args[21], &load_scale, "load_scale") != 0) return NULL;
-    if (in_array(args[22], 6, 0, &tw, "task_wrench") != 0) return NULL;
-    /* split: None or (beta (6,), max_linear, max_angular, capped) */
-    int has_split = args[23] != Py_None;
+    double twv[6];
+    if (get_in(args[22], 6, 0, &tw) == 0) {
+        for (int j = 0; j < 6; j++) twv[j] = at1(&tw, j);
+    } else { /* anything numpy can add to a (6,) wrench: converted (a new array, outside the usual path) */
+        PyArrayObject *c = (PyArrayObject *)PyArray_FROMANY(args[22], NPY_DOUBLE, 0, 1, NPY_ARRAY_CARRAY_RO);
+        if (c == NULL) return NULL;
+        npy_intp sz = PyArray_SIZE(c);
+        if (sz != 1 && sz != 6) {
+            Py_DECREF(c);
+            PyErr_SetString(PyExc_ValueError, "task_wrench must be 6 numbers (or one)");
+            return NULL;
+        }
+        const double *cd = (const double *)PyArray_DATA(c);
+        for (int j = 0; j < 6; j++) twv[j] = cd[sz == 6 ? j : 0];
+        Py_DECREF(c);
+    }
+    /* split: None, or an FmaSplit (its constants: (beta (6,), max_linear, max_angular, capped)), used in
+     * joint mode with per-arm FMA on */
+    int has_split = args[23] != Py_None && joint && (flags & CF_PER_ARM) && (flags & CF_FMA);
     double beta[6] = {0}, max_lin = 0.0, max_ang = 0.0;
     int capped = 0;
     if (has_split) {
-        if (tuple_of(args[23], 4, "split") != 0) return NULL;
-        if (in_array(PyTuple_GET_ITEM(args[23], 0), 6, 0, &v, "split differential") != 0) return NULL;
-        for (int j = 0; j < 6; j++) beta[j] = at1(&v, j);
-        if (as_double(PyTuple_GET_ITEM(args[23], 1), &max_lin, "max_linear") != 0 ||
-            as_double(PyTuple_GET_ITEM(args[23], 2), &max_ang, "max_angular") != 0)
-            return NULL;
-        capped = PyObject_IsTrue(PyTuple_GET_ITEM(args[23], 3));
-        if (capped < 0) return NULL;
+        PyObject *cons = PyObject_GetAttrString(args[23], "constants");
+        if (cons == NULL) return NULL;
+        int bad = tuple_of(cons, 4, "split.constants") != 0 ||
+                  in_array(PyTuple_GET_ITEM(cons, 0), 6, 0, &v, "split differential") != 0;
+        if (!bad) {
+            for (int j = 0; j < 6; j++) beta[j] = at1(&v, j);
+            bad = as_double(PyTuple_GET_ITEM(cons, 1), &max_lin, "max_linear") != 0 ||
+                  as_double(PyTuple_GET_ITEM(cons, 2), &max_ang, "max_angular") != 0;
+        }
+        if (!bad) {
+            capped = PyObject_IsTrue(PyTuple_GET_ITEM(cons, 3));
+            bad = capped < 0;
+        }
+        Py_DECREF(cons);
+        if (bad) return NULL;
     }
     static const npy_intp two6[2] = {2, 6};
-    double *cmd = (double *)out_array(args[25], NPY_DOUBLE, 2, two6, NULL, "command");
+    double *cmd = (double *)out_array(args[28], NPY_DOUBLE, 2, two6, NULL, "command");
     if (cmd == NULL) return NULL;
 
     /* --- 0. the command is checked before anything is written (check_twists) */
@@ -453,6 +489,19 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
             c[a] = dot6(xa, r) - dot3_xg(ga, gw);
             f_mrf[6 * i + a] = -c[a]; /* F_MRF,i: the tool's wrench on the environment */
         }
+        /* the rest of set_wrench's state, and the key of the kept contact wrench (ForceSource._last_contact) */
+        double *st = state[i];
+        if (ret & (i == 0 ? CR_ACCEPTED0 : CR_ACCEPTED1)) {
+            st[S_READINGS] += 1.0;
+            st[S_T_READING] = t;
+            st[S_HAS_READING] = 1.0;
+            st[S_BAD] = 0.0;
+        } else {
+            st[S_BAD_SAMPLES] += 1.0;
+            st[S_BAD] = 1.0;
+        }
+        st[S_KEY] = st[S_READINGS];
+        for (int j = 0; j < 3; j++) st[S_KEY + 1 + j] = s->key[j];
     }
 
     /* --- 3. load balancing: F_p = load_scale (weight_wrench) + task, F_DES,i = map_i F_p (joint mode) */
@@ -468,7 +517,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         double fp[6] = {-fx, -fy, -fz, -(cy * fz - cz * fy), -(cz * fx - cx * fz), -(cx * fy - cy * fx)};
         for (int j = 0; j < 6; j++) {
             fp[j] *= load_scale;
-            fp[j] += at1(&tw, j);
+            fp[j] += twv[j];
         }
         for (int i = 0; i < 2; i++)
             for (int a = 0; a < 6; a++) {
@@ -513,7 +562,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
                 }
         }
     }
-    int split = has_split && joint && (flags & CF_PER_ARM) && fma;
+    int split = has_split;
     if (split) { /* qprate.multiarm.fma_split.FmaSplit.combine, then every arm's part into CRF axes */
         double common[6], out[12];
         for (int j = 0; j < 6; j++) {
@@ -556,8 +605,8 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         for (int j = 0; j < 12; j++) cmd[j] = xs[j] + corr[j];
     }
 
-    /* --- 6. the measurement fields of the log row (qprate.multiarm.beam_log.record_step) */
-    ((double *)lp[L_TIME])[k] = t;
+    /* --- 6. the measurement fields of the log row (qprate.multiarm.beam_log; the Python step's record_step) */
+    row[C_TIME] = t;
     double fw[2][3];
     for (int i = 0; i < 2; i++) {
         double r[9];
@@ -568,7 +617,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         fw[i][0] = m * 0.0 - (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]);
         fw[i][1] = m * 0.0 - (r[3] * f[0] + r[4] * f[1] + r[5] * f[2]);
         fw[i][2] = m * -9.81 - (r[6] * f[0] + r[7] * f[1] + r[8] * f[2]);
-        memcpy((double *)lp[L_FWORLD] + 6 * k + 3 * i, fw[i], 3 * sizeof(double));
+        memcpy(row + C_FWORLD + 3 * i, fw[i], 3 * sizeof(double));
     }
     double b[9];
     load3x3(&(In2){bxm.base + ip[6] * bxm.s0, 3 * bxm.s1, bxm.s1}, b);
@@ -578,85 +627,94 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     double f2x = fw[1][0] * b[0] + fw[1][1] * b[3] + fw[1][2] * b[6];
     double f2y = fw[1][0] * b[1] + fw[1][1] * b[4] + fw[1][2] * b[7];
     double f2z = fw[1][0] * b[2] + fw[1][1] * b[5] + fw[1][2] * b[8];
-    double *in = (double *)lp[L_INTERNAL] + 3 * k;
-    in[0] = 0.5 * (f1x - f2x);
-    in[1] = 0.5 * (f1y - f2y);
-    in[2] = 0.5 * (f1z - f2z);
-    ((double *)lp[L_SQUEEZE])[k] = 0.5 * (f2x - f1x);
-    double *bp = (double *)lp[L_BEAMPOS] + 3 * k;
-    for (int j = 0; j < 3; j++) bp[j] = at2(&bxp, ip[6], j);
-    ((double *)lp[L_LOADSCALE])[k] = load_scale;
-    ((npy_bool *)lp[L_JOINT])[k] = (npy_bool)joint;
-    ((npy_bool *)lp[L_WELDED])[k] = (npy_bool)(eq_active[ip[7]] && eq_active[ip[8]]);
+    row[C_INTERNAL] = 0.5 * (f1x - f2x);
+    row[C_INTERNAL + 1] = 0.5 * (f1y - f2y);
+    row[C_INTERNAL + 2] = 0.5 * (f1z - f2z);
+    row[C_SQUEEZE] = 0.5 * (f2x - f1x);
+    for (int j = 0; j < 3; j++) row[C_BEAMPOS + j] = at2(&bxp, ip[6], j);
+    row[C_LOADSCALE] = load_scale;
+    frow[B_JOINT] = (npy_bool)joint;
+    frow[B_WELDED] = (npy_bool)(eq_active[ip[7]] && eq_active[ip[8]]);
     return PyLong_FromLong(ret);
 }
 
 /* ------------------------------------------------------------------ cell_log_result */
 
-enum { R_QDOT = 0, R_DIV, R_MISMATCH, R_REEST, R_MRF_ERROR, R_ARM_ERROR, N_RES };
+static PyObject *s_qdot, *s_divergence, *s_position, *s_angle, *s_twist_mismatch, *s_reestimated;
+
+static int intern_names(void) {
+    if (s_qdot != NULL) return 0;
+    s_qdot = PyUnicode_InternFromString("qdot");
+    s_divergence = PyUnicode_InternFromString("divergence");
+    s_position = PyUnicode_InternFromString("position");
+    s_angle = PyUnicode_InternFromString("angle");
+    s_twist_mismatch = PyUnicode_InternFromString("twist_mismatch");
+    s_reestimated = PyUnicode_InternFromString("reestimated");
+    return (s_qdot && s_divergence && s_position && s_angle && s_twist_mismatch && s_reestimated) ? 0 : -1;
+}
+
+/* A float attribute of o (a new reference is read and released). */
+static int float_attr(PyObject *o, PyObject *name, double *x) {
+    PyObject *v = PyObject_GetAttr(o, name);
+    if (v == NULL) return -1;
+    int r = as_double(v, x, PyUnicode_AsUTF8(name));
+    Py_DECREF(v);
+    return r;
+}
 
 static PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError,
-                        "cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors) "
-                        "takes 9 arguments");
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "cell_log_result(log, k, result, error, errors) takes 5 arguments");
         return NULL;
     }
-    PyObject *log = args[0];
-    if (tuple_of(log, N_RES, "log") != 0) return NULL;
+    if (intern_names() != 0) return NULL;
     Py_ssize_t k = PyLong_AsSsize_t(args[1]);
     if (k == -1 && PyErr_Occurred()) return NULL;
-    PyObject *qd = args[2];
-    if (tuple_of(qd, 2, "qdot") != 0) return NULL;
-    In2 q0, q1;
-    if (in_array(PyTuple_GET_ITEM(qd, 0), 7, 0, &q0, "qdot[0]") != 0 ||
-        in_array(PyTuple_GET_ITEM(qd, 1), 7, 0, &q1, "qdot[1]") != 0)
-        return NULL;
-    double pos, ang, tm;
-    if (as_double(args[3], &pos, "position") != 0 || as_double(args[4], &ang, "angle") != 0 ||
-        as_double(args[5], &tm, "twist_mismatch") != 0)
-        return NULL;
-    int re = PyObject_IsTrue(args[6]);
+    double *row;
+    npy_bool *frow;
+    if (log_row(args[0], k, &row, &frow) != 0) return NULL;
+    PyObject *res = args[2];
+    /* result.qdot: two (7,) rates; divergence: None or (position, angle); twist_mismatch; reestimated */
+    double q[14], pos = NAN, ang = NAN, tm;
+    PyObject *qd = PyObject_GetAttr(res, s_qdot);
+    if (qd == NULL) return NULL;
+    PyObject *seq = PySequence_Fast(qd, "result.qdot must be a sequence of two rate vectors");
+    Py_DECREF(qd);
+    if (seq == NULL) return NULL;
+    int bad = PySequence_Fast_GET_SIZE(seq) != 2;
+    if (bad) PyErr_SetString(PyExc_TypeError, "result.qdot must hold two rate vectors");
+    for (int i = 0; i < 2 && !bad; i++) {
+        In2 v;
+        bad = in_array(PySequence_Fast_GET_ITEM(seq, i), 7, 0, &v, "result.qdot[i]") != 0;
+        for (int j = 0; j < 7 && !bad; j++) q[7 * i + j] = at1(&v, j);
+    }
+    Py_DECREF(seq);
+    if (bad) return NULL;
+    PyObject *div = PyObject_GetAttr(res, s_divergence);
+    if (div == NULL) return NULL;
+    bad = div != Py_None && (float_attr(div, s_position, &pos) != 0 || float_attr(div, s_angle, &ang) != 0);
+    Py_DECREF(div);
+    if (bad || float_attr(res, s_twist_mismatch, &tm) != 0) return NULL;
+    PyObject *ro = PyObject_GetAttr(res, s_reestimated);
+    if (ro == NULL) return NULL;
+    int re = PyObject_IsTrue(ro);
+    Py_DECREF(ro);
     if (re < 0) return NULL;
-    static const int ndims[N_RES] = {3, 2, 1, 1, 2, 3};
-    static const npy_intp tails[N_RES][3] = {{-1, 2, 7}, {-1, 2}, {-1}, {-1}, {-1, 6}, {-1, 2, 6}};
-    static const char *names[N_RES] = {"log qdot", "log divergence", "log twist_mismatch", "log reestimated",
-                                       "log mrf_error", "log arm_error"};
-    char *lp[N_RES];
-    for (int f = 0; f < N_RES; f++) {
-        npy_intp lead;
-        lp[f] = out_array(PyTuple_GET_ITEM(log, f), f == R_REEST ? NPY_BOOL : NPY_DOUBLE, ndims[f], tails[f], &lead,
-                          names[f]);
-        if (lp[f] == NULL) return NULL;
-        if (k < 0 || k >= lead) {
-            PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)lead);
-            return NULL;
-        }
-    }
     In2 e, es;
-    int has_e = args[7] != Py_None, has_es = args[8] != Py_None;
-    if (has_e && in_array(args[7], 6, 0, &e, "error") != 0) return NULL;
-    if (has_es && in_array(args[8], 2, 6, &es, "errors") != 0) return NULL;
-    double *q = (double *)lp[R_QDOT] + 14 * k;
-    for (int j = 0; j < 7; j++) {
-        q[j] = at1(&q0, j);
-        q[7 + j] = at1(&q1, j);
-    }
-    double *d = (double *)lp[R_DIV] + 2 * k;
-    d[0] = pos;
-    d[1] = ang;
-    ((double *)lp[R_MISMATCH])[k] = tm;
-    ((npy_bool *)lp[R_REEST])[k] = (npy_bool)re;
-    if (has_e) {
-        double *m = (double *)lp[R_MRF_ERROR] + 6 * k;
-        for (int j = 0; j < 6; j++) m[j] = at1(&e, j);
-    }
-    if (has_es) {
-        double *m = (double *)lp[R_ARM_ERROR] + 12 * k;
+    int has_e = args[3] != Py_None, has_es = args[4] != Py_None;
+    if (has_e && in_array(args[3], 6, 0, &e, "error") != 0) return NULL;
+    if (has_es && in_array(args[4], 2, 6, &es, "errors") != 0) return NULL;
+    memcpy(row + C_QDOT, q, sizeof q);
+    row[C_DIV] = pos;
+    row[C_DIV + 1] = ang;
+    row[C_MISMATCH] = tm;
+    frow[B_REESTIMATED] = (npy_bool)re;
+    if (has_e)
+        for (int j = 0; j < 6; j++) row[C_MRF_ERROR + j] = at1(&e, j);
+    if (has_es)
         for (int i = 0; i < 2; i++)
-            for (int j = 0; j < 6; j++) m[6 * i + j] = at2(&es, i, j);
-    }
+            for (int j = 0; j < 6; j++) row[C_ARM_ERROR + 6 * i + j] = at2(&es, i, j);
     Py_RETURN_NONE;
 }
 
@@ -668,6 +726,6 @@ PyMethodDef qprate_cell_methods[] = {
     {"cell_fma_step", (PyCFunction)(void (*)(void))cell_fma_step, METH_FASTCALL,
      "cell_fma_step(...) -> int: the beam cell's F/T, FMA, load balancing and summing of one step."},
     {"cell_log_result", (PyCFunction)(void (*)(void))cell_log_result, METH_FASTCALL,
-     "cell_log_result(log, k, qdot, position, angle, twist_mismatch, reestimated, error, errors)."},
+     "cell_log_result(log, k, result, error, errors): the controller-side fields of a log row."},
     {NULL, NULL, 0, NULL},
 };
