@@ -97,6 +97,13 @@ class Arm(UpdatedKinematics):
         locked_configuration: full-model configuration (``(model.nq,)``) used for locked
             joints (default ``pinocchio.neutral``).
 
+    Kinematics: an update (:meth:`update`, :meth:`update_trusted`) computes the joints' placements
+    and Jacobians (``pinocchio.computeJointJacobians``) and the frame placements of the Wrist, of a
+    frame-attached CRF and of a Base moved by a joint (a Base on the universe is placed once, at
+    construction); any other frame is placed from the joint placements when it is read
+    (:meth:`frame_pose`, :meth:`jacobian` with ``frame``). So ``data.oMf`` holds those frames of
+    the last update, and the frame of any other name only once it was asked for.
+
     Attributes:
         nq: configuration size (``nv`` plus one per continuous joint).
         nv: tangent size: the number of joints.
@@ -489,7 +496,7 @@ class Arm(UpdatedKinematics):
         return self._q.copy()
 
     def frame_pose(self, name: str) -> pin.SE3:
-        """``World_T_frame`` at the last updated configuration (placed on request, ``docs/architecture.md``)."""
+        """``World_T_frame`` at the last updated configuration (placed on request, see the class doc)."""
         self.require_updated()
         return pin.updateFramePlacement(self.model, self.data, self.frame_id(name)).copy()
 
