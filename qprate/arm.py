@@ -41,6 +41,11 @@ from ._checks import (
 )
 from .errors import FrameError, InputShapeError, JointLimitError, KinematicsNotUpdatedError, ModelLoadError
 
+try:  # the compiled per-step helpers (qprate/_native/motion.c); Pinocchio's own calls without them
+    from ._native import _kernel as _K
+except ImportError:  # pragma: no cover - only without a compiled build
+    _K = None
+
 __all__ = ["Arm", "Coords", "TwistTask", "as_se3", "load_model"]
 
 Coords = Literal["world", "base", "wrist", "crf", "mrf"]
@@ -218,6 +223,12 @@ class Arm(UpdatedKinematics):
         # frame is placed when it is asked for (frame_pose), from the joint placements of the last update.
         self._base_moves = self.model.frames[self._base_id].parentJoint != 0
         pin.updateFramePlacement(self.model, self.data, self._base_id)
+        # the Wrist's placement in place: its joint's placement (live views), its fixed placement on that joint
+        wrist_frame_ = self.model.frames[self._wrist_id]
+        joint, placed = self.data.oMi[wrist_frame_.parentJoint], self.data.oMf[self._wrist_id]
+        fixed = wrist_frame_.placement
+        self._wrist_place = (joint.rotation, joint.translation, read_only(np.array(fixed.rotation)),
+                             read_only(np.array(fixed.translation)), placed.rotation, placed.translation)
         self._init_derived()
 
     def _setup_coordinates(self) -> None:
@@ -452,14 +463,18 @@ class Arm(UpdatedKinematics):
         """
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacement(model, data, self._wrist_id)  # _place_frames, inline on this hot path
-        if self._base_moves:
-            pin.updateFramePlacement(model, data, self._base_id)
         mine = self._q
-        if mine is None or mine is q or mine.shape != q.shape:
+        if mine is None or mine is q or mine.shape != q.shape or _K is None or type(q) is not np.ndarray:
+            self._place_frames()
             self._q = q.copy()
-        else:
-            mine[:] = q
+        else:  # _place_frames and mine[:] = q in one compiled call (Pinocchio's product, the same floats)
+            try:
+                _K.place_frame(*self._wrist_place, q, mine)
+            except TypeError:  # not a native float64 array: Pinocchio and NumPy convert it
+                pin.updateFramePlacement(model, data, self._wrist_id)
+                mine[:] = q
+            if self._base_moves:
+                pin.updateFramePlacement(model, data, self._base_id)
         if self._crf_frame_id is not None:
             self._refresh_crf()
         self._updates += 1  # UpdatedKinematics._updated, inline on this hot path
