@@ -22,6 +22,11 @@ from ._checks import as_vector
 if TYPE_CHECKING:
     from .arm import Coords
 
+try:  # the compiled per-step helpers (qprate/_native/motion.c); Pinocchio's own calls without them
+    from ._native import _kernel as _K
+except ImportError:  # pragma: no cover - only without a compiled build
+    _K = None
+
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -63,12 +68,26 @@ class UpdatedKinematics:
     model: pin.Model
     data: pin.Data
     _wrist_id: int
+    _base_id: int
     _q: np.ndarray | None
     _wrist_R_mrf: np.ndarray
     _mrf_offset: np.ndarray
 
     def _init_derived(self) -> None:
-        """Live views of the wrist pose in ``data`` (refreshed in place by every update), no derived values yet."""
+        """Live views of the wrist pose in ``data`` (refreshed in place by every update), no derived values yet.
+
+        Frame placements: an update computes those of the Wrist (:meth:`_place_frames`; a frame-attached CRF
+        and a Base moved by a joint too); a Base on the universe never moves and is placed once here; every
+        other frame is placed when it is asked for (``frame_pose``), from the joints of the last update.
+        """
+        model, data = self.model, self.data
+        self._base_moves = model.frames[self._base_id].parentJoint != 0
+        pin.updateFramePlacement(model, data, self._base_id)
+        # the Wrist's placement in place: its joint's placement (live views), its fixed placement on that joint
+        frame = model.frames[self._wrist_id]
+        joint, placed = data.oMi[frame.parentJoint], data.oMf[self._wrist_id]
+        self._wrist_place = (joint.rotation, joint.translation, read_only(np.array(frame.placement.rotation)),
+                             read_only(np.array(frame.placement.translation)), placed.rotation, placed.translation)
         wrist = self.data.oMf[self._wrist_id]
         self._world_R_wrist = wrist.rotation
         self._world_p_wrist = wrist.translation
@@ -80,6 +99,16 @@ class UpdatedKinematics:
         self._wrist_key: bytes | None = None  # the rates of the kept wrist_twist_values answer
         self._wrist_twist: tuple[float, ...] = ()
         self._mrf_redefined()
+
+    def _place_frames(self) -> None:
+        """The frame placements every update computes: the Wrist, a moving Base (the CRF: ``_refresh_crf``).
+
+        ``data.oMf`` of any other frame is brought up to date when it is read (``frame_pose``), so that an
+        update does not place every frame of the model (the frames of a cell's other arms included).
+        """
+        pin.updateFramePlacement(self.model, self.data, self._wrist_id)
+        if self._base_moves:
+            pin.updateFramePlacement(self.model, self.data, self._base_id)
 
     def _updated(self) -> None:
         """Every update: forget what was derived from the previous kinematics (inline in ``update_trusted``)."""

@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from ._arm_kinematics import IDENTITY3, TwistTask, UpdatedKinematics, crf_rotation, read_only
+from ._arm_kinematics import _K, IDENTITY3, TwistTask, UpdatedKinematics, crf_rotation, read_only
 from ._checks import (
     as_bound_vector,
     as_se3,
@@ -40,11 +40,6 @@ from ._checks import (
     unknown_frame_message,
 )
 from .errors import FrameError, InputShapeError, JointLimitError, KinematicsNotUpdatedError, ModelLoadError
-
-try:  # the compiled per-step helpers (qprate/_native/motion.c); Pinocchio's own calls without them
-    from ._native import _kernel as _K
-except ImportError:  # pragma: no cover - only without a compiled build
-    _K = None
 
 __all__ = ["Arm", "Coords", "TwistTask", "as_se3", "load_model"]
 
@@ -218,17 +213,6 @@ class Arm(UpdatedKinematics):
         self._q: np.ndarray | None = None
         self._world_T_crf = pin.SE3.Identity()
         self._crf_R_world: np.ndarray = IDENTITY3
-        # Frame placements: an update computes those of the Wrist (and of a frame-attached CRF, and of the Base if
-        # a joint of the arm moves it); a Base on the universe never moves and is placed once here; every other
-        # frame is placed when it is asked for (frame_pose), from the joint placements of the last update.
-        self._base_moves = self.model.frames[self._base_id].parentJoint != 0
-        pin.updateFramePlacement(self.model, self.data, self._base_id)
-        # the Wrist's placement in place: its joint's placement (live views), its fixed placement on that joint
-        wrist_frame_ = self.model.frames[self._wrist_id]
-        joint, placed = self.data.oMi[wrist_frame_.parentJoint], self.data.oMf[self._wrist_id]
-        fixed = wrist_frame_.placement
-        self._wrist_place = (joint.rotation, joint.translation, read_only(np.array(fixed.rotation)),
-                             read_only(np.array(fixed.translation)), placed.rotation, placed.translation)
         self._init_derived()
 
     def _setup_coordinates(self) -> None:
@@ -479,16 +463,6 @@ class Arm(UpdatedKinematics):
             self._refresh_crf()
         self._updates += 1  # UpdatedKinematics._updated, inline on this hot path
         self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
-
-    def _place_frames(self) -> None:
-        """The frame placements every update computes (the Wrist, a moving Base; the CRF in :meth:`_refresh_crf`).
-
-        ``data.oMf`` of any other frame is brought up to date when it is read (:meth:`frame_pose`), so that an
-        update does not place every frame of the model (the frames of a cell's other arms included).
-        """
-        pin.updateFramePlacement(self.model, self.data, self._wrist_id)
-        if self._base_moves:
-            pin.updateFramePlacement(self.model, self.data, self._base_id)
 
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:
