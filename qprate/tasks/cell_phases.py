@@ -83,10 +83,12 @@ def position_phase(run: BeamInsertion, k: int, spec: PhaseSpec, rep: PhaseReport
     shared_buf = run.shared_buffer
 
     def shared(t: float, c: Any) -> np.ndarray:
-        np.copyto(shared_buf, motion(t, c))
-        if joy is not None:
+        x = motion(t, c)
+        if joy is None:
+            np.copyto(shared_buf, x)
+        else:
             joy.contribution_into(arm0, t, "crf", joy_rate)  # zero when the stick gives nothing
-            np.add(shared_buf, joy_rate, out=shared_buf)
+            np.add(x, joy_rate, out=shared_buf)
         return shared_buf
 
     held = Hold(run.hold_steps(spec))
