@@ -438,3 +438,66 @@ def test_place_frame_bad_arguments() -> None:
         K.place_frame(*args[:6], [0.0] * 7, np.zeros(7))
     with pytest.raises(TypeError, match="placement_rotation"):
         K.place_frame(z33, z3, np.eye(3, dtype=np.float32), *args[3:])
+
+
+# ---------------------------------------------------------------------------- rotate_halves
+def test_rotate_halves_equals_numpy_for_the_rotations_of_the_sources() -> None:
+    rng = np.random.default_rng(17)
+    arm = qprate.load_arm("dual_panda", "left_")
+    out, ref = np.zeros(6), np.zeros(6)
+    from qprate.sources.base import rotation_between
+
+    for k in range(400):
+        arm.update(arm.random_configuration(rng))
+        arm.set_mrf(rand_se3(rng, 1.0))
+        if k % 2:
+            arm.set_crf(rand_se3(rng))
+        else:
+            arm.set_crf(pin.SE3(np.eye(3), rng.standard_normal(3)))  # World axes: IDENTITY3 in the product
+        x = rng.standard_normal(6) * 10.0 ** rng.integers(-6, 4)
+        for a, b in (("mrf", "crf"), ("crf", "mrf"), ("world", "wrist"), ("base", "mrf")):
+            rot = rotation_between(arm, a, b)
+            np.dot(x.reshape(2, 3), rot.T, out=ref.reshape(2, 3))
+            K.rotate_halves(x, rot, out)
+            assert np.array_equal(out, ref)
+    y = x.copy()
+    K.rotate_halves(y, rot, y)  # in place
+    assert np.array_equal(y, ref)
+
+
+def test_force_source_contribution_into_other_axes_equals_numpy() -> None:
+    """Through the base class: the compiled rotation; an ``out`` it does not take goes to NumPy (which refuses it)."""
+    from qprate.sources import ForceSource
+
+    rng = np.random.default_rng(18)
+    arm = qprate.load_arm("panda")
+    arm.update(arm.random_configuration(rng))
+    arm.set_mrf(rand_se3(rng, 1.0))
+    fs = ForceSource(np.array([0.002, 0.002, 0.002, 0.01, 0.01, 0.01]), name="fma")
+    for _ in range(20):
+        fs.set_wrench(rng.standard_normal(6) * 5.0, 0.0)
+        rate = fs.contribution(arm, 0.0).rate
+        ref = np.zeros(6)
+        np.dot(rate.reshape(2, 3), _rot(arm).T, out=ref.reshape(2, 3))  # the base class's NumPy product
+        out = np.zeros(6)
+        assert fs.contribution_into(arm, 0.0, "crf", out) == "ok"
+        assert np.array_equal(out, ref)
+        with pytest.raises(ValueError, match="C-Array"):  # not C-contiguous: refused by NumPy, as before
+            fs.contribution_into(arm, 0.0, "crf", np.zeros(12)[::2])
+
+
+def _rot(arm: qprate.Arm) -> np.ndarray:
+    from qprate.sources.base import rotation_between
+
+    return rotation_between(arm, "mrf", "crf")
+
+
+def test_rotate_halves_bad_arguments() -> None:
+    with pytest.raises(TypeError, match="3 arguments"):
+        K.rotate_halves(np.zeros(6), np.eye(3))
+    with pytest.raises(TypeError, match="rotation"):
+        K.rotate_halves(np.zeros(6), np.eye(4), np.zeros(6))
+    with pytest.raises(TypeError, match="out"):
+        K.rotate_halves(np.zeros(6), np.eye(3), np.zeros(6, dtype=np.float32))
+    with pytest.raises(TypeError, match="x must"):
+        K.rotate_halves(np.zeros(5), np.eye(3), np.zeros(6))

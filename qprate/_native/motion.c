@@ -11,6 +11,7 @@
  *   place_frame   a frame's placement from its joint's, in place (Arm.update_trusted's Wrist)
  *   batch_copies  a two-arm engine's committed configurations and rates (views of one copy each) and its
  *                 report buffer as bytes (qprate.qp.compiled.CompiledEngine.batch)
+ *   rotate_halves a twist or wrench re-expressed in other axes (qprate.sources.base.RateSource.contribution_into)
  *   rate_shape    the rate-mode joystick's gain, finiteness check and slew limiter
  *
  * Every function repeats the operations of the Python it replaces in the same order, so that
@@ -404,6 +405,27 @@ static PyObject *batch_copies(PyObject *mod, PyObject *const *args, Py_ssize_t n
     return out;
 }
 
+/* ------------------------------------------------------------------ rotate_halves */
+
+/* out = (R v, R w) of the twist (v, w): numpy's np.dot(x.reshape(2, 3), R.T) (OpenBLAS: fused multiply-adds,
+ * k ascending); every input is read before out is written (out may alias x). */
+static PyObject *rotate_halves(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs_is(nargs, 3, "rotate_halves")) return NULL;
+    In2 x, r;
+    if (in_arg(args[0], 6, 0, &x, "x") || in_arg(args[1], 3, 3, &r, "rotation")) return NULL;
+    double *out = out_arg(args[2], 6, "out");
+    if (out == NULL) return NULL;
+    double v[6], m[9], o[6];
+    for (int i = 0; i < 6; i++) v[i] = at1(&x, i);
+    load33(&r, m);
+    for (int h = 0; h < 2; h++)
+        for (int i = 0; i < 3; i++)
+            o[3 * h + i] = fma(v[3 * h + 2], m[3 * i + 2], fma(v[3 * h + 1], m[3 * i + 1], v[3 * h] * m[3 * i]));
+    for (int i = 0; i < 6; i++) out[i] = o[i];
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------------ rate_shape */
 
 static PyObject *rate_shape(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
@@ -455,6 +477,8 @@ PyMethodDef qprate_motion_methods[] = {
     {"batch_copies", (PyCFunction)(void (*)(void))batch_copies, METH_FASTCALL,
      "batch_copies(q, qdot, state, n0) -> ((q[:n0], q[n0:]), (qdot[:n0], qdot[n0:]), bytes(state)): a two-arm "
      "step's results, views of one new copy of q and one of qdot, and the report buffer as bytes."},
+    {"rotate_halves", (PyCFunction)(void (*)(void))rotate_halves, METH_FASTCALL,
+     "rotate_halves(x, R, out): out (6,) = (R x[:3], R x[3:]), numpy's np.dot(x.reshape(2, 3), R.T); out may be x."},
     {"rate_shape", (PyCFunction)(void (*)(void))rate_shape, METH_FASTCALL,
      "rate_shape(u, gains, max_rate_change or None, dt, previous) -> 0, or 1 (non-finite, nothing written): "
      "previous[:] = the slew-limited gains * u."},

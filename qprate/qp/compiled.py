@@ -162,9 +162,10 @@ class CompiledEngine(StepEngine):
         self.solve_time = _perf() - t0
         if code == 0:
             self.coupled = bool(coupled) and self.kernel.n_eq > 0
-            if self.base[0] is not None or len(self.base) > 1:
-                for b in range(len(self.base)):
-                    self.base[b] = None
+            base = self.base
+            if base[0] is not None or base[-1] is not None or len(base) > 2:  # every block served by the kernel
+                for b in range(len(base)):
+                    base[b] = None
             self.solved = True
             if getattr(self.resolver, "recorder", None) is not None:
                 self._record()

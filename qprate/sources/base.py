@@ -51,6 +51,11 @@ STATUS_NON_FINITE = "non_finite"
 
 Clock = Callable[[], float]
 
+try:  # the compiled per-step helpers (qprate/_native/motion.c); NumPy without them
+    from .._native import _kernel as _K
+except ImportError:  # pragma: no cover - only without a compiled build
+    _K = None
+
 _ZERO6 = np.zeros(6)
 _ZERO6.flags.writeable = False
 
@@ -285,7 +290,11 @@ class RateSource(ABC):
         elif coords == self._coords:
             out[:] = rate
         else:
-            np.dot(rate.reshape(2, 3), rotation_between(arm, self._coords, coords).T, out=out.reshape(2, 3))
+            rot = rotation_between(arm, self._coords, coords)
+            try:  # the same product compiled (the same floats): out = (R v, R w)
+                _K.rotate_halves(rate, rot, out)
+            except (AttributeError, TypeError):  # no kernel, or out not a native (6,) float64 array: NumPy's
+                np.dot(rate.reshape(2, 3), rot.T, out=out.reshape(2, 3))
         return status
 
     def _evaluate(self, arm: Arm, t: float) -> tuple[np.ndarray | None, str]:
