@@ -501,3 +501,43 @@ def test_rotate_halves_bad_arguments() -> None:
         K.rotate_halves(np.zeros(6), np.eye(3), np.zeros(6, dtype=np.float32))
     with pytest.raises(TypeError, match="x must"):
         K.rotate_halves(np.zeros(5), np.eye(3), np.zeros(6))
+
+
+# ---------------------------------------------------------------------------- signed zeros
+def _axis_rotations() -> list[np.ndarray]:
+    """Rotations with exact zeros (identity, quarter and half turns about the axes), some with -0.0 entries."""
+    out = [np.eye(3), -np.eye(3) @ np.diag([1.0, -1.0, -1.0])]
+    for axis in np.eye(3):
+        for angle in (0.5 * np.pi, np.pi, -0.5 * np.pi):
+            r = pin.exp3(axis * angle)
+            out.append(np.round(r))  # exact 0 and +-1 entries
+    return out
+
+
+def test_signed_zeros_as_numpy_and_pinocchio_give_them() -> None:
+    """Exact zeros (axis-aligned frames, zero twists): the sign of every zero is the Python code's too."""
+    rots = _axis_rotations()
+    rng = np.random.default_rng(23)
+    for ra in rots:
+        for rb in rots[:4]:
+            x = np.array([0.0, -0.0, 1.0, -0.0, 0.0, -2.0])
+            out, ref = np.zeros(6), np.zeros(6)
+            np.dot(x.reshape(2, 3), (ra @ rb).T, out=ref.reshape(2, 3))
+            K.rotate_halves(x, ra @ rb, out)
+            assert out.tobytes() == ref.tobytes()
+            start, goal = pin.SE3(ra, np.zeros(3)), pin.SE3(rb, np.array([0.0, -0.0, 0.1]))
+            m = SharedMotion(start, goal, 0.0, 1.0, np.array([1.0, 0.0, 2.0, 0.0, 1.0, 3.0]))
+            for t in (-1.0, 0.0, 0.25, 1.0, 2.0):
+                cur = rb if t > 0.5 else ra
+                ref_t, err = oracle_twist_at(m, t, cur, np.array([-0.0, 0.0, 0.0]))
+                got = m.twist_at(t, cur.copy(), np.array([-0.0, 0.0, 0.0]))
+                assert got.tobytes() == ref_t.tobytes() and m.error.tobytes() == err.tobytes()
+            w0 = pin.SE3(ra, np.zeros(3))
+            w1 = pin.SE3(rb, -np.zeros(3))
+            mm = pin.SE3(np.eye(3), rng.standard_normal(3) * 0.0)
+            mean = se3_mean([w0 * mm, w1 * mm])
+            rot, pos = np.zeros((3, 3)), np.zeros(3)
+            K.mrf_mean2(w0.rotation, w0.translation, mm.rotation, mm.translation, w1.rotation, w1.translation,
+                        mm.rotation, mm.translation, rot, pos)
+            if not np.isclose(abs(pin.log3(ra.T @ rb)).max(), np.pi):  # the geodesic midpoint is unique
+                assert rot.tobytes() == mean.rotation.tobytes() and pos.tobytes() == mean.translation.tobytes()

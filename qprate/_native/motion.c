@@ -181,7 +181,8 @@ static int mrf_frame_np(PyObject *rw_o, PyObject *pw_o, PyObject *m_o, int k, do
     if (in_arg(rw_o, 3, 3, &rw, n0) || in_arg(pw_o, 3, 0, &pw, n1) || in_arg(m_o, 3, 4, &m, n2)) return -1;
     for (int i = 0; i < 3; i++) {
         for (int j = 0; j < 4; j++) {
-            double v = fma(at2(&rw, i, 2), at2(&m, 2, j), fma(at2(&rw, i, 1), at2(&m, 1, j), at2(&rw, i, 0) * at2(&m, 0, j)));
+            double v = np_dot3(at2(&rw, i, 0), at2(&m, 0, j), at2(&rw, i, 1), at2(&m, 1, j), at2(&rw, i, 2),
+                               at2(&m, 2, j));
             if (j < 3)
                 r[3 * i + j] = v;
             else
@@ -421,7 +422,7 @@ static PyObject *rotate_halves(PyObject *mod, PyObject *const *args, Py_ssize_t 
     load33(&r, m);
     for (int h = 0; h < 2; h++)
         for (int i = 0; i < 3; i++)
-            o[3 * h + i] = fma(v[3 * h + 2], m[3 * i + 2], fma(v[3 * h + 1], m[3 * i + 1], v[3 * h] * m[3 * i]));
+            o[3 * h + i] = np_dot3(v[3 * h], m[3 * i], v[3 * h + 1], m[3 * i + 1], v[3 * h + 2], m[3 * i + 2]);
     for (int i = 0; i < 6; i++) out[i] = o[i];
     Py_RETURN_NONE;
 }

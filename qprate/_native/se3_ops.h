@@ -41,25 +41,30 @@ static void mv33(const double *a, const double *v, double *c) {
     c[2] = a[6] * v[0] + (a[7] * v[1] + a[8] * v[2]);
 }
 
-/* numpy's own matrix-vector loop (separate multiply and add, k ascending) */
+/* numpy's matrix-vector product: an accumulator from +0, separate multiply and add, k ascending */
 static void np_mv33(const double *a, const double *v, double *c) {
-    for (int i = 0; i < 3; i++) c[i] = (a[3 * i] * v[0] + a[3 * i + 1] * v[1]) + a[3 * i + 2] * v[2];
+    for (int i = 0; i < 3; i++) c[i] = ((0.0 + a[3 * i] * v[0]) + a[3 * i + 1] * v[1]) + a[3 * i + 2] * v[2];
 }
 
 static void mv33t(const double *a, const double *v, double *c) {
     for (int i = 0; i < 3; i++) c[i] = (a[i] * v[0] + a[3 + i] * v[1]) + a[6 + i] * v[2];
 }
 
-/* numpy's (OpenBLAS) 3 x 3 products: each entry fma(a2, b2, fma(a1, b1, a0 b0)) */
+/* numpy's (OpenBLAS) 3 x 3 products: each entry an accumulator from +0 with fused multiply-adds, k ascending,
+ * fma(a2, b2, fma(a1, b1, fma(a0, b0, 0))) (so never -0) */
+static double np_dot3(double a0, double b0, double a1, double b1, double a2, double b2) {
+    return fma(a2, b2, fma(a1, b1, fma(a0, b0, 0.0)));
+}
+
 static void np_mul33(const double *a, const double *b, double *c) {
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++)
-            c[3 * i + j] = fma(a[3 * i + 2], b[6 + j], fma(a[3 * i + 1], b[3 + j], a[3 * i] * b[j]));
+            c[3 * i + j] = np_dot3(a[3 * i], b[j], a[3 * i + 1], b[3 + j], a[3 * i + 2], b[6 + j]);
 }
 
 static void np_mul33t(const double *a, const double *b, double *c) {
     for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) c[3 * i + j] = fma(a[6 + i], b[6 + j], fma(a[3 + i], b[3 + j], a[i] * b[j]));
+        for (int j = 0; j < 3; j++) c[3 * i + j] = np_dot3(a[i], b[j], a[3 + i], b[3 + j], a[6 + i], b[6 + j]);
 }
 
 static void unskew(const double *m, double *v) {
