@@ -448,17 +448,20 @@ class Arm(UpdatedKinematics):
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         mine = self._q
-        if mine is None or mine is q or mine.shape != q.shape or _K is None or type(q) is not np.ndarray:
+        if mine is None or mine is q or mine.shape != q.shape:
             self._place_frames()
             self._q = q.copy()
-        else:  # _place_frames and mine[:] = q in one compiled call (Pinocchio's product, the same floats)
+        elif _K is not None and type(q) is np.ndarray:  # _place_frames and mine[:] = q in one compiled call
             try:
-                _K.place_frame(*self._wrist_place, q, mine)
+                _K.place_frame(*self._wrist_place, q, mine)  # Pinocchio's product, the same floats
             except TypeError:  # not a native float64 array: Pinocchio and NumPy convert it
                 pin.updateFramePlacement(model, data, self._wrist_id)
                 mine[:] = q
             if self._base_moves:
                 pin.updateFramePlacement(model, data, self._base_id)
+        else:
+            self._place_frames()
+            mine[:] = q
         if self._crf_frame_id is not None:
             self._refresh_crf()
         self._updates += 1  # UpdatedKinematics._updated, inline on this hot path

@@ -937,3 +937,15 @@ def test_every_frame_read_equals_a_full_update(spec: tuple[str, str], trusted: b
         assert np.array_equal(arm.world_jacobian, pin.getFrameJacobian(arm.model, ref, arm.wrist_id,
                                                                        pin.LOCAL_WORLD_ALIGNED))
         assert np.array_equal(arm.data.J, ref.J)
+
+
+def test_update_trusted_takes_other_arrays_as_before() -> None:
+    """A float32 or strided configuration is converted (NumPy's copy), as without the compiled placement."""
+    arm = qprate.load_arm("panda")
+    rng = np.random.default_rng(3)
+    arm.update_trusted(arm.neutral())
+    for q in (arm.random_configuration(rng).astype(np.float32), np.repeat(arm.random_configuration(rng), 2)[::2]):
+        arm.update_trusted(q)
+        ref = _full_update(arm, np.asarray(q, dtype=float))
+        assert arm.q_view.dtype == np.float64 and np.array_equal(arm.q_view, np.asarray(q, dtype=float))
+        assert np.array_equal(arm.world_T_wrist.homogeneous, ref.oMf[arm.wrist_id].homogeneous)
