@@ -173,12 +173,12 @@ static PyObject *path_twist(PyObject *mod, PyObject *const *args, Py_ssize_t nar
 /* World_R_MRF and the MRF origin of one arm: np.dot(World_R_Wrist, [Wrist_R_MRF | Wrist_p_MRF]) (numpy: fused
  * multiply-adds), the origin the wrist origin plus the lever. */
 static int mrf_frame_np(PyObject *rw_o, PyObject *pw_o, PyObject *m_o, int k, double *r, double *p) {
+    static const char *const names[2][3] = {{"world_R_wrist[0]", "world_p_wrist[0]", "wrist_M_mrf[0]"},
+                                            {"world_R_wrist[1]", "world_p_wrist[1]", "wrist_M_mrf[1]"}};
     In2 rw, pw, m;
-    char n0[32], n1[32], n2[32];
-    snprintf(n0, sizeof n0, "world_R_wrist[%d]", k);
-    snprintf(n1, sizeof n1, "world_p_wrist[%d]", k);
-    snprintf(n2, sizeof n2, "wrist_M_mrf[%d]", k);
-    if (in_arg(rw_o, 3, 3, &rw, n0) || in_arg(pw_o, 3, 0, &pw, n1) || in_arg(m_o, 3, 4, &m, n2)) return -1;
+    if (in_arg(rw_o, 3, 3, &rw, names[k][0]) || in_arg(pw_o, 3, 0, &pw, names[k][1]) ||
+        in_arg(m_o, 3, 4, &m, names[k][2]))
+        return -1;
     for (int i = 0; i < 3; i++) {
         for (int j = 0; j < 4; j++) {
             double v = np_dot3(at2(&rw, i, 0), at2(&m, 0, j), at2(&rw, i, 1), at2(&m, 1, j), at2(&rw, i, 2),
