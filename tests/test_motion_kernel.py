@@ -541,3 +541,19 @@ def test_signed_zeros_as_numpy_and_pinocchio_give_them() -> None:
                         mm.rotation, mm.translation, rot, pos)
             if not np.isclose(abs(pin.log3(ra.T @ rb)).max(), np.pi):  # the geodesic midpoint is unique
                 assert rot.tobytes() == mean.rotation.tobytes() and pos.tobytes() == mean.translation.tobytes()
+
+
+def test_joystick_subclass_hooks_are_kept() -> None:
+    """A subclass overriding a RateSource hook keeps it (the compiled rate path is the class's own)."""
+
+    class Doubled(JoystickSource):
+        def _shape(self, rate: np.ndarray, t: float) -> None:
+            rate *= 2.0
+
+    arm = qprate.load_arm("panda")
+    arm.update(arm.neutral())
+    js = Doubled(0.5)
+    js.push(np.ones(6), 0.0)
+    out = np.zeros(6)
+    assert js.contribution_into(arm, 0.0, "crf", out) == "ok"
+    assert np.array_equal(out, np.ones(6))

@@ -434,9 +434,10 @@ class JoystickSource(RateSource):
         """:meth:`RateSource.contribution_into <qprate.sources.base.RateSource.contribution_into>`.
 
         In rate mode the gain, the finiteness check and the slew limiter are one compiled call
-        (``rate_shape``, the same floats as :meth:`_evaluate`); pose mode is the base class's.
+        (``rate_shape``, the same floats as :meth:`_evaluate`); pose mode, and a subclass (which may
+        override the hooks of :class:`RateSource`), take the base class's evaluation.
         """
-        if self.mode != "rate" or _K is None:
+        if self.mode != "rate" or _K is None or type(self) is not JoystickSource:
             return super().contribution_into(arm, t, coords, out)
         t = self.now(t)
         if not self._enabled:
