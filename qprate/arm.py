@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from ._arm_kinematics import IDENTITY3, TwistTask, UpdatedKinematics, crf_rotation, read_only
+from ._arm_kinematics import _K, IDENTITY3, TwistTask, UpdatedKinematics, crf_rotation, read_only
 from ._checks import (
     as_bound_vector,
     as_se3,
@@ -96,6 +96,13 @@ class Arm(UpdatedKinematics):
             continuous joint takes only ``-inf`` / ``+inf``.
         locked_configuration: full-model configuration (``(model.nq,)``) used for locked
             joints (default ``pinocchio.neutral``).
+
+    Kinematics: an update (:meth:`update`, :meth:`update_trusted`) computes the joints' placements
+    and Jacobians (``pinocchio.computeJointJacobians``) and the frame placements of the Wrist, of a
+    frame-attached CRF and of a Base moved by a joint (a Base on the universe is placed once, at
+    construction); any other frame is placed from the joint placements when it is read
+    (:meth:`frame_pose`, :meth:`jacobian` with ``frame``). So ``data.oMf`` holds those frames of
+    the last update, and the frame of any other name only once it was asked for.
 
     Attributes:
         nq: configuration size (``nv`` plus one per continuous joint).
@@ -206,11 +213,6 @@ class Arm(UpdatedKinematics):
         self._q: np.ndarray | None = None
         self._world_T_crf = pin.SE3.Identity()
         self._crf_R_world: np.ndarray = IDENTITY3
-        # Frame placements: an update computes those of the Wrist (and of a frame-attached CRF, and of the Base if
-        # a joint of the arm moves it); a Base on the universe never moves and is placed once here; every other
-        # frame is placed when it is asked for (frame_pose), from the joint placements of the last update.
-        self._base_moves = self.model.frames[self._base_id].parentJoint != 0
-        pin.updateFramePlacement(self.model, self.data, self._base_id)
         self._init_derived()
 
     def _setup_coordinates(self) -> None:
@@ -445,28 +447,25 @@ class Arm(UpdatedKinematics):
         """
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacement(model, data, self._wrist_id)  # _place_frames, inline on this hot path
-        if self._base_moves:
-            pin.updateFramePlacement(model, data, self._base_id)
         mine = self._q
         if mine is None or mine is q or mine.shape != q.shape:
+            self._place_frames()
             self._q = q.copy()
+        elif _K is not None and type(q) is np.ndarray:  # _place_frames and mine[:] = q in one compiled call
+            try:
+                _K.place_frame(*self._wrist_place, q, mine)  # Pinocchio's product, the same floats
+            except TypeError:  # not a native float64 array: Pinocchio and NumPy convert it
+                pin.updateFramePlacement(model, data, self._wrist_id)
+                mine[:] = q
+            if self._base_moves:
+                pin.updateFramePlacement(model, data, self._base_id)
         else:
+            self._place_frames()
             mine[:] = q
         if self._crf_frame_id is not None:
             self._refresh_crf()
         self._updates += 1  # UpdatedKinematics._updated, inline on this hot path
         self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
-
-    def _place_frames(self) -> None:
-        """The frame placements every update computes (the Wrist, a moving Base; the CRF in :meth:`_refresh_crf`).
-
-        ``data.oMf`` of any other frame is brought up to date when it is read (:meth:`frame_pose`), so that an
-        update does not place every frame of the model (the frames of a cell's other arms included).
-        """
-        pin.updateFramePlacement(self.model, self.data, self._wrist_id)
-        if self._base_moves:
-            pin.updateFramePlacement(self.model, self.data, self._base_id)
 
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:
@@ -489,7 +488,7 @@ class Arm(UpdatedKinematics):
         return self._q.copy()
 
     def frame_pose(self, name: str) -> pin.SE3:
-        """``World_T_frame`` at the last updated configuration (placed on request, ``docs/architecture.md``)."""
+        """``World_T_frame`` at the last updated configuration (placed on request, see the class doc)."""
         self.require_updated()
         return pin.updateFramePlacement(self.model, self.data, self.frame_id(name)).copy()
 

@@ -381,3 +381,179 @@ def test_batch_copies_bad_arguments() -> None:
         K.batch_copies(q, q, [1, 2], 3)
     with pytest.raises(ValueError, match="n0"):
         K.batch_copies(q, q, q, 15)
+
+
+# ---------------------------------------------------------------------------- place_frame
+def test_place_frame_equals_update_frame_placement_for_every_frame() -> None:
+    rng = np.random.default_rng(14)
+    arm = qprate.load_arm("dual_panda", "left_")
+    model, data = arm.model, arm.data
+    ref = model.createData()
+    for _ in range(20):
+        q = arm.random_configuration(rng)
+        pin.computeJointJacobians(model, data, q)
+        pin.computeJointJacobians(model, ref, q)
+        for fid, frame in enumerate(model.frames):
+            want = pin.updateFramePlacement(model, ref, fid)
+            joint, fixed = data.oMi[frame.parentJoint], frame.placement
+            out_r, out_p = np.asfortranarray(np.zeros((3, 3))), np.zeros(3)
+            q_out = np.zeros(arm.nq)
+            K.place_frame(joint.rotation, joint.translation, fixed.rotation, fixed.translation, out_r, out_p, q, q_out)
+            assert np.array_equal(out_r, want.rotation) and np.array_equal(out_p, want.translation)
+            assert np.array_equal(q_out, q)
+
+
+def test_update_trusted_places_the_wrist_in_the_live_views() -> None:
+    rng = np.random.default_rng(15)
+    arm = qprate.load_arm("dual_panda", "right_")
+    ref = arm.model.createData()
+    arm.update_trusted(arm.neutral())
+    rot, pos = arm.world_R_wrist, arm.world_p_wrist  # live read-only views
+    for _ in range(10):
+        q = arm.random_configuration(rng)
+        arm.update_trusted(q)
+        q_before = q.copy()
+        q[:] = 0.0  # the arm keeps its own copy
+        pin.computeJointJacobians(arm.model, ref, q_before)
+        want = pin.updateFramePlacement(arm.model, ref, arm.wrist_id)
+        assert np.array_equal(rot, want.rotation) and np.array_equal(pos, want.translation)
+        assert np.array_equal(arm.q_view, q_before)
+
+
+def test_place_frame_bad_arguments() -> None:
+    z33, z3 = np.eye(3), np.zeros(3)
+    args = [z33, z3, z33, z3, np.zeros((3, 3)), np.zeros(3), None, None]
+    K.place_frame(*args)
+    with pytest.raises(TypeError, match="8 arguments"):
+        K.place_frame(*args[:7])
+    ro = np.zeros((3, 3))
+    ro.flags.writeable = False
+    with pytest.raises(TypeError, match="rotation_out"):
+        K.place_frame(*args[:4], ro, *args[5:])
+    with pytest.raises(TypeError, match="translation_out"):
+        K.place_frame(*args[:5], np.zeros(4), None, None)
+    with pytest.raises(TypeError, match="q_out"):
+        K.place_frame(*args[:6], np.zeros(7), np.zeros(6))
+    with pytest.raises(TypeError, match="q must be"):
+        K.place_frame(*args[:6], [0.0] * 7, np.zeros(7))
+    with pytest.raises(TypeError, match="placement_rotation"):
+        K.place_frame(z33, z3, np.eye(3, dtype=np.float32), *args[3:])
+
+
+# ---------------------------------------------------------------------------- rotate_halves
+def test_rotate_halves_equals_numpy_for_the_rotations_of_the_sources() -> None:
+    rng = np.random.default_rng(17)
+    arm = qprate.load_arm("dual_panda", "left_")
+    out, ref = np.zeros(6), np.zeros(6)
+    from qprate.sources.base import rotation_between
+
+    for k in range(400):
+        arm.update(arm.random_configuration(rng))
+        arm.set_mrf(rand_se3(rng, 1.0))
+        if k % 2:
+            arm.set_crf(rand_se3(rng))
+        else:
+            arm.set_crf(pin.SE3(np.eye(3), rng.standard_normal(3)))  # World axes: IDENTITY3 in the product
+        x = rng.standard_normal(6) * 10.0 ** rng.integers(-6, 4)
+        for a, b in (("mrf", "crf"), ("crf", "mrf"), ("world", "wrist"), ("base", "mrf")):
+            rot = rotation_between(arm, a, b)
+            np.dot(x.reshape(2, 3), rot.T, out=ref.reshape(2, 3))
+            K.rotate_halves(x, rot, out)
+            assert np.array_equal(out, ref)
+    y = x.copy()
+    K.rotate_halves(y, rot, y)  # in place
+    assert np.array_equal(y, ref)
+
+
+def test_force_source_contribution_into_other_axes_equals_numpy() -> None:
+    """Through the base class: the compiled rotation; an ``out`` it does not take goes to NumPy (which refuses it)."""
+    from qprate.sources import ForceSource
+
+    rng = np.random.default_rng(18)
+    arm = qprate.load_arm("panda")
+    arm.update(arm.random_configuration(rng))
+    arm.set_mrf(rand_se3(rng, 1.0))
+    fs = ForceSource(np.array([0.002, 0.002, 0.002, 0.01, 0.01, 0.01]), name="fma")
+    for _ in range(20):
+        fs.set_wrench(rng.standard_normal(6) * 5.0, 0.0)
+        rate = fs.contribution(arm, 0.0).rate
+        ref = np.zeros(6)
+        np.dot(rate.reshape(2, 3), _rot(arm).T, out=ref.reshape(2, 3))  # the base class's NumPy product
+        out = np.zeros(6)
+        assert fs.contribution_into(arm, 0.0, "crf", out) == "ok"
+        assert np.array_equal(out, ref)
+        with pytest.raises(ValueError, match="C-Array"):  # not C-contiguous: refused by NumPy, as before
+            fs.contribution_into(arm, 0.0, "crf", np.zeros(12)[::2])
+
+
+def _rot(arm: qprate.Arm) -> np.ndarray:
+    from qprate.sources.base import rotation_between
+
+    return rotation_between(arm, "mrf", "crf")
+
+
+def test_rotate_halves_bad_arguments() -> None:
+    with pytest.raises(TypeError, match="3 arguments"):
+        K.rotate_halves(np.zeros(6), np.eye(3))
+    with pytest.raises(TypeError, match="rotation"):
+        K.rotate_halves(np.zeros(6), np.eye(4), np.zeros(6))
+    with pytest.raises(TypeError, match="out"):
+        K.rotate_halves(np.zeros(6), np.eye(3), np.zeros(6, dtype=np.float32))
+    with pytest.raises(TypeError, match="x must"):
+        K.rotate_halves(np.zeros(5), np.eye(3), np.zeros(6))
+
+
+# ---------------------------------------------------------------------------- signed zeros
+def _axis_rotations() -> list[np.ndarray]:
+    """Rotations with exact zeros (identity, quarter and half turns about the axes), some with -0.0 entries."""
+    out = [np.eye(3), -np.eye(3) @ np.diag([1.0, -1.0, -1.0])]
+    for axis in np.eye(3):
+        for angle in (0.5 * np.pi, np.pi, -0.5 * np.pi):
+            r = pin.exp3(axis * angle)
+            out.append(np.round(r))  # exact 0 and +-1 entries
+    return out
+
+
+def test_signed_zeros_as_numpy_and_pinocchio_give_them() -> None:
+    """Exact zeros (axis-aligned frames, zero twists): the sign of every zero is the Python code's too."""
+    rots = _axis_rotations()
+    rng = np.random.default_rng(23)
+    for ra in rots:
+        for rb in rots[:4]:
+            x = np.array([0.0, -0.0, 1.0, -0.0, 0.0, -2.0])
+            out, ref = np.zeros(6), np.zeros(6)
+            np.dot(x.reshape(2, 3), (ra @ rb).T, out=ref.reshape(2, 3))
+            K.rotate_halves(x, ra @ rb, out)
+            assert out.tobytes() == ref.tobytes()
+            start, goal = pin.SE3(ra, np.zeros(3)), pin.SE3(rb, np.array([0.0, -0.0, 0.1]))
+            m = SharedMotion(start, goal, 0.0, 1.0, np.array([1.0, 0.0, 2.0, 0.0, 1.0, 3.0]))
+            for t in (-1.0, 0.0, 0.25, 1.0, 2.0):
+                cur = rb if t > 0.5 else ra
+                ref_t, err = oracle_twist_at(m, t, cur, np.array([-0.0, 0.0, 0.0]))
+                got = m.twist_at(t, cur.copy(), np.array([-0.0, 0.0, 0.0]))
+                assert got.tobytes() == ref_t.tobytes() and m.error.tobytes() == err.tobytes()
+            w0 = pin.SE3(ra, np.zeros(3))
+            w1 = pin.SE3(rb, -np.zeros(3))
+            mm = pin.SE3(np.eye(3), rng.standard_normal(3) * 0.0)
+            mean = se3_mean([w0 * mm, w1 * mm])
+            rot, pos = np.zeros((3, 3)), np.zeros(3)
+            K.mrf_mean2(w0.rotation, w0.translation, mm.rotation, mm.translation, w1.rotation, w1.translation,
+                        mm.rotation, mm.translation, rot, pos)
+            if not np.isclose(abs(pin.log3(ra.T @ rb)).max(), np.pi):  # the geodesic midpoint is unique
+                assert rot.tobytes() == mean.rotation.tobytes() and pos.tobytes() == mean.translation.tobytes()
+
+
+def test_joystick_subclass_hooks_are_kept() -> None:
+    """A subclass overriding a RateSource hook keeps it (the compiled rate path is the class's own)."""
+
+    class Doubled(JoystickSource):
+        def _shape(self, rate: np.ndarray, t: float) -> None:
+            rate *= 2.0
+
+    arm = qprate.load_arm("panda")
+    arm.update(arm.neutral())
+    js = Doubled(0.5)
+    js.push(np.ones(6), 0.0)
+    out = np.zeros(6)
+    assert js.contribution_into(arm, 0.0, "crf", out) == "ok"
+    assert np.array_equal(out, np.ones(6))
