@@ -557,3 +557,27 @@ def test_joystick_subclass_hooks_are_kept() -> None:
     out = np.zeros(6)
     assert js.contribution_into(arm, 0.0, "crf", out) == "ok"
     assert np.array_equal(out, np.ones(6))
+
+
+def test_overridden_path_and_estimate_are_kept() -> None:
+    """Subclasses overriding SharedMotion._path or Cell.world_T_mrf keep their own (the compiled path is bypassed)."""
+    shift = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.01]))
+
+    class Shifted(Cell):
+        def world_T_mrf(self) -> pin.SE3:
+            return super().world_T_mrf() * shift
+
+    class Still(SharedMotion):
+        def _path(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return super()._path(self.t0)
+
+    rng = np.random.default_rng(2)
+    arms = dual_arms()
+    cell = Shifted(arms)
+    cell.update([a.random_configuration(rng) for a in arms])
+    rot, pos = np.zeros((3, 3)), np.zeros(3)
+    cell.world_T_mrf_into(rot, pos)
+    assert np.array_equal(pos, (se3_mean(cell.mrf_poses()) * shift).translation)
+    m = Still(pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.1, 0.0, 0.0])), 0.0, 1.0)
+    ref = SharedMotion(pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.1, 0.0, 0.0])), 0.0, 1.0)
+    assert np.array_equal(m.twist_at(0.5, np.eye(3), np.zeros(3)), ref.twist_at(0.0, np.eye(3), np.zeros(3)))

@@ -330,7 +330,7 @@ class Cell:
         Raises:
             KinematicsNotUpdatedError: an arm was never updated.
         """
-        if self.n == 2 and _K is not None:
+        if self.n == 2 and _K is not None and type(self).world_T_mrf is Cell.world_T_mrf:  # not overridden
             a, b = self.arms
             _K.mrf_mean2(a.world_R_wrist, a.world_p_wrist, a.wrist_R_mrf, a.mrf_offset,
                          b.world_R_wrist, b.world_p_wrist, b.wrist_R_mrf, b.mrf_offset, rotation, position)

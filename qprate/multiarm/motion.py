@@ -104,7 +104,8 @@ class SharedMotion:
 
         Compiled (``path_twist``, the same floats) for native float64 arrays; NumPy otherwise.
         """
-        if _K is not None and type(rotation) is np.ndarray and type(position) is np.ndarray:
+        if _K is not None and type(rotation) is np.ndarray and type(position) is np.ndarray \
+                and type(self) is SharedMotion:  # a subclass may override _path: NumPy below
             try:
                 _K.path_twist(t, self.t0, self.duration, self._rot0, self._pos0, self._w, self._dp, self.gains,
                               rotation, position, self._out, self.error)
