@@ -22,7 +22,7 @@ import numpy as np
 
 from .._checks import as_array, as_vector, finite_values, positive_scalar
 from .._fastmath import largest_difference
-from ..arm import _COORDS, Coords
+from ..arm import _COORDS, Arm, Coords
 from ..control import checked_configuration, checked_coords, checked_twist
 from ..control.protocols import Resolver
 from ..errors import CellSizeError, InputShapeError, InvalidParameterError, PhaseError
@@ -350,7 +350,8 @@ def finish_step(cell: Cell, results: StepBatch, method: str, failure: str, auto_
     """
     if cell.mode == "joint":
         arms, qdots = cell.arms, results.qdot
-        if len(arms) == 2 and _K is not None:  # Cell.divergence and the mismatch below in one compiled call
+        if len(arms) == 2 and _K is not None and type(cell) is Cell and type(arms[0]) is Arm \
+                and type(arms[1]) is Arm:  # Cell.divergence and the mismatch below in one compiled call
             a, b = arms
             pos, ang, mismatch = _K.step_metrics2(
                 a.world_R_wrist, a.world_p_wrist, a.wrist_M_mrf, a.wrist_twist_values(qdots[0]), a.mrf_lever,
