@@ -66,6 +66,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_array, positive_scalar
+from .._fastmath import cross3
 from ..arm import Arm
 from ..errors import InvalidParameterError
 from .base import (
@@ -172,6 +173,7 @@ class BeamEndsVisionSource(RateSource):
         lin = None if max_linear is None else positive_scalar(max_linear, "max_linear")
         ang = None if max_angular is None else positive_scalar(max_angular, "max_angular")
         super().__init__(name, gains, coords="mrf", enabled=enabled, clock=clock)
+        self._cross_tmp = np.zeros(3)  # scratch of the per-step cross products
         # Each end: a RelativeVisionSource of unit gains and no bounds, whose contribution is
         # the end's error in its own (measured) axes, E_i_R_T_i e_i, with its statuses.
         self._ends = tuple(
@@ -303,7 +305,8 @@ class BeamEndsVisionSource(RateSource):
     def _combine(self, eps: np.ndarray, out: np.ndarray) -> None:
         out[:3] = 0.5 * (eps[0, :3] + eps[1, :3])
         roll = 0.5 * float(self._axis @ (eps[0, 3:] + eps[1, 3:]))
-        out[3:] = np.cross(self._span, eps[1, :3] - eps[0, :3]) / self._span_sq + roll * self._axis
+        tmp = cross3(self._span, eps[1, :3] - eps[0, :3], self._cross_tmp)
+        out[3:] = tmp / self._span_sq + roll * self._axis
 
     def _command(self, arm: Arm, t: float, out: np.ndarray) -> str:
         outs = [end.contribution(arm, t) for end in self._ends]  # E_i_R_T_i e_i, or zero with the status
@@ -320,5 +323,5 @@ class BeamEndsVisionSource(RateSource):
 
     def _shape(self, rate: np.ndarray, t: float) -> None:
         """``v = K_v u_v - w x m`` (the twist of the MRF origin), then the norm bounds."""
-        rate[:3] -= np.cross(rate[3:], self._midpoint)
+        rate[:3] -= cross3(rate[3:], self._midpoint, self._cross_tmp)
         bound_twist(rate, self.max_linear, self.max_angular)
