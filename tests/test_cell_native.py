@@ -238,6 +238,10 @@ def configure(loop: BeamCellLoop, case: str) -> Any:
         loop.task_wrench[:] = (0.5, -1.0, -3.0, 0.05, 0.1, -0.02)
         loop.set_load_scale(0.6)
         loop.forces[1].disable()
+    elif case == "bias":
+        for sensor, b in zip(loop.scene.sensors, ([0.5, -0.2, 1.0, 0.01, 0.0, -0.02], [0.0, 0.3, -0.6, 0.0, 0.02, 0.0]),
+                             strict=True):
+            sensor.bias = b  # a list: validated and kept as a read-only array
     elif case == "gains":
         loop.forces[0].set_gains(np.array([0.004, 0.001, 0.003, 0.02, 0.0, 0.01]))
     if case == "separate":
@@ -254,6 +258,7 @@ CASES = {
     "fma_off": ({}, {}),
     "task": ({}, {}),
     "gains": ({}, {}),
+    "bias": ({}, {}),
     "mean": ({}, {"fma_combine": "mean"}),
     "coupled": ({}, {"method": "coupled"}),
     "supervisor": ({}, {"supervisor": SafeCellController}),
@@ -666,6 +671,16 @@ def test_log_result_matches_python() -> None:
 
 def test_plant_wrappers_raise_plant_errors() -> None:
     loop = make(BeamCellLoop)
+    sensor = loop.scene.sensors[0]
+    sensor.bias = [1, 2, 3, 4, 5, 6]
+    assert sensor.bias.dtype == np.float64 and not sensor.bias.flags.writeable
+    for bad in ([1.0] * 5, [np.nan] * 6, "x"):
+        with pytest.raises(PlantError):
+            sensor.bias = bad
+    with pytest.raises(PlantError):
+        sensor.noise_std = -1.0
+    sensor.noise_std = 0.0
+    assert not sensor.noisy and np.array_equal(sensor.bias, np.arange(1.0, 7.0))
     plant = loop.plant
     out = np.zeros(plant.n)
     assert plant.read_joints_into(out) is out and np.array_equal(out, plant.read_joints())

@@ -107,11 +107,8 @@ class ForceTorqueSensor:
             if int(m.sensor_type[sid]) != int(expected) or int(m.sensor_objid[sid]) != self.site_id:
                 raise PlantError(f"sensor {name!r} must be a {kind} sensor on site {self.site_name!r}")
             self._adr.append(int(m.sensor_adr[sid]))
-        self.bias = _six(np.zeros(6) if bias is None else bias, "bias")
-        std = np.full(6, float(noise_std)) if np.ndim(noise_std) == 0 else np.asarray(noise_std, dtype=float)
-        self.noise_std = _six(std, "noise_std")
-        if np.any(self.noise_std < 0.0):
-            raise PlantError(f"noise_std must be >= 0; got {self.noise_std.tolist()}")
+        self.bias = np.zeros(6) if bias is None else bias
+        self.noise_std = noise_std
         self._rng = np.random.default_rng(seed)
         self._std_seen: np.ndarray | None = None
         self._noisy = False
@@ -153,6 +150,31 @@ class ForceTorqueSensor:
         if self._noisy:
             out += std * self._rng.standard_normal(6)
         return out
+
+    @property
+    def bias(self) -> np.ndarray:
+        """``(6,)`` read-only constant offset of every reading [N, N m] (assignment is validated)."""
+        return self._bias
+
+    @bias.setter
+    def bias(self, value: np.ndarray) -> None:
+        self._bias = _six(value, "bias")
+
+    @property
+    def noise_std(self) -> np.ndarray:
+        """``(6,)`` read-only standard deviation of the noise [N, N m] (assign a scalar or 6 values >= 0)."""
+        return self._noise_std
+
+    @noise_std.setter
+    def noise_std(self, value: float | np.ndarray) -> None:
+        try:
+            std = np.full(6, float(value)) if np.ndim(value) == 0 else np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise PlantError(f"noise_std must be a number or 6 numbers; got {value!r}") from exc
+        std = _six(std, "noise_std")
+        if np.any(std < 0.0):
+            raise PlantError(f"noise_std must be >= 0; got {std.tolist()}")
+        self._noise_std = std
 
     @property
     def addresses(self) -> tuple[int, int]:
