@@ -14,8 +14,16 @@
  *                 R_wrist0, R_wrist1, R_mrf0, R_mrf1, crf_R_world0, crf_R_world1, share_map,
  *                 mrf_com, mass, load_scale, task_wrench, split, joint, per_arm, fma, given,
  *                 command) -> int
- *       (qprate.multiarm.cell_step.CellMeasurement.run documents the arguments)
- *       both F/T readings, both force sources' contact wrench and FMA correction, the load
+ *       scene: (sensordata, site_xmat, xmat, xpos, iparams, tool_mass, eq_active, identity), see
+ *       below; log: (BeamLog.rows, BeamLog.flags); bufs: both ForceSource.batch_buffers; k: the
+ *       row; t [s]; xdot: (6,) joint mode, (2, 6) separate; src: ForceSource.batch_inputs; bias,
+ *       noise: the sensors' (6,); R_*: (3, 3) of the arms' update (crf_R_world None or identity:
+ *       World axes); share_map (2, 6, 6); mrf_com (3,) [m]; mass [kg]; load_scale; task_wrench
+ *       (6,); split: an FmaSplit or None; joint, per_arm, fma: the loop's switches; given: bit
+ *       4 + i, sensor i's reading is already in the row; command: (2, 6) out. Answer: -1 a
+ *       non-finite xdot, -2 a noisy sensor not given (nothing written in either case), else bit
+ *       i arm i's reading accepted, bit 2 a non-finite F_DES (qprate.multiarm.cell_step).
+ *       It does both F/T readings, both force sources' contact wrench and FMA correction, the load
  *       balancing, the FMA split, the rotation into CRF axes, the summing with the shared
  *       twist, and the measurement fields of the log row (docs/architecture.md, "Several arms";
  *       the oracle is tests/test_cell_native.py).
@@ -26,7 +34,7 @@
  *
  * Every input array is read in place (float64, native byte order, aligned, any strides);
  * outputs must be writable, aligned, C-contiguous float64 (bool for the log's flags). Wrong
- * types or shapes raise TypeError / ValueError; nothing is allocated per call.
+ * types or shapes raise TypeError / ValueError; nothing is allocated on the loop's usual path.
  */
 #include "kernel.h"
 
@@ -605,7 +613,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         for (int j = 0; j < 12; j++) cmd[j] = xs[j] + corr[j];
     }
 
-    /* --- 6. the measurement fields of the log row (qprate.multiarm.beam_log; the Python step's record_step) */
+    /* --- 6. the measurement fields of the log row (qprate.multiarm.beam_log; record_step_oracle of the tests) */
     row[C_TIME] = t;
     double fw[2][3];
     for (int i = 0; i < 2; i++) {

@@ -1,4 +1,4 @@
-"""The per-step record of the beam cell's closed loop (:class:`BeamLog`, :func:`record_step`).
+"""The per-step record of the beam cell's closed loop (:class:`BeamLog`, :func:`record_result`).
 
 Frames are those of :mod:`qprate.multiarm.plant_loop`; units [s], [m], [rad], [N], [N m]
 (``docs/architecture.md``, "Several arms").
