@@ -457,7 +457,7 @@ def new_bufs(start: list[np.ndarray] | None = None) -> list[np.ndarray]:
 def packed(src: tuple) -> np.ndarray:
     """A source's constants as ForceSource.batch_inputs packs them."""
     X, XG, g, gains, enabled = src
-    return np.concatenate([np.ravel(X), np.ravel(XG), g, gains, [1.0 if enabled else 0.0, 3.0, 4.0, 5.0]])
+    return np.concatenate([np.ravel(X), np.ravel(XG), g, gains, [1.0 if enabled else 0.0, 4.0, 5.0]])
 
 
 def call_compiled(inp: dict, log: BeamLog, k: int, bufs: list[np.ndarray], command: np.ndarray,
@@ -467,7 +467,7 @@ def call_compiled(inp: dict, log: BeamLog, k: int, bufs: list[np.ndarray], comma
                                  packed(inp["srcs"][0]), packed(inp["srcs"][1]), *inp["biases"], *noise, *inp["rw"],
                                  *inp["rm"],
                                  *inp["rc"], inp["share"], inp["com"], inp["mass"], inp["scale"], inp["tw"],
-                                 inp["split"], inp["joint"], inp["per_arm"], inp["fma"], given, command)
+                                 inp["split"], inp["joint"], inp["per_arm"], inp["fma"], given, 3, 3, command)
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -569,9 +569,9 @@ def test_fma_step_bad_arguments() -> None:
         call_compiled(bad, log, 0, bufs, command)
     with pytest.raises(TypeError, match="src0"):
         _kernel.cell_fma_step(inp["scene"], log.blocks, (bufs[0].base, bufs[3].base), 0, 0.0, np.zeros(6),
-                              np.zeros(66), packed(inp["srcs"][1]), *inp["biases"], np.zeros(6), np.zeros(6),
+                              np.zeros(65), packed(inp["srcs"][1]), *inp["biases"], np.zeros(6), np.zeros(6),
                               *inp["rw"], *inp["rm"], *inp["rc"], inp["share"], inp["com"], 2.0, 1.0, inp["tw"], None,
-                              True, True, True, 0, command)
+                              True, True, True, 0, 3, 3, command)
     sd, sx, xm, xp, ints, tm, eq, ident = inp["scene"]
     bad = dict(inp, scene=(sd, sx, xm, xp, np.array([0, 3, 8, 99, 1, 3, 2, 0, 1]), tm, eq, ident))
     with pytest.raises(ValueError, match="sensordata"):
@@ -706,7 +706,7 @@ def test_force_source_batch_methods() -> None:
     assert c.shape == (CONSTS_SIZE,) and fa.batch_buffers().shape == (BATCH_SIZE,)
     assert np.array_equal(c[57:63], fa.gains) and np.array_equal(g, fa.gravity) and c[63] == 1.0
     assert np.array_equal(X, fa._wrench_maps(arms[0])[0]) and np.array_equal(XG, fa._wrench_maps(arms[0])[2])
-    assert tuple(c[64:67]) == (arms[0].update_count, arms[0].definition_version, 0)
+    assert tuple(c[64:66]) == (arms[0].definition_version, 0)
     fa.set_gains(0.5)
     fa.disable()
     c = fa.batch_inputs(arms[0])  # refreshed: new gains, switched off
@@ -714,6 +714,13 @@ def test_force_source_batch_methods() -> None:
     fa.gravity = np.array([0.0, 0.0, -9.8])
     fa.enable()
     assert fa.batch_inputs(arms[0])[56] == -9.8
+    fa.set_tool(0.5, np.array([0.0, 0.0, 0.1]))  # a new tool: new maps X G
+    c = fa.batch_inputs(arms[0])
+    assert np.array_equal(c[36:54].reshape(6, 3), fa._wrench_maps(arms[0])[2]) and c[65] == fa._tool_version
+    fw = ForceSource(0.01)  # sensor at the wrist: the maps of each arm it is asked for
+    for arm in (arms[1], arms[0]):
+        assert np.array_equal(fw.batch_inputs(arm)[:36].reshape(6, 6), fw._wrench_maps(arm)[0])
+    fa.batch_inputs(arms[0])
     block = fa.batch_buffers()
     w = np.array([1.0, -2.0, 30.0, 0.1, 0.2, -0.3])
     assert fa.set_wrench(w, 1.0) and np.array_equal(block[:6], w) and fa.reading is not None

@@ -13,14 +13,15 @@
  *   cell_fma_step(scene, log, bufs, k, t, xdot, src0, src1, bias0, bias1, noise0, noise1,
  *                 R_wrist0, R_wrist1, R_mrf0, R_mrf1, crf_R_world0, crf_R_world1, share_map,
  *                 mrf_com, mass, load_scale, task_wrench, split, joint, per_arm, fma, given,
- *                 command) -> int
+ *                 updates0, updates1, command) -> int
  *       scene: (sensordata, site_xmat, xmat, xpos, iparams, tool_mass, eq_active, identity), see
  *       below; log: (BeamLog.rows, BeamLog.flags); bufs: both ForceSource.batch_buffers; k: the
  *       row; t [s]; xdot: (6,) joint mode, (2, 6) separate; src: ForceSource.batch_inputs; bias,
  *       noise: the sensors' (6,); R_*: (3, 3) of the arms' update (crf_R_world None or identity:
  *       World axes); share_map (2, 6, 6); mrf_com (3,) [m]; mass [kg]; load_scale; task_wrench
  *       (6,); split: an FmaSplit or None; joint, per_arm, fma: the loop's switches; given: bit
- *       4 + i, sensor i's reading is already in the row; command: (2, 6) out. Answer: -1 a
+ *       4 + i, sensor i's reading is already in the row; updates: the arms' update counts;
+ *       command: (2, 6) out. Answer: -1 a
  *       non-finite xdot, -2 a noisy sensor not given (nothing written in either case), else bit
  *       i arm i's reading accepted, bit 2 a non-finite F_DES (qprate.multiarm.cell_step).
  *       It does both F/T readings, both force sources' contact wrench and FMA correction, the load
@@ -222,14 +223,14 @@ typedef struct {
 
 /* ForceSource.batch_buffers: reading [0:6], contact [6:12], F_DES [12:18], then these (qprate/sources/force.py) */
 enum { S_READINGS = 18, S_T_READING, S_HAS_READING, S_BAD, S_BAD_SAMPLES, S_KEY, S_SIZE = 27 };
-#define CONSTS_SIZE 67
+#define CONSTS_SIZE 66
 
 /* A force source's packed constants (ForceSource.batch_inputs): X (6, 6) row-major, X G (6, 3) row-major,
- * gravity (3,), gains (6,), enabled (1 or 0), the key of the contact wrench (3). */
+ * gravity (3,), gains (6,), enabled (1 or 0), the arm's MRF definition and the tool's version (2). */
 static int read_source(PyObject *o, Source *s, const char *name) {
     In2 v;
     if (in_array(o, CONSTS_SIZE, 0, &v, name) != 0) return -1;
-    for (int i = 0; i < 3; i++) s->key[i] = at1(&v, 64 + i);
+    for (int i = 0; i < 2; i++) s->key[1 + i] = at1(&v, 64 + i);
     for (int i = 0; i < 36; i++) s->x[i] = at1(&v, i);
     for (int i = 0; i < 18; i++) s->xg[i] = at1(&v, 36 + i);
     for (int i = 0; i < 3; i++) s->g[i] = at1(&v, 54 + i);
@@ -285,8 +286,8 @@ static int log_row(PyObject *log, Py_ssize_t k, double **row, npy_bool **frow) {
 
 static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
-    if (nargs != 29) {
-        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 29 arguments (see qprate/_native/cell_fma.c)");
+    if (nargs != 31) {
+        PyErr_SetString(PyExc_TypeError, "cell_fma_step takes 31 arguments (see qprate/_native/cell_fma.c)");
         return NULL;
     }
     /* scene: (sensordata, site_xmat, xmat, xpos, iparams (9,) int64, tool_mass (2,), eq_active (neq,) bool,
@@ -463,7 +464,12 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         if (bad) return NULL;
     }
     static const npy_intp two6[2] = {2, 6};
-    double *cmd = (double *)out_array(args[28], NPY_DOUBLE, 2, two6, NULL, "command");
+    for (int i = 0; i < 2; i++) { /* the arms' update counts: the key of the contact wrenches */
+        long long u = PyLong_AsLongLong(args[28 + i]);
+        if (u == -1 && PyErr_Occurred()) return NULL;
+        src[i].key[0] = (double)u;
+    }
+    double *cmd = (double *)out_array(args[30], NPY_DOUBLE, 2, two6, NULL, "command");
     if (cmd == NULL) return NULL;
 
     /* --- 0. the command is checked before anything is written (check_twists) */

@@ -116,7 +116,8 @@ class CellMeasurement:
         code = cell_fma_step(self._scene, self._log.blocks, self._buffers, k, t, x, b0, b1, s0.bias,
                              s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
                              a0.rotation_to("crf"), a1.rotation_to("crf"), self._share_map, mrf_com, BEAM_MASS,
-                             load_scale, task_wrench, split, joint, per_arm, fma, 0, cmd)
+                             load_scale, task_wrench, split, joint, per_arm, fma, 0, a0.update_count,
+                             a1.update_count, cmd)
         if code == _NOISY:  # noisy sensors: their random stream, read here, then the step with these readings
             given = 0
             for i, s in enumerate(self._sensors):
@@ -126,7 +127,8 @@ class CellMeasurement:
             code = cell_fma_step(self._scene, self._log.blocks, self._buffers, k, t, x, b0, b1, s0.bias,
                                  s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
                                  a0.rotation_to("crf"), a1.rotation_to("crf"), self._share_map, mrf_com, BEAM_MASS,
-                                 load_scale, task_wrench, split, joint, per_arm, fma, given, cmd)
+                                 load_scale, task_wrench, split, joint, per_arm, fma, given, a0.update_count,
+                                 a1.update_count, cmd)
         return (cmd if per_arm or not joint else cmd[0]), code
 
     def set_desired(self, mrf_com: np.ndarray, load_scale: float, task_wrench: Any) -> None:

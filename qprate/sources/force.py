@@ -66,7 +66,7 @@ GRAVITY.flags.writeable = False
 _IDENTITY = pin.SE3.Identity()
 
 #: Length of :meth:`ForceSource.batch_buffers` and of :meth:`ForceSource.batch_inputs` (``qprate/_native/cell_fma.c``).
-BATCH_SIZE, CONSTS_SIZE = 27, 67
+BATCH_SIZE, CONSTS_SIZE = 27, 66
 # Places in the state array after the reading, contact wrench and F_DES (cell_fma.c: S_* the same).
 _READINGS, _T_READING, _HAS_READING, _BAD, _BAD_SAMPLES, _KEY = 18, 19, 20, 21, 22, 23
 
@@ -130,8 +130,11 @@ class ForceSource(RateSource):
         self._batch[_KEY] = -1.0  # no contact wrench kept
         self._contact_arm: Arm | None = None  # the arm of the kept contact wrench
         self._consts = np.zeros(CONSTS_SIZE)  # batch_inputs' packed constants
-        self._consts_key: tuple | None = None
-        self._consts_version = 0  # counts replaced gains and gravity (a key of the packed constants)
+        self._consts_version = 0  # counts replaced gains, gravity and tool (a key of the packed constants)
+        self._consts_seen = -1  # the count the packed constants were made at
+        self._consts_arm: Arm | None = None
+        self._consts_def = -1
+        self._consts_enabled = False
         self.timeout = tmo
         self._sensor_cache: tuple[pin.Model, pin.SE3] | None = None
         self._maps_key: tuple | None = None
@@ -171,6 +174,7 @@ class ForceSource(RateSource):
         c = as_vector(com, 3, "tool_com")
         self._tool_mass, self._tool_com = m, _frozen(c)
         self._tool_version += 1
+        self._consts_version += 1
 
     @property
     def tool_mass(self) -> float:
@@ -383,27 +387,30 @@ class ForceSource(RateSource):
         """
         return self._batch
 
+    def _refresh_consts(self, arm: Arm) -> None:
+        action, _, xg = self._wrench_maps(arm)
+        c = self._consts
+        c[:36], c[36:54], c[54:57], c[57:63] = action.ravel(), xg.ravel(), self._gravity, self._gains
+        c[63] = 1.0 if self._enabled else 0.0
+        c[64], c[65] = arm.definition_version, self._tool_version
+        self._consts_arm, self._consts_def = arm, arm.definition_version
+        self._consts_seen, self._consts_enabled = self._consts_version, self._enabled
+
     def batch_inputs(self, arm: Arm) -> np.ndarray:
         """What a compiled batch step needs of this source for ``arm``: ``(CONSTS_SIZE,)`` packed values.
 
         ``[0:36]`` ``X`` and ``[36:54]`` ``X G`` (row-major), the constant maps of
         :meth:`contact_wrench` (``X`` the action of ``MRF_T_S`` on a wrench, ``G`` the tool's weight
         in S from gravity in Wrist axes; kept per MRF definition and tool), ``[54:57]`` gravity in
-        World [m/s^2], ``[57:63]`` the gains ``K_F``, ``[63]`` 1 if enabled else 0, ``[64:67]`` the
-        arm's update count and MRF definition and the tool's version (the key the step gives the
-        contact wrench it computes). The source's own array (not to be modified); call it in
-        the step, after the arm's update and right before the compiled step.
+        World [m/s^2], ``[57:63]`` the gains ``K_F``, ``[63]`` 1 if enabled else 0, ``[64:66]`` the
+        arm's MRF definition and the tool's version (with the arm's update count, the key the step
+        gives the contact wrench it computes). The source's own array (not to be modified); call
+        it in the step, after the arm's update and right before the compiled step.
         """
-        version = arm.definition_version
-        key = (arm, version, self._tool_version, self._consts_version, self._enabled)
         c = self._consts
-        if key != self._consts_key:
-            action, _, xg = self._wrench_maps(arm)
-            c[:36], c[36:54], c[54:57], c[57:63] = action.ravel(), xg.ravel(), self._gravity, self._gains
-            c[63] = 1.0 if self._enabled else 0.0
-            c[65], c[66] = version, self._tool_version
-            self._consts_key = key
-        c[64] = arm.update_count
+        if arm is not self._consts_arm or arm.definition_version != self._consts_def \
+                or self._consts_version != self._consts_seen or self._enabled is not self._consts_enabled:
+            self._refresh_consts(arm)
         if arm is not self._contact_arm:  # the step's contact wrench is this arm's
             self._batch[_KEY] = -1.0
             self._contact_arm = arm
