@@ -626,6 +626,12 @@ def cycle_benchmark(pink_steps: int = 2000) -> dict[str, object]:
         row["simulated"] = report.simulated_time
         row["wall"] = report.wall_time
         row["real_time_factor"] = report.real_time_factor
+        cyc = np.asarray(log.view("cycle_time")) * 1e6
+        phase_of_row = np.asarray(run.log.view("phase"))
+        row["phases"] = {spec.name: {"steps": int(np.sum(phase_of_row == k)),
+                                     "median": float(np.median(cyc[phase_of_row == k])),
+                                     "p99": float(np.percentile(cyc[phase_of_row == k], 99))}
+                         for k, spec in enumerate(task.phases) if np.any(phase_of_row == k)}
         modes[mode] = row
         print(f"  cycle {mode:9s} median {row['median']:8.1f}  p90 {row['p90']:8.1f}  p99 {row['p99']:8.1f} µs  "
               f"p99/median {row['tail']:.2f}; physics median {row['physics_median']:.1f} µs; "
@@ -683,6 +689,11 @@ def cycle_section(cyc: dict[str, object] | None) -> list[str]:
         L.append(f"QP mode (the demo's): cycle target {'met' if ok_cycle else '**not met**'} "
                  f"({qp['median']:.0f} µs median, p99/median {qp['tail']:.2f}); real-time target "
                  f"{'met' if ok_rtf else '**not met**'} ({qp['real_time_factor']:.2f} x real time).\n")
+        phases: dict[str, dict[str, float]] = qp.get("phases", {})  # type: ignore[assignment]
+        if phases:
+            L.append("Per phase of the task (QP mode): "
+                     + "; ".join(f"{name} {p['steps']} steps, median {p['median']:.1f} µs, p99 {p['p99']:.1f} µs"
+                                 for name, p in phases.items()) + ".\n")
     L += breakdown_section(cyc.get("parts"))  # type: ignore[arg-type]
     return L
 
