@@ -1,15 +1,8 @@
 /*
  * Compiled per-step code of the control cycle (see kernel.h): functions registered in the
  * _kernel module through the table qprate_cell_methods. The beam cell's loop
- * (qprate/multiarm/plant_loop.py, BeamCellLoop.step) calls them once per step each:
+ * (qprate/multiarm/plant_loop.py, BeamCellLoop.step) calls it once per step:
  *
- *   cell_encoders(qpos, qadr, resolution, offset, out)
- *       out[i] = quantised qpos[qadr[i]] + offset[i]: the plant's encoder readings (rounded to
- *       multiples of `resolution` [rad] when it is > 0, ties to even as numpy.round) plus the
- *       controller's joint-zero offsets (qprate.sim.plant.Plant.read_joints_into).
- *   cell_command(parts, offset, out) -> bool
- *       out = concatenate(parts) - offset, when every value is finite (False: nothing written)
- *       (qprate.sim.plant.Plant.command_joined).
  *   cell_fma_step(scene, log, bufs, k, t, xdot, src0, src1, bias0, bias1, noise0, noise1,
  *                 R_wrist0, R_wrist1, R_mrf0, R_mrf1, crf_R_world0, crf_R_world1, share_map,
  *                 mrf_com, mass, load_scale, task_wrench, split, joint, per_arm, fma, given,
@@ -28,176 +21,22 @@
  *       balancing, the FMA split, the rotation into CRF axes, the summing with the shared
  *       twist, and the measurement fields of the log row (docs/architecture.md, "Several arms";
  *       the oracle is tests/test_cell_native.py).
- *   cell_log_result(log, k, result, error, errors)
- *       the controller-side fields of the log row from a CellStepResult (its qdot, divergence,
- *       twist_mismatch, reestimated) and the command's pose error(s) (None: not written);
- *       log = (BeamLog.rows, BeamLog.flags).
+ *
+ * The plant's encoder read, command and servo law are in plant_io.c, the log row's
+ * controller-side fields in cell_log.c (registered in this file's table).
  *
  * Every input array is read in place (float64, native byte order, aligned, any strides);
  * outputs must be writable, aligned, C-contiguous float64 (bool for the log's flags). Wrong
  * types or shapes raise TypeError / ValueError; nothing is allocated on the loop's usual path.
  */
-#include "kernel.h"
+#include "cell_args.h"
 
-#include <math.h>
-#include <string.h>
+/* defined in plant_io.c and cell_log.c, registered in the table below */
+PyObject *cell_encoders(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
+PyObject *cell_command(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
+PyObject *plant_servo(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
+PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs);
 
-/* ------------------------------------------------------------------ argument helpers */
-
-/* A writable, aligned, C-contiguous native array of type `type` and `ndim` dimensions whose
- * trailing dimensions are dims[1..] (dims[0] < 0: any leading length, returned in *lead). */
-static char *out_array(PyObject *obj, int type, int ndim, const npy_intp *dims, npy_intp *lead, const char *name) {
-    if (!PyArray_Check(obj)) {
-        PyErr_Format(PyExc_TypeError, "%s must be a numpy array", name);
-        return NULL;
-    }
-    PyArrayObject *a = (PyArrayObject *)obj;
-    if (PyArray_TYPE(a) != type || !PyArray_ISNOTSWAPPED(a) || !PyArray_ISCARRAY(a) || PyArray_NDIM(a) != ndim) {
-        PyErr_Format(PyExc_TypeError, "%s must be a writable C-contiguous native %s array of %d dimensions", name,
-                     type == NPY_BOOL ? "bool" : "float64", ndim);
-        return NULL;
-    }
-    const npy_intp *d = PyArray_DIMS(a);
-    for (int i = 0; i < ndim; i++) {
-        if (dims[i] >= 0 && d[i] != dims[i]) {
-            PyErr_Format(PyExc_ValueError, "%s has the wrong shape (dimension %d is %zd, expected %zd)", name, i,
-                         (Py_ssize_t)d[i], (Py_ssize_t)dims[i]);
-            return NULL;
-        }
-    }
-    if (lead != NULL) *lead = d[0];
-    return (char *)PyArray_DATA(a);
-}
-
-/* A read-only view of a native float64 array of exactly `rows` x `cols` (cols = 0: 1-D). */
-static int in_array(PyObject *obj, Py_ssize_t rows, Py_ssize_t cols, In2 *v, const char *name) {
-    if (get_in(obj, rows, cols, v) != 0) {
-        if (cols == 0)
-            PyErr_Format(PyExc_TypeError, "%s must be a native float64 array of shape (%zd,)", name, rows);
-        else
-            PyErr_Format(PyExc_TypeError, "%s must be a native float64 array of shape (%zd, %zd)", name, rows, cols);
-        return -1;
-    }
-    return 0;
-}
-
-/* A native float64 1-D array of any length (its length in *n). */
-static int in_vector_any(PyObject *obj, In2 *v, Py_ssize_t *n, const char *name) {
-    if (!PyArray_Check(obj) || PyArray_NDIM((PyArrayObject *)obj) != 1) {
-        PyErr_Format(PyExc_TypeError, "%s must be a 1-D native float64 array", name);
-        return -1;
-    }
-    *n = PyArray_DIMS((PyArrayObject *)obj)[0];
-    return in_array(obj, *n, 0, v, name);
-}
-
-static int as_double(PyObject *o, double *x, const char *name) {
-    *x = PyFloat_AsDouble(o);
-    if (*x == -1.0 && PyErr_Occurred()) {
-        PyErr_Clear();
-        PyErr_Format(PyExc_TypeError, "%s must be a real number", name);
-        return -1;
-    }
-    return 0;
-}
-
-static int tuple_of(PyObject *o, Py_ssize_t n, const char *name) {
-    if (!PyTuple_Check(o) || PyTuple_GET_SIZE(o) != n) {
-        PyErr_Format(PyExc_TypeError, "%s must be a tuple of %zd items", name, n);
-        return -1;
-    }
-    return 0;
-}
-
-static void load3x3(const In2 *v, double r[9]) {
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) r[3 * i + j] = at2(v, i, j);
-}
-
-/* ------------------------------------------------------------------ cell_encoders */
-
-static PyObject *cell_encoders(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
-    (void)mod;
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "cell_encoders(qpos, qadr, resolution, offset, out) takes 5 arguments");
-        return NULL;
-    }
-    In2 qpos, off;
-    Py_ssize_t nq;
-    if (in_vector_any(args[0], &qpos, &nq, "qpos") != 0) return NULL;
-    PyObject *qadr_o = args[1];
-    if (!PyArray_Check(qadr_o) || PyArray_TYPE((PyArrayObject *)qadr_o) != NPY_INT64 ||
-        PyArray_NDIM((PyArrayObject *)qadr_o) != 1 || !PyArray_ISCARRAY_RO((PyArrayObject *)qadr_o)) {
-        PyErr_SetString(PyExc_TypeError, "qadr must be a C-contiguous 1-D int64 array");
-        return NULL;
-    }
-    npy_intp n = PyArray_DIMS((PyArrayObject *)qadr_o)[0];
-    const int64_t *qadr = (const int64_t *)PyArray_DATA((PyArrayObject *)qadr_o);
-    double res;
-    if (as_double(args[2], &res, "resolution") != 0) return NULL;
-    int has_off = args[3] != Py_None;
-    if (has_off && in_array(args[3], n, 0, &off, "offset") != 0) return NULL;
-    npy_intp dims[1] = {n};
-    double *out = (double *)out_array(args[4], NPY_DOUBLE, 1, dims, NULL, "out");
-    if (out == NULL) return NULL;
-    for (npy_intp i = 0; i < n; i++) {
-        if (qadr[i] < 0 || qadr[i] >= nq) {
-            PyErr_Format(PyExc_ValueError, "qadr[%zd] = %lld is outside qpos (length %zd)", (Py_ssize_t)i,
-                         (long long)qadr[i], nq);
-            return NULL;
-        }
-    }
-    for (npy_intp i = 0; i < n; i++) {
-        double q = at1(&qpos, qadr[i]);
-        if (res > 0.0) {
-            q /= res;
-            q = nearbyint(q);
-            q *= res;
-        }
-        out[i] = has_off ? q + at1(&off, i) : q;
-    }
-    Py_RETURN_NONE;
-}
-
-/* ------------------------------------------------------------------ cell_command */
-
-static PyObject *cell_command(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
-    (void)mod;
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "cell_command(parts, offset, out) takes 3 arguments");
-        return NULL;
-    }
-    PyObject *parts = args[0];
-    if (!PyTuple_Check(parts) || PyTuple_GET_SIZE(parts) > MAX_BLOCKS) {
-        PyErr_Format(PyExc_TypeError, "parts must be a tuple of at most %d vectors", MAX_BLOCKS);
-        return NULL;
-    }
-    Py_ssize_t np_ = PyTuple_GET_SIZE(parts), total = 0;
-    In2 views[MAX_BLOCKS];
-    Py_ssize_t lens[MAX_BLOCKS];
-    for (Py_ssize_t p = 0; p < np_; p++) {
-        if (in_vector_any(PyTuple_GET_ITEM(parts, p), &views[p], &lens[p], "parts[i]") != 0) return NULL;
-        total += lens[p];
-    }
-    In2 off;
-    int has_off = args[1] != Py_None;
-    if (has_off && in_array(args[1], total, 0, &off, "offset") != 0) return NULL;
-    npy_intp dims[1] = {total};
-    double *out = (double *)out_array(args[2], NPY_DOUBLE, 1, dims, NULL, "out");
-    if (out == NULL) return NULL;
-    for (Py_ssize_t p = 0; p < np_; p++)
-        for (Py_ssize_t i = 0; i < lens[p]; i++) {
-            double v = at1(&views[p], i);
-            if (!isfinite(v)) Py_RETURN_FALSE;
-        }
-    Py_ssize_t j = 0;
-    for (Py_ssize_t p = 0; p < np_; p++)
-        for (Py_ssize_t i = 0; i < lens[p]; i++, j++) {
-            double v = at1(&views[p], i);
-            out[j] = has_off ? v - at1(&off, j) : v;
-        }
-    Py_RETURN_TRUE;
-}
 
 /* ------------------------------------------------------------------ cell_fma_step */
 
@@ -258,31 +97,6 @@ static int all_finite6(const double *v) {
 #define CR_BAD_TWIST (-1)
 #define CR_NOISY (-2) /* a sensor has noise and its reading was not given: nothing written */
 
-/* columns of BeamLog.rows (qprate.multiarm.beam_log.COLUMNS) and of BeamLog.flags */
-enum {
-    C_TIME = 0, C_WRENCH = 1, C_FMRF = 13, C_FDES = 25, C_FWORLD = 37, C_INTERNAL = 43, C_SQUEEZE = 46,
-    C_BEAMPOS = 47, C_LOADSCALE = 50, C_QDOT = 51, C_DIV = 65, C_MISMATCH = 67, C_MRF_ERROR = 68, C_ARM_ERROR = 74,
-    LOG_WIDTH = 86
-};
-enum { B_JOINT = 0, B_WELDED, B_REESTIMATED, N_FLAGS };
-
-/* Row k of a log given as (rows (N, LOG_WIDTH) float64, flags (N, N_FLAGS) bool), both C-contiguous. */
-static int log_row(PyObject *log, Py_ssize_t k, double **row, npy_bool **frow) {
-    if (tuple_of(log, 2, "log") != 0) return -1;
-    static const npy_intp rdims[2] = {-1, LOG_WIDTH}, fdims[2] = {-1, N_FLAGS};
-    npy_intp n, nf;
-    char *r = out_array(PyTuple_GET_ITEM(log, 0), NPY_DOUBLE, 2, rdims, &n, "log rows");
-    if (r == NULL) return -1;
-    char *f = out_array(PyTuple_GET_ITEM(log, 1), NPY_BOOL, 2, fdims, &nf, "log flags");
-    if (f == NULL) return -1;
-    if (k < 0 || k >= n || k >= nf) {
-        PyErr_Format(PyExc_ValueError, "row %zd is outside the log (%zd rows)", k, (Py_ssize_t)n);
-        return -1;
-    }
-    *row = (double *)r + LOG_WIDTH * k;
-    *frow = (npy_bool *)f + N_FLAGS * k;
-    return 0;
-}
 
 static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
@@ -652,85 +466,6 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     return PyLong_FromLong(ret);
 }
 
-/* ------------------------------------------------------------------ cell_log_result */
-
-static PyObject *s_qdot, *s_divergence, *s_position, *s_angle, *s_twist_mismatch, *s_reestimated;
-
-static int intern_names(void) {
-    if (s_qdot != NULL) return 0;
-    s_qdot = PyUnicode_InternFromString("qdot");
-    s_divergence = PyUnicode_InternFromString("divergence");
-    s_position = PyUnicode_InternFromString("position");
-    s_angle = PyUnicode_InternFromString("angle");
-    s_twist_mismatch = PyUnicode_InternFromString("twist_mismatch");
-    s_reestimated = PyUnicode_InternFromString("reestimated");
-    return (s_qdot && s_divergence && s_position && s_angle && s_twist_mismatch && s_reestimated) ? 0 : -1;
-}
-
-/* A float attribute of o (a new reference is read and released). */
-static int float_attr(PyObject *o, PyObject *name, double *x) {
-    PyObject *v = PyObject_GetAttr(o, name);
-    if (v == NULL) return -1;
-    int r = as_double(v, x, PyUnicode_AsUTF8(name));
-    Py_DECREF(v);
-    return r;
-}
-
-static PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
-    (void)mod;
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "cell_log_result(log, k, result, error, errors) takes 5 arguments");
-        return NULL;
-    }
-    if (intern_names() != 0) return NULL;
-    Py_ssize_t k = PyLong_AsSsize_t(args[1]);
-    if (k == -1 && PyErr_Occurred()) return NULL;
-    double *row;
-    npy_bool *frow;
-    if (log_row(args[0], k, &row, &frow) != 0) return NULL;
-    PyObject *res = args[2];
-    /* result.qdot: two (7,) rates; divergence: None or (position, angle); twist_mismatch; reestimated */
-    double q[14], pos = NAN, ang = NAN, tm;
-    PyObject *qd = PyObject_GetAttr(res, s_qdot);
-    if (qd == NULL) return NULL;
-    PyObject *seq = PySequence_Fast(qd, "result.qdot must be a sequence of two rate vectors");
-    Py_DECREF(qd);
-    if (seq == NULL) return NULL;
-    int bad = PySequence_Fast_GET_SIZE(seq) != 2;
-    if (bad) PyErr_SetString(PyExc_TypeError, "result.qdot must hold two rate vectors");
-    for (int i = 0; i < 2 && !bad; i++) {
-        In2 v;
-        bad = in_array(PySequence_Fast_GET_ITEM(seq, i), 7, 0, &v, "result.qdot[i]") != 0;
-        for (int j = 0; j < 7 && !bad; j++) q[7 * i + j] = at1(&v, j);
-    }
-    Py_DECREF(seq);
-    if (bad) return NULL;
-    PyObject *div = PyObject_GetAttr(res, s_divergence);
-    if (div == NULL) return NULL;
-    bad = div != Py_None && (float_attr(div, s_position, &pos) != 0 || float_attr(div, s_angle, &ang) != 0);
-    Py_DECREF(div);
-    if (bad || float_attr(res, s_twist_mismatch, &tm) != 0) return NULL;
-    PyObject *ro = PyObject_GetAttr(res, s_reestimated);
-    if (ro == NULL) return NULL;
-    int re = PyObject_IsTrue(ro);
-    Py_DECREF(ro);
-    if (re < 0) return NULL;
-    In2 e, es;
-    int has_e = args[3] != Py_None, has_es = args[4] != Py_None;
-    if (has_e && in_array(args[3], 6, 0, &e, "error") != 0) return NULL;
-    if (has_es && in_array(args[4], 2, 6, &es, "errors") != 0) return NULL;
-    memcpy(row + C_QDOT, q, sizeof q);
-    row[C_DIV] = pos;
-    row[C_DIV + 1] = ang;
-    row[C_MISMATCH] = tm;
-    frow[B_REESTIMATED] = (npy_bool)re;
-    if (has_e)
-        for (int j = 0; j < 6; j++) row[C_MRF_ERROR + j] = at1(&e, j);
-    if (has_es)
-        for (int i = 0; i < 2; i++)
-            for (int j = 0; j < 6; j++) row[C_ARM_ERROR + 6 * i + j] = at2(&es, i, j);
-    Py_RETURN_NONE;
-}
 
 PyMethodDef qprate_cell_methods[] = {
     {"cell_encoders", (PyCFunction)(void (*)(void))cell_encoders, METH_FASTCALL,
@@ -739,6 +474,8 @@ PyMethodDef qprate_cell_methods[] = {
      "cell_command(parts, offset, out) -> bool: out = concatenate(parts) - offset if all finite."},
     {"cell_fma_step", (PyCFunction)(void (*)(void))cell_fma_step, METH_FASTCALL,
      "cell_fma_step(...) -> int: the beam cell's F/T, FMA, load balancing and summing of one step."},
+    {"plant_servo", (PyCFunction)(void (*)(void))plant_servo, METH_FASTCALL,
+     "plant_servo(state, t_j): one physics sub-step's PID servo law, torques into MuJoCo's ctrl."},
     {"cell_log_result", (PyCFunction)(void (*)(void))cell_log_result, METH_FASTCALL,
      "cell_log_result(log, k, result, error, errors): the controller-side fields of a log row."},
     {NULL, NULL, 0, NULL},

@@ -141,7 +141,7 @@ def record_result(log: BeamLog, k: int, res: CellStepResult, shared: Any) -> Non
     written by the loop's compiled step (:data:`COLUMNS`) before the controller
     runs; this writes ``divergence`` (NaN without one), ``qdot``, ``twist_mismatch``,
     ``reestimated``, and ``mrf_error`` (a :class:`SharedMotion` command) or ``arm_error`` (a
-    :class:`SeparateMotion` command), in one compiled call (``qprate/_native/cell_fma.c``).
+    :class:`SeparateMotion` command), in one compiled call (``qprate/_native/cell_log.c``).
 
     Args:
         log: the loop's log.

@@ -56,6 +56,7 @@ except ImportError:  # pragma: no cover - only without a compiled build: the num
 from ..errors import PlantError
 from ..models import SHIPPED, model_path
 from .scene import SceneItem, compose
+from .servo import servo_substep
 
 if TYPE_CHECKING:
     from ..arm import Arm
@@ -226,21 +227,15 @@ class Plant:
         self._ref_start = np.zeros(self.n)
         self._ref_slope = np.zeros(self.n)
         self._ref_end = np.zeros(self.n)
-        # Servo terms stacked as rows (e, integral of e, qdot_ref - v_enc) against the gains
-        # (kp, ki, kd), so that one product and one sum over the rows give the raw torque.
-        self._terms = np.zeros((3, self.n))
+        # The servo law's state and constants (:mod:`qprate.sim.servo`), preallocated.
         self._gain_rows = np.array([self.gains.kp, self.gains.ki, self.gains.kd])
-        self._products = np.zeros((3, self.n))
-        self._integral = self._terms[1]
-        self._refs = np.zeros((self.substeps, self.n))
-        self._sub_times = np.arange(1, self.substeps + 1) * self.timestep  # j h, j = 1..substeps [s]
+        self._gain_rows.flags.writeable = False
+        self._integral = np.zeros(self.n)
+        self._sub_times = tuple((np.arange(1, self.substeps + 1) * self.timestep).tolist())  # j h [s], j = 1..
         self._q_prev = np.zeros(self.n)
         self._tau = np.zeros(self.n)
-        self._buf = tuple(np.zeros(self.n) for _ in range(4))
-        self._flags = np.zeros(self.n, dtype=bool), np.zeros(self.n, dtype=bool)
-        self._neg_effort = -self.effort
         self._inv_gear = 1.0 / self._gear
-        self._ctrl_all = bool(np.array_equal(self._act, np.arange(model.nu)))
+        self._act64 = self._act.astype(np.int64)
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -526,47 +521,22 @@ class Plant:
         After the step, MuJoCo's derived quantities (site poses, sensor readings) refer to
         the new state, so encoder readings, site poses and F/T readings are consistent.
         """
-        m, d, h = self.model, self.data, self.timestep
-        start, slope, q_prev, tau = self._ref_start, self._ref_slope, self._q_prev, self._tau
+        m, d = self.model, self.data
+        start, slope = self._ref_start, self._ref_slope
         if self.interpolate:
             np.subtract(self._ref_end, start, out=slope)
             slope *= 1.0 / self.control_period
         else:
             start[:] = self._ref_end
             slope[:] = 0.0
-        refs = self._refs  # refs[j - 1] = q_ref at the end of sub-step j: start + slope j h
-        np.multiply(self._sub_times[:, None], slope, out=refs)
-        refs += start
-        terms, products, gains = self._terms, self._products, self._gain_rows
-        e, integral, rate_err = terms
-        q, v, raw, tmp = self._buf
-        saturated, pushing = self._flags
-        eff, neg_eff, inv_gear, inv_h = self.effort, self._neg_effort, self._inv_gear, 1.0 / h
-        ctrl = d.ctrl if self._ctrl_all else np.empty(self.n)
-        for j in range(self.substeps):
-            self._encoders(out=q)
-            np.subtract(refs[j], q, out=e)  # e = q_ref - q
-            np.subtract(q, q_prev, out=v)
-            v *= inv_h  # backward-difference velocity of the encoder readings
-            np.copyto(q_prev, q)
-            np.subtract(slope, v, out=rate_err)
-            np.multiply(gains, terms, out=products)
-            np.add.reduce(products, axis=0, out=raw)  # kp e + ki integral + kd (qdot_ref - v)
-            np.minimum(raw, eff, out=tau)
-            np.maximum(tau, neg_eff, out=tau)
-            np.multiply(e, h, out=tmp)
-            np.not_equal(raw, tau, out=saturated)
-            if saturated.any():
-                # Anti-windup: integrate unless saturated in the direction of the error.
-                np.multiply(e, raw, out=v)
-                np.greater(v, 0.0, out=pushing)
-                saturated &= pushing
-                tmp[saturated] = 0.0
-            integral += tmp
-            np.multiply(tau, inv_gear, out=ctrl)
-            if not self._ctrl_all:
-                d.ctrl[self._act] = ctrl
-            mujoco.mj_step(m, d)
+        # The servo law once per sub-step, its torques straight into MuJoCo's ctrl: the compiled
+        # law (qprate/_native/plant_io.c) or, without a compiled build, its numpy twin.
+        servo, step = (servo_substep if _kernel is None else _kernel.plant_servo), mujoco.mj_step
+        state = (d.qpos, self._qadr64, self.encoder_resolution, start, slope, self._q_prev, self._integral,
+                 self._gain_rows, self.effort, self.timestep, self._tau, self._inv_gear, self._act64, d.ctrl)
+        for tj in self._sub_times:
+            servo(state, tj)
+            step(m, d)
         start[:] = self._ref_end
         mujoco.mj_forward(m, d)
 
