@@ -286,28 +286,48 @@ def run_pair(case: str, bad_rows: tuple[int, ...] = ()) -> tuple[BeamCellLoop, B
     return loops[0], loops[1]
 
 
+#: Relative tolerance of the closed-loop comparison: the compiled step sums some small products in
+#: another order than numpy's BLAS kernel for this CPU (a few ulps per step), and the loop carries
+#: such differences on; over ``STEPS`` steps they stay many orders of magnitude below this, while a
+#: wrong formula (a gain, a sign, a frame) moves the logged fields by far more.
+LOOP_REL = 1e-9
+
+
+def assert_close(a: np.ndarray, b: np.ndarray, name: str) -> None:
+    """``a`` equals ``b`` to :data:`LOOP_REL` of the field's own magnitude (NaN where NaN)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape, name
+    assert np.array_equal(np.isnan(a), np.isnan(b)), name
+    scale = float(np.nanmax(np.abs(b), initial=0.0))
+    np.testing.assert_allclose(a, b, rtol=LOOP_REL, atol=LOOP_REL * scale + 1e-300, equal_nan=True, err_msg=name)
+
+
 def assert_same(fast: BeamCellLoop, plain: BeamCellLoop) -> None:
     assert fast.log.count == plain.log.count == STEPS
     for name in FIELDS:
         a, b = fast.log.view(name), plain.log.view(name)
-        assert np.array_equal(a, b, equal_nan=True), (name, np.nanmax(np.abs(np.subtract(a, b, dtype=float))))
-    assert np.array_equal(fast.plant.reference, plain.plant.reference)
+        if a.dtype == bool:
+            assert np.array_equal(a, b), name
+        else:
+            assert_close(a, b, name)
+    assert_close(fast.plant.reference, plain.plant.reference, "plant.reference")
     t = fast.plant.time
     for i in range(2):
         f, p = fast.forces[i], plain.forces[i]
         arm_f, arm_p = fast.arms[i], plain.arms[i]
         assert (f.bad_samples, f.enabled) == (p.bad_samples, p.enabled)
-        assert np.array_equal(f.reading, p.reading) and np.array_equal(f.desired, p.desired)
-        assert np.array_equal(f.contact_wrench(arm_f), p.contact_wrench(arm_p))
-        assert np.array_equal(f.error(arm_f), p.error(arm_p))
+        assert_close(f.reading, p.reading, "reading")
+        assert_close(f.desired, p.desired, "desired")
+        assert_close(f.contact_wrench(arm_f), p.contact_wrench(arm_p), "contact_wrench")
+        assert_close(f.error(arm_f), p.error(arm_p), "error")
         out_f, out_p = f.contribution(arm_f, t), p.contribution(arm_p, t)
         assert (out_f.status, out_f.valid) == (out_p.status, out_p.valid)
-        assert np.array_equal(out_f.rate, out_p.rate)
+        assert_close(out_f.rate, out_p.rate, "rate")
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_closed_loop_identical_to_python(case: str) -> None:
-    """Every configuration of the loop: the compiled step's log and sources equal the Python step's, bit for bit."""
+def test_closed_loop_matches_python(case: str) -> None:
+    """Every configuration of the loop: the compiled step's log and sources equal the Python step's (to LOOP_REL)."""
     fast, plain = run_pair(case)
     assert_same(fast, plain)
     log = fast.log
@@ -316,7 +336,7 @@ def test_closed_loop_identical_to_python(case: str) -> None:
     assert np.any(log.view("f_des")) == (case != "separate")
 
 
-def test_bad_samples_identical_to_python() -> None:
+def test_bad_samples_match_python() -> None:
     """Non-finite readings are dropped (bad_sample, zero FMA) exactly as by ForceSource.set_wrench."""
     fast, plain = run_pair("split", bad_rows=(3, 4, 10, 11, 12))
     assert_same(fast, plain)
@@ -333,7 +353,7 @@ def test_bad_sample_status_and_zero_correction() -> None:
     assert out.status == "bad_sample" and not out.valid and not np.any(out.rate)
 
 
-def test_encoder_resolution_identical_to_python() -> None:
+def test_encoder_resolution_matches_python() -> None:
     """Quantised encoders: the compiled read rounds as numpy.round (ties to even)."""
     loops = [make(cls) for cls in (BeamCellLoop, PythonBeamCellLoop)]
     for loop in loops:

@@ -290,9 +290,30 @@ def test_safety_copies_are_validated_copies() -> None:
 
 
 # ------------------------------------------------------------------ the supervisor, both paths
+def _same_status(sa: Any, sb: Any) -> None:
+    """Singularity statuses (or per-arm sequences of them) alike: levels exact, values to rounding.
+
+    The two paths' statuses come from the arms' Jacobians at angles that agree to rounding only
+    (the compiled and numpy summation orders differ by a few ulps), so their values may too.
+    """
+    if isinstance(sa, (tuple, list)):
+        assert isinstance(sb, (tuple, list)) and len(sa) == len(sb)
+        for x, y in zip(sa, sb, strict=True):
+            _same_status(x, y)
+        return
+    if sa is None or sb is None:
+        assert sa is sb
+        return
+    assert (sa.level, sa.reducing) == (sb.level, sb.reducing)
+    for f in ("sigma_min", "condition", "health", "scale", "removed"):
+        assert getattr(sa, f) == pytest.approx(getattr(sb, f), rel=1e-9, abs=1e-15), f
+
+
 def _same_step(a: Any, b: Any) -> None:
-    for f in ("state", "states", "limiting_arm", "ramp", "time", "command_scale", "singularity"):
+    for f in ("state", "states", "limiting_arm", "ramp", "time"):
         assert getattr(a, f) == getattr(b, f), f
+    assert a.command_scale == pytest.approx(b.command_scale, rel=REL, abs=1e-300)
+    _same_status(a.singularity, b.singularity)
     for f in ("speed_scales", "needed_scales", "tool_speed"):
         np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=REL, atol=1e-300, err_msg=f)
     assert a.twist_mismatch_before == pytest.approx(b.twist_mismatch_before, rel=1e-9, abs=1e-15, nan_ok=True)

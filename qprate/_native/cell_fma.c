@@ -41,8 +41,9 @@ PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs
 /* ------------------------------------------------------------------ cell_fma_step */
 
 /* The small products of the step, each summed in the order in which numpy (through OpenBLAS's
- * x86-64 kernels) sums it for the arrays the loop hands over, so that the compiled step and the
- * Python one (tests/test_cell_native.py) agree to the last bit there (elsewhere, to rounding). */
+ * AVX2 x86-64 kernels) sums it for the arrays the loop hands over, so that the compiled step and
+ * the Python one agree to the last bit there; OpenBLAS picks its kernel by CPU (AVX-512 sums in
+ * another order), so tests/test_cell_native.py compares them to rounding, not bit for bit. */
 static inline double dot6(const double *a, const double *x) { /* a (6,) row of a C-ordered matrix */
     return (a[0] * x[0] + a[2] * x[2]) + (a[1] * x[1] + a[3] * x[3]) + fma(a[4], x[4], a[5] * x[5]);
 }
