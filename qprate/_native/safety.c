@@ -6,6 +6,8 @@
  *   safety_command  per arm: is the commanded twist zero, and is the arm proven outside the
  *                   singularity decelerate band (the Cholesky proof of sigma_above, linalg.c)
  *   safety_copy, safety_copies  validated copies of a command and of the readings
+ *   safety_record   the record of a fast step (SafeSolutions.deferred and SafeCellStep.deferred
+ *                   of qprate/safety/state.py, in one call; result.solutions set)
  *   safety_rates    on the solved rates of every arm: the closed-chain residual before the
  *                   filters and the Cartesian speed cap's proof that no point exceeds the cap
  *                   (point speeds from the wrist twist and the levers, the chord bound), or
@@ -432,6 +434,116 @@ static PyObject *safety_copies(PyObject *Py_UNUSED(mod), PyObject *const *args, 
     return out;
 }
 
+/* ------------------------------------------------------------------ safety_record */
+
+static PyObject *s_rows, *s_src, *s_built, *s_solutions, *s_qdot, *s_result, *s_time, *s_deferred, *s_dict, *s_empty;
+
+static int record_names(void) {
+    if (s_empty != NULL) return 0;
+    s_rows = PyUnicode_InternFromString("_rows");
+    s_src = PyUnicode_InternFromString("_src");
+    s_built = PyUnicode_InternFromString("_built");
+    s_solutions = PyUnicode_InternFromString("solutions");
+    s_qdot = PyUnicode_InternFromString("qdot");
+    s_result = PyUnicode_InternFromString("result");
+    s_time = PyUnicode_InternFromString("time");
+    s_deferred = PyUnicode_InternFromString("_deferred");
+    s_dict = PyUnicode_InternFromString("__dict__");
+    if (!(s_rows && s_src && s_built && s_solutions && s_qdot && s_result && s_time && s_deferred && s_dict))
+        return -1;
+    s_empty = PyTuple_New(0);
+    return s_empty == NULL ? -1 : 0;
+}
+
+/* object.__new__(cls) for a class without its own __new__ */
+static PyObject *bare_instance(PyObject *cls, const char *name) {
+    if (!PyType_Check(cls)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a class", name);
+        return NULL;
+    }
+    return PyBaseObject_Type.tp_new((PyTypeObject *)cls, s_empty, NULL);
+}
+
+/* safety_record(step_cls, solutions_cls, result, t, out, kept, x, coords, jacobians, measure, joint) */
+static PyObject *safety_record(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError, "safety_record(step_cls, solutions_cls, result, t, out, kept, x, coords, "
+                                         "jacobians, measure, joint) takes 11 arguments");
+        return NULL;
+    }
+    if (record_names() != 0) return NULL;
+    PyObject *res = args[2], *t = args[3], *kept = args[5], *jacs = args[8];
+    if (!PyFloat_CheckExact(t)) {
+        PyErr_SetString(PyExc_TypeError, "t must be a float");
+        return NULL;
+    }
+    if (!PyTuple_CheckExact(jacs) || PyTuple_GET_SIZE(jacs) < 1 || !PyTuple_CheckExact(kept)) {
+        PyErr_SetString(PyExc_TypeError, "jacobians and kept must be tuples (at least one arm)");
+        return NULL;
+    }
+    const Py_ssize_t n = PyTuple_GET_SIZE(jacs);
+    if (PyTuple_GET_SIZE(kept) != 2 * n) {
+        PyErr_Format(PyExc_ValueError, "kept must hold %zd arrays (levers, then rotations)", 2 * n);
+        return NULL;
+    }
+    if (!PyBool_Check(args[10])) {
+        PyErr_SetString(PyExc_TypeError, "joint must be a bool");
+        return NULL;
+    }
+    In2 ov;
+    if (get_in(args[4], n + 1, 0, &ov) != 0) {
+        PyErr_Format(PyExc_TypeError, "out must be a native float64 array of shape (%zd,)", n + 1);
+        return NULL;
+    }
+    PyObject *sols = PyObject_GetAttr(res, s_solutions);
+    if (sols == NULL) return NULL;
+    PyObject *qdot = PyObject_GetAttr(res, s_qdot);
+    PyObject *vals = NULL, *built = NULL, *src = NULL, *sol = NULL, *step = NULL, *d = NULL, *def = NULL;
+    if (qdot == NULL) goto fail;
+    if ((vals = PyList_New(n + 1)) == NULL || (built = PyList_New(n)) == NULL) goto fail;
+    for (Py_ssize_t i = 0; i <= n; i++) {
+        PyObject *f = PyFloat_FromDouble(at1(&ov, i));
+        if (f == NULL) goto fail;
+        PyList_SET_ITEM(vals, i, f);
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        Py_INCREF(sols);
+        PyList_SET_ITEM(built, i, sols);
+    }
+    if ((src = PyTuple_Pack(6, qdot, vals, kept, args[6], args[7], jacs)) == NULL) goto fail;
+    if ((sol = bare_instance(args[1], "solutions_cls")) == NULL) goto fail;
+    if (PyObject_SetAttr(sol, s_rows, Py_None) != 0 || PyObject_SetAttr(sol, s_src, src) != 0 ||
+        PyObject_SetAttr(sol, s_built, built) != 0)
+        goto fail;
+    if ((def = PyTuple_Pack(4, vals, jacs, args[9], args[10])) == NULL) goto fail;
+    if ((step = bare_instance(args[0], "step_cls")) == NULL) goto fail;
+    if ((d = PyDict_New()) == NULL || PyDict_SetItem(d, s_result, res) != 0 || PyDict_SetItem(d, s_time, t) != 0 ||
+        PyDict_SetItem(d, s_deferred, def) != 0)
+        goto fail;
+    if (PyObject_GenericSetAttr(step, s_dict, d) != 0) goto fail;
+    if (PyObject_SetAttr(res, s_solutions, sol) != 0) goto fail; /* last: nothing changed on an error */
+    Py_DECREF(sols);
+    Py_DECREF(qdot);
+    Py_DECREF(vals);
+    Py_DECREF(built);
+    Py_DECREF(src);
+    Py_DECREF(sol);
+    Py_DECREF(def);
+    Py_DECREF(d);
+    return step;
+fail:
+    Py_XDECREF(sols);
+    Py_XDECREF(qdot);
+    Py_XDECREF(vals);
+    Py_XDECREF(built);
+    Py_XDECREF(src);
+    Py_XDECREF(sol);
+    Py_XDECREF(def);
+    Py_XDECREF(d);
+    Py_XDECREF(step);
+    return NULL;
+}
+
 PyMethodDef qprate_safety_methods[] = {
     {"safety_command", (PyCFunction)(void (*)(void))safety_command, METH_FASTCALL,
      "safety_command(x, arms, t2, relative) -> tuple or int: the arms' world_jacobian J_i when every arm's twist "
@@ -450,5 +562,9 @@ PyMethodDef qprate_safety_methods[] = {
     {"safety_copies", (PyCFunction)(void (*)(void))safety_copies, METH_FASTCALL,
      "safety_copies(xs, sizes) -> list or None: copies (as safety_copy) of the vectors xs[i] of shape (sizes[i],) "
      "(xs a tuple or list of len(sizes)), else None."},
+    {"safety_record", (PyCFunction)(void (*)(void))safety_record, METH_FASTCALL,
+     "safety_record(step_cls, solutions_cls, result, t, out, kept, x, coords, jacobians, measure, joint) -> step: "
+     "the record of a fast step (qprate.safety.cell_fast), the objects SafeSolutions.deferred and "
+     "SafeCellStep.deferred build, with result.solutions set to the solutions."},
     {NULL, NULL, 0, NULL},
 };

@@ -20,7 +20,8 @@ decelerate band and every tool point within the speed cap. The step is then
 4. the controller's ``commit`` and the step's record (every factor 1, every arm NORMAL), whose
    per-arm parts (singularity statuses, tool speeds, the solutions with their task errors) are built
    on first access (:meth:`~qprate.safety.SafeCellStep.deferred`,
-   :meth:`~qprate.safety.state.SafeSolutions.deferred`).
+   :meth:`~qprate.safety.state.SafeSolutions.deferred`; for the library's controllers both in one
+   compiled call, ``safety_record``).
 
 The record and the rates are those of the filters (the oracle tests in ``tests/`` compare them on
 random inputs); only the sums of ``J qdot`` may round differently from numpy's. This path does not
@@ -102,6 +103,9 @@ class FastCellPath:
         if kept is None:
             return plan
         res = ctl.commit()
+        if self.fresh_results and type(res) is CellStepResult:  # the record in one call, res.solutions set
+            return _K.safety_record(SafeCellStep, SafeSolutions, res, t, out, kept, x, coords, jacs, self.measure,
+                                    joint)
         vals = out.tolist()
         solutions = SafeSolutions.deferred(res.solutions, res.qdot, vals, kept, x, coords, jacs)
         if type(res) is CellStepResult:
