@@ -635,17 +635,17 @@ def test_command_matches_numpy() -> None:
     parts = (rng.normal(size=7), rng.normal(size=14)[::2])
     offset = rng.normal(size=14)
     out = np.zeros(14)
-    assert _kernel.cell_command(parts, offset, out) is True
+    assert _kernel.cell_command(offset, out, parts) is True
     assert np.array_equal(out, np.concatenate(parts) - offset)
     keep = out.copy()
-    assert _kernel.cell_command((parts[0], np.full(7, np.nan)), offset, out) is False
+    assert _kernel.cell_command(offset, out, (parts[0], np.full(7, np.nan))) is False
     assert np.array_equal(out, keep)
     with pytest.raises(TypeError):
-        _kernel.cell_command([parts[0], parts[1]], offset, out)
+        _kernel.cell_command(offset, out, [parts[0], parts[1]])
     with pytest.raises(TypeError):
-        _kernel.cell_command(parts, offset[:3], out)
+        _kernel.cell_command(offset[:3], out, parts)
     with pytest.raises(ValueError):
-        _kernel.cell_command(parts, None, np.zeros(15))
+        _kernel.cell_command(None, np.zeros(15), parts)
 
 
 def test_beam_log_fields_are_views_of_one_block() -> None:

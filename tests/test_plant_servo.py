@@ -90,3 +90,37 @@ def test_servo_substep_bad_arguments() -> None:
     bad[6] = bad[5]
     with pytest.raises(ValueError):
         _kernel.plant_servo(tuple(bad), 0.0)
+
+
+# ------------------------------------------------------------------ Plant.joint_io and the resolution
+def test_joint_io_reads_and_commands_as_the_checked_calls() -> None:
+    from qprate.errors import PlantError
+    from qprate.sim.plant import Plant
+
+    plant = Plant.from_shipped("panda", encoder_resolution=1e-3)
+    offset = np.linspace(-1e-3, 1e-3, plant.n)
+    out = np.zeros(plant.n)
+    read, command = plant.joint_io(out, offset)
+    plant.step()
+    read()
+    np.testing.assert_array_equal(out, plant.read_joints() + offset)
+    plant.encoder_resolution = 0.0  # read in place by the bound read
+    read()
+    np.testing.assert_array_equal(out, plant.data.qpos[plant._qadr] + offset)
+    parts = (np.full(3, 0.1), np.full(plant.n - 3, 0.2))
+    assert command(parts) is True
+    np.testing.assert_array_equal(plant.reference, np.concatenate(parts) - offset)
+    ref = plant.reference
+    assert command((parts[0], np.full(plant.n - 3, np.nan))) is False
+    np.testing.assert_array_equal(plant.reference, ref)
+    with pytest.raises(TypeError):  # too short for the offset
+        command((parts[0],))
+    with pytest.raises(PlantError):
+        plant.joint_io(np.zeros(plant.n + 1), offset)
+    with pytest.raises(PlantError):
+        plant.joint_io(out, np.zeros(2))
+    with pytest.raises(PlantError, match="encoder_resolution"):
+        plant.encoder_resolution = -1.0
+    with pytest.raises(PlantError, match="encoder_resolution"):
+        plant.encoder_resolution = float("nan")
+    assert plant.encoder_resolution == 0.0

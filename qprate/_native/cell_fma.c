@@ -472,7 +472,7 @@ PyMethodDef qprate_cell_methods[] = {
     {"cell_encoders", (PyCFunction)(void (*)(void))cell_encoders, METH_FASTCALL,
      "cell_encoders(qpos, qadr, resolution, offset, out): quantised encoder readings plus offsets, in place."},
     {"cell_command", (PyCFunction)(void (*)(void))cell_command, METH_FASTCALL,
-     "cell_command(parts, offset, out) -> bool: out = concatenate(parts) - offset if all finite."},
+     "cell_command(offset, out, parts) -> bool: out = concatenate(parts) - offset if all finite."},
     {"cell_fma_step", (PyCFunction)(void (*)(void))cell_fma_step, METH_FASTCALL,
      "cell_fma_step(...) -> int: the beam cell's F/T, FMA, load balancing and summing of one step."},
     {"plant_servo", (PyCFunction)(void (*)(void))plant_servo, METH_FASTCALL,

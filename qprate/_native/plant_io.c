@@ -6,9 +6,9 @@
  *       out[i] = quantised qpos[qadr[i]] + offset[i]: the plant's encoder readings (rounded to
  *       multiples of `resolution` [rad] when it is > 0, ties to even as numpy.round) plus the
  *       controller's joint-zero offsets (Plant.read_joints_into).
- *   cell_command(parts, offset, out) -> bool
+ *   cell_command(offset, out, parts) -> bool
  *       out = concatenate(parts) - offset, when every value is finite (False: nothing written)
- *       (Plant.command_joined).
+ *       (Plant.command_joined; the buffers first, so that Plant.joint_io can bind them).
  *   plant_servo(state, t_j)
  *       one physics sub-step of the joint servos (Plant.step; the servo law of the module doc
  *       of qprate/sim/plant.py), per servo joint i in plant order:
@@ -82,10 +82,10 @@ PyObject *cell_encoders(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) 
 PyObject *cell_command(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
     if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "cell_command(parts, offset, out) takes 3 arguments");
+        PyErr_SetString(PyExc_TypeError, "cell_command(offset, out, parts) takes 3 arguments");
         return NULL;
     }
-    PyObject *parts = args[0];
+    PyObject *parts = args[2];
     if (!PyTuple_Check(parts) || PyTuple_GET_SIZE(parts) > MAX_BLOCKS) {
         PyErr_Format(PyExc_TypeError, "parts must be a tuple of at most %d vectors", MAX_BLOCKS);
         return NULL;
@@ -98,10 +98,10 @@ PyObject *cell_command(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
         total += lens[p];
     }
     In2 off;
-    int has_off = args[1] != Py_None;
-    if (has_off && in_array(args[1], total, 0, &off, "offset") != 0) return NULL;
+    int has_off = args[0] != Py_None;
+    if (has_off && in_array(args[0], total, 0, &off, "offset") != 0) return NULL;
     npy_intp dims[1] = {total};
-    double *out = (double *)out_array(args[2], NPY_DOUBLE, 1, dims, NULL, "out");
+    double *out = (double *)out_array(args[1], NPY_DOUBLE, 1, dims, NULL, "out");
     if (out == NULL) return NULL;
     for (Py_ssize_t p = 0; p < np_; p++)
         for (Py_ssize_t i = 0; i < lens[p]; i++) {

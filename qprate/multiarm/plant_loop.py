@@ -50,10 +50,10 @@ Logged per step: :class:`BeamLog` (preallocated; :mod:`qprate.multiarm.beam_log`
 
 **Compiled per-step code.** Steps 2-4 and the log row's measurement fields run in one compiled
 call (:class:`~qprate.multiarm.cell_step.CellMeasurement`, ``qprate/_native/cell_fma.c``), the
-encoders are read and the plant commanded in place (:meth:`Plant.read_joints_into`,
-:meth:`Plant.command_joined`) and the row's controller-side fields are one more call
-(:func:`~qprate.multiarm.beam_log.record_result`): the numbers are those of the sources' own
-methods (``tests/test_cell_native.py`` runs the Python step beside it, in every configuration).
+encoders are read and the plant commanded in place (:meth:`Plant.joint_io`), the row's
+controller-side fields are one more call (as :func:`~qprate.multiarm.beam_log.record_result`):
+the numbers are those of the sources' own methods (``tests/test_cell_native.py`` runs the
+Python step beside it, in every configuration, to rounding).
 
 **Squeeze (internal) force.** See :mod:`qprate.multiarm.beam_log`.
 
@@ -96,7 +96,7 @@ from ..control.protocols import CellController
 from ..errors import CellModeError, CellSizeError, InvalidParameterError, NonFiniteInputError
 from ..models import load_arm
 from ..sources.force import ForceSource
-from .beam_log import BeamLog, held_result, record_result
+from .beam_log import BeamLog, cell_log_result, held_result
 from .beam_scene import BEAM_GRASPS, PREFIXES, BeamScene
 from .calibration import (
     CalibrationError,
@@ -114,26 +114,10 @@ from .load_balance import LoadBalancer
 from .motion import ScriptedTwist, SeparateMotion, SharedCommand, SharedMotion, hold, minimum_jerk
 from .result import CellStepResult
 
-__all__ = [
-    "DEFAULT_FMA_GAINS",
-    "FMA_COMBINE",
-    "GRASP_FRAMES",
-    "METHODS",
-    "BeamCellLoop",
-    "BeamLog",
-    "CalibrationError",
-    "ControllerFactory",
-    "ScriptedTwist",
-    "SeparateMotion",
-    "SharedCommand",
-    "SharedMotion",
-    "beam_weights",
-    "hold",
-    "minimum_jerk",
-    "miscalibrated_arm",
-    "vertical_shares",
-    "weights_for_vertical_share",
-]
+__all__ = ["DEFAULT_FMA_GAINS", "FMA_COMBINE", "GRASP_FRAMES", "METHODS", "BeamCellLoop", "BeamLog",
+           "CalibrationError", "ControllerFactory", "ScriptedTwist", "SeparateMotion", "SharedCommand",
+           "SharedMotion", "beam_weights", "hold", "minimum_jerk", "miscalibrated_arm", "vertical_shares",
+           "weights_for_vertical_share"]
 
 #: Default FMA gains ``K_F``: forces [m/(N s)], moments [1/(N m s)].
 DEFAULT_FMA_GAINS = np.array([0.002, 0.002, 0.002, 0.01, 0.01, 0.01])
@@ -253,6 +237,9 @@ class BeamCellLoop:
         self._rows = np.zeros((2, 6))  # a per-step (2, 6) buffer
         self._q_all = np.zeros(len(self._idx_all))  # the controller's angles of the step (all servos)
         self._qs = [self._q_all[sl] for sl in self._arm_slices]
+        # the step's encoder read into _q_all and its command, bound once (Plant.joint_io)
+        self._read, self._command = self.plant.joint_io(self._q_all, self._delta_all) if self._all_servos \
+            else (None, None)
         #: Steps 2-4 of a step in one compiled call (built by :meth:`start`).
         self.measurement: CellMeasurement | None = None
         #: ``(6,)`` extra wrench the arms are to apply to the beam on top of carrying it (MRF
@@ -524,10 +511,11 @@ class BeamCellLoop:
         assert self.controller is not None, "call start() first"
         wall = perf_counter()
         plant, cell, log, arms = self.plant, self.cell, self.log, self.arms
-        t = plant.time
-        if self._all_servos:  # the arms' joints are the plant's servo joints, in plant order
+        t = plant.data.time  # Plant.time
+        all_servos = self._all_servos
+        if all_servos:  # the arms' joints are the plant's servo joints, in plant order
             qs = self._qs  # views of the step's buffer, written in place
-            plant.read_joints_into(self._q_all, self._delta_all)
+            self._read()  # type: ignore[misc]
         else:
             q_all = plant.read_joints().take(self._idx_all)
             q_all += self._delta_all
@@ -571,12 +559,22 @@ class BeamCellLoop:
         if res.reestimated:
             self._payload_T_grasps = self._grasps_after_reestimate()
             self._rebalance()
-        if self._all_servos:  # one command
-            plant.command_joined(res.q_cmd if type(res.q_cmd) is tuple else tuple(res.q_cmd), self._delta_all)
+        if all_servos:  # one command
+            parts = res.q_cmd if type(res.q_cmd) is tuple else tuple(res.q_cmd)
+            try:
+                ok = self._command(parts)  # type: ignore[misc]
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:  # the named error (nothing was written)
+                plant.command_joined(parts, self._delta_all)
         else:
             for i, arm in enumerate(arms):
                 plant.command(res.q_cmd[i] - self._delta[i], arm)
-        record_result(log, k, res, shared)
+        # the row's controller-side fields, as record_result (one compiled call)
+        error = shared.error if isinstance(shared, SharedMotion) else None
+        cell_log_result(log.blocks, k, res, error,
+                        shared.errors if error is None and isinstance(shared, SeparateMotion) else None)
+        log.count = k + 1
         log.cycle_time[k] = perf_counter() - wall
         wall = perf_counter()
         plant.step()

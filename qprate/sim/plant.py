@@ -10,8 +10,8 @@ The joint servos run at the physics rate ``1/h``; the control loop at ``control_
 (default 500 Hz), whose period must be a whole number ``n`` of physics steps.
 :meth:`Plant.step` advances one control period (``n`` physics steps).
 
-Servo law (per joint, computed in Python from encoder readings only, plain PID, no gravity
-or other model feed-forward)::
+Servo law (per joint, from encoder readings only, plain PID, no gravity or other model
+feed-forward; computed once per physics sub-step, :mod:`qprate.sim.servo`)::
 
     e     = q_ref - q_enc                          [rad]
     v_enc = (q_enc - q_enc_prev) / h               [rad/s]  backward difference of encoder readings
@@ -39,8 +39,9 @@ with these servos, sites and sensors added, is built by :mod:`qprate.sim.urdf_pl
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -56,59 +57,14 @@ except ImportError:  # pragma: no cover - only without a compiled build: the num
 from ..errors import PlantError
 from ..models import SHIPPED, model_path
 from .scene import SceneItem, compose
-from .servo import servo_substep
+from .servo import DEFAULT_GAINS, PIDGains, servo_substep
 
 if TYPE_CHECKING:
     from ..arm import Arm
 
-#: Default servo gains of the shipped arms, per joint (suffix after the arm prefix):
-#: ``(kp [N m/rad], ki [N m/(rad s)], kd [N m s/rad])``, tuned on the shipped MJCF models:
-#: a 0.02 rad reference step (held, no ramp) overshoots by at most about 10 % and settles
-#: to 1 mrad within 0.3 s on every joint; the integral time is kp/ki = 2 s.
-DEFAULT_GAINS: dict[str, dict[str, tuple[float, float, float]]] = {
-    "panda": {
-        "joint1": (1500.0, 750.0, 75.0),
-        "joint2": (1500.0, 750.0, 75.0),
-        "joint3": (1500.0, 750.0, 75.0),
-        "joint4": (1500.0, 750.0, 75.0),
-        "joint5": (300.0, 150.0, 8.0),
-        "joint6": (300.0, 150.0, 8.0),
-        "joint7": (200.0, 100.0, 5.0),
-    },
-    "puma560": {
-        "joint1": (2500.0, 1250.0, 125.0),
-        "joint2": (4000.0, 2000.0, 200.0),
-        "joint3": (2000.0, 1000.0, 100.0),
-        "joint4": (300.0, 150.0, 5.0),
-        "joint5": (300.0, 150.0, 5.0),
-        "joint6": (200.0, 100.0, 3.0),
-    },
-}
-DEFAULT_GAINS["dual_panda"] = DEFAULT_GAINS["panda"]
-DEFAULT_GAINS["quad_panda"] = DEFAULT_GAINS["panda"]
+__all__ = ["DEFAULT_GAINS", "PIDGains", "Plant", "PlantArm"]
 
 _SENSOR_SITE = "ft_sensor"
-
-
-@dataclass(frozen=True)
-class PIDGains:
-    """Per-joint PID gains of the servos, in the plant's servo-joint order.
-
-    Attributes:
-        kp: ``(n,)`` proportional gains [N m/rad] (N/m for prismatic joints).
-        ki: ``(n,)`` integral gains [N m/(rad s)].
-        kd: ``(n,)`` derivative gains [N m s/rad].
-    """
-
-    kp: np.ndarray
-    ki: np.ndarray
-    kd: np.ndarray
-
-    @classmethod
-    def from_effort(cls, effort: np.ndarray) -> PIDGains:
-        """Generic gains for an unknown arm: full effort at 0.05 rad of error, ``ki = kp/2``, ``kd = kp/20``."""
-        kp = np.asarray(effort, dtype=float) / 0.05
-        return cls(kp, 0.5 * kp, 0.05 * kp)
 
 
 @dataclass(frozen=True)
@@ -179,7 +135,8 @@ class Plant:
             )
         self.control_rate = rate
         self.control_period = self.substeps * self.timestep
-        self.encoder_resolution = _plant_scalar(encoder_resolution, "encoder_resolution", allow_zero=True)
+        self._resolution = np.zeros(())  # the encoder quantum [rad], read in place by the compiled reads
+        self.encoder_resolution = encoder_resolution  # type: ignore[assignment]
         self.interpolate = bool(interpolate)
 
         # Servo joints: joints driven by a joint-transmission actuator, in actuator order.
@@ -367,6 +324,19 @@ class Plant:
 
     # ------------------------------------------------------------------ state
     @property
+    def encoder_resolution(self) -> float:
+        """Encoder quantum [rad]: readings are rounded to multiples of it (0: exact readings).
+
+        Raises:
+            PlantError: on setting a negative or non-finite value (nothing changed).
+        """
+        return float(self._resolution)
+
+    @encoder_resolution.setter
+    def encoder_resolution(self, value: float) -> None:
+        self._resolution[()] = _plant_scalar(value, "encoder_resolution", allow_zero=True)
+
+    @property
     def time(self) -> float:
         """Simulated time since the last reset [s]."""
         return float(self.data.time)
@@ -464,7 +434,7 @@ class Plant:
             if _kernel is None:  # pragma: no cover
                 np.add(self._encoders(), 0.0 if offset is None else offset, out=out)
                 return out
-            _kernel.cell_encoders(self.data.qpos, self._qadr64, self.encoder_resolution, offset, out)
+            _kernel.cell_encoders(self.data.qpos, self._qadr64, self._resolution, offset, out)
         except (TypeError, ValueError) as exc:
             raise PlantError(f"read_joints_into needs out and offset as ({self.n},) float64 arrays: {exc}") from exc
         return out
@@ -484,11 +454,39 @@ class Plant:
             self.command(np.concatenate(parts) - (0.0 if offset is None else offset))
             return
         try:
-            ok = _kernel.cell_command(parts, offset, self._ref_end)
+            ok = _kernel.cell_command(offset, self._ref_end, parts)
         except (TypeError, ValueError) as exc:
             raise PlantError(f"q_cmd must be numeric of shape ({self.n},) in parts: {exc}") from exc
         if not ok:
             raise PlantError("q_cmd must be finite")
+
+    def joint_io(self, out: np.ndarray, offset: np.ndarray | None = None) -> tuple[Callable[[], None],
+                                                                             Callable[[tuple[np.ndarray, ...]], bool]]:
+        """The per-step encoder read and command of every servo joint as two calls without a Python frame.
+
+        For a control loop that reads and commands every servo joint each step with the same
+        buffers: ``read()`` is :meth:`read_joints_into` ``(out, offset)``; ``command(parts)`` is
+        :meth:`command_joined` ``(parts, offset)`` for trusted inputs, answering False (nothing
+        written) for a non-finite value and raising TypeError / ValueError for wrong shapes or
+        types (call :meth:`command_joined` then for the named error). Both read the plant's state
+        in place (the encoder resolution too) and stay valid for the plant's life.
+
+        Args:
+            out: ``(n,)`` float64 C-contiguous writable array, the readings (plant order) [rad].
+            offset: ``(n,)`` float64 array [rad] added to the readings and subtracted from the
+                commands, or None; kept.
+
+        Raises:
+            PlantError: ``out`` or ``offset`` of the wrong shape or type (checked by one read).
+        """
+        self.read_joints_into(out, offset)
+        if _kernel is None:  # pragma: no cover
+            def command(parts: tuple[np.ndarray, ...]) -> bool:
+                self.command_joined(parts, offset)
+                return True
+            return partial(self.read_joints_into, out, offset), command
+        return (partial(_kernel.cell_encoders, self.data.qpos, self._qadr64, self._resolution, offset, out),
+                partial(_kernel.cell_command, offset, self._ref_end))
 
     def command(self, q_cmd: np.ndarray, arm: Arm | str | None = None) -> None:
         """Set the servo reference of ``arm``'s joints for the next control period.
@@ -532,7 +530,7 @@ class Plant:
         # The servo law once per sub-step, its torques straight into MuJoCo's ctrl: the compiled
         # law (qprate/_native/plant_io.c) or, without a compiled build, its numpy twin.
         servo, step = (servo_substep if _kernel is None else _kernel.plant_servo), mujoco.mj_step
-        state = (d.qpos, self._qadr64, self.encoder_resolution, start, slope, self._q_prev, self._integral,
+        state = (d.qpos, self._qadr64, self._resolution, start, slope, self._q_prev, self._integral,
                  self._gain_rows, self.effort, self.timestep, self._tau, self._inv_gear, self._act64, d.ctrl)
         for tj in self._sub_times:
             servo(state, tj)

@@ -17,7 +17,8 @@ each public phase the loop calls, so that the parts add up to the cycle that
 * ``commit``: the cell controller's ``commit`` (integration, divergence, re-estimation, twist mismatch);
 * ``safety filters``: the safety layer's ``step_updated`` less ``solve`` and ``commit`` (ramp,
   holds, singularity filter, speed cap, the step's record);
-* ``log row``: ``record_result`` (the row's controller-side fields: rates, divergence, errors);
+* ``log row``: the compiled ``cell_log_result`` (the row's controller-side fields: rates, divergence,
+  errors; as ``record_result``, which the loop calls no more);
 * ``rest of the loop``: the cycle less all of the above (encoder read, the twist check, the plant
   command, the loop's own bookkeeping).
 
@@ -63,7 +64,7 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
     run = BeamInsertion(load_beam_task(None), resolver=mode, video=False)
     loop = run.loop
     start, loop_step, task_step = loop.start, loop.step, run.step
-    record = plant_loop.record_result
+    record = plant_loop.cell_log_result
 
     def instrumented_start() -> None:
         start()
@@ -93,11 +94,11 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
     loop.start = instrumented_start
     loop.step = instrumented_loop_step
     run.step = instrumented_task_step
-    plant_loop.record_result = _timed(record, acc, "log row")
+    plant_loop.cell_log_result = _timed(record, acc, "log row")
     try:
         report = run.run()
     finally:
-        plant_loop.record_result = record
+        plant_loop.cell_log_result = record
         run.close()
     log = loop.log
     n = int(log.count)
