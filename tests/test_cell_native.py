@@ -689,6 +689,22 @@ def test_log_result_matches_python() -> None:
         _kernel.cell_log_result(log.blocks, 0, res, np.zeros(5), None)
 
 
+def test_sensor_parameters_follow_bias_and_noise() -> None:
+    loop = make(BeamCellLoop)
+    sensor = loop.scene.sensors[1]
+    params = sensor.parameters
+    assert params.shape == (12,) and not params.flags.writeable and not np.any(params)
+    sensor.bias = np.arange(1.0, 7.0)
+    sensor.noise_std = 0.25
+    assert sensor.parameters is params
+    assert np.array_equal(params, np.r_[np.arange(1.0, 7.0), np.full(6, 0.25)])
+    with pytest.raises(PlantError):
+        sensor.noise_std = -1.0
+    assert np.array_equal(params[6:], np.full(6, 0.25))  # a refused value leaves it as it was
+    with pytest.raises(ValueError):
+        params[0] = 9.0
+
+
 def test_plant_wrappers_raise_plant_errors() -> None:
     loop = make(BeamCellLoop)
     sensor = loop.scene.sensors[0]

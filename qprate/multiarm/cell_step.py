@@ -58,7 +58,8 @@ class CellMeasurement:
 
     Args:
         scene: the plant scene (its MuJoCo data's ``sensordata``, ``site_xmat``, ``xmat``, ``xpos``
-            and ``eq_active`` are read in place; its sensors' ``bias`` and ``noise_std`` every step).
+            and ``eq_active`` are read in place, and its sensors' ``bias`` and ``noise_std`` through views of
+            their :attr:`~qprate.sim.sensors.ForceTorqueSensor.parameters`).
         arms: the two arms, updated before every :meth:`run` (their ``World_R_Wrist`` views are kept).
         forces: their force sources.
         log: the loop's log (row ``k`` of its measurement fields is written).
@@ -76,6 +77,9 @@ class CellMeasurement:
         self._scene = (d.sensordata, d.site_xmat, d.xmat, d.xpos, ints, np.array([s1.tool.mass, s2.tool.mass]),
                        d.eq_active, IDENTITY3)
         self._sensors = (s1, s2)
+        # views of the sensors' bias and noise_std, kept (ForceTorqueSensor.parameters, rewritten by their setters)
+        self._bias = (s1.parameters[:6], s2.parameters[:6])
+        self._noise = (s1.parameters[6:], s2.parameters[6:])
         self._arms = (arms[0], arms[1])
         self._forces = (forces[0], forces[1])
         self._buffers = tuple(fs.batch_buffers() for fs in self._forces)
@@ -110,11 +114,12 @@ class CellMeasurement:
         Raises:
             TypeError: ``x`` is no float64 array of the mode's shape (nothing written).
         """
-        (a0, a1), (f0, f1), (s0, s1), (w0, w1) = self._arms, self._forces, self._sensors, self._wrist_R
+        (a0, a1), (f0, f1), (w0, w1) = self._arms, self._forces, self._wrist_R
+        (s0, s1), (n0, n1) = self._bias, self._noise
         b0, b1 = f0.batch_inputs(a0), f1.batch_inputs(a1)
         cmd = self.command
-        code = cell_fma_step(self._scene, self._log.blocks, self._buffers, k, t, x, b0, b1, s0.bias,
-                             s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
+        code = cell_fma_step(self._scene, self._log.blocks, self._buffers, k, t, x, b0, b1, s0, s1,
+                             n0, n1, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
                              a0.rotation_to("crf"), a1.rotation_to("crf"), self._share_map, mrf_com, BEAM_MASS,
                              load_scale, task_wrench, split, joint, per_arm, fma, 0, a0.update_count,
                              a1.update_count, cmd)
@@ -124,8 +129,8 @@ class CellMeasurement:
                 if s.noisy:
                     s.read(out=self._log.wrench_S[k, i])
                     given |= 16 << i
-            code = cell_fma_step(self._scene, self._log.blocks, self._buffers, k, t, x, b0, b1, s0.bias,
-                                 s1.bias, s0.noise_std, s1.noise_std, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
+            code = cell_fma_step(self._scene, self._log.blocks, self._buffers, k, t, x, b0, b1, s0, s1,
+                                 n0, n1, w0, w1, a0.world_R_mrf, a1.world_R_mrf,
                                  a0.rotation_to("crf"), a1.rotation_to("crf"), self._share_map, mrf_com, BEAM_MASS,
                                  load_scale, task_wrench, split, joint, per_arm, fma, given, a0.update_count,
                                  a1.update_count, cmd)

@@ -107,6 +107,9 @@ class ForceTorqueSensor:
             if int(m.sensor_type[sid]) != int(expected) or int(m.sensor_objid[sid]) != self.site_id:
                 raise PlantError(f"sensor {name!r} must be a {kind} sensor on site {self.site_name!r}")
             self._adr.append(int(m.sensor_adr[sid]))
+        self._params = np.zeros(12)  # bias, then noise_std: rewritten in place by their setters
+        self._params_view = self._params.view()
+        self._params_view.flags.writeable = False
         self.bias = np.zeros(6) if bias is None else bias
         self.noise_std = noise_std
         self._rng = np.random.default_rng(seed)
@@ -159,6 +162,7 @@ class ForceTorqueSensor:
     @bias.setter
     def bias(self, value: np.ndarray) -> None:
         self._bias = _six(value, "bias")
+        self._params[:6] = self._bias
 
     @property
     def noise_std(self) -> np.ndarray:
@@ -175,6 +179,15 @@ class ForceTorqueSensor:
         if np.any(std < 0.0):
             raise PlantError(f"noise_std must be >= 0; got {std.tolist()}")
         self._noise_std = std
+        self._params[6:] = std
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """``(12,)`` read-only: :attr:`bias` then :attr:`noise_std` [N, N m], the same array for the sensor's life.
+
+        Its values follow every assignment of the two (for compiled readers that keep views of it).
+        """
+        return self._params_view
 
     @property
     def addresses(self) -> tuple[int, int]:
