@@ -4,10 +4,10 @@ The oracle is the loop's step as it was written in Python before it was compiled
 (:class:`PythonBeamCellLoop`, :func:`record_step_oracle`): both sensors' ``read``, both force
 sources' ``set_wrench`` / ``set_desired`` / ``contact_wrench`` / ``contribution_into``, the load
 balancing, :meth:`FmaSplit.combine`, the MRF -> CRF rotation, the summing, the plant command and
-the log row. The compiled step sums every small product in numpy's order (OpenBLAS's kernels
-for the loop's array layouts), so the closed loops agree to the last bit in every configuration
-of the loop; random inputs of each compiled function agree with plain numpy to 1e-12; bad
-arguments raise.
+the log row. The compiled step sums every small product in the order of OpenBLAS's AVX2 kernels
+for the loop's array layouts, but OpenBLAS picks its kernel by CPU (AVX-512 sums otherwise), so
+the closed loops are compared to :data:`LOOP_REL` of each field (every configuration of the loop,
+40 steps) and random inputs of each compiled function to 1e-12 relative; bad arguments raise.
 """
 
 from __future__ import annotations
@@ -703,6 +703,9 @@ def test_sensor_parameters_follow_bias_and_noise() -> None:
     assert np.array_equal(params[6:], np.full(6, 0.25))  # a refused value leaves it as it was
     with pytest.raises(ValueError):
         params[0] = 9.0
+    twin = copy.deepcopy(sensor)  # its own array and view of it
+    twin.bias = np.zeros(6)
+    assert not np.any(twin.parameters[:6]) and np.array_equal(params[:6], np.arange(1.0, 7.0))
 
 
 def test_plant_wrappers_raise_plant_errors() -> None:

@@ -27,6 +27,7 @@ can subtract the weight (docs/equations.md, Eq. 5): ``F_contact = F_S - weight_w
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -108,8 +109,7 @@ class ForceTorqueSensor:
                 raise PlantError(f"sensor {name!r} must be a {kind} sensor on site {self.site_name!r}")
             self._adr.append(int(m.sensor_adr[sid]))
         self._params = np.zeros(12)  # bias, then noise_std: rewritten in place by their setters
-        self._params_view = self._params.view()
-        self._params_view.flags.writeable = False
+        self._make_view()
         self.bias = np.zeros(6) if bias is None else bias
         self.noise_std = noise_std
         self._rng = np.random.default_rng(seed)
@@ -180,6 +180,20 @@ class ForceTorqueSensor:
             raise PlantError(f"noise_std must be >= 0; got {std.tolist()}")
         self._noise_std = std
         self._params[6:] = std
+
+    def _make_view(self) -> None:
+        self._params_view = self._params.view()
+        self._params_view.flags.writeable = False
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The state without the view (a copy or a pickle makes its own, of its own array)."""
+        state = self.__dict__.copy()
+        state.pop("_params_view", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._make_view()
 
     @property
     def parameters(self) -> np.ndarray:
