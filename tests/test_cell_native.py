@@ -4,10 +4,10 @@ The oracle is the loop's step as it was written in Python before it was compiled
 (:class:`PythonBeamCellLoop`, :func:`record_step_oracle`): both sensors' ``read``, both force
 sources' ``set_wrench`` / ``set_desired`` / ``contact_wrench`` / ``contribution_into``, the load
 balancing, :meth:`FmaSplit.combine`, the MRF -> CRF rotation, the summing, the plant command and
-the log row. The compiled step sums every small product in numpy's order (OpenBLAS's kernels
-for the loop's array layouts), so the closed loops agree to the last bit in every configuration
-of the loop; random inputs of each compiled function agree with plain numpy to 1e-12; bad
-arguments raise.
+the log row. The compiled step sums every small product in the order of OpenBLAS's AVX2 kernels
+for the loop's array layouts, but OpenBLAS picks its kernel by CPU (AVX-512 sums otherwise), so
+the closed loops are compared to :data:`LOOP_REL` of each field (every configuration of the loop,
+40 steps) and random inputs of each compiled function to 1e-12 relative; bad arguments raise.
 """
 
 from __future__ import annotations
@@ -286,28 +286,48 @@ def run_pair(case: str, bad_rows: tuple[int, ...] = ()) -> tuple[BeamCellLoop, B
     return loops[0], loops[1]
 
 
+#: Relative tolerance of the closed-loop comparison: the compiled step sums some small products in
+#: another order than numpy's BLAS kernel for this CPU (a few ulps per step), and the loop carries
+#: such differences on; over ``STEPS`` steps they stay many orders of magnitude below this, while a
+#: wrong formula (a gain, a sign, a frame) moves the logged fields by far more.
+LOOP_REL = 1e-9
+
+
+def assert_close(a: np.ndarray, b: np.ndarray, name: str) -> None:
+    """``a`` equals ``b`` to :data:`LOOP_REL` of the field's own magnitude (NaN where NaN)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape, name
+    assert np.array_equal(np.isnan(a), np.isnan(b)), name
+    scale = float(np.nanmax(np.abs(b), initial=0.0))
+    np.testing.assert_allclose(a, b, rtol=LOOP_REL, atol=LOOP_REL * scale + 1e-300, equal_nan=True, err_msg=name)
+
+
 def assert_same(fast: BeamCellLoop, plain: BeamCellLoop) -> None:
     assert fast.log.count == plain.log.count == STEPS
     for name in FIELDS:
         a, b = fast.log.view(name), plain.log.view(name)
-        assert np.array_equal(a, b, equal_nan=True), (name, np.nanmax(np.abs(np.subtract(a, b, dtype=float))))
-    assert np.array_equal(fast.plant.reference, plain.plant.reference)
+        if a.dtype == bool:
+            assert np.array_equal(a, b), name
+        else:
+            assert_close(a, b, name)
+    assert_close(fast.plant.reference, plain.plant.reference, "plant.reference")
     t = fast.plant.time
     for i in range(2):
         f, p = fast.forces[i], plain.forces[i]
         arm_f, arm_p = fast.arms[i], plain.arms[i]
         assert (f.bad_samples, f.enabled) == (p.bad_samples, p.enabled)
-        assert np.array_equal(f.reading, p.reading) and np.array_equal(f.desired, p.desired)
-        assert np.array_equal(f.contact_wrench(arm_f), p.contact_wrench(arm_p))
-        assert np.array_equal(f.error(arm_f), p.error(arm_p))
+        assert_close(f.reading, p.reading, "reading")
+        assert_close(f.desired, p.desired, "desired")
+        assert_close(f.contact_wrench(arm_f), p.contact_wrench(arm_p), "contact_wrench")
+        assert_close(f.error(arm_f), p.error(arm_p), "error")
         out_f, out_p = f.contribution(arm_f, t), p.contribution(arm_p, t)
         assert (out_f.status, out_f.valid) == (out_p.status, out_p.valid)
-        assert np.array_equal(out_f.rate, out_p.rate)
+        assert_close(out_f.rate, out_p.rate, "rate")
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_closed_loop_identical_to_python(case: str) -> None:
-    """Every configuration of the loop: the compiled step's log and sources equal the Python step's, bit for bit."""
+def test_closed_loop_matches_python(case: str) -> None:
+    """Every configuration of the loop: the compiled step's log and sources equal the Python step's (to LOOP_REL)."""
     fast, plain = run_pair(case)
     assert_same(fast, plain)
     log = fast.log
@@ -316,7 +336,7 @@ def test_closed_loop_identical_to_python(case: str) -> None:
     assert np.any(log.view("f_des")) == (case != "separate")
 
 
-def test_bad_samples_identical_to_python() -> None:
+def test_bad_samples_match_python() -> None:
     """Non-finite readings are dropped (bad_sample, zero FMA) exactly as by ForceSource.set_wrench."""
     fast, plain = run_pair("split", bad_rows=(3, 4, 10, 11, 12))
     assert_same(fast, plain)
@@ -333,7 +353,7 @@ def test_bad_sample_status_and_zero_correction() -> None:
     assert out.status == "bad_sample" and not out.valid and not np.any(out.rate)
 
 
-def test_encoder_resolution_identical_to_python() -> None:
+def test_encoder_resolution_matches_python() -> None:
     """Quantised encoders: the compiled read rounds as numpy.round (ties to even)."""
     loops = [make(cls) for cls in (BeamCellLoop, PythonBeamCellLoop)]
     for loop in loops:
@@ -615,17 +635,17 @@ def test_command_matches_numpy() -> None:
     parts = (rng.normal(size=7), rng.normal(size=14)[::2])
     offset = rng.normal(size=14)
     out = np.zeros(14)
-    assert _kernel.cell_command(parts, offset, out) is True
+    assert _kernel.cell_command(offset, out, parts) is True
     assert np.array_equal(out, np.concatenate(parts) - offset)
     keep = out.copy()
-    assert _kernel.cell_command((parts[0], np.full(7, np.nan)), offset, out) is False
+    assert _kernel.cell_command(offset, out, (parts[0], np.full(7, np.nan))) is False
     assert np.array_equal(out, keep)
     with pytest.raises(TypeError):
-        _kernel.cell_command([parts[0], parts[1]], offset, out)
+        _kernel.cell_command(offset, out, [parts[0], parts[1]])
     with pytest.raises(TypeError):
-        _kernel.cell_command(parts, offset[:3], out)
+        _kernel.cell_command(offset[:3], out, parts)
     with pytest.raises(ValueError):
-        _kernel.cell_command(parts, None, np.zeros(15))
+        _kernel.cell_command(None, np.zeros(15), parts)
 
 
 def test_beam_log_fields_are_views_of_one_block() -> None:
@@ -667,6 +687,25 @@ def test_log_result_matches_python() -> None:
         _kernel.cell_log_result(log.blocks, 0, object(), None, None)
     with pytest.raises(TypeError):
         _kernel.cell_log_result(log.blocks, 0, res, np.zeros(5), None)
+
+
+def test_sensor_parameters_follow_bias_and_noise() -> None:
+    loop = make(BeamCellLoop)
+    sensor = loop.scene.sensors[1]
+    params = sensor.parameters
+    assert params.shape == (12,) and not params.flags.writeable and not np.any(params)
+    sensor.bias = np.arange(1.0, 7.0)
+    sensor.noise_std = 0.25
+    assert sensor.parameters is params
+    assert np.array_equal(params, np.r_[np.arange(1.0, 7.0), np.full(6, 0.25)])
+    with pytest.raises(PlantError):
+        sensor.noise_std = -1.0
+    assert np.array_equal(params[6:], np.full(6, 0.25))  # a refused value leaves it as it was
+    with pytest.raises(ValueError):
+        params[0] = 9.0
+    twin = copy.deepcopy(sensor)  # its own array and view of it
+    twin.bias = np.zeros(6)
+    assert not np.any(twin.parameters[:6]) and np.array_equal(params[:6], np.arange(1.0, 7.0))
 
 
 def test_plant_wrappers_raise_plant_errors() -> None:

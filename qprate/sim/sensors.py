@@ -27,6 +27,7 @@ can subtract the weight (docs/equations.md, Eq. 5): ``F_contact = F_S - weight_w
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -107,6 +108,8 @@ class ForceTorqueSensor:
             if int(m.sensor_type[sid]) != int(expected) or int(m.sensor_objid[sid]) != self.site_id:
                 raise PlantError(f"sensor {name!r} must be a {kind} sensor on site {self.site_name!r}")
             self._adr.append(int(m.sensor_adr[sid]))
+        self._params = np.zeros(12)  # bias, then noise_std: rewritten in place by their setters
+        self._make_view()
         self.bias = np.zeros(6) if bias is None else bias
         self.noise_std = noise_std
         self._rng = np.random.default_rng(seed)
@@ -159,6 +162,7 @@ class ForceTorqueSensor:
     @bias.setter
     def bias(self, value: np.ndarray) -> None:
         self._bias = _six(value, "bias")
+        self._params[:6] = self._bias
 
     @property
     def noise_std(self) -> np.ndarray:
@@ -175,6 +179,29 @@ class ForceTorqueSensor:
         if np.any(std < 0.0):
             raise PlantError(f"noise_std must be >= 0; got {std.tolist()}")
         self._noise_std = std
+        self._params[6:] = std
+
+    def _make_view(self) -> None:
+        self._params_view = self._params.view()
+        self._params_view.flags.writeable = False
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The state without the view (a copy or a pickle makes its own, of its own array)."""
+        state = self.__dict__.copy()
+        state.pop("_params_view", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._make_view()
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """``(12,)`` read-only: :attr:`bias` then :attr:`noise_std` [N, N m], the same array for the sensor's life.
+
+        Its values follow every assignment of the two (for compiled readers that keep views of it).
+        """
+        return self._params_view
 
     @property
     def addresses(self) -> tuple[int, int]:
