@@ -1,9 +1,11 @@
 """An :class:`~qprate.arm.Arm`'s kinematics at its last update: what it derives once per update, and Eq. 1.
 
-After every :meth:`~qprate.arm.Arm.update` (or ``update_trusted``) the quantities below are
-computed on first use and kept until the next update, or until the MRF is redefined: the wrist
-Jacobian in World axes, ``World_R_MRF``, the MRF lever arm of Eq. 1 and the MRF origin
-(``docs/equations.md``, "Frames" and Eq. 1). Each is a read-only array that is never changed
+After every :meth:`~qprate.arm.Arm.update` the quantities below are computed on first use and
+kept until the next update, or until the MRF is redefined: the wrist Jacobian in World axes,
+``World_R_MRF``, the MRF lever arm of Eq. 1 and the MRF origin (``docs/equations.md``, "Frames"
+and Eq. 1). ``update_trusted`` (the control loop's) computes them all at once, in the compiled
+call that also places the Wrist (``arm_update`` of ``qprate/_native/motion.c``: Pinocchio's and
+NumPy's operations in their order, the same floats). Each is a read-only array that is never changed
 afterwards (the next update makes new ones), so a caller may keep it for the step's records.
 Eq. 1 itself maps a commanded MRF twist to the wrist twist of the resolver's task
 (:meth:`UpdatedKinematics.mrf_twist_to_wrist`, :meth:`UpdatedKinematics.task`).

@@ -451,12 +451,21 @@ class Arm(UpdatedKinematics):
         if mine is None or mine is q or mine.shape != q.shape:
             self._place_frames()
             self._q = q.copy()
-        elif _K is not None and type(q) is np.ndarray:  # _place_frames and mine[:] = q in one compiled call
-            try:
-                _K.place_frame(*self._wrist_place, q, mine)  # Pinocchio's product, the same floats
+        elif _K is not None and type(q) is np.ndarray:  # _place_frames, mine[:] = q and the derived values: one call
+            try:  # Pinocchio's products and NumPy's, the same floats (the module doc of qprate._arm_kinematics)
+                derived = _K.arm_update(*self._wrist_place, q, mine, data.J, self._wrist_M_mrf)
             except TypeError:  # not a native float64 array: Pinocchio and NumPy convert it
                 pin.updateFramePlacement(model, data, self._wrist_id)
                 mine[:] = q
+            else:
+                if self._base_moves:
+                    pin.updateFramePlacement(model, data, self._base_id)
+                if self._crf_frame_id is not None:
+                    self._refresh_crf()
+                self._updates += 1
+                self._jac_world, self._world_R_mrf, self._mrf_lever, self._p_mrf = derived
+                self._lever = self._wrist_key = None
+                return
             if self._base_moves:
                 pin.updateFramePlacement(model, data, self._base_id)
         else:

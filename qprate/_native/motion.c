@@ -9,6 +9,8 @@
  *   divergence2   Cell.divergence of a two-arm cell (position [m], angle [rad])
  *   step_metrics2 divergence2 and the twist mismatch of a cell step (qprate.multiarm.distributed.finish_step)
  *   place_frame   a frame's placement from its joint's, in place (Arm.update_trusted's Wrist)
+ *   arm_update    place_frame and every per-update quantity of an arm (Arm.update_trusted): the World-axes
+ *                 wrist Jacobian, World_R_MRF, the MRF lever and origin, as new read-only arrays
  *   batch_copies  a two-arm engine's committed configurations and rates (views of one copy each) and its
  *                 report buffer as bytes (qprate.qp.compiled.CompiledEngine.batch)
  *   rotate_halves a twist or wrench re-expressed in other axes (qprate.sources.base.RateSource.contribution_into)
@@ -336,6 +338,105 @@ static PyObject *place_frame(PyObject *mod, PyObject *const *args, Py_ssize_t na
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------------ arm_update */
+
+/* A new read-only view of `base` (its reference taken) with the given shape and byte strides from `offset`. */
+static PyObject *ro_view(PyObject *base, int nd, npy_intp *dims, npy_intp *strides, npy_intp offset) {
+    char *data = (char *)PyArray_DATA((PyArrayObject *)base) + offset;
+    PyObject *v = PyArray_New(&PyArray_Type, nd, dims, NPY_DOUBLE, strides, data, 0, NPY_ARRAY_ALIGNED, NULL);
+    if (v == NULL) return NULL;
+    Py_INCREF(base);
+    if (PyArray_SetBaseObject((PyArrayObject *)v, base) < 0) {
+        Py_DECREF(v);
+        return NULL;
+    }
+    return v;
+}
+
+/* Arm.update_trusted after Pinocchio's computeJointJacobians: place_frame (the Wrist's placement and q_out[:] = q),
+ * then every per-update quantity of the arm, as new read-only arrays:
+ *   world_jacobian (6, nv): pinocchio.getFrameJacobian(..., LOCAL_WORLD_ALIGNED) of the Wrist, data.J shifted to
+ *                  the wrist origin p, v -= p x w (Pinocchio's translateJointJacobian; every joint supports it)
+ *   world_R_mrf (3, 3) and mrf_lever (3,): the views [:, :3] and [:, 3] of np.dot(World_R_Wrist, [R | t]) (3, 4)
+ *   world_p_mrf (3,): World_p_Wrist + mrf_lever */
+static PyObject *arm_update(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs_is(nargs, 10, "arm_update")) return NULL;
+    In2 jr, jp, fr, fp, q, jac, m;
+    if (in_arg(args[0], 3, 3, &jr, "joint_rotation") || in_arg(args[1], 3, 0, &jp, "joint_translation") ||
+        in_arg(args[2], 3, 3, &fr, "placement_rotation") || in_arg(args[3], 3, 0, &fp, "placement_translation") ||
+        in_arg(args[9], 3, 4, &m, "wrist_M_mrf"))
+        return NULL;
+    npy_intp r0, r1, p0, p1;
+    char *ro = out_strided(args[4], 1, &r0, &r1, "rotation_out"), *po = out_strided(args[5], 0, &p0, &p1,
+                                                                                      "translation_out");
+    if (ro == NULL || po == NULL) return NULL;
+    if (!PyArray_Check(args[6]) || PyArray_NDIM((PyArrayObject *)args[6]) != 1) {
+        PyErr_SetString(PyExc_TypeError, "q must be a native float64 (nq,) array");
+        return NULL;
+    }
+    npy_intp nq = PyArray_DIMS((PyArrayObject *)args[6])[0];
+    if (in_arg(args[6], nq, 0, &q, "q")) return NULL;
+    double *qo = out_arg(args[7], nq, "q_out");
+    if (qo == NULL) return NULL;
+    if (PyArray_NDIM((PyArrayObject *)args[7]) != 1) {
+        PyErr_SetString(PyExc_TypeError, "q_out must be a 1-D array");
+        return NULL;
+    }
+    if (!PyArray_Check(args[8]) || PyArray_NDIM((PyArrayObject *)args[8]) != 2 ||
+        PyArray_DIMS((PyArrayObject *)args[8])[0] != 6 || PyArray_DIMS((PyArrayObject *)args[8])[1] < 1) {
+        PyErr_SetString(PyExc_TypeError, "joint_jacobians must be a native float64 (6, nv) array (Pinocchio's data.J)");
+        return NULL;
+    }
+    npy_intp nv = PyArray_DIMS((PyArrayObject *)args[8])[1];
+    if (in_arg(args[8], 6, nv, &jac, "joint_jacobians")) return NULL;
+    /* the inputs are all read; now the outputs */
+    double a[9], b[9], pa[3], pb[3], r[9], p[3];
+    load33(&jr, a);
+    load3(&jp, pa);
+    load33(&fr, b);
+    load3(&fp, pb);
+    se3_mul(a, pa, b, pb, r, p);
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) *(double *)(ro + i * r0 + j * r1) = r[3 * i + j];
+        *(double *)(po + i * p0) = p[i];
+    }
+    for (npy_intp i = 0; i < nq; i++) qo[i] = at1(&q, i);
+    npy_intp jd[2] = {6, nv}, md[2] = {3, 4}, pd[1] = {3};
+    PyObject *jo = PyArray_SimpleNew(2, jd, NPY_DOUBLE), *both = PyArray_SimpleNew(2, md, NPY_DOUBLE);
+    PyObject *pm = PyArray_SimpleNew(1, pd, NPY_DOUBLE);
+    PyObject *rm = NULL, *lever = NULL, *out = NULL;
+    if (jo == NULL || both == NULL || pm == NULL) goto done;
+    double *jw = (double *)PyArray_DATA((PyArrayObject *)jo);
+    for (npy_intp j = 0; j < nv; j++) {
+        double c[6];
+        for (int i = 0; i < 6; i++) c[i] = at2(&jac, i, j);
+        jw[j] = c[0] - (p[1] * c[5] - p[2] * c[4]);
+        jw[nv + j] = c[1] - (p[2] * c[3] - p[0] * c[5]);
+        jw[2 * nv + j] = c[2] - (p[0] * c[4] - p[1] * c[3]);
+        for (int i = 3; i < 6; i++) jw[i * nv + j] = c[i];
+    }
+    double *mb = (double *)PyArray_DATA((PyArrayObject *)both), *pmd = (double *)PyArray_DATA((PyArrayObject *)pm);
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 4; j++)
+            mb[4 * i + j] = np_dot3(r[3 * i], at2(&m, 0, j), r[3 * i + 1], at2(&m, 1, j), r[3 * i + 2], at2(&m, 2, j));
+    for (int i = 0; i < 3; i++) pmd[i] = p[i] + mb[4 * i + 3];
+    PyArray_CLEARFLAGS((PyArrayObject *)jo, NPY_ARRAY_WRITEABLE);
+    PyArray_CLEARFLAGS((PyArrayObject *)both, NPY_ARRAY_WRITEABLE);
+    PyArray_CLEARFLAGS((PyArrayObject *)pm, NPY_ARRAY_WRITEABLE);
+    npy_intp rd[2] = {3, 3}, rs[2] = {4 * sizeof(double), sizeof(double)}, ld[1] = {3}, ls[1] = {4 * sizeof(double)};
+    rm = ro_view(both, 2, rd, rs, 0);
+    lever = rm == NULL ? NULL : ro_view(both, 1, ld, ls, 3 * sizeof(double));
+    if (lever != NULL) out = PyTuple_Pack(4, jo, rm, lever, pm);
+done:
+    Py_XDECREF(jo);
+    Py_XDECREF(both);
+    Py_XDECREF(pm);
+    Py_XDECREF(rm);
+    Py_XDECREF(lever);
+    return out;
+}
+
 /* ------------------------------------------------------------------ batch_copies */
 
 /* A writable 1-D float64 view of `len` entries of `base` from `start` (base's reference taken). */
@@ -475,6 +576,11 @@ PyMethodDef qprate_motion_methods[] = {
      "place_frame(R_joint, p_joint, R_placement, p_placement, R_out, p_out, q, q_out): pinocchio's "
      "updateFramePlacement, (R_out, p_out) = (R_joint, p_joint) * placement written in place (any strides); "
      "with q and q_out (or None, None) also q_out[:] = q."},
+    {"arm_update", (PyCFunction)(void (*)(void))arm_update, METH_FASTCALL,
+     "arm_update(R_joint, p_joint, R_placement, p_placement, R_out, p_out, q, q_out, J, M) -> (world_jacobian, "
+     "world_R_mrf, mrf_lever, world_p_mrf): place_frame, then the Wrist's LOCAL_WORLD_ALIGNED Jacobian from the joints' "
+     "spatial Jacobian J (6, nv) and np.dot(World_R_Wrist, M) (M = [Wrist_R_MRF | Wrist_p_MRF] (3, 4)), new read-only "
+     "arrays."},
     {"batch_copies", (PyCFunction)(void (*)(void))batch_copies, METH_FASTCALL,
      "batch_copies(q, qdot, state, n0) -> ((q[:n0], q[n0:]), (qdot[:n0], qdot[n0:]), bytes(state)): a two-arm "
      "step's results, views of one new copy of q and one of qdot, and the report buffer as bytes."},
