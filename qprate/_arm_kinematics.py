@@ -116,6 +116,7 @@ class UpdatedKinematics:
         """Every update: forget what was derived from the previous kinematics (inline in ``update_trusted``)."""
         self._updates += 1
         self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
+        self._values = None
 
     def _mrf_redefined(self) -> None:
         """Called by every MRF definition: forget what depends on ``Wrist_T_MRF``."""
@@ -124,6 +125,7 @@ class UpdatedKinematics:
         self._mrf_lever: np.ndarray | None = None
         self._lever: tuple[float, float, float] | None = None
         self._p_mrf: np.ndarray | None = None
+        self._values: tuple[np.ndarray, ...] | None = None
 
     def require_updated(self) -> None:  # pragma: no cover - Arm's own
         raise NotImplementedError
@@ -175,6 +177,18 @@ class UpdatedKinematics:
                 self.require_updated()
             jac = self._jac_world = read_only(pin.getFrameJacobian(self.model, self.data, self._wrist_id, _LWA))
         return jac
+
+    @property
+    def update_values(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(world_jacobian, world_R_mrf, mrf_lever, world_p_mrf)`` of the last update, in one tuple.
+
+        The same read-only arrays as the four properties (:attr:`world_jacobian`, :attr:`world_R_mrf`,
+        :attr:`mrf_lever`, :attr:`world_p_mrf`): the per-step readers' one attribute access.
+        """
+        got = self._values
+        if got is None:
+            got = self._values = (self.world_jacobian, self.world_R_mrf, self.mrf_lever, self.world_p_mrf)
+        return got
 
     @property
     def world_R_wrist(self) -> np.ndarray:

@@ -463,7 +463,7 @@ class Arm(UpdatedKinematics):
                 if self._crf_frame_id is not None:
                     self._refresh_crf()
                 self._updates += 1
-                self._jac_world, self._world_R_mrf, self._mrf_lever, self._p_mrf = derived
+                self._jac_world, self._world_R_mrf, self._mrf_lever, self._p_mrf = self._values = derived
                 self._lever = self._wrist_key = None
                 return
             if self._base_moves:
@@ -475,6 +475,7 @@ class Arm(UpdatedKinematics):
             self._refresh_crf()
         self._updates += 1  # UpdatedKinematics._updated, inline on this hot path
         self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
+        self._values = None
 
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:

@@ -34,6 +34,8 @@ from .result import CellStepResult, StepSolutions
 
 _K = kernel_module() if kernel_available() else None
 _NAN = float("nan")
+#: the classes of a step's result, built by the compiled commit (CompiledEngine.commit_pair)
+_RESULT_TYPES = (StepBatch, StepSolutions, CellStepResult, Divergence)
 
 ResolverSpec = Literal["qp", "reference"] | Resolver | Sequence[Resolver]
 
@@ -149,6 +151,9 @@ class CellControllerBase:
         self.resolvers = tuple(resolvers[0] for _ in cell.arms) if len(resolvers) == 1 else tuple(resolvers)
         self.plan = CellPlan([self._engines[e].plans[b] for e, b in self._blocks], self.method)
         self._fused = len(self._engines) == 1 and isinstance(self._engines[0], CompiledEngine)
+        # the compiled commit and result of a two-arm cell of the library's own classes (commit_pair)
+        self._pair = (self._fused and type(self._engines[0]) is CompiledEngine and self._engines[0].same_q
+                      and cell.n == 2 and type(cell) is Cell and all(type(a) is Arm for a in cell.arms))
         self._t = 0.0
 
     @property
@@ -261,8 +266,18 @@ class CellControllerBase:
                 raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
             self._t += self.dt
             method = self.plan.method
-            return finish_step(self.cell, eng.commit_batch(None), method,
-                               self.plan.failure if method != self.method else "", self.auto_reestimate, self._t)
+            failure = self.plan.failure if method != self.method else ""
+            cell = self.cell
+            if self._pair and cell.mode == "joint":  # commit, divergence, mismatch and result: one compiled call
+                a, b = cell.arms
+                got = eng.commit_pair((a.update_values, b.update_values), _RESULT_TYPES, method, failure,
+                                      (cell.position_tolerance, cell.angle_tolerance))
+                if got is not None:
+                    res, exceeds = got
+                    if exceeds and self.auto_reestimate:  # as finish_step
+                        res.reestimated = cell.reestimate(self._t) is not None
+                    return res
+            return finish_step(cell, eng.commit_batch(None), method, failure, self.auto_reestimate, self._t)
         if not all(e.solved for e in self._engines):
             raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
         if qdot is not None:

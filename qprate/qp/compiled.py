@@ -199,6 +199,30 @@ class CompiledEngine(StepEngine):
             return self.batch()
         return super().commit_batch(qdots)
 
+    def commit_pair(self, values: tuple, types: tuple, method: str, failure: str, tolerances: tuple) -> tuple | None:
+        """:meth:`commit_batch` of a two-arm joint-mode cell and its step's result, in one compiled call.
+
+        Args:
+            values: per arm, :attr:`qprate.Arm.update_values` of this step's update.
+            types: the result classes ``(StepBatch, StepSolutions, CellStepResult, Divergence)``.
+            method: the result's method.
+            failure: the result's failure (empty for none).
+            tolerances: the cell's ``(position_tolerance [m], angle_tolerance [rad])``.
+
+        Returns:
+            ``(result, exceeds)``: the :class:`~qprate.multiarm.CellStepResult` (divergence of the MRF poses
+            of this update, twist mismatch of the committed rates) and whether its divergence exceeds the
+            tolerances; None (nothing done) when the kernel does not integrate (the caller's general path).
+        """
+        base, sl = self.base, self.slices
+        got = _kernel.cell_commit2(self.kernel, self.qstack, self.dt, self.qdot, self._state, sl[0].stop,
+                                   self._layout, self.threshold, self.solve_time, base[0], base[1],
+                                   self.kernel.deferred_bits, values[0], values[1], *types, method, failure,
+                                   *tolerances)
+        if got is not None:
+            self.solved = False
+        return got
+
     def step(self, xdots: Sequence[np.ndarray], coords: Coords, coupled: bool = False) -> bool:
         """Solve and integrate in one call (nq == nv arms); returns whether the kernel integrated."""
         if not self.same_q:
