@@ -127,3 +127,23 @@ def test_cell_commit2_bad_arguments() -> None:
     with pytest.raises(TypeError, match="dt"):
         K.cell_commit2(args[0], q, "x", *args[3:])
     assert ctl.q_cmd[0].tolist() == Q_LEFT.tolist()  # nothing changed
+
+
+def test_q_cmd_views_are_read_only_views_of_the_commanded_configuration() -> None:
+    cell = cell_of(Cell, 0.0)
+    ctl = DistributedCellController(cell, "qp", DT, [Q_LEFT, Q_RIGHT])
+    views = ctl.q_cmd_views
+    assert ctl.q_cmd_views is views and len(views) == 2
+    for v, q in zip(views, ctl.q_cmd, strict=True):
+        assert not v.flags.writeable
+        np.testing.assert_array_equal(v, q)
+        with pytest.raises(ValueError):
+            v[0] = 1.0
+    for _ in range(3):
+        ctl.update_trusted(ctl.q_cmd_views)
+        ctl.solve(np.full(6, 0.02), "crf")
+        res = ctl.commit()
+        for v, q in zip(views, res.q_cmd, strict=True):  # the same values as the result's copies
+            np.testing.assert_array_equal(v, q)
+    ctl.reset([Q_LEFT, Q_RIGHT])
+    np.testing.assert_array_equal(views[1], Q_RIGHT)

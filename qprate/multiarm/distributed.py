@@ -40,6 +40,12 @@ _RESULT_TYPES = (StepBatch, StepSolutions, CellStepResult, Divergence)
 ResolverSpec = Literal["qp", "reference"] | Resolver | Sequence[Resolver]
 
 
+def _read_only_view(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
 def make_resolvers(spec: Any, n: int) -> list[Any]:
     """``[resolver]`` for one shared resolver (``"qp"``, ``"reference"`` or an object), or ``n`` of them.
 
@@ -155,6 +161,7 @@ class CellControllerBase:
         self._pair = (self._fused and type(self._engines[0]) is CompiledEngine and self._engines[0].same_q
                       and cell.n == 2 and type(cell) is Cell and all(type(a) is Arm for a in cell.arms))
         self._t = 0.0
+        self._q_views: tuple[np.ndarray, ...] | None = None
 
     @property
     def resolver(self) -> Any:
@@ -165,6 +172,20 @@ class CellControllerBase:
     def q_cmd(self) -> list[np.ndarray]:
         """Per arm, the commanded configuration (copies)."""
         return [self._engines[e].q[b].copy() for e, b in self._blocks]
+
+    @property
+    def q_cmd_views(self) -> tuple[np.ndarray, ...]:
+        """Per arm, the commanded configuration ``(nq_i,)`` [rad or m] as read-only views, no copies.
+
+        The values of :attr:`q_cmd`; the views change in place with every commit and reset (copy what must
+        be kept). For the per-step readers (the safety layer) that only read the configuration of this step.
+        """
+        views = self._q_views
+        if views is None:
+            views = tuple(_read_only_view(self._engines[e].q[b]) for e, b in self._blocks)
+            if all(self._engines[e].same_q for e, _ in self._blocks):  # the engines' arrays are never replaced
+                self._q_views = views
+        return views
 
     @property
     def qdot(self) -> list[np.ndarray]:
