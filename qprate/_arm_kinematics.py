@@ -14,6 +14,7 @@ Eq. 1 itself maps a commanded MRF twist to the wrist twist of the resolver's tas
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -136,23 +137,15 @@ class UpdatedKinematics:
     def jacobian(self, coords: Coords = "world", frame: str | None = None) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
-    @property
-    def wrist_R_mrf(self) -> np.ndarray:
-        """``(3, 3)`` read-only ``Wrist_R_MRF`` of the current MRF definition (a new array at every redefinition)."""
-        return self._wrist_R_mrf
+    wrist_R_mrf = property(attrgetter("_wrist_R_mrf"), doc="``(3, 3)`` read-only ``Wrist_R_MRF`` of the current "
+                           "MRF definition (a new array at every redefinition).")
+    wrist_M_mrf = property(attrgetter("_wrist_M_mrf"), doc="``(3, 4)`` read-only ``[Wrist_R_MRF | Wrist_p_MRF]`` "
+                           "[-, m] of the current MRF definition: a new array at every redefinition "
+                           "(:meth:`~qprate.arm.Arm.set_mrf`), never changed in place.")
 
-    @property
-    def wrist_M_mrf(self) -> np.ndarray:
-        """``(3, 4)`` read-only ``[Wrist_R_MRF | Wrist_p_MRF]`` [-, m] of the current MRF definition.
-
-        A new array at every redefinition (:meth:`~qprate.arm.Arm.set_mrf`), never changed in place.
-        """
-        return self._wrist_M_mrf
-
-    @property
-    def update_count(self) -> int:
-        """How many times the arm has been updated: the key of per-update caches."""
-        return self._updates
+    # getters compiled (operator.attrgetter: no Python frame per read), for the per-step readers
+    update_count = property(attrgetter("_updates"), doc="How many times the arm has been updated (an int): the key "
+                            "of per-update caches.")
 
     @property
     def q_view(self) -> np.ndarray:

@@ -23,6 +23,7 @@ limits refer to (``q`` itself when ``nq == nv``), :meth:`Arm.configuration` the 
 
 from __future__ import annotations
 
+from operator import attrgetter
 from pathlib import Path
 from typing import Literal
 
@@ -322,14 +323,12 @@ class Arm(UpdatedKinematics):
         """``World_T_CRF`` of a fixed CRF (a copy), or None for a frame-attached CRF."""
         return None if self._crf_fixed is None else self._crf_fixed.copy()
 
-    @property
-    def definition_version(self) -> int:
-        """A counter that every :meth:`set_mrf` and :meth:`set_crf` increments.
+    # a property whose getter is compiled (no Python frame per read: the controllers read it every step)
+    definition_version = property(attrgetter("_definition_version"), doc="""\
+A counter that every :meth:`set_mrf` and :meth:`set_crf` increments (an int).
 
-        Controllers cache what derives from the MRF and CRF definitions and refresh it when
-        this changes.
-        """
-        return self._definition_version
+Controllers cache what derives from the MRF and CRF definitions and refresh it when this changes.
+""")
 
     # ------------------------------------------------------------------ configurations
     @property

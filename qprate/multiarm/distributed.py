@@ -255,10 +255,12 @@ class CellControllerBase:
         Raises:
             InputShapeError / NonFiniteInputError / FrameError: before any state changes.
         """
-        xs = self._twists(xdot_mrf)
+        cell = self.cell
+        # a valid (n, 6) array (the control loop's command) goes to the kernel as it is (its rows)
+        xs = xdot_mrf if _K is not None and _K.finite_matrix(xdot_mrf, cell.n, 6) else self._twists(xdot_mrf)
         if coords not in _COORDS:
             checked_coords(coords)  # raises FrameError
-        coupled = self._coupled and self.cell.mode == "joint"
+        coupled = self._coupled and cell.mode == "joint"
         if len(self._engines) == 1:
             self._engines[0].solve(xs, coords, coupled)
         else:

@@ -156,7 +156,10 @@ class CompiledEngine(StepEngine):
         q = self.qstack if self.same_q else self.coordinates_into_stack()
         # an (n_arms, 6) array goes to the kernel as it is (it reads row b for arm b), anything else as a tuple
         xs = xdots if type(xdots) is np.ndarray and xdots.ndim == 2 else tuple(xdots)
-        code = self.kernel.step(self._jac_world, self._rotations(coords), self._wrist_rot, self._mrf_t, xs,
+        rots = self._rot_fixed  # the constant rotations of the last step's axes, while the definitions hold
+        if rots is None or coords != self._rot_coords or tuple(map(_VERSION, self.arms)) != self._rot_versions:
+            rots = self._rotations(coords)
+        code = self.kernel.step(self._jac_world, rots, self._wrist_rot, self._mrf_t, xs,
                                 z, q, self.dt, self.qdot if self._accel else None, q_out, coupled, self._wrist_pos)
         self.last_code = code
         self.solve_time = _perf() - t0
