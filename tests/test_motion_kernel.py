@@ -1,8 +1,12 @@
-"""The compiled per-step helpers of qprate/_native/motion.c against their Python oracles, bit for bit.
+"""The compiled per-step helpers of qprate/_native/motion.c against their Python oracles.
 
 Each oracle is the NumPy / Pinocchio code the compiled function replaced (the shared motion's
 twist, the two-arm MRF mean, the cell's divergence, the rate-mode joystick's shaping), so the
-closed loop's log does not change; plus bad-argument tests.
+closed loop's log does not change; plus bad-argument tests. The compiled code repeats the
+oracles' operations in their order and agrees with them to the last bit on the machines measured,
+but NumPy's products are OpenBLAS's, whose accumulation order depends on the CPU's kernel (and
+Pinocchio's on its build): results of floating-point products are compared to 1e-12 (:func:`close`),
+copies, elementwise operations and the compiled code against itself exactly.
 """
 
 from __future__ import annotations
@@ -22,6 +26,22 @@ from qprate.sources.base import RateSource
 from qprate.sources.joystick import JoystickSource, TraceInput
 
 _TWO_SQRT2 = 2.0 * math.sqrt(2.0)
+#: products of NumPy (OpenBLAS) or Pinocchio against the compiled ones: to this, relative to the larger of 1 and the
+#: reference's largest entry
+TOL = 1e-12
+
+
+def close(got: object, ref: object) -> bool:
+    """Whether ``got`` equals ``ref`` to :data:`TOL` (NaN equal to NaN, the same shape)."""
+    g, r = np.asarray(got, dtype=float), np.asarray(ref, dtype=float)
+    if g.shape != r.shape or not np.array_equal(np.isnan(g), np.isnan(r)):
+        return False
+    fin = ~np.isnan(r)
+    scale = max(1.0, float(np.max(np.abs(r[fin & np.isfinite(r)]), initial=0.0)))
+    inf = ~np.isfinite(r) & fin
+    return bool(np.array_equal(g[inf], r[inf]) and np.all(np.abs(g[fin & ~inf] - r[fin & ~inf]) <= TOL * scale))
+
+
 SCALES = (1e-9, 1e-4, 0.01, 1.0, 3.0, 3.14159)
 
 
@@ -72,7 +92,7 @@ def test_mrf_mean2_equals_se3_mean_of_the_two_mrf_poses() -> None:
         ref = se3_mean([w0 * m0, w1 * m1])
         K.mrf_mean2(w0.rotation, w0.translation, m0.rotation, m0.translation,
                     w1.rotation, w1.translation, m1.rotation, m1.translation, rot, pos)
-        assert np.array_equal(rot, ref.rotation) and np.array_equal(pos, ref.translation)
+        assert close(rot, ref.rotation) and close(pos, ref.translation)
 
 
 def test_cell_world_T_mrf_into_equals_world_T_mrf_two_and_three_arms() -> None:
@@ -86,13 +106,13 @@ def test_cell_world_T_mrf_into_equals_world_T_mrf_two_and_three_arms() -> None:
             a.set_mrf(rand_se3(rng, 1.0))
         ref = cell.world_T_mrf()
         cell.world_T_mrf_into(rot, pos)
-        assert np.array_equal(rot, ref.rotation) and np.array_equal(pos, ref.translation)
+        assert close(rot, ref.rotation) and close(pos, ref.translation)
     quad = [qprate.load_arm("quad_panda", p) for p in ("a_", "b_", "c_")]
     cell3 = Cell(quad)
     cell3.update([a.random_configuration(rng) for a in quad])
     ref = cell3.world_T_mrf()
     cell3.world_T_mrf_into(rot, pos)
-    assert np.array_equal(rot, ref.rotation) and np.array_equal(pos, ref.translation)
+    assert close(rot, ref.rotation) and close(pos, ref.translation)
 
 
 # ---------------------------------------------------------------------------- path_twist
@@ -109,9 +129,9 @@ def test_path_twist_equals_the_numpy_law_on_and_off_the_path() -> None:
                                                   goal.translation)
         ref, err = oracle_twist_at(m, t, cur.rotation, cur.translation)
         got = m.twist_at(t, cur.rotation, cur.translation)
-        assert np.array_equal(got, ref) and np.array_equal(m.error, err)
+        assert close(got, ref) and close(m.error, err)
         c_rot = np.ascontiguousarray(cur.rotation)  # the layout SharedMotion.__call__ hands it
-        assert np.array_equal(m.twist_at(t, c_rot, cur.translation.copy()), ref)
+        assert np.array_equal(m.twist_at(t, c_rot, cur.translation.copy()), got)  # the same compiled code
 
 
 def test_shared_motion_call_equals_twist_of_the_cell_estimate() -> None:
@@ -125,13 +145,13 @@ def test_shared_motion_call_equals_twist_of_the_cell_estimate() -> None:
         cell.update([a.random_configuration(rng) for a in arms])
         est = cell.world_T_mrf()
         ref, err = oracle_twist_at(m, t, est.rotation, est.translation)
-        assert np.array_equal(m(t, cell), ref) and np.array_equal(m.error, err)
+        assert close(m(t, cell), ref) and close(m.error, err)
 
 
 def test_twist_at_of_other_dtypes_takes_the_numpy_path() -> None:
     m = SharedMotion(pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([0.1, 0.0, 0.0])), 0.0, 1.0)
     ref, _ = oracle_twist_at(m, 0.5, np.eye(3), np.zeros(3))
-    assert np.array_equal(m.twist_at(0.5, np.eye(3, dtype=np.float32), np.zeros(3)), ref)
+    assert close(m.twist_at(0.5, np.eye(3, dtype=np.float32), np.zeros(3)), ref)
 
 
 # ---------------------------------------------------------------------------- divergence2
@@ -146,7 +166,7 @@ def test_divergence2_equals_the_float_code_of_cell_divergence() -> None:
         if k % 3 == 0:
             arms[k % 2].set_mrf(rand_se3(rng, 2.0 * math.pi))  # large angles: the asin clamp
         div = cell.divergence()
-        assert (div.position, div.angle) == oracle_divergence(*arms)
+        assert close((div.position, div.angle), oracle_divergence(*arms))
 
 
 # ---------------------------------------------------------------------------- rate_shape
@@ -305,8 +325,8 @@ def test_step_metrics2_equals_divergence_and_largest_difference() -> None:
                               a.mrf_lever, b.world_R_wrist, b.world_p_wrist, b.wrist_M_mrf,
                               b.wrist_twist_values(qd[1]), b.mrf_lever)
         ref_mismatch = largest_difference([x.mrf_twist_values(q) for x, q in zip(arms, qd, strict=True)])
-        assert got[:2] == oracle_divergence(a, b)
-        assert got[2] == ref_mismatch or (math.isnan(got[2]) and math.isnan(ref_mismatch))
+        assert close(got[:2], oracle_divergence(a, b))
+        assert close(got[2], ref_mismatch)
 
 
 def test_step_metrics2_bad_arguments() -> None:
@@ -399,7 +419,7 @@ def test_place_frame_equals_update_frame_placement_for_every_frame() -> None:
             out_r, out_p = np.asfortranarray(np.zeros((3, 3))), np.zeros(3)
             q_out = np.zeros(arm.nq)
             K.place_frame(joint.rotation, joint.translation, fixed.rotation, fixed.translation, out_r, out_p, q, q_out)
-            assert np.array_equal(out_r, want.rotation) and np.array_equal(out_p, want.translation)
+            assert close(out_r, want.rotation) and close(out_p, want.translation)
             assert np.array_equal(q_out, q)
 
 
@@ -416,7 +436,7 @@ def test_update_trusted_places_the_wrist_in_the_live_views() -> None:
         q[:] = 0.0  # the arm keeps its own copy
         pin.computeJointJacobians(arm.model, ref, q_before)
         want = pin.updateFramePlacement(arm.model, ref, arm.wrist_id)
-        assert np.array_equal(rot, want.rotation) and np.array_equal(pos, want.translation)
+        assert close(rot, want.rotation) and close(pos, want.translation)
         assert np.array_equal(arm.q_view, q_before)
 
 
@@ -459,10 +479,10 @@ def test_rotate_halves_equals_numpy_for_the_rotations_of_the_sources() -> None:
             rot = rotation_between(arm, a, b)
             np.dot(x.reshape(2, 3), rot.T, out=ref.reshape(2, 3))
             K.rotate_halves(x, rot, out)
-            assert np.array_equal(out, ref)
+            assert close(out, ref)
     y = x.copy()
     K.rotate_halves(y, rot, y)  # in place
-    assert np.array_equal(y, ref)
+    assert np.array_equal(y, out)  # the same compiled code
 
 
 def test_force_source_contribution_into_other_axes_equals_numpy() -> None:
@@ -481,7 +501,7 @@ def test_force_source_contribution_into_other_axes_equals_numpy() -> None:
         np.dot(rate.reshape(2, 3), _rot(arm).T, out=ref.reshape(2, 3))  # the base class's NumPy product
         out = np.zeros(6)
         assert fs.contribution_into(arm, 0.0, "crf", out) == "ok"
-        assert np.array_equal(out, ref)
+        assert close(out, ref)
         with pytest.raises(ValueError, match="C-Array"):  # not C-contiguous: refused by NumPy, as before
             fs.contribution_into(arm, 0.0, "crf", np.zeros(12)[::2])
 
@@ -515,7 +535,11 @@ def _axis_rotations() -> list[np.ndarray]:
 
 
 def test_signed_zeros_as_numpy_and_pinocchio_give_them() -> None:
-    """Exact zeros (axis-aligned frames, zero twists): the sign of every zero is the Python code's too."""
+    """Exact zeros (axis-aligned frames, zero twists): the values are the Python code's.
+
+    The sign of every zero is the Python code's too on the machines measured (OpenBLAS's kernels there sum
+    from +0); it is not asserted, since it depends on the CPU's kernel.
+    """
     rots = _axis_rotations()
     rng = np.random.default_rng(23)
     for ra in rots:
@@ -524,14 +548,14 @@ def test_signed_zeros_as_numpy_and_pinocchio_give_them() -> None:
             out, ref = np.zeros(6), np.zeros(6)
             np.dot(x.reshape(2, 3), (ra @ rb).T, out=ref.reshape(2, 3))
             K.rotate_halves(x, ra @ rb, out)
-            assert out.tobytes() == ref.tobytes()
+            assert close(out, ref)
             start, goal = pin.SE3(ra, np.zeros(3)), pin.SE3(rb, np.array([0.0, -0.0, 0.1]))
             m = SharedMotion(start, goal, 0.0, 1.0, np.array([1.0, 0.0, 2.0, 0.0, 1.0, 3.0]))
             for t in (-1.0, 0.0, 0.25, 1.0, 2.0):
                 cur = rb if t > 0.5 else ra
                 ref_t, err = oracle_twist_at(m, t, cur, np.array([-0.0, 0.0, 0.0]))
                 got = m.twist_at(t, cur.copy(), np.array([-0.0, 0.0, 0.0]))
-                assert got.tobytes() == ref_t.tobytes() and m.error.tobytes() == err.tobytes()
+                assert close(got, ref_t) and close(m.error, err)
             w0 = pin.SE3(ra, np.zeros(3))
             w1 = pin.SE3(rb, -np.zeros(3))
             mm = pin.SE3(np.eye(3), rng.standard_normal(3) * 0.0)
@@ -540,7 +564,7 @@ def test_signed_zeros_as_numpy_and_pinocchio_give_them() -> None:
             K.mrf_mean2(w0.rotation, w0.translation, mm.rotation, mm.translation, w1.rotation, w1.translation,
                         mm.rotation, mm.translation, rot, pos)
             if not np.isclose(abs(pin.log3(ra.T @ rb)).max(), np.pi):  # the geodesic midpoint is unique
-                assert rot.tobytes() == mean.rotation.tobytes() and pos.tobytes() == mean.translation.tobytes()
+                assert close(rot, mean.rotation) and close(pos, mean.translation)
 
 
 def test_joystick_subclass_hooks_are_kept() -> None:
