@@ -6,7 +6,7 @@
   NumPy integration (``StepEngine.integrate``), bit for bit.
 * The kernel's Cholesky proof ``sigma_above`` and the singularity monitor's ``proves_normal`` against
   the smallest singular value of ``np.linalg.svd``.
-* ``RateSource.contribution_into`` against ``change_coords`` of ``contribution``.
+* ``RateSource.contribution_into`` against ``change_coords`` of ``contribution`` (to 1e-12: NumPy's products).
 * The force source's validated properties and the joystick's read-only deadband.
 * A separate-mode cell step against one-arm controllers.
 """
@@ -485,7 +485,9 @@ def test_contribution_into_equals_change_coords_of_contribution(kind: str, crf: 
                 status = b.contribution_into(arm, t, coords, out)
                 assert status == ref.status == "ok" and ref.valid
                 expected = change_coords(arm, ref.rate, ref.coords, coords)
-                assert out.tobytes() == expected.tobytes(), f"{kind} {src_coords}->{coords}"  # the same products
+                # the compiled rotation against NumPy's (OpenBLAS: its accumulation depends on the CPU's kernel)
+                np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(expected).max()),
+                                           err_msg=f"{kind} {src_coords}->{coords}")
                 assert k == 0 or np.any(out != 0.0)  # the joystick's slew limiter starts from zero
 
 
