@@ -65,6 +65,33 @@ def crf_rotation(world_T_crf: pin.SE3) -> np.ndarray:
     return IDENTITY3 if np.array_equal(rot, IDENTITY3) else read_only(np.array(rot.T))
 
 
+#: Pinocchio's revolute joints about a principal axis, and the axis (the compiled joint kinematics' joints)
+_REVOLUTE_AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+
+
+def joint_plan(model: pin.Model, data: pin.Data) -> tuple | None:
+    """The compiled ``computeJointJacobians`` plan of a chain of principal-axis revolute joints, or None.
+
+    One tuple per joint of the model (``joint_kinematics`` in ``qprate/_native/motion.c``): its parent's row
+    (-1 for the universe), ``idx_q``, ``idx_v``, the axis, its fixed placement on the parent (copies) and live
+    views of ``data.liMi`` and ``data.oMi``. None (Pinocchio's own call) for any other joint, or without the
+    compiled kernel.
+    """
+    if _K is None or model.nq != model.nv or model.njoints < 2:
+        return None
+    plan = []
+    for i in range(1, model.njoints):
+        joint = model.joints[i]
+        axis = _REVOLUTE_AXES.get(joint.shortname())
+        if axis is None or joint.nq != 1:
+            return None
+        jp, li, o = model.jointPlacements[i], data.liMi[i], data.oMi[i]
+        plan.append((int(model.parents[i]) - 1, int(joint.idx_q), int(joint.idx_v), axis,
+                     read_only(np.array(jp.rotation)), read_only(np.array(jp.translation)),
+                     li.rotation, li.translation, o.rotation, o.translation))
+    return tuple(plan)
+
+
 class UpdatedKinematics:
     """The per-update quantities of an arm (mixed into :class:`~qprate.arm.Arm`; see the module doc)."""
 
@@ -91,6 +118,8 @@ class UpdatedKinematics:
         joint, placed = data.oMi[frame.parentJoint], data.oMf[self._wrist_id]
         self._wrist_place = (joint.rotation, joint.translation, read_only(np.array(frame.placement.rotation)),
                              read_only(np.array(frame.placement.translation)), placed.rotation, placed.translation)
+        self._joint_jacobians = data.J  # a live view: computeJointJacobians writes the joints' spatial Jacobian here
+        self._joint_plan = joint_plan(model, data)
         wrist = self.data.oMf[self._wrist_id]
         self._world_R_wrist = wrist.rotation
         self._world_p_wrist = wrist.translation

@@ -445,14 +445,21 @@ Controllers cache what derives from the MRF and CRF definitions and refresh it w
                 validated by the caller (copied; the caller may overwrite it afterwards).
         """
         model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, q)
+        plan = self._joint_plan
+        if plan is not None and type(q) is np.ndarray:
+            try:  # Pinocchio's computeJointJacobians, compiled for principal-axis revolute joints (the same floats)
+                _K.joint_kinematics(q, plan, self._joint_jacobians)
+            except TypeError:  # not a native float64 (nq,) array: Pinocchio converts it
+                pin.computeJointJacobians(model, data, q)
+        else:
+            pin.computeJointJacobians(model, data, q)
         mine = self._q
         if mine is None or mine is q or mine.shape != q.shape:
             self._place_frames()
             self._q = q.copy()
         elif _K is not None and type(q) is np.ndarray:  # _place_frames, mine[:] = q and the derived values: one call
             try:  # Pinocchio's products and NumPy's, the same floats (the module doc of qprate._arm_kinematics)
-                derived = _K.arm_update(*self._wrist_place, q, mine, data.J, self._wrist_M_mrf)
+                derived = _K.arm_update(*self._wrist_place, q, mine, self._joint_jacobians, self._wrist_M_mrf)
             except TypeError:  # not a native float64 array: Pinocchio and NumPy convert it
                 pin.updateFramePlacement(model, data, self._wrist_id)
                 mine[:] = q
