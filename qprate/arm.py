@@ -103,7 +103,11 @@ class Arm(UpdatedKinematics):
     frame-attached CRF and of a Base moved by a joint (a Base on the universe is placed once, at
     construction); any other frame is placed from the joint placements when it is read
     (:meth:`frame_pose`, :meth:`jacobian` with ``frame``). So ``data.oMf`` holds those frames of
-    the last update, and the frame of any other name only once it was asked for.
+    the last update, and the frame of any other name only once it was asked for. :meth:`update_trusted`
+    computes the joints' part in compiled code for a chain of principal-axis revolute joints (Pinocchio's
+    operations in its order, written into ``data.oMi``, ``data.liMi`` and ``data.J``; not into the joints'
+    own ``data.joints``), and the per-update quantities (:attr:`world_jacobian`, :attr:`world_R_mrf`,
+    :attr:`mrf_lever`, :attr:`world_p_mrf`) with the Wrist's placement in one more call.
 
     Attributes:
         nq: configuration size (``nv`` plus one per continuous joint).

@@ -27,6 +27,9 @@
 #define QPRATE_KERNEL_MAIN
 #include "kernel.h"
 
+/* arm_step.c: the arms' kinematics and the cell commit (its table is declared here, beside kernel.h's three) */
+extern PyMethodDef qprate_arm_methods[];
+
 #include <float.h>
 #include <math.h>
 #include <stdlib.h>
@@ -571,7 +574,7 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     PyObject *m = PyModule_Create(&kernel_module);
     if (m == NULL) return NULL;
     if (PyModule_AddFunctions(m, qprate_safety_methods) < 0 || PyModule_AddFunctions(m, qprate_cell_methods) < 0 ||
-        PyModule_AddFunctions(m, qprate_motion_methods) < 0) {
+        PyModule_AddFunctions(m, qprate_motion_methods) < 0 || PyModule_AddFunctions(m, qprate_arm_methods) < 0) {
         Py_DECREF(m);
         return NULL;
     }
