@@ -113,6 +113,17 @@ class UpdatedKinematics:
         model, data = self.model, self.data
         self._base_moves = model.frames[self._base_id].parentJoint != 0
         pin.updateFramePlacement(model, data, self._base_id)
+        self._bind_views()
+        self._updates = 0
+        self._q_view: np.ndarray | None = None
+        self._jac_world: np.ndarray | None = None
+        self._wrist_key: bytes | None = None  # the rates of the kept wrist_twist_values answer
+        self._wrist_twist: tuple[float, ...] = ()
+        self._mrf_redefined()
+
+    def _bind_views(self) -> None:
+        """The live views into ``data`` the updates write and read (again after a copy or an unpickling)."""
+        model, data = self.model, self.data
         # the Wrist's placement in place: its joint's placement (live views), its fixed placement on that joint
         frame = model.frames[self._wrist_id]
         joint, placed = data.oMi[frame.parentJoint], data.oMf[self._wrist_id]
@@ -125,12 +136,12 @@ class UpdatedKinematics:
         self._world_p_wrist = wrist.translation
         self._R_wrist_view = read_only(self._world_R_wrist.view())
         self._p_wrist_view = read_only(self._world_p_wrist.view())
-        self._updates = 0
-        self._q_view: np.ndarray | None = None
-        self._jac_world: np.ndarray | None = None
-        self._wrist_key: bytes | None = None  # the rates of the kept wrist_twist_values answer
-        self._wrist_twist: tuple[float, ...] = ()
-        self._mrf_redefined()
+
+    def __setstate__(self, state: dict) -> None:
+        """A copy or an unpickled arm: its views are bound to its own (copied) ``data``."""
+        self.__dict__.update(state)
+        self._bind_views()
+        self._mrf_offset_view = read_only(self._mrf_offset.view())  # a view of this arm's own offset again
 
     def _place_frames(self) -> None:
         """The frame placements every update computes: the Wrist, a moving Base (the CRF: ``_refresh_crf``).

@@ -235,3 +235,30 @@ def read_only_copy(a: np.ndarray) -> np.ndarray:
     b = np.array(a)
     b.flags.writeable = False
     return b
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_arm_updates_its_own_data(how: str) -> None:
+    import copy
+    import pickle
+
+    rng = np.random.default_rng(37)
+    arm = qprate.load_arm("dual_panda", "left_")
+    arm.update_trusted(arm.neutral())
+    arm.set_mrf(rand_se3(rng))
+    other = copy.deepcopy(arm) if how == "deepcopy" else pickle.loads(pickle.dumps(arm))
+    ref = other.model.createData()
+    q_arm = arm.q
+    for _ in range(5):
+        q = other.random_configuration(rng)
+        other.update_trusted(q)
+        pin.computeJointJacobians(other.model, ref, q)
+        assert_same_data(other.model, other.data, ref)
+        want = pin.updateFramePlacement(other.model, ref, other.wrist_id)
+        close(other.world_R_wrist, want.rotation)
+        close(other.world_p_wrist, want.translation)
+        close(other.world_jacobian, pin.getFrameJacobian(other.model, ref, other.wrist_id, _LWA))
+    np.testing.assert_array_equal(arm.q, q_arm)  # the original is untouched
+    new = rand_se3(rng)
+    other.set_mrf(new)
+    close(other.mrf_offset, new.translation)
