@@ -449,22 +449,20 @@ Controllers cache what derives from the MRF and CRF definitions and refresh it w
                 validated by the caller (copied; the caller may overwrite it afterwards).
         """
         model, data = self.model, self.data
-        plan = self._joint_plan
-        if plan is not None and type(q) is np.ndarray:
-            try:  # Pinocchio's computeJointJacobians, compiled for principal-axis revolute joints (the same floats)
-                _K.joint_kinematics(q, plan, self._joint_jacobians)
-            except TypeError:  # not a native float64 (nq,) array: Pinocchio converts it
-                pin.computeJointJacobians(model, data, q)
-        else:
-            pin.computeJointJacobians(model, data, q)
         mine = self._q
         if mine is None or mine is q or mine.shape != q.shape:
+            pin.computeJointJacobians(model, data, q)
             self._place_frames()
             self._q = q.copy()
-        elif _K is not None and type(q) is np.ndarray:  # _place_frames, mine[:] = q and the derived values: one call
-            try:  # Pinocchio's products and NumPy's, the same floats (the module doc of qprate._arm_kinematics)
-                derived = _K.arm_update(*self._wrist_place, q, mine, self._joint_jacobians, self._wrist_M_mrf)
-            except TypeError:  # not a native float64 array: Pinocchio and NumPy convert it
+        elif _K is not None and type(q) is np.ndarray:  # the kinematics, mine[:] = q and the derived values: one call
+            try:  # Pinocchio's computeJointJacobians compiled for principal-axis revolute joints (with a plan; else
+                # Pinocchio's own call first), its products and NumPy's: the same floats (qprate._arm_kinematics)
+                plan = self._joint_plan
+                if plan is None:
+                    pin.computeJointJacobians(model, data, q)
+                derived = _K.arm_update(plan, *self._wrist_place, q, mine, self._joint_jacobians, self._wrist_M_mrf)
+            except TypeError:  # not a native float64 (nq,) array: Pinocchio and NumPy convert it
+                pin.computeJointJacobians(model, data, q)
                 pin.updateFramePlacement(model, data, self._wrist_id)
                 mine[:] = q
             else:
@@ -479,6 +477,7 @@ Controllers cache what derives from the MRF and CRF definitions and refresh it w
             if self._base_moves:
                 pin.updateFramePlacement(model, data, self._base_id)
         else:
+            pin.computeJointJacobians(model, data, q)
             self._place_frames()
             mine[:] = q
         if self._crf_frame_id is not None:

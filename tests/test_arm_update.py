@@ -102,26 +102,34 @@ def test_arm_update_bad_arguments() -> None:
     place = arm._wrist_place
     q, q_out = arm.neutral(), np.zeros(arm.nq)
     ok = [*place, q, q_out, arm.data.J, arm.wrist_M_mrf]
+    assert len(K.arm_update(None, *ok)) == 4
+    with pytest.raises(TypeError, match="11 arguments"):
+        K.arm_update(None, *ok[:9])
+    with pytest.raises(TypeError, match="plan must be"):
+        K.arm_update([], *ok)
+    ok0 = ok
+    ok = [None, *ok0]  # the plan first, then the arguments above
+    def with_arg(k: int, value: object) -> list:  # the arguments with ok0[k] replaced
+        return [None, *ok0[:k], value, *ok0[k + 1:]]
+
     assert len(K.arm_update(*ok)) == 4
-    with pytest.raises(TypeError, match="10 arguments"):
-        K.arm_update(*ok[:9])
     with pytest.raises(TypeError, match="wrist_M_mrf"):
-        K.arm_update(*ok[:9], np.zeros((3, 3)))
+        K.arm_update(*with_arg(9, np.zeros((3, 3))))
     with pytest.raises(TypeError, match="joint_jacobians"):
-        K.arm_update(*ok[:8], np.zeros((5, 7)), ok[9])
+        K.arm_update(*with_arg(8, np.zeros((5, 7))))
     with pytest.raises(TypeError, match="joint_jacobians"):
-        K.arm_update(*ok[:8], np.zeros((6, 7), dtype=np.float32), ok[9])
+        K.arm_update(*with_arg(8, np.zeros((6, 7), dtype=np.float32)))
     with pytest.raises(TypeError, match="q_out"):
-        K.arm_update(*ok[:7], np.zeros(arm.nq + 1), *ok[8:])
+        K.arm_update(*with_arg(7, np.zeros(arm.nq + 1)))
     with pytest.raises(TypeError, match="q must be"):
-        K.arm_update(*ok[:6], [0.0] * arm.nq, *ok[7:])
+        K.arm_update(*with_arg(6, [0.0] * arm.nq))
     ro = np.zeros((3, 3))
     ro.flags.writeable = False
     before = np.array(place[4]), np.array(place[5])
     with pytest.raises(TypeError, match="rotation_out"):
-        K.arm_update(*ok[:4], ro, *ok[5:])
+        K.arm_update(*with_arg(4, ro))
     with pytest.raises(TypeError, match="placement_rotation"):
-        K.arm_update(*ok[:2], np.eye(3, dtype=np.float32), *ok[3:])
+        K.arm_update(*with_arg(2, np.eye(3, dtype=np.float32)))
     np.testing.assert_array_equal(place[4], before[0])  # nothing written by a refused call
     np.testing.assert_array_equal(place[5], before[1])
 

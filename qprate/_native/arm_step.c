@@ -167,15 +167,21 @@ static PyObject *ro_view(PyObject *base, int nd, npy_intp *dims, npy_intp *strid
     return v;
 }
 
-/* Arm.update_trusted after Pinocchio's computeJointJacobians: place_frame (the Wrist's placement and q_out[:] = q),
+/* Arm.update_trusted: with a plan, joint_kinematics first (else after Pinocchio's computeJointJacobians); place_frame (the Wrist's placement and q_out[:] = q),
  * then every per-update quantity of the arm, as new read-only arrays:
  *   world_jacobian (6, nv): pinocchio.getFrameJacobian(..., LOCAL_WORLD_ALIGNED) of the Wrist, data.J shifted to
  *                  the wrist origin p, v -= p x w (Pinocchio's translateJointJacobian; every joint supports it)
  *   world_R_mrf (3, 3) and mrf_lever (3,): the views [:, :3] and [:, 3] of np.dot(World_R_Wrist, [R | t]) (3, 4)
  *   world_p_mrf (3,): World_p_Wrist + mrf_lever */
-static PyObject *arm_update(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
-    (void)mod;
-    if (nargs_is(nargs, 10, "arm_update")) return NULL;
+static PyObject *arm_update(PyObject *mod, PyObject *const *all, Py_ssize_t nall) {
+    if (nargs_is(nall, 11, "arm_update")) return NULL;
+    PyObject *const *args = all + 1;
+    if (all[0] != Py_None) { /* the joints first: joint_kinematics(q, plan, J) */
+        PyObject *fk[3] = {args[6], all[0], args[8]};
+        PyObject *r = joint_kinematics(mod, fk, 3);
+        if (r == NULL) return NULL;
+        Py_DECREF(r);
+    }
     In2 jr, jp, fr, fp, q, jac, m;
     if (in_arg(args[0], 3, 3, &jr, "joint_rotation") || in_arg(args[1], 3, 0, &jp, "joint_translation") ||
         in_arg(args[2], 3, 3, &fr, "placement_rotation") || in_arg(args[3], 3, 0, &fp, "placement_translation") ||
@@ -485,8 +491,8 @@ PyMethodDef qprate_arm_methods[] = {
      "joint_kinematics(q, plan, J): pinocchio.computeJointJacobians of a chain of revolute joints about principal "
      "axes, written into Pinocchio's data in place (the plan's live views of oMi and liMi, and J = data.J)."},
     {"arm_update", (PyCFunction)(void (*)(void))arm_update, METH_FASTCALL,
-     "arm_update(R_joint, p_joint, R_placement, p_placement, R_out, p_out, q, q_out, J, M) -> (world_jacobian, "
-     "world_R_mrf, mrf_lever, world_p_mrf): place_frame, then the Wrist's LOCAL_WORLD_ALIGNED Jacobian from the joints' "
+     "arm_update(plan, R_joint, p_joint, R_placement, p_placement, R_out, p_out, q, q_out, J, M) -> (world_jacobian, "
+     "world_R_mrf, mrf_lever, world_p_mrf): joint_kinematics(q, plan, J) unless plan is None, place_frame, then the Wrist's LOCAL_WORLD_ALIGNED Jacobian from the joints' "
      "spatial Jacobian J (6, nv) and np.dot(World_R_Wrist, M) (M = [Wrist_R_MRF | Wrist_p_MRF] (3, 4)), new read-only "
      "arrays."},
     {"cell_commit2", (PyCFunction)(void (*)(void))cell_commit2, METH_FASTCALL,
