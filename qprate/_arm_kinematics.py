@@ -1,9 +1,11 @@
 """An :class:`~qprate.arm.Arm`'s kinematics at its last update: what it derives once per update, and Eq. 1.
 
-After every :meth:`~qprate.arm.Arm.update` (or ``update_trusted``) the quantities below are
-computed on first use and kept until the next update, or until the MRF is redefined: the wrist
-Jacobian in World axes, ``World_R_MRF``, the MRF lever arm of Eq. 1 and the MRF origin
-(``docs/equations.md``, "Frames" and Eq. 1). Each is a read-only array that is never changed
+After every :meth:`~qprate.arm.Arm.update` the quantities below are computed on first use and
+kept until the next update, or until the MRF is redefined: the wrist Jacobian in World axes,
+``World_R_MRF``, the MRF lever arm of Eq. 1 and the MRF origin (``docs/equations.md``, "Frames"
+and Eq. 1). ``update_trusted`` (the control loop's) computes them all at once, in the compiled
+call that also places the Wrist (``arm_update`` of ``qprate/_native/motion.c``: Pinocchio's and
+NumPy's operations in their order, the same floats). Each is a read-only array that is never changed
 afterwards (the next update makes new ones), so a caller may keep it for the step's records.
 Eq. 1 itself maps a commanded MRF twist to the wrist twist of the resolver's task
 (:meth:`UpdatedKinematics.mrf_twist_to_wrist`, :meth:`UpdatedKinematics.task`).
@@ -12,6 +14,7 @@ Eq. 1 itself maps a commanded MRF twist to the wrist twist of the resolver's tas
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -62,6 +65,33 @@ def crf_rotation(world_T_crf: pin.SE3) -> np.ndarray:
     return IDENTITY3 if np.array_equal(rot, IDENTITY3) else read_only(np.array(rot.T))
 
 
+#: Pinocchio's revolute joints about a principal axis, and the axis (the compiled joint kinematics' joints)
+_REVOLUTE_AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+
+
+def joint_plan(model: pin.Model, data: pin.Data) -> tuple | None:
+    """The compiled ``computeJointJacobians`` plan of a chain of principal-axis revolute joints, or None.
+
+    One tuple per joint of the model (``joint_kinematics`` in ``qprate/_native/motion.c``): its parent's row
+    (-1 for the universe), ``idx_q``, ``idx_v``, the axis, its fixed placement on the parent (copies) and live
+    views of ``data.liMi`` and ``data.oMi``. None (Pinocchio's own call) for any other joint, or without the
+    compiled kernel.
+    """
+    if _K is None or model.nq != model.nv or model.njoints < 2:
+        return None
+    plan = []
+    for i in range(1, model.njoints):
+        joint = model.joints[i]
+        axis = _REVOLUTE_AXES.get(joint.shortname())
+        if axis is None or joint.nq != 1:
+            return None
+        jp, li, o = model.jointPlacements[i], data.liMi[i], data.oMi[i]
+        plan.append((int(model.parents[i]) - 1, int(joint.idx_q), int(joint.idx_v), axis,
+                     read_only(np.array(jp.rotation)), read_only(np.array(jp.translation)),
+                     li.rotation, li.translation, o.rotation, o.translation))
+    return tuple(plan)
+
+
 class UpdatedKinematics:
     """The per-update quantities of an arm (mixed into :class:`~qprate.arm.Arm`; see the module doc)."""
 
@@ -83,22 +113,35 @@ class UpdatedKinematics:
         model, data = self.model, self.data
         self._base_moves = model.frames[self._base_id].parentJoint != 0
         pin.updateFramePlacement(model, data, self._base_id)
-        # the Wrist's placement in place: its joint's placement (live views), its fixed placement on that joint
-        frame = model.frames[self._wrist_id]
-        joint, placed = data.oMi[frame.parentJoint], data.oMf[self._wrist_id]
-        self._wrist_place = (joint.rotation, joint.translation, read_only(np.array(frame.placement.rotation)),
-                             read_only(np.array(frame.placement.translation)), placed.rotation, placed.translation)
-        wrist = self.data.oMf[self._wrist_id]
-        self._world_R_wrist = wrist.rotation
-        self._world_p_wrist = wrist.translation
-        self._R_wrist_view = read_only(self._world_R_wrist.view())
-        self._p_wrist_view = read_only(self._world_p_wrist.view())
+        self._bind_views()
         self._updates = 0
         self._q_view: np.ndarray | None = None
         self._jac_world: np.ndarray | None = None
         self._wrist_key: bytes | None = None  # the rates of the kept wrist_twist_values answer
         self._wrist_twist: tuple[float, ...] = ()
         self._mrf_redefined()
+
+    def _bind_views(self) -> None:
+        """The live views into ``data`` the updates write and read (again after a copy or an unpickling)."""
+        model, data = self.model, self.data
+        # the Wrist's placement in place: its joint's placement (live views), its fixed placement on that joint
+        frame = model.frames[self._wrist_id]
+        joint, placed = data.oMi[frame.parentJoint], data.oMf[self._wrist_id]
+        self._wrist_place = (joint.rotation, joint.translation, read_only(np.array(frame.placement.rotation)),
+                             read_only(np.array(frame.placement.translation)), placed.rotation, placed.translation)
+        self._joint_jacobians = data.J  # a live view: computeJointJacobians writes the joints' spatial Jacobian here
+        self._joint_plan = joint_plan(model, data)
+        wrist = self.data.oMf[self._wrist_id]
+        self._world_R_wrist = wrist.rotation
+        self._world_p_wrist = wrist.translation
+        self._R_wrist_view = read_only(self._world_R_wrist.view())
+        self._p_wrist_view = read_only(self._world_p_wrist.view())
+
+    def __setstate__(self, state: dict) -> None:
+        """A copy or an unpickled arm: its views are bound to its own (copied) ``data``."""
+        self.__dict__.update(state)
+        self._bind_views()
+        self._mrf_offset_view = read_only(self._mrf_offset.view())  # a view of this arm's own offset again
 
     def _place_frames(self) -> None:
         """The frame placements every update computes: the Wrist, a moving Base (the CRF: ``_refresh_crf``).
@@ -114,6 +157,7 @@ class UpdatedKinematics:
         """Every update: forget what was derived from the previous kinematics (inline in ``update_trusted``)."""
         self._updates += 1
         self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
+        self._values = None
 
     def _mrf_redefined(self) -> None:
         """Called by every MRF definition: forget what depends on ``Wrist_T_MRF``."""
@@ -122,6 +166,7 @@ class UpdatedKinematics:
         self._mrf_lever: np.ndarray | None = None
         self._lever: tuple[float, float, float] | None = None
         self._p_mrf: np.ndarray | None = None
+        self._values: tuple[np.ndarray, ...] | None = None
 
     def require_updated(self) -> None:  # pragma: no cover - Arm's own
         raise NotImplementedError
@@ -132,23 +177,15 @@ class UpdatedKinematics:
     def jacobian(self, coords: Coords = "world", frame: str | None = None) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
-    @property
-    def wrist_R_mrf(self) -> np.ndarray:
-        """``(3, 3)`` read-only ``Wrist_R_MRF`` of the current MRF definition (a new array at every redefinition)."""
-        return self._wrist_R_mrf
+    wrist_R_mrf = property(attrgetter("_wrist_R_mrf"), doc="``(3, 3)`` read-only ``Wrist_R_MRF`` of the current "
+                           "MRF definition (a new array at every redefinition).")
+    wrist_M_mrf = property(attrgetter("_wrist_M_mrf"), doc="``(3, 4)`` read-only ``[Wrist_R_MRF | Wrist_p_MRF]`` "
+                           "[-, m] of the current MRF definition: a new array at every redefinition "
+                           "(:meth:`~qprate.arm.Arm.set_mrf`), never changed in place.")
 
-    @property
-    def wrist_M_mrf(self) -> np.ndarray:
-        """``(3, 4)`` read-only ``[Wrist_R_MRF | Wrist_p_MRF]`` [-, m] of the current MRF definition.
-
-        A new array at every redefinition (:meth:`~qprate.arm.Arm.set_mrf`), never changed in place.
-        """
-        return self._wrist_M_mrf
-
-    @property
-    def update_count(self) -> int:
-        """How many times the arm has been updated: the key of per-update caches."""
-        return self._updates
+    # getters compiled (operator.attrgetter: no Python frame per read), for the per-step readers
+    update_count = property(attrgetter("_updates"), doc="How many times the arm has been updated (an int): the key "
+                            "of per-update caches.")
 
     @property
     def q_view(self) -> np.ndarray:
@@ -173,6 +210,18 @@ class UpdatedKinematics:
                 self.require_updated()
             jac = self._jac_world = read_only(pin.getFrameJacobian(self.model, self.data, self._wrist_id, _LWA))
         return jac
+
+    @property
+    def update_values(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(world_jacobian, world_R_mrf, mrf_lever, world_p_mrf)`` of the last update, in one tuple.
+
+        The same read-only arrays as the four properties (:attr:`world_jacobian`, :attr:`world_R_mrf`,
+        :attr:`mrf_lever`, :attr:`world_p_mrf`): the per-step readers' one attribute access.
+        """
+        got = self._values
+        if got is None:
+            got = self._values = (self.world_jacobian, self.world_R_mrf, self.mrf_lever, self.world_p_mrf)
+        return got
 
     @property
     def world_R_wrist(self) -> np.ndarray:

@@ -23,6 +23,7 @@ limits refer to (``q`` itself when ``nq == nv``), :meth:`Arm.configuration` the 
 
 from __future__ import annotations
 
+from operator import attrgetter
 from pathlib import Path
 from typing import Literal
 
@@ -102,7 +103,11 @@ class Arm(UpdatedKinematics):
     frame-attached CRF and of a Base moved by a joint (a Base on the universe is placed once, at
     construction); any other frame is placed from the joint placements when it is read
     (:meth:`frame_pose`, :meth:`jacobian` with ``frame``). So ``data.oMf`` holds those frames of
-    the last update, and the frame of any other name only once it was asked for.
+    the last update, and the frame of any other name only once it was asked for. :meth:`update_trusted`
+    computes the joints' part in compiled code for a chain of principal-axis revolute joints (Pinocchio's
+    operations in its order, written into ``data.oMi``, ``data.liMi`` and ``data.J``; not into the joints'
+    own ``data.joints``), and the per-update quantities (:attr:`world_jacobian`, :attr:`world_R_mrf`,
+    :attr:`mrf_lever`, :attr:`world_p_mrf`) with the Wrist's placement in one more call.
 
     Attributes:
         nq: configuration size (``nv`` plus one per continuous joint).
@@ -322,14 +327,12 @@ class Arm(UpdatedKinematics):
         """``World_T_CRF`` of a fixed CRF (a copy), or None for a frame-attached CRF."""
         return None if self._crf_fixed is None else self._crf_fixed.copy()
 
-    @property
-    def definition_version(self) -> int:
-        """A counter that every :meth:`set_mrf` and :meth:`set_crf` increments.
+    # a property whose getter is compiled (no Python frame per read: the controllers read it every step)
+    definition_version = property(attrgetter("_definition_version"), doc="""\
+A counter that every :meth:`set_mrf` and :meth:`set_crf` increments (an int).
 
-        Controllers cache what derives from the MRF and CRF definitions and refresh it when
-        this changes.
-        """
-        return self._definition_version
+Controllers cache what derives from the MRF and CRF definitions and refresh it when this changes.
+""")
 
     # ------------------------------------------------------------------ configurations
     @property
@@ -446,26 +449,42 @@ class Arm(UpdatedKinematics):
                 validated by the caller (copied; the caller may overwrite it afterwards).
         """
         model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, q)
         mine = self._q
         if mine is None or mine is q or mine.shape != q.shape:
+            pin.computeJointJacobians(model, data, q)
             self._place_frames()
             self._q = q.copy()
-        elif _K is not None and type(q) is np.ndarray:  # _place_frames and mine[:] = q in one compiled call
-            try:
-                _K.place_frame(*self._wrist_place, q, mine)  # Pinocchio's product, the same floats
-            except TypeError:  # not a native float64 array: Pinocchio and NumPy convert it
+        elif _K is not None and type(q) is np.ndarray:  # the kinematics, mine[:] = q and the derived values: one call
+            try:  # Pinocchio's computeJointJacobians compiled for principal-axis revolute joints (with a plan; else
+                # Pinocchio's own call first), its products and NumPy's: the same floats (qprate._arm_kinematics)
+                plan = self._joint_plan
+                if plan is None:
+                    pin.computeJointJacobians(model, data, q)
+                derived = _K.arm_update(plan, *self._wrist_place, q, mine, self._joint_jacobians, self._wrist_M_mrf)
+            except TypeError:  # not a native float64 (nq,) array: Pinocchio and NumPy convert it
+                pin.computeJointJacobians(model, data, q)
                 pin.updateFramePlacement(model, data, self._wrist_id)
                 mine[:] = q
+            else:
+                if self._base_moves:
+                    pin.updateFramePlacement(model, data, self._base_id)
+                if self._crf_frame_id is not None:
+                    self._refresh_crf()
+                self._updates += 1
+                self._jac_world, self._world_R_mrf, self._mrf_lever, self._p_mrf = self._values = derived
+                self._lever = self._wrist_key = None
+                return
             if self._base_moves:
                 pin.updateFramePlacement(model, data, self._base_id)
         else:
+            pin.computeJointJacobians(model, data, q)
             self._place_frames()
             mine[:] = q
         if self._crf_frame_id is not None:
             self._refresh_crf()
         self._updates += 1  # UpdatedKinematics._updated, inline on this hot path
         self._jac_world = self._world_R_mrf = self._mrf_lever = self._lever = self._p_mrf = self._wrist_key = None
+        self._values = None
 
     def _refresh_crf(self) -> None:
         if self._crf_frame_id is not None:

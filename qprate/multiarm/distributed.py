@@ -34,8 +34,16 @@ from .result import CellStepResult, StepSolutions
 
 _K = kernel_module() if kernel_available() else None
 _NAN = float("nan")
+#: the classes of a step's result, built by the compiled commit (CompiledEngine.commit_pair)
+_RESULT_TYPES = (StepBatch, StepSolutions, CellStepResult, Divergence)
 
 ResolverSpec = Literal["qp", "reference"] | Resolver | Sequence[Resolver]
+
+
+def _read_only_view(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 def make_resolvers(spec: Any, n: int) -> list[Any]:
@@ -149,7 +157,11 @@ class CellControllerBase:
         self.resolvers = tuple(resolvers[0] for _ in cell.arms) if len(resolvers) == 1 else tuple(resolvers)
         self.plan = CellPlan([self._engines[e].plans[b] for e, b in self._blocks], self.method)
         self._fused = len(self._engines) == 1 and isinstance(self._engines[0], CompiledEngine)
+        # the compiled commit and result of a two-arm cell of the library's own classes (commit_pair)
+        self._pair = (self._fused and type(self._engines[0]) is CompiledEngine and self._engines[0].same_q
+                      and cell.n == 2 and type(cell) is Cell and all(type(a) is Arm for a in cell.arms))
         self._t = 0.0
+        self._q_views: tuple[np.ndarray, ...] | None = None
 
     @property
     def resolver(self) -> Any:
@@ -160,6 +172,20 @@ class CellControllerBase:
     def q_cmd(self) -> list[np.ndarray]:
         """Per arm, the commanded configuration (copies)."""
         return [self._engines[e].q[b].copy() for e, b in self._blocks]
+
+    @property
+    def q_cmd_views(self) -> tuple[np.ndarray, ...]:
+        """Per arm, the commanded configuration ``(nq_i,)`` [rad or m] as read-only views, no copies.
+
+        The values of :attr:`q_cmd`; the views change in place with every commit and reset (copy what must
+        be kept). For the per-step readers (the safety layer) that only read the configuration of this step.
+        """
+        views = self._q_views
+        if views is None:
+            views = tuple(_read_only_view(self._engines[e].q[b]) for e, b in self._blocks)
+            if all(self._engines[e].same_q for e, _ in self._blocks):  # the engines' arrays are never replaced
+                self._q_views = views
+        return views
 
     @property
     def qdot(self) -> list[np.ndarray]:
@@ -229,10 +255,12 @@ class CellControllerBase:
         Raises:
             InputShapeError / NonFiniteInputError / FrameError: before any state changes.
         """
-        xs = self._twists(xdot_mrf)
+        cell = self.cell
+        # a valid (n, 6) array (the control loop's command) goes to the kernel as it is (its rows)
+        xs = xdot_mrf if _K is not None and _K.finite_matrix(xdot_mrf, cell.n, 6) else self._twists(xdot_mrf)
         if coords not in _COORDS:
             checked_coords(coords)  # raises FrameError
-        coupled = self._coupled and self.cell.mode == "joint"
+        coupled = self._coupled and cell.mode == "joint"
         if len(self._engines) == 1:
             self._engines[0].solve(xs, coords, coupled)
         else:
@@ -261,8 +289,18 @@ class CellControllerBase:
                 raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
             self._t += self.dt
             method = self.plan.method
-            return finish_step(self.cell, eng.commit_batch(None), method,
-                               self.plan.failure if method != self.method else "", self.auto_reestimate, self._t)
+            failure = self.plan.failure if method != self.method else ""
+            cell = self.cell
+            if self._pair and cell.mode == "joint":  # commit, divergence, mismatch and result: one compiled call
+                a, b = cell.arms
+                got = eng.commit_pair((a.update_values, b.update_values), _RESULT_TYPES, method, failure,
+                                      (cell.position_tolerance, cell.angle_tolerance))
+                if got is not None:
+                    res, exceeds = got
+                    if exceeds and self.auto_reestimate:  # as finish_step
+                        res.reestimated = cell.reestimate(self._t) is not None
+                    return res
+            return finish_step(cell, eng.commit_batch(None), method, failure, self.auto_reestimate, self._t)
         if not all(e.solved for e in self._engines):
             raise PhaseError("commit needs a solve first: call update(), solve(xdot_mrf) and then commit()")
         if qdot is not None:
