@@ -4,9 +4,9 @@ After every :meth:`~qprate.arm.Arm.update` the quantities below are computed on 
 kept until the next update, or until the MRF is redefined: the wrist Jacobian in World axes,
 ``World_R_MRF``, the MRF lever arm of Eq. 1 and the MRF origin (``docs/equations.md``, "Frames"
 and Eq. 1). ``update_trusted`` (the control loop's) computes them all at once, in the compiled
-call that also places the Wrist (``arm_update`` of ``qprate/_native/motion.c``: Pinocchio's and
-NumPy's operations in their order, the same floats). Each is a read-only array that is never changed
-afterwards (the next update makes new ones), so a caller may keep it for the step's records.
+call that also places the Wrist (``arm_update`` of ``qprate/_native/arm_step.c``, after Pinocchio's
+``computeJointJacobians``: NumPy's operations in their order, the same floats to rounding). Each is a read-only
+array that is never changed afterwards (the next update makes new ones), so a caller may keep it for the step's records.
 Eq. 1 itself maps a commanded MRF twist to the wrist twist of the resolver's task
 (:meth:`UpdatedKinematics.mrf_twist_to_wrist`, :meth:`UpdatedKinematics.task`).
 """
@@ -65,33 +65,6 @@ def crf_rotation(world_T_crf: pin.SE3) -> np.ndarray:
     return IDENTITY3 if np.array_equal(rot, IDENTITY3) else read_only(np.array(rot.T))
 
 
-#: Pinocchio's revolute joints about a principal axis, and the axis (the compiled joint kinematics' joints)
-_REVOLUTE_AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
-
-
-def joint_plan(model: pin.Model, data: pin.Data) -> tuple | None:
-    """The compiled ``computeJointJacobians`` plan of a chain of principal-axis revolute joints, or None.
-
-    One tuple per joint of the model (``joint_kinematics`` in ``qprate/_native/motion.c``): its parent's row
-    (-1 for the universe), ``idx_q``, ``idx_v``, the axis, its fixed placement on the parent (copies) and live
-    views of ``data.liMi`` and ``data.oMi``. None (Pinocchio's own call) for any other joint, or without the
-    compiled kernel.
-    """
-    if _K is None or model.nq != model.nv or model.njoints < 2:
-        return None
-    plan = []
-    for i in range(1, model.njoints):
-        joint = model.joints[i]
-        axis = _REVOLUTE_AXES.get(joint.shortname())
-        if axis is None or joint.nq != 1:
-            return None
-        jp, li, o = model.jointPlacements[i], data.liMi[i], data.oMi[i]
-        plan.append((int(model.parents[i]) - 1, int(joint.idx_q), int(joint.idx_v), axis,
-                     read_only(np.array(jp.rotation)), read_only(np.array(jp.translation)),
-                     li.rotation, li.translation, o.rotation, o.translation))
-    return tuple(plan)
-
-
 class UpdatedKinematics:
     """The per-update quantities of an arm (mixed into :class:`~qprate.arm.Arm`; see the module doc)."""
 
@@ -130,7 +103,6 @@ class UpdatedKinematics:
         self._wrist_place = (joint.rotation, joint.translation, read_only(np.array(frame.placement.rotation)),
                              read_only(np.array(frame.placement.translation)), placed.rotation, placed.translation)
         self._joint_jacobians = data.J  # a live view: computeJointJacobians writes the joints' spatial Jacobian here
-        self._joint_plan = joint_plan(model, data)
         wrist = self.data.oMf[self._wrist_id]
         self._world_R_wrist = wrist.rotation
         self._world_p_wrist = wrist.translation

@@ -103,11 +103,9 @@ class Arm(UpdatedKinematics):
     frame-attached CRF and of a Base moved by a joint (a Base on the universe is placed once, at
     construction); any other frame is placed from the joint placements when it is read
     (:meth:`frame_pose`, :meth:`jacobian` with ``frame``). So ``data.oMf`` holds those frames of
-    the last update, and the frame of any other name only once it was asked for. :meth:`update_trusted`
-    computes the joints' part in compiled code for a chain of principal-axis revolute joints (Pinocchio's
-    operations in its order, written into ``data.oMi``, ``data.liMi`` and ``data.J``; not into the joints'
-    own ``data.joints``), and the per-update quantities (:attr:`world_jacobian`, :attr:`world_R_mrf`,
-    :attr:`mrf_lever`, :attr:`world_p_mrf`) with the Wrist's placement in one more call.
+    the last update, and the frame of any other name only once it was asked for. After Pinocchio's call,
+    :meth:`update_trusted` computes the Wrist's placement and the per-update quantities
+    (:attr:`world_jacobian`, :attr:`world_R_mrf`, :attr:`mrf_lever`, :attr:`world_p_mrf`) in one compiled call.
 
     Attributes:
         nq: configuration size (``nv`` plus one per continuous joint).
@@ -455,14 +453,10 @@ Controllers cache what derives from the MRF and CRF definitions and refresh it w
             self._place_frames()
             self._q = q.copy()
         elif _K is not None and type(q) is np.ndarray:  # the kinematics, mine[:] = q and the derived values: one call
-            try:  # Pinocchio's computeJointJacobians compiled for principal-axis revolute joints (with a plan; else
-                # Pinocchio's own call first), its products and NumPy's: the same floats (qprate._arm_kinematics)
-                plan = self._joint_plan
-                if plan is None:
-                    pin.computeJointJacobians(model, data, q)
-                derived = _K.arm_update(plan, *self._wrist_place, q, mine, self._joint_jacobians, self._wrist_M_mrf)
+            pin.computeJointJacobians(model, data, q)  # Pinocchio's kinematics, then the derived values in one call
+            try:
+                derived = _K.arm_update(*self._wrist_place, q, mine, self._joint_jacobians, self._wrist_M_mrf)
             except TypeError:  # not a native float64 (nq,) array: Pinocchio and NumPy convert it
-                pin.computeJointJacobians(model, data, q)
                 pin.updateFramePlacement(model, data, self._wrist_id)
                 mine[:] = q
             else:

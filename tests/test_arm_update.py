@@ -1,4 +1,4 @@
-"""The compiled update of an arm (``arm_update`` in qprate/_native/motion.c) against its Python oracle.
+"""The compiled update of an arm (``arm_update`` in qprate/_native/arm_step.c) against its Python oracle.
 
 The oracle is the code the compiled call replaced: Pinocchio's ``getFrameJacobian`` of the Wrist in
 ``LOCAL_WORLD_ALIGNED`` axes and NumPy's ``np.dot(World_R_Wrist, [Wrist_R_MRF | Wrist_p_MRF])``. NumPy's
@@ -102,16 +102,12 @@ def test_arm_update_bad_arguments() -> None:
     place = arm._wrist_place
     q, q_out = arm.neutral(), np.zeros(arm.nq)
     ok = [*place, q, q_out, arm.data.J, arm.wrist_M_mrf]
-    assert len(K.arm_update(None, *ok)) == 4
-    with pytest.raises(TypeError, match="11 arguments"):
-        K.arm_update(None, *ok[:9])
-    with pytest.raises(TypeError, match="plan must be"):
-        K.arm_update([], *ok)
     ok0 = ok
-    ok = [None, *ok0]  # the plan first, then the arguments above
     def with_arg(k: int, value: object) -> list:  # the arguments with ok0[k] replaced
-        return [None, *ok0[:k], value, *ok0[k + 1:]]
+        return [*ok0[:k], value, *ok0[k + 1:]]
 
+    with pytest.raises(TypeError, match="10 arguments"):
+        K.arm_update(*ok[:9])
     assert len(K.arm_update(*ok)) == 4
     with pytest.raises(TypeError, match="wrist_M_mrf"):
         K.arm_update(*with_arg(9, np.zeros((3, 3))))
@@ -134,43 +130,13 @@ def test_arm_update_bad_arguments() -> None:
     np.testing.assert_array_equal(place[5], before[1])
 
 
-# ---------------------------------------------------------------------------- joint_kinematics
-def chain_model(axes: list[str], rng: np.random.Generator) -> pin.Model:
-    """A serial chain of principal-axis revolute joints at random placements, with a wrist frame."""
-    model = pin.Model()
-    parent = 0
-    for k, ax in enumerate(axes):
-        joint = {"x": pin.JointModelRX, "y": pin.JointModelRY, "z": pin.JointModelRZ}[ax]()
-        parent = model.addJoint(parent, joint, rand_se3(rng), f"j{k}", np.array([2.0]), np.array([10.0]),
-                                np.array([-3.0]), np.array([3.0]))
-        model.appendBodyToJoint(parent, pin.Inertia.Random(), pin.SE3.Identity())
-    model.addFrame(pin.Frame("base", 0, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
-    model.addFrame(pin.Frame("wrist", parent, 0, rand_se3(rng), pin.FrameType.OP_FRAME))
-    return model
-
-
+# ---------------------------------------------------------------------------- the whole update
 def assert_same_data(model: pin.Model, got: pin.Data, want: pin.Data) -> None:
-    """data.J and every joint's oMi and liMi equal Pinocchio's to 1e-12 (equal to the last bit where measured)."""
+    """data.J and every joint's oMi and liMi equal Pinocchio's to 1e-12."""
     close(got.J, want.J)
     for i in range(1, model.njoints):
         close(got.oMi[i].homogeneous, want.oMi[i].homogeneous)
         close(got.liMi[i].homogeneous, want.liMi[i].homogeneous)
-
-
-@pytest.mark.parametrize("axes", ["zzzzzzz", "xyzxyz", "yyxzx"])
-def test_joint_kinematics_equals_compute_joint_jacobians(axes: str) -> None:
-    from qprate._arm_kinematics import joint_plan
-
-    rng = np.random.default_rng(34)
-    model = chain_model(list(axes), rng)
-    data, ref = model.createData(), model.createData()
-    plan = joint_plan(model, data)
-    assert plan is not None and len(plan) == len(axes)
-    for k in range(200):
-        q = rng.uniform(-3.0, 3.0, model.nq) * (1e-9 if k % 10 == 0 else 1.0)
-        K.joint_kinematics(q, plan, data.J)
-        pin.computeJointJacobians(model, ref, q)
-        assert_same_data(model, data, ref)
 
 
 def test_arm_update_trusted_kinematics_equal_pinocchio() -> None:
@@ -191,61 +157,6 @@ def test_arm_update_trusted_kinematics_equal_pinocchio() -> None:
                 arm.model, ref, arm.model.getFrameId(name)).homogeneous)
 
 
-def test_joint_plan_is_none_for_other_joints() -> None:
-    from qprate._arm_kinematics import joint_plan
-
-    model = pin.Model()
-    j = model.addJoint(0, pin.JointModelRUBZ(), pin.SE3.Identity(), "c")
-    model.addJoint(j, pin.JointModelRZ(), pin.SE3.Identity(), "r")
-    assert joint_plan(model, model.createData()) is None  # a continuous joint: Pinocchio's own call
-    model2 = pin.Model()
-    model2.addJoint(0, pin.JointModelPZ(), pin.SE3.Identity(), "p")
-    assert joint_plan(model2, model2.createData()) is None
-
-
-def test_joint_kinematics_bad_arguments() -> None:
-    from qprate._arm_kinematics import joint_plan
-
-    rng = np.random.default_rng(36)
-    model = chain_model(list("zxy"), rng)
-    data = model.createData()
-    plan = joint_plan(model, data)
-    q = np.zeros(3)
-    K.joint_kinematics(q, plan, data.J)
-    before = np.array(data.J)
-    with pytest.raises(TypeError, match="3 arguments"):
-        K.joint_kinematics(q, plan)
-    with pytest.raises(TypeError, match="one entry per joint"):
-        K.joint_kinematics(np.zeros(4), plan, data.J)
-    with pytest.raises(TypeError, match="q must be"):
-        K.joint_kinematics([0.0] * 3, plan, data.J)
-    with pytest.raises(TypeError, match="J must be"):
-        K.joint_kinematics(q, plan, np.zeros((5, 3)))
-    ro = np.zeros((6, 3))
-    ro.flags.writeable = False
-    with pytest.raises(TypeError, match="J must be"):
-        K.joint_kinematics(q, plan, ro)
-    with pytest.raises(TypeError, match="plan must be"):
-        K.joint_kinematics(q, list(plan), data.J)
-    with pytest.raises(TypeError, match="plan entries"):
-        K.joint_kinematics(q, (plan[0][:9], *plan[1:]), data.J)
-    with pytest.raises(ValueError, match="axis"):
-        K.joint_kinematics(q, ((*plan[0][:3], 3, *plan[0][4:]), *plan[1:]), data.J)
-    with pytest.raises(ValueError, match="parent"):
-        K.joint_kinematics(q, ((1, *plan[0][1:]), *plan[1:]), data.J)
-    bad_out = (*plan[0][:8], read_only_copy(plan[0][8]), plan[0][9])
-    with pytest.raises(TypeError, match="R_o"):
-        K.joint_kinematics(np.ones(3), (bad_out, *plan[1:]), data.J)
-    np.testing.assert_array_equal(data.J, before)  # nothing written by a refused call
-
-
-def read_only_copy(a: np.ndarray) -> np.ndarray:
-    b = np.array(a)
-    b.flags.writeable = False
-    return b
-
-
-@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
 def test_a_copied_arm_updates_its_own_data(how: str) -> None:
     import copy
     import pickle

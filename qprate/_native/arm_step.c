@@ -2,8 +2,6 @@
  * Compiled per-step code of the arms' kinematics and the cell controller's commit (see kernel.h): functions
  * registered in the _kernel module through the table qprate_arm_methods (added by kernel.c).
  *
- *   joint_kinematics  pinocchio.computeJointJacobians of a chain of principal-axis revolute joints, into the
- *                     arm's Pinocchio data in place (Arm.update_trusted)
  *   arm_update        the Wrist's placement (place_frame) and every per-update quantity of an arm: the
  *                     World-axes wrist Jacobian, World_R_MRF, the MRF lever and origin, as new read-only arrays
  *   cell_commit2      a two-arm cell's commit and its result (qprate.multiarm.distributed.CellControllerBase.commit)
@@ -21,137 +19,6 @@
 #include "cycle_args.h"
 #include "se3_ops.h"
 
-/* ------------------------------------------------------------------ joint_kinematics */
-
-#define FK_MAX_JOINTS 64
-
-/* pinocchio.computeJointJacobians(model, data, q) of a chain of 1-dof revolute joints about a principal axis
- * (JointModelRX / RY / RZ), in Pinocchio's operations and order (src/algorithm/jacobian.hxx,
- * src/multibody/joint/joint-revolute.hxx):
- *   liMi = jointPlacement * M(q): the placement's rotation with the columns of the joint's plane rotated by
- *          (cos q, sin q) (c a + s b, separate multiply and add), the axis column kept, the third the cross
- *          product; the placement's translation
- *   oMi  = oMi[parent] * liMi (SE3 product), or liMi on the universe
- *   J[:, idx_v] = oMi.act(S) = (p x R[:, axis], R[:, axis])
- * written into data's live views (oMi, liMi of every joint, data.J). plan: one tuple per joint
- * (parent row in the plan or -1, idx_q, idx_v, axis, R_placement, p_placement, R_li, p_li, R_o, p_o). */
-static PyObject *joint_kinematics(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
-    (void)mod;
-    if (nargs_is(nargs, 3, "joint_kinematics")) return NULL;
-    PyObject *plan = args[1];
-    if (!PyTuple_Check(plan) || PyTuple_GET_SIZE(plan) < 1 || PyTuple_GET_SIZE(plan) > FK_MAX_JOINTS) {
-        PyErr_Format(PyExc_TypeError, "plan must be a tuple of 1 to %d joint tuples", FK_MAX_JOINTS);
-        return NULL;
-    }
-    Py_ssize_t nj = PyTuple_GET_SIZE(plan);
-    if (!PyArray_Check(args[0]) || PyArray_NDIM((PyArrayObject *)args[0]) != 1) {
-        PyErr_SetString(PyExc_TypeError, "q must be a native float64 (nq,) array");
-        return NULL;
-    }
-    npy_intp nq = PyArray_DIMS((PyArrayObject *)args[0])[0];
-    In2 q;
-    if (in_arg(args[0], nq, 0, &q, "q")) return NULL;
-    if (nq != nj) {
-        PyErr_Format(PyExc_TypeError, "q must have one entry per joint of the plan (%zd); got %zd", nj, (Py_ssize_t)nq);
-        return NULL;
-    }
-    if (!PyArray_Check(args[2]) || PyArray_NDIM((PyArrayObject *)args[2]) != 2 ||
-        PyArray_DIMS((PyArrayObject *)args[2])[0] != 6) {
-        PyErr_SetString(PyExc_TypeError, "J must be a writable native float64 (6, nv) array (Pinocchio's data.J)");
-        return NULL;
-    }
-    PyArrayObject *ja = (PyArrayObject *)args[2];
-    npy_intp nv = PyArray_DIMS(ja)[1];
-    if (PyArray_TYPE(ja) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(ja) || !PyArray_ISALIGNED(ja) ||
-        !PyArray_ISWRITEABLE(ja)) {
-        PyErr_SetString(PyExc_TypeError, "J must be a writable native float64 (6, nv) array (Pinocchio's data.J)");
-        return NULL;
-    }
-    npy_intp js0 = PyArray_STRIDES(ja)[0], js1 = PyArray_STRIDES(ja)[1];
-    char *jd = (char *)PyArray_DATA(ja);
-    /* every argument is checked before anything is written */
-    struct {
-        int parent, iq, iv, axis;
-        double pr[9], pp[3];
-        char *lr, *lp, *or_, *op;
-        npy_intp lr0, lr1, lp0, lp1, or0, or1, op0, op1;
-    } jt[FK_MAX_JOINTS];
-    for (Py_ssize_t k = 0; k < nj; k++) {
-        PyObject *e = PyTuple_GET_ITEM(plan, k);
-        if (!PyTuple_Check(e) || PyTuple_GET_SIZE(e) != 10) {
-            PyErr_SetString(PyExc_TypeError, "plan entries must be tuples of 10 (parent, idx_q, idx_v, axis, "
-                                             "R_placement, p_placement, R_li, p_li, R_o, p_o)");
-            return NULL;
-        }
-        long v[4];
-        for (int i = 0; i < 4; i++) {
-            v[i] = PyLong_AsLong(PyTuple_GET_ITEM(e, i));
-            if (v[i] == -1 && PyErr_Occurred()) return NULL;
-        }
-        if (v[0] < -1 || v[0] >= k || v[1] < 0 || v[1] >= nq || v[2] < 0 || v[2] >= nv || v[3] < 0 || v[3] > 2) {
-            PyErr_Format(PyExc_ValueError, "plan entry %zd: parent must be in [-1, %zd), idx_q in [0, %zd), idx_v in "
-                         "[0, %zd), axis in {0, 1, 2}", k, k, (Py_ssize_t)nq, (Py_ssize_t)nv);
-            return NULL;
-        }
-        jt[k].parent = (int)v[0];
-        jt[k].iq = (int)v[1];
-        jt[k].iv = (int)v[2];
-        jt[k].axis = (int)v[3];
-        In2 pr, pp;
-        if (in_arg(PyTuple_GET_ITEM(e, 4), 3, 3, &pr, "R_placement") ||
-            in_arg(PyTuple_GET_ITEM(e, 5), 3, 0, &pp, "p_placement"))
-            return NULL;
-        load33(&pr, jt[k].pr);
-        load3(&pp, jt[k].pp);
-        if ((jt[k].lr = out_strided(PyTuple_GET_ITEM(e, 6), 1, &jt[k].lr0, &jt[k].lr1, "R_li")) == NULL ||
-            (jt[k].lp = out_strided(PyTuple_GET_ITEM(e, 7), 0, &jt[k].lp0, &jt[k].lp1, "p_li")) == NULL ||
-            (jt[k].or_ = out_strided(PyTuple_GET_ITEM(e, 8), 1, &jt[k].or0, &jt[k].or1, "R_o")) == NULL ||
-            (jt[k].op = out_strided(PyTuple_GET_ITEM(e, 9), 0, &jt[k].op0, &jt[k].op1, "p_o")) == NULL)
-            return NULL;
-    }
-    double orot[FK_MAX_JOINTS][9], opos[FK_MAX_JOINTS][3];
-    for (Py_ssize_t k = 0; k < nj; k++) {
-        double qk = at1(&q, jt[k].iq), sa = sin(qk), ca = cos(qk);
-        const double *m = jt[k].pr;
-        double lr[9], a[3], b[3], c[3];
-        int ax = jt[k].axis, i0 = ax == 0 ? 1 : ax == 1 ? 2 : 0, i1 = ax == 0 ? 2 : ax == 1 ? 0 : 1;
-        /* the rotated column i0 = c m[:, i0] + s m[:, i1]; the axis column kept; i1 = axis x i0 */
-        for (int i = 0; i < 3; i++) {
-            a[i] = ca * m[3 * i + i0] + sa * m[3 * i + i1];
-            b[i] = m[3 * i + ax];
-        }
-        cross3(b, a, c); /* RZ: col1 = col2 x col0; RX: col2 = col0 x col1; RY: col0 = col1 x col2 */
-        for (int i = 0; i < 3; i++) {
-            lr[3 * i + i0] = a[i];
-            lr[3 * i + ax] = b[i];
-            lr[3 * i + i1] = c[i];
-        }
-        double *R = orot[k], *p = opos[k];
-        if (jt[k].parent < 0) {
-            memcpy(R, lr, sizeof lr);
-            memcpy(p, jt[k].pp, sizeof(double) * 3);
-        } else {
-            se3_mul(orot[jt[k].parent], opos[jt[k].parent], lr, jt[k].pp, R, p);
-        }
-        for (int i = 0; i < 3; i++) {
-            for (int j = 0; j < 3; j++) {
-                *(double *)(jt[k].lr + i * jt[k].lr0 + j * jt[k].lr1) = lr[3 * i + j];
-                *(double *)(jt[k].or_ + i * jt[k].or0 + j * jt[k].or1) = R[3 * i + j];
-            }
-            *(double *)(jt[k].lp + i * jt[k].lp0) = jt[k].pp[i];
-            *(double *)(jt[k].op + i * jt[k].op0) = p[i];
-        }
-        double w[3] = {R[ax], R[3 + ax], R[6 + ax]}, v3[3];
-        cross3(p, w, v3);
-        char *col = jd + jt[k].iv * js1;
-        for (int i = 0; i < 3; i++) {
-            *(double *)(col + i * js0) = v3[i];
-            *(double *)(col + (3 + i) * js0) = w[i];
-        }
-    }
-    Py_RETURN_NONE;
-}
-
 /* ------------------------------------------------------------------ arm_update */
 
 /* A new read-only view of `base` (its reference taken) with the given shape and byte strides from `offset`. */
@@ -167,21 +34,15 @@ static PyObject *ro_view(PyObject *base, int nd, npy_intp *dims, npy_intp *strid
     return v;
 }
 
-/* Arm.update_trusted: with a plan, joint_kinematics first (else after Pinocchio's computeJointJacobians); place_frame (the Wrist's placement and q_out[:] = q),
+/* Arm.update_trusted, after Pinocchio's computeJointJacobians: place_frame (the Wrist's placement and q_out[:] = q),
  * then every per-update quantity of the arm, as new read-only arrays:
  *   world_jacobian (6, nv): pinocchio.getFrameJacobian(..., LOCAL_WORLD_ALIGNED) of the Wrist, data.J shifted to
  *                  the wrist origin p, v -= p x w (Pinocchio's translateJointJacobian; every joint supports it)
  *   world_R_mrf (3, 3) and mrf_lever (3,): the views [:, :3] and [:, 3] of np.dot(World_R_Wrist, [R | t]) (3, 4)
  *   world_p_mrf (3,): World_p_Wrist + mrf_lever */
-static PyObject *arm_update(PyObject *mod, PyObject *const *all, Py_ssize_t nall) {
-    if (nargs_is(nall, 11, "arm_update")) return NULL;
-    PyObject *const *args = all + 1;
-    if (all[0] != Py_None) { /* the joints first: joint_kinematics(q, plan, J) */
-        PyObject *fk[3] = {args[6], all[0], args[8]};
-        PyObject *r = joint_kinematics(mod, fk, 3);
-        if (r == NULL) return NULL;
-        Py_DECREF(r);
-    }
+static PyObject *arm_update(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    (void)mod;
+    if (nargs_is(nargs, 10, "arm_update")) return NULL;
     In2 jr, jp, fr, fp, q, jac, m;
     if (in_arg(args[0], 3, 3, &jr, "joint_rotation") || in_arg(args[1], 3, 0, &jp, "joint_translation") ||
         in_arg(args[2], 3, 3, &fr, "placement_rotation") || in_arg(args[3], 3, 0, &fp, "placement_translation") ||
@@ -487,12 +348,10 @@ done:
 
 
 PyMethodDef qprate_arm_methods[] = {
-    {"joint_kinematics", (PyCFunction)(void (*)(void))joint_kinematics, METH_FASTCALL,
-     "joint_kinematics(q, plan, J): pinocchio.computeJointJacobians of a chain of revolute joints about principal "
-     "axes, written into Pinocchio's data in place (the plan's live views of oMi and liMi, and J = data.J)."},
     {"arm_update", (PyCFunction)(void (*)(void))arm_update, METH_FASTCALL,
-     "arm_update(plan, R_joint, p_joint, R_placement, p_placement, R_out, p_out, q, q_out, J, M) -> (world_jacobian, "
-     "world_R_mrf, mrf_lever, world_p_mrf): joint_kinematics(q, plan, J) unless plan is None, place_frame, then the Wrist's LOCAL_WORLD_ALIGNED Jacobian from the joints' "
+     "arm_update(R_joint, p_joint, R_placement, p_placement, R_out, p_out, q, q_out, J, M) -> (world_jacobian, "
+     "world_R_mrf, mrf_lever, world_p_mrf): after Pinocchio's computeJointJacobians, place_frame, then the Wrist's "
+     "LOCAL_WORLD_ALIGNED Jacobian from the joints' "
      "spatial Jacobian J (6, nv) and np.dot(World_R_Wrist, M) (M = [Wrist_R_MRF | Wrist_p_MRF] (3, 4)), new read-only "
      "arrays."},
     {"cell_commit2", (PyCFunction)(void (*)(void))cell_commit2, METH_FASTCALL,
