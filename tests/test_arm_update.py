@@ -152,11 +152,12 @@ def test_arm_update_trusted_kinematics_equal_pinocchio() -> None:
         want = pin.updateFramePlacement(arm.model, ref, arm.wrist_id)
         close(arm.world_R_wrist, want.rotation)
         close(arm.world_p_wrist, want.translation)
-        for name in ("left_link3", "left_tool_tip"):  # frames placed on request read the compiled oMi
+        for name in ("left_link3", "left_tool_tip"):  # frames placed on request read the update's oMi
             close(arm.frame_pose(name).homogeneous, pin.updateFramePlacement(
                 arm.model, ref, arm.model.getFrameId(name)).homogeneous)
 
 
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
 def test_a_copied_arm_updates_its_own_data(how: str) -> None:
     import copy
     import pickle
