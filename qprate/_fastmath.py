@@ -13,6 +13,27 @@ from collections.abc import Sequence
 
 import numpy as np
 
+try:
+    from ._native._kernel import rotate_halves as _rotate_halves
+except ImportError:  # the compiled kernel is not built: NumPy's product below
+    _rotate_halves = None
+
+
+def rotate_halves(x: np.ndarray, rot: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out = (R v, R w)`` for a twist or wrench ``x = (v, w)`` (6,) and a rotation ``R`` (3, 3); returns ``out``.
+
+    The compiled product (``rotate_halves`` of ``qprate/_native/motion.c``) when ``x``, ``rot`` and ``out``
+    are native float64 arrays, else NumPy's ``x.reshape(2, 3) @ R^T``; the two agree to rounding.
+    """
+    if _rotate_halves is not None:
+        try:
+            _rotate_halves(x, rot, out)
+            return out
+        except TypeError:
+            pass
+    np.dot(np.asarray(x, dtype=float).reshape(2, 3), rot.T, out=out.reshape(2, 3))
+    return out
+
 
 def cross3(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, out: np.ndarray,
            scale: float = 1.0) -> np.ndarray:

@@ -66,7 +66,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_array, positive_scalar
-from .._fastmath import cross3
+from .._fastmath import cross3, rotate_halves
 from ..arm import Arm
 from ..errors import InvalidParameterError
 from .base import (
@@ -191,6 +191,9 @@ class BeamEndsVisionSource(RateSource):
         self._axis = span / np.sqrt(self._span_sq)
         self._midpoint = 0.5 * (c_t_e[0].translation + c_t_e[1].translation)
         self._eps = np.zeros((2, 6))
+        self._end_rates = (np.zeros(6), np.zeros(6))  # the ends' contributions of the step, their own axes
+        self._span_values = tuple(span.tolist())
+        self._axis_values = tuple(self._axis.tolist())
         self._statuses = (STATUS_NO_REFERENCE, STATUS_NO_REFERENCE)
 
     # ------------------------------------------------------------------ geometry
@@ -303,21 +306,28 @@ class BeamEndsVisionSource(RateSource):
         return out
 
     def _combine(self, eps: np.ndarray, out: np.ndarray) -> None:
-        out[:3] = 0.5 * (eps[0, :3] + eps[1, :3])
-        roll = 0.5 * float(self._axis @ (eps[0, 3:] + eps[1, 3:]))
-        tmp = cross3(self._span, eps[1, :3] - eps[0, :3], self._cross_tmp)
-        out[3:] = tmp / self._span_sq + roll * self._axis
+        """``u`` (6,) into ``out`` from the ends' errors ``eps`` (2, 6), C axes (module doc), in floats."""
+        (a0, a1, a2, a3, a4, a5), (b0, b1, b2, b3, b4, b5) = eps.tolist()
+        (sx, sy, sz), (ax, ay, az) = self._span_values, self._axis_values
+        roll = 0.5 * (ax * (a3 + b3) + ay * (a4 + b4) + az * (a5 + b5))
+        dx, dy, dz = b0 - a0, b1 - a1, b2 - a2
+        inv = self._span_sq
+        out[0], out[1], out[2] = 0.5 * (a0 + b0), 0.5 * (a1 + b1), 0.5 * (a2 + b2)
+        out[3] = (sy * dz - sz * dy) / inv + roll * ax
+        out[4] = (sz * dx - sx * dz) / inv + roll * ay
+        out[5] = (sx * dy - sy * dx) / inv + roll * az
 
     def _command(self, arm: Arm, t: float, out: np.ndarray) -> str:
-        outs = [end.contribution(arm, t) for end in self._ends]  # E_i_R_T_i e_i, or zero with the status
-        self._statuses = (outs[0].status, outs[1].status)
-        bad = [s for s in self._statuses if s != STATUS_OK]
-        if bad:
+        (e0, e1), rates = self._ends, self._end_rates
+        st0 = e0.contribution_into(arm, t, e0.coords, rates[0])  # E_i_R_T_i e_i, or zero with the status
+        st1 = e1.contribution_into(arm, t, e1.coords, rates[1])
+        self._statuses = (st0, st1)
+        if st0 != STATUS_OK or st1 != STATUS_OK:
+            bad = [s for s in self._statuses if s != STATUS_OK]
             return min(bad, key=lambda s: STATUS_ORDER.index(s) if s in STATUS_ORDER else len(STATUS_ORDER))
         eps = self._eps
-        for i, o in enumerate(outs):
-            rot = self._mrf_R_ends[i]
-            eps[i, :3], eps[i, 3:] = rot @ o.rate[:3], rot @ o.rate[3:]
+        for i in (0, 1):  # the end's error in C axes: (C_R_E_i v, C_R_E_i w)
+            rotate_halves(rates[i], self._mrf_R_ends[i], eps[i])
         self._combine(eps, out)
         return STATUS_OK
 

@@ -51,6 +51,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from .._fastmath import rotate_halves
 from ..arm import Arm
 from ..errors import InvalidParameterError, TargetNotFoundError
 from .base import STATUS_OK, Clock
@@ -123,6 +124,7 @@ class RelativeVisionSource(MarkerServoSource):
         self._step_key = -1
         self._step_error = np.zeros(6)
         self._mrf_R_target = np.eye(3)
+        self._rotated = np.zeros(6)  # scratch of _shape
 
     @property
     def marker_T_mrf(self) -> pin.SE3:
@@ -253,6 +255,4 @@ class RelativeVisionSource(MarkerServoSource):
     def _shape(self, rate: np.ndarray, t: float) -> None:
         """Saturate ``K_V * e`` (MRF twist, T axes), then rotate it to MRF axes."""
         self._bound(rate)
-        rot = self._mrf_R_target
-        rate[:3] = rot @ rate[:3]
-        rate[3:] = rot @ rate[3:]
+        np.copyto(rate, rotate_halves(rate, self._mrf_R_target, self._rotated))
