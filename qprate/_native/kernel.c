@@ -27,8 +27,6 @@
 #define QPRATE_KERNEL_MAIN
 #include "kernel.h"
 
-/* arm_step.c: the arms' kinematics and the cell commit (its table is declared here, beside kernel.h's three) */
-extern PyMethodDef qprate_arm_methods[];
 
 #include <float.h>
 #include <math.h>

@@ -7,7 +7,15 @@
  *   task.c    reading a block's task (Eq. 1), the joint-rate box, conditioning and assembly,
  *             the reference-mode rates, the coupled cell's closed-chain rows, verification
  *   kernel.c  the RateKernel type (life cycle, step) and the module
- *   safety.c, cell_fma.c, motion.c  the rest of the control cycle's per-step math (see below)
+ *
+ * and the rest of the control cycle's per-step math (docs/architecture.md, "The compiled control
+ * cycle"), each beside the Python that specifies it:
+ *
+ *   safety.c   the safety layer's steady state (singularity proof, speed cap, the step's record)
+ *   cell_fma.c the beam cell's F/T readings, Eq. 5, load balancing, FMA and its split, the sum
+ *   cell_log.c, plant_io.c  the loop's log row; the plant's encoders, command and servo law
+ *   motion.c   the shared MRF path, the joystick's shaping, divergence and twist mismatch
+ *   arm_step.c an arm's per-update quantities (after Pinocchio's kinematics) and a two-arm commit
  */
 #ifndef QPRATE_KERNEL_H
 #define QPRATE_KERNEL_H
@@ -63,12 +71,12 @@ enum { I_SIGMA = 0, I_DAMPING, I_TASK_ERROR, I_KEPT, I_DEFERRED, I_STATUS, I_PAT
 
 #define MAX_BLOCKS 64
 
-/* Method tables of the control cycle's translation units, added to the module at import:
- * safety.c (the safety layer's per-step math), cell_fma.c (F/T, FMA and the loop's per-step
- * math), motion.c (sources and the step's bookkeeping). */
+/* Method tables of the control cycle's translation units (see the list above), added to the
+ * module at import (cell_fma.c's table holds cell_log.c's and plant_io.c's functions too). */
 extern PyMethodDef qprate_safety_methods[];
 extern PyMethodDef qprate_cell_methods[];
 extern PyMethodDef qprate_motion_methods[];
+extern PyMethodDef qprate_arm_methods[];
 
 /* A block's Hessian whose smallest squared Cholesky pivot is below PD_REL times its largest
  * diagonal entry (a condition number above about 1e9, e.g. a null-space weight near zero) is
