@@ -403,63 +403,6 @@ def test_batch_copies_bad_arguments() -> None:
         K.batch_copies(q, q, q, 15)
 
 
-# ---------------------------------------------------------------------------- place_frame
-def test_place_frame_equals_update_frame_placement_for_every_frame() -> None:
-    rng = np.random.default_rng(14)
-    arm = qprate.load_arm("dual_panda", "left_")
-    model, data = arm.model, arm.data
-    ref = model.createData()
-    for _ in range(20):
-        q = arm.random_configuration(rng)
-        pin.computeJointJacobians(model, data, q)
-        pin.computeJointJacobians(model, ref, q)
-        for fid, frame in enumerate(model.frames):
-            want = pin.updateFramePlacement(model, ref, fid)
-            joint, fixed = data.oMi[frame.parentJoint], frame.placement
-            out_r, out_p = np.asfortranarray(np.zeros((3, 3))), np.zeros(3)
-            q_out = np.zeros(arm.nq)
-            K.place_frame(joint.rotation, joint.translation, fixed.rotation, fixed.translation, out_r, out_p, q, q_out)
-            assert close(out_r, want.rotation) and close(out_p, want.translation)
-            assert np.array_equal(q_out, q)
-
-
-def test_update_trusted_places_the_wrist_in_the_live_views() -> None:
-    rng = np.random.default_rng(15)
-    arm = qprate.load_arm("dual_panda", "right_")
-    ref = arm.model.createData()
-    arm.update_trusted(arm.neutral())
-    rot, pos = arm.world_R_wrist, arm.world_p_wrist  # live read-only views
-    for _ in range(10):
-        q = arm.random_configuration(rng)
-        arm.update_trusted(q)
-        q_before = q.copy()
-        q[:] = 0.0  # the arm keeps its own copy
-        pin.computeJointJacobians(arm.model, ref, q_before)
-        want = pin.updateFramePlacement(arm.model, ref, arm.wrist_id)
-        assert close(rot, want.rotation) and close(pos, want.translation)
-        assert np.array_equal(arm.q_view, q_before)
-
-
-def test_place_frame_bad_arguments() -> None:
-    z33, z3 = np.eye(3), np.zeros(3)
-    args = [z33, z3, z33, z3, np.zeros((3, 3)), np.zeros(3), None, None]
-    K.place_frame(*args)
-    with pytest.raises(TypeError, match="8 arguments"):
-        K.place_frame(*args[:7])
-    ro = np.zeros((3, 3))
-    ro.flags.writeable = False
-    with pytest.raises(TypeError, match="rotation_out"):
-        K.place_frame(*args[:4], ro, *args[5:])
-    with pytest.raises(TypeError, match="translation_out"):
-        K.place_frame(*args[:5], np.zeros(4), None, None)
-    with pytest.raises(TypeError, match="q_out"):
-        K.place_frame(*args[:6], np.zeros(7), np.zeros(6))
-    with pytest.raises(TypeError, match="q must be"):
-        K.place_frame(*args[:6], [0.0] * 7, np.zeros(7))
-    with pytest.raises(TypeError, match="placement_rotation"):
-        K.place_frame(z33, z3, np.eye(3, dtype=np.float32), *args[3:])
-
-
 # ---------------------------------------------------------------------------- rotate_halves
 def test_rotate_halves_equals_numpy_for_the_rotations_of_the_sources() -> None:
     rng = np.random.default_rng(17)

@@ -2,7 +2,7 @@
  * Compiled per-step code of the arms' kinematics and the cell controller's commit (see kernel.h): functions
  * registered in the _kernel module through the table qprate_arm_methods (added by kernel.c).
  *
- *   arm_update        the Wrist's placement (place_frame) and every per-update quantity of an arm: the
+ *   arm_update        the Wrist's placement (Pinocchio's updateFramePlacement) and every per-update quantity of an arm: the
  *                     World-axes wrist Jacobian, World_R_MRF, the MRF lever and origin, as new read-only arrays
  *   cell_commit2      a two-arm cell's commit and its result (qprate.multiarm.distributed.CellControllerBase.commit)
  *
@@ -34,7 +34,7 @@ static PyObject *ro_view(PyObject *base, int nd, npy_intp *dims, npy_intp *strid
     return v;
 }
 
-/* Arm.update_trusted, after Pinocchio's computeJointJacobians: place_frame (the Wrist's placement and q_out[:] = q),
+/* Arm.update_trusted, after Pinocchio's computeJointJacobians: the Wrist's placement (updateFramePlacement) and q_out[:] = q,
  * then every per-update quantity of the arm, as new read-only arrays:
  *   world_jacobian (6, nv): pinocchio.getFrameJacobian(..., LOCAL_WORLD_ALIGNED) of the Wrist, data.J shifted to
  *                  the wrist origin p, v -= p x w (Pinocchio's translateJointJacobian; every joint supports it)
@@ -350,7 +350,7 @@ done:
 PyMethodDef qprate_arm_methods[] = {
     {"arm_update", (PyCFunction)(void (*)(void))arm_update, METH_FASTCALL,
      "arm_update(R_joint, p_joint, R_placement, p_placement, R_out, p_out, q, q_out, J, M) -> (world_jacobian, "
-     "world_R_mrf, mrf_lever, world_p_mrf): after Pinocchio's computeJointJacobians, place_frame, then the Wrist's "
+     "world_R_mrf, mrf_lever, world_p_mrf): after Pinocchio's computeJointJacobians, the Wrist's placement, then its "
      "LOCAL_WORLD_ALIGNED Jacobian from the joints' "
      "spatial Jacobian J (6, nv) and np.dot(World_R_Wrist, M) (M = [Wrist_R_MRF | Wrist_p_MRF] (3, 4)), new read-only "
      "arrays."},

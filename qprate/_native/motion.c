@@ -8,7 +8,6 @@
  *                 minimum-jerk path pose plus pose feedback (docs/equations.md, Eq. 3 / Eq. 4)
  *   divergence2   Cell.divergence of a two-arm cell (position [m], angle [rad])
  *   step_metrics2 divergence2 and the twist mismatch of a cell step (qprate.multiarm.distributed.finish_step)
- *   place_frame   a frame's placement from its joint's, in place (Arm.update_trusted's Wrist)
  *   batch_copies  a two-arm engine's committed configurations and rates (views of one copy each) and its
  *                 report buffer as bytes (qprate.qp.compiled.CompiledEngine.batch)
  *   rotate_halves a twist or wrench re-expressed in other axes (qprate.sources.base.RateSource.contribution_into)
@@ -217,51 +216,6 @@ static PyObject *step_metrics2(PyObject *mod, PyObject *const *args, Py_ssize_t 
     return Py_BuildValue("(ddd)", pos, ang, worst);
 }
 
-/* ------------------------------------------------------------------ place_frame */
-
-
-static PyObject *place_frame(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
-    (void)mod;
-    if (nargs_is(nargs, 8, "place_frame")) return NULL;
-    In2 jr, jp, fr, fp;
-    if (in_arg(args[0], 3, 3, &jr, "joint_rotation") || in_arg(args[1], 3, 0, &jp, "joint_translation") ||
-        in_arg(args[2], 3, 3, &fr, "placement_rotation") || in_arg(args[3], 3, 0, &fp, "placement_translation"))
-        return NULL;
-    npy_intp r0, r1, p0, p1;
-    char *ro = out_strided(args[4], 1, &r0, &r1, "rotation_out"), *po = out_strided(args[5], 0, &p0, &p1,
-                                                                                      "translation_out");
-    if (ro == NULL || po == NULL) return NULL;
-    double *qo = NULL;
-    In2 q;
-    npy_intp nq = 0;
-    if (args[6] != Py_None || args[7] != Py_None) {
-        if (!PyArray_Check(args[6]) || PyArray_NDIM((PyArrayObject *)args[6]) != 1) {
-            PyErr_SetString(PyExc_TypeError, "q must be a native float64 (n,) array or None");
-            return NULL;
-        }
-        nq = PyArray_DIMS((PyArrayObject *)args[6])[0];
-        if (in_arg(args[6], nq, 0, &q, "q")) return NULL;
-        qo = out_arg(args[7], nq, "q_out");
-        if (qo == NULL) return NULL;
-        if (PyArray_NDIM((PyArrayObject *)args[7]) != 1) {
-            PyErr_SetString(PyExc_TypeError, "q_out must be a 1-D array");
-            return NULL;
-        }
-    }
-    double a[9], b[9], pa[3], pb[3], r[9], p[3];
-    load33(&jr, a);
-    load3(&jp, pa);
-    load33(&fr, b);
-    load3(&fp, pb);
-    se3_mul(a, pa, b, pb, r, p);
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) *(double *)(ro + i * r0 + j * r1) = r[3 * i + j];
-        *(double *)(po + i * p0) = p[i];
-    }
-    for (npy_intp i = 0; i < nq; i++) qo[i] = at1(&q, i);
-    Py_RETURN_NONE;
-}
-
 /* ------------------------------------------------------------------ batch_copies */
 
 
@@ -376,10 +330,6 @@ PyMethodDef qprate_motion_methods[] = {
     {"step_metrics2", (PyCFunction)(void (*)(void))step_metrics2, METH_FASTCALL,
      "step_metrics2(R_w0, p_w0, M0, twist0, lever0, R_w1, p_w1, M1, twist1, lever1) -> (position, angle, mismatch): "
      "divergence2 and the largest difference of the arms' MRF twists (wrist twist tuples shifted by the levers)."},
-    {"place_frame", (PyCFunction)(void (*)(void))place_frame, METH_FASTCALL,
-     "place_frame(R_joint, p_joint, R_placement, p_placement, R_out, p_out, q, q_out): pinocchio's "
-     "updateFramePlacement, (R_out, p_out) = (R_joint, p_joint) * placement written in place (any strides); "
-     "with q and q_out (or None, None) also q_out[:] = q."},
     {"batch_copies", (PyCFunction)(void (*)(void))batch_copies, METH_FASTCALL,
      "batch_copies(q, qdot, state, n0) -> ((q[:n0], q[n0:]), (qdot[:n0], qdot[n0:]), bytes(state)): a two-arm "
      "step's results, views of one new copy of q and one of qdot, and the report buffer as bytes."},

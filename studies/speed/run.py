@@ -668,7 +668,8 @@ def cycle_section(cyc: dict[str, object] | None) -> list[str]:
         "twist, force with FMA on both arms) summed per arm, the load balancing, the safety layer "
         "(`SafeCellController` with its defaults: singularity filter, 250 mm/s speed cap), the cell controller "
         "of both arms, the MRF bookkeeping (divergence, re-estimation, twist mismatch), the commands and the "
-        "loop's log row. Physics, wrist-camera rendering and marker detection are not in the cycle. "
+        "loop's log row, each part's per-step math in the compiled kernel (`docs/architecture.md`, \"The "
+        "compiled control cycle\"). Physics, wrist-camera rendering and marker detection are not in the cycle. "
         f"Pink's one-arm step (7 dof, {pk['solver']}) is timed in the same run. Target: median ≤ 100 µs, "
         "p99 ≤ 3 x median; `qprate demo --no-video` at ≥ 2 x real time (start-up excluded, rendering included).\n"
     )
