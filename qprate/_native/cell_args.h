@@ -7,6 +7,7 @@
 #define QPRATE_CELL_ARGS_H
 
 #include "kernel.h"
+#include "cycle_args.h" /* in_arg, float_arg, load33: the argument helpers of every cycle file */
 
 #include <math.h>
 #include <string.h>
@@ -38,18 +39,6 @@ static char *out_array(PyObject *obj, int type, int ndim, const npy_intp *dims, 
     return (char *)PyArray_DATA(a);
 }
 
-/* A read-only view of a native float64 array of exactly `rows` x `cols` (cols = 0: 1-D). */
-static int in_array(PyObject *obj, Py_ssize_t rows, Py_ssize_t cols, In2 *v, const char *name) {
-    if (get_in(obj, rows, cols, v) != 0) {
-        if (cols == 0)
-            PyErr_Format(PyExc_TypeError, "%s must be a native float64 array of shape (%zd,)", name, rows);
-        else
-            PyErr_Format(PyExc_TypeError, "%s must be a native float64 array of shape (%zd, %zd)", name, rows, cols);
-        return -1;
-    }
-    return 0;
-}
-
 /* A native float64 1-D array of any length (its length in *n). */
 static int in_vector_any(PyObject *obj, In2 *v, Py_ssize_t *n, const char *name) {
     if (!PyArray_Check(obj) || PyArray_NDIM((PyArrayObject *)obj) != 1) {
@@ -57,17 +46,7 @@ static int in_vector_any(PyObject *obj, In2 *v, Py_ssize_t *n, const char *name)
         return -1;
     }
     *n = PyArray_DIMS((PyArrayObject *)obj)[0];
-    return in_array(obj, *n, 0, v, name);
-}
-
-static int as_double(PyObject *o, double *x, const char *name) {
-    *x = PyFloat_AsDouble(o);
-    if (*x == -1.0 && PyErr_Occurred()) {
-        PyErr_Clear();
-        PyErr_Format(PyExc_TypeError, "%s must be a real number", name);
-        return -1;
-    }
-    return 0;
+    return in_arg(obj, *n, 0, v, name);
 }
 
 static int tuple_of(PyObject *o, Py_ssize_t n, const char *name) {
@@ -76,11 +55,6 @@ static int tuple_of(PyObject *o, Py_ssize_t n, const char *name) {
         return -1;
     }
     return 0;
-}
-
-static void load3x3(const In2 *v, double r[9]) {
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) r[3 * i + j] = at2(v, i, j);
 }
 
 

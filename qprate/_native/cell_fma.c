@@ -69,7 +69,7 @@ enum { S_READINGS = 18, S_T_READING, S_HAS_READING, S_BAD, S_BAD_SAMPLES, S_KEY,
  * gravity (3,), gains (6,), enabled (1 or 0), the arm's MRF definition and the tool's version (2). */
 static int read_source(PyObject *o, Source *s, const char *name) {
     In2 v;
-    if (in_array(o, CONSTS_SIZE, 0, &v, name) != 0) return -1;
+    if (in_arg(o, CONSTS_SIZE, 0, &v, name) != 0) return -1;
     for (int i = 0; i < 2; i++) s->key[1 + i] = at1(&v, 64 + i);
     for (int i = 0; i < 36; i++) s->x[i] = at1(&v, i);
     for (int i = 0; i < 18; i++) s->xg[i] = at1(&v, 36 + i);
@@ -122,15 +122,15 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         return NULL;
     }
     nsite = PyArray_DIMS((PyArrayObject *)o)[0];
-    if (in_array(o, nsite, 9, &sxm, "site_xmat") != 0) return NULL;
+    if (in_arg(o, nsite, 9, &sxm, "site_xmat") != 0) return NULL;
     o = PyTuple_GET_ITEM(scene, 2);
     if (!PyArray_Check(o) || PyArray_NDIM((PyArrayObject *)o) != 2) {
         PyErr_SetString(PyExc_TypeError, "xmat must be a (nbody, 9) float64 array");
         return NULL;
     }
     nbody = PyArray_DIMS((PyArrayObject *)o)[0];
-    if (in_array(o, nbody, 9, &bxm, "xmat") != 0) return NULL;
-    if (in_array(PyTuple_GET_ITEM(scene, 3), nbody, 3, &bxp, "xpos") != 0) return NULL;
+    if (in_arg(o, nbody, 9, &bxm, "xmat") != 0) return NULL;
+    if (in_arg(PyTuple_GET_ITEM(scene, 3), nbody, 3, &bxp, "xpos") != 0) return NULL;
     o = PyTuple_GET_ITEM(scene, 4);
     if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_INT64 || PyArray_NDIM((PyArrayObject *)o) != 1 ||
         PyArray_DIMS((PyArrayObject *)o)[0] != 9 || !PyArray_ISCARRAY_RO((PyArrayObject *)o)) {
@@ -147,7 +147,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         PyErr_SetString(PyExc_ValueError, "a site or body index is out of range");
         return NULL;
     }
-    if (in_array(PyTuple_GET_ITEM(scene, 5), 2, 0, &tmass, "tool_mass") != 0) return NULL;
+    if (in_arg(PyTuple_GET_ITEM(scene, 5), 2, 0, &tmass, "tool_mass") != 0) return NULL;
     o = PyTuple_GET_ITEM(scene, 6);
     if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_BOOL || PyArray_NDIM((PyArrayObject *)o) != 1 ||
         !PyArray_ISCARRAY_RO((PyArrayObject *)o)) {
@@ -182,7 +182,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         desired[i] = reading[i] + 12;
     }
     double t;
-    if (as_double(args[4], &t, "t") != 0) return NULL;
+    if (float_arg(args[4], &t, "t") != 0) return NULL;
     long flags = PyLong_AsLong(args[27]);
     if (flags == -1 && PyErr_Occurred()) return NULL;
     for (int f = 0; f < 3; f++) {
@@ -196,10 +196,10 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     double xs[12];
     In2 v;
     if (joint) {
-        if (in_array(args[5], 6, 0, &v, "xdot (joint mode)") != 0) return NULL;
+        if (in_arg(args[5], 6, 0, &v, "xdot (joint mode)") != 0) return NULL;
         for (int j = 0; j < 6; j++) xs[j] = xs[6 + j] = at1(&v, j);
     } else {
-        if (in_array(args[5], 2, 6, &v, "xdot (separate mode)") != 0) return NULL;
+        if (in_arg(args[5], 2, 6, &v, "xdot (separate mode)") != 0) return NULL;
         for (int i = 0; i < 2; i++)
             for (int j = 0; j < 6; j++) xs[6 * i + j] = at2(&v, i, j);
     }
@@ -208,23 +208,23 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     double bias[2][6];
     int noisy = 0;
     for (int i = 0; i < 2; i++) {
-        if (in_array(args[8 + i], 6, 0, &v, "sensor bias") != 0) return NULL;
+        if (in_arg(args[8 + i], 6, 0, &v, "sensor bias") != 0) return NULL;
         for (int j = 0; j < 6; j++) bias[i][j] = at1(&v, j);
-        if (in_array(args[10 + i], 6, 0, &v, "sensor noise_std") != 0) return NULL;
+        if (in_arg(args[10 + i], 6, 0, &v, "sensor noise_std") != 0) return NULL;
         if (!(flags & (i == 0 ? CF_GIVEN0 : CF_GIVEN1)))
             for (int j = 0; j < 6; j++) noisy |= at1(&v, j) != 0.0;
     }
     double rw[2][9], rm[2][9], rc[2][9];
     int has_crf[2];
     for (int i = 0; i < 2; i++) {
-        if (in_array(args[12 + i], 3, 3, &v, "World_R_Wrist") != 0) return NULL;
-        load3x3(&v, rw[i]);
-        if (in_array(args[14 + i], 3, 3, &v, "World_R_MRF") != 0) return NULL;
-        load3x3(&v, rm[i]);
+        if (in_arg(args[12 + i], 3, 3, &v, "World_R_Wrist") != 0) return NULL;
+        load33(&v, rw[i]);
+        if (in_arg(args[14 + i], 3, 3, &v, "World_R_MRF") != 0) return NULL;
+        load33(&v, rm[i]);
         has_crf[i] = args[16 + i] != Py_None && args[16 + i] != identity;
         if (has_crf[i]) {
-            if (in_array(args[16 + i], 3, 3, &v, "CRF_R_World") != 0) return NULL;
-            load3x3(&v, rc[i]);
+            if (in_arg(args[16 + i], 3, 3, &v, "CRF_R_World") != 0) return NULL;
+            load33(&v, rc[i]);
         }
     }
     In2 com, tw;
@@ -237,9 +237,9 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         return NULL;
     }
     const double *share = (const double *)PyArray_DATA((PyArrayObject *)o);
-    if (in_array(args[19], 3, 0, &com, "mrf_com") != 0) return NULL;
+    if (in_arg(args[19], 3, 0, &com, "mrf_com") != 0) return NULL;
     double mass, load_scale;
-    if (as_double(args[20], &mass, "mass") != 0 || as_double(args[21], &load_scale, "load_scale") != 0) return NULL;
+    if (float_arg(args[20], &mass, "mass") != 0 || float_arg(args[21], &load_scale, "load_scale") != 0) return NULL;
     double twv[6];
     if (get_in(args[22], 6, 0, &tw) == 0) {
         for (int j = 0; j < 6; j++) twv[j] = at1(&tw, j);
@@ -265,11 +265,11 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         PyObject *cons = PyObject_GetAttrString(args[23], "constants");
         if (cons == NULL) return NULL;
         int bad = tuple_of(cons, 4, "split.constants") != 0 ||
-                  in_array(PyTuple_GET_ITEM(cons, 0), 6, 0, &v, "split differential") != 0;
+                  in_arg(PyTuple_GET_ITEM(cons, 0), 6, 0, &v, "split differential") != 0;
         if (!bad) {
             for (int j = 0; j < 6; j++) beta[j] = at1(&v, j);
-            bad = as_double(PyTuple_GET_ITEM(cons, 1), &max_lin, "max_linear") != 0 ||
-                  as_double(PyTuple_GET_ITEM(cons, 2), &max_ang, "max_angular") != 0;
+            bad = float_arg(PyTuple_GET_ITEM(cons, 1), &max_lin, "max_linear") != 0 ||
+                  float_arg(PyTuple_GET_ITEM(cons, 2), &max_ang, "max_angular") != 0;
         }
         if (!bad) {
             capped = PyObject_IsTrue(PyTuple_GET_ITEM(cons, 3));
@@ -439,7 +439,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
     double fw[2][3];
     for (int i = 0; i < 2; i++) {
         double r[9];
-        load3x3(&(In2){sxm.base + ip[4 + i] * sxm.s0, 3 * sxm.s1, sxm.s1}, r);
+        load33(&(In2){sxm.base + ip[4 + i] * sxm.s0, 3 * sxm.s1, sxm.s1}, r);
         const double *f = w_s + 6 * i;
         double m = at1(&tmass, i);
         /* m g - World_R_S f, g = (0, 0, -9.81) */
@@ -449,7 +449,7 @@ static PyObject *cell_fma_step(PyObject *mod, PyObject *const *args, Py_ssize_t 
         memcpy(row + C_FWORLD + 3 * i, fw[i], 3 * sizeof(double));
     }
     double b[9];
-    load3x3(&(In2){bxm.base + ip[6] * bxm.s0, 3 * bxm.s1, bxm.s1}, b);
+    load33(&(In2){bxm.base + ip[6] * bxm.s0, 3 * bxm.s1, bxm.s1}, b);
     double f1x = fw[0][0] * b[0] + fw[0][1] * b[3] + fw[0][2] * b[6];
     double f1y = fw[0][0] * b[1] + fw[0][1] * b[4] + fw[0][2] * b[7];
     double f1z = fw[0][0] * b[2] + fw[0][1] * b[5] + fw[0][2] * b[8];

@@ -32,7 +32,7 @@ static int intern_names(void) {
 static int float_attr(PyObject *o, PyObject *name, double *x) {
     PyObject *v = PyObject_GetAttr(o, name);
     if (v == NULL) return -1;
-    int r = as_double(v, x, PyUnicode_AsUTF8(name));
+    int r = float_arg(v, x, PyUnicode_AsUTF8(name));
     Py_DECREF(v);
     return r;
 }
@@ -61,7 +61,7 @@ PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs
     if (bad) PyErr_SetString(PyExc_TypeError, "result.qdot must hold two rate vectors");
     for (int i = 0; i < 2 && !bad; i++) {
         In2 v;
-        bad = in_array(PySequence_Fast_GET_ITEM(seq, i), 7, 0, &v, "result.qdot[i]") != 0;
+        bad = in_arg(PySequence_Fast_GET_ITEM(seq, i), 7, 0, &v, "result.qdot[i]") != 0;
         for (int j = 0; j < 7 && !bad; j++) q[7 * i + j] = at1(&v, j);
     }
     Py_DECREF(seq);
@@ -78,8 +78,8 @@ PyObject *cell_log_result(PyObject *mod, PyObject *const *args, Py_ssize_t nargs
     if (re < 0) return NULL;
     In2 e, es;
     int has_e = args[3] != Py_None, has_es = args[4] != Py_None;
-    if (has_e && in_array(args[3], 6, 0, &e, "error") != 0) return NULL;
-    if (has_es && in_array(args[4], 2, 6, &es, "errors") != 0) return NULL;
+    if (has_e && in_arg(args[3], 6, 0, &e, "error") != 0) return NULL;
+    if (has_es && in_arg(args[4], 2, 6, &es, "errors") != 0) return NULL;
     memcpy(row + C_QDOT, q, sizeof q);
     row[C_DIV] = pos;
     row[C_DIV + 1] = ang;

@@ -51,7 +51,7 @@ Logged per step: :class:`BeamLog` (preallocated; :mod:`qprate.multiarm.beam_log`
 **Compiled per-step code.** Steps 2-4 and the log row's measurement fields run in one compiled
 call (:class:`~qprate.multiarm.cell_step.CellMeasurement`, ``qprate/_native/cell_fma.c``), the
 encoders are read and the plant commanded in place (:meth:`Plant.joint_io`), the row's
-controller-side fields are one more call (as :func:`~qprate.multiarm.beam_log.record_result`):
+controller-side fields are one more call (:func:`~qprate.multiarm.beam_log.record_result`):
 the numbers are those of the sources' own methods (``tests/test_cell_native.py`` runs the
 Python step beside it, in every configuration, to rounding).
 
@@ -96,7 +96,7 @@ from ..control.protocols import CellController
 from ..errors import CellModeError, CellSizeError, InvalidParameterError, NonFiniteInputError
 from ..models import load_arm
 from ..sources.force import ForceSource
-from .beam_log import BeamLog, cell_log_result, held_result
+from .beam_log import BeamLog, held_result, record_result
 from .beam_scene import BEAM_GRASPS, PREFIXES, BeamScene
 from .calibration import (
     CalibrationError,
@@ -570,11 +570,7 @@ class BeamCellLoop:
         else:
             for i, arm in enumerate(arms):
                 plant.command(res.q_cmd[i] - self._delta[i], arm)
-        # the row's controller-side fields, as record_result (one compiled call)
-        error = shared.error if isinstance(shared, SharedMotion) else None
-        cell_log_result(log.blocks, k, res, error,
-                        shared.errors if error is None and isinstance(shared, SeparateMotion) else None)
-        log.count = k + 1
+        record_result(log, k, res, shared)  # the row's controller-side fields (one compiled call)
         log.cycle_time[k] = perf_counter() - wall
         wall = perf_counter()
         plant.step()
