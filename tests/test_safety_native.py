@@ -23,9 +23,9 @@ from qprate._fastmath import largest_difference
 from qprate.multiarm import CoupledCellController, DistributedCellController
 from qprate.qp.compiled import kernel_module
 from qprate.safety import SafeCellController, SafeCellStep, SingularityMonitor, SpeedCap
-from qprate.safety.cell_fast import FastCellPath
 from qprate.safety.filters import is_zero
 from qprate.safety.speed import _chord_bound
+from qprate.safety.steady_step import SteadyCellStep
 from studies.robust import harness as H
 
 K = kernel_module()
@@ -344,7 +344,7 @@ def test_compiled_step_gives_the_records_of_the_filters(method: str, mode: str,
     runs = []
     for compiled in (True, False):
         if not compiled:
-            monkeypatch.setattr(FastCellPath, "usable", staticmethod(lambda arms, cap: False))
+            monkeypatch.setattr(SteadyCellStep, "usable", staticmethod(lambda arms, cap: False))
         cell = H.dual_cell()
         q0 = [H.Q0["panda"].copy(), H.Q0["panda"].copy()]
         ctl = DistributedCellController(cell, "qp", H.DT, q0) if method == "distributed" else \
@@ -353,15 +353,15 @@ def test_compiled_step_gives_the_records_of_the_filters(method: str, mode: str,
         assert (safe._fast is not None) == compiled
         runs.append((cell, ctl, safe))
     taken = {"compiled": 0, "filters": 0}
-    fast_step = FastCellPath.step
+    fast_step = SteadyCellStep.step
 
-    def counted(self: FastCellPath, *args: Any) -> Any:
+    def counted(self: SteadyCellStep, *args: Any) -> Any:
         got = fast_step(self, *args)
         if got is not None:
             taken["compiled" if type(got) is SafeCellStep else "filters"] += 1
         return got
 
-    monkeypatch.setattr(FastCellPath, "step", counted)
+    monkeypatch.setattr(SteadyCellStep, "step", counted)
     n = 2
     for k in range(240):
         if k % 40 == 0:

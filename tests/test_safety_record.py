@@ -1,4 +1,4 @@
-"""``_kernel.safety_record`` (the fast step's record in one call) against the Python builders it replaces."""
+"""``_kernel.safety_record`` (the steady step's record in one call) against the Python builders it replaces."""
 
 from __future__ import annotations
 

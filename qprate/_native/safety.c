@@ -1,12 +1,12 @@
 /*
  * Compiled per-step code of the control cycle (see kernel.h): functions registered in the
  * _kernel module through the table qprate_safety_methods. The safety layer's per-step math of
- * a cell (qprate/safety/cell_fast.py, docs/architecture.md "Safety"):
+ * a cell (qprate/safety/steady_step.py, docs/architecture.md "Safety"):
  *
  *   safety_command  per arm: is the commanded twist zero, and is the arm proven outside the
  *                   singularity decelerate band (the Cholesky proof of sigma_above, linalg.c)
  *   safety_copy, safety_copies  validated copies of a command and of the readings
- *   safety_record   the record of a fast step (SafeSolutions.deferred and SafeCellStep.deferred
+ *   safety_record   the record of a steady step (SafeSolutions.deferred and SafeCellStep.deferred
  *                   of qprate/safety/state.py, in one call; result.solutions set)
  *   safety_rates    on the solved rates of every arm: the closed-chain residual before the
  *                   filters and the Cartesian speed cap's proof that no point exceeds the cap
@@ -552,7 +552,7 @@ PyMethodDef qprate_safety_methods[] = {
      "nonzero and not proven."},
     {"safety_rates", (PyCFunction)(void (*)(void))safety_rates, METH_FASTCALL,
      "safety_rates(plans, arms, jacobians, levers, reaches, q_from, coords, dt, v_max, joint, out) -> tuple or None: "
-     "the speed cap's proof on every arm's solved rates plans[i].qdot (qprate.safety.cell_fast): None when a case "
+     "the speed cap's proof on every arm's solved rates plans[i].qdot (qprate.safety.steady_step): None when a case "
      "needs the Python filters (non-finite rates, a point above v_max, a chord the bound does not prove); else "
      "out = (top speed per arm, closed-chain residual (NaN unless joint)), the rates unchanged, and the result holds "
      "each arm's mrf_lever, then each arm's rotation_to(coords)."},
@@ -564,7 +564,7 @@ PyMethodDef qprate_safety_methods[] = {
      "(xs a tuple or list of len(sizes)), else None."},
     {"safety_record", (PyCFunction)(void (*)(void))safety_record, METH_FASTCALL,
      "safety_record(step_cls, solutions_cls, result, t, out, kept, x, coords, jacobians, measure, joint) -> step: "
-     "the record of a fast step (qprate.safety.cell_fast), the objects SafeSolutions.deferred and "
+     "the record of a steady step (qprate.safety.steady_step), the objects SafeSolutions.deferred and "
      "SafeCellStep.deferred build, with result.solutions set to the solutions."},
     {NULL, NULL, 0, NULL},
 };

@@ -53,7 +53,7 @@ speed cap evaluates the chord only when its bound does not prove it within the c
 access (:class:`~qprate.safety.state.SafeSolutions`). When no filter acts (no latch, heartbeat stop,
 ramp or extra filter; every arm's twist nonzero and proven NORMAL; no tool point at the cap) the
 step is two compiled calls around ``solve`` and a record built on access
-(:mod:`qprate.safety.cell_fast`); any other case runs the filters.
+(:mod:`qprate.safety.steady_step`); any other case runs the filters.
 """
 
 from __future__ import annotations
@@ -73,7 +73,6 @@ from ..multiarm.distributed import CellControllerBase
 from ..multiarm.result import CellStepResult
 from ..qp.compiled import kernel_available, kernel_module
 from ..sources.base import Clock
-from .cell_fast import FastCellPath
 from .checks import DEFAULT, cell_configurations, check_cell_controller, step_time
 from .filters import twist_rows
 from .layer import SafetyLayer
@@ -81,6 +80,7 @@ from .singularity import SingularityMonitor, SingularityStatus
 from .speed import SpeedCap
 from .speed_filter import SpeedReport
 from .state import CONSISTENT, ArmTask, SafeCellStep, SafeSolutions, SafetyState, singularity_state
+from .steady_step import SteadyCellStep
 from .watchdog import clip_configuration
 
 _K = kernel_module() if kernel_available() else None
@@ -124,9 +124,9 @@ class SafeCellController(SafetyLayer):
         arms = tuple(self.cell.arms)
         self._nq = tuple(a.nq for a in arms) if _K is not None and all(a.nq == a.nv for a in arms) else None
         monitor, cap = self.singularity, self.speed_cap
-        # the compiled steady-state step (qprate.safety.cell_fast), when both filters are on and the kernel is built
-        self._fast = FastCellPath(arms, monitor, cap, isinstance(controller, CellControllerBase)) \
-            if monitor is not None and cap is not None and FastCellPath.usable(arms, cap) else None
+        # the compiled steady-state step (qprate.safety.steady_step), when both filters are on and the kernel is built
+        self._fast = SteadyCellStep(arms, monitor, cap, isinstance(controller, CellControllerBase)) \
+            if monitor is not None and cap is not None and SteadyCellStep.usable(arms, cap) else None
 
     # ------------------------------------------------------------------ commands
     def halt(self) -> None:

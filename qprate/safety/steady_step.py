@@ -49,7 +49,7 @@ _NAN = float("nan")
 MAX_ARMS = 32
 
 
-class FastCellPath:
+class SteadyCellStep:
     """The compiled steady-state step of a cell's supervisor (module doc).
 
     Args:
