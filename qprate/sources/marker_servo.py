@@ -84,6 +84,7 @@ class MarkerServoSource(RateSource):
         self._poses += 1
         self._t_measure = t
         self._lost = False
+        self._pose_changed()
         return True
 
     def _image_lost(self) -> bool:
@@ -95,6 +96,15 @@ class MarkerServoSource(RateSource):
     def _stored_reference(self) -> None:
         """A new reference: the subclasses' per-step values are to be computed again."""
         self._poses += 1
+        self._pose_changed()
+
+    def _pose_changed(self) -> None:
+        """Hook called when a reference or a measurement is stored; default: nothing.
+
+        A subclass may compute its per-pose values here, with the image's processing, instead of in
+        the first control step after it.
+        """
+        return
 
     @property
     def measurement(self) -> pin.SE3 | None:

@@ -244,13 +244,21 @@ class RelativeVisionSource(MarkerServoSource):
         if status is not None:
             return status
         if self._poses != self._step_key:  # the error and the rotation change with a new pose only
-            assert self._measurement is not None and self._desired is not None
-            pose = self._measurement * self._marker_T_mrf
-            self._step_error[:] = pose_error(pose, self._desired)
-            self._mrf_R_target = pose.rotation.T.copy()
-            self._step_key = self._poses
+            self._pose_changed()
         out[:] = self._step_error
         return STATUS_OK
+
+    def _pose_changed(self) -> None:
+        """The error ``e`` (T axes) and ``MRF_R_T`` of the stored measurement and reference, once per pose.
+
+        Computed when the pose arrives, with the image's processing, not in the control step that first uses it.
+        """
+        if self._measurement is None or self._desired is None:
+            return
+        pose = self._measurement * self._marker_T_mrf
+        self._step_error[:] = pose_error(pose, self._desired)
+        self._mrf_R_target = pose.rotation.T.copy()
+        self._step_key = self._poses
 
     def _shape(self, rate: np.ndarray, t: float) -> None:
         """Saturate ``K_V * e`` (MRF twist, T axes), then rotate it to MRF axes."""

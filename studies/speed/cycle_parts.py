@@ -4,21 +4,21 @@ One more run of the shipped beam insertion (``qprate demo``'s task, headless) wi
 each public phase the loop calls, so that the parts add up to the cycle that
 ``cycle_benchmark`` in ``run.py`` times (``BeamLog.cycle_time``):
 
-* ``kinematics``: the safety layer's ``update`` (both arms' Pinocchio kinematics at the readings);
+* ``kinematics``: the safety layer's ``update`` (both arms' Pinocchio kinematics at the readings and
+  the per-update quantities derived from them: the wrist Jacobian in World axes, ``World_R_MRF``,
+  the MRF lever and origin);
 * ``sources``: the shared command ``shared(t, cell)`` (the position source with the scripted
   joystick, the vision source's twist, or zero in the force phase);
 * ``F/T and FMA``: the loop's compiled measurement step ``CellMeasurement.run`` (both
   sensors' readings, both force sources' reading, contact wrench and FMA correction, the load
   balancing, the FMA split and the MRF -> CRF rotation, the sum with the shared twist, and the log
-  row's measurement fields, the sources' counters and status); it asks the arms first for their
-  ``World_R_MRF`` of the update, so it also pays for the arms' computing it (kept for the rest of
-  the step: the safety layer's filters and the cell's divergence read it afterwards);
+  row's measurement fields, the sources' counters and status);
 * ``QP solve``: the cell controller's ``solve`` (both arms' compiled kernel);
 * ``commit``: the cell controller's ``commit`` (integration, divergence, re-estimation, twist mismatch);
 * ``safety filters``: the safety layer's ``step_updated`` less ``solve`` and ``commit`` (ramp,
   holds, singularity filter, speed cap, the step's record);
-* ``log row``: the compiled ``cell_log_result`` (the row's controller-side fields: rates, divergence,
-  errors; as ``record_result``, which the loop calls no more);
+* ``log row``: ``record_result`` (the row's controller-side fields: rates, divergence, errors, in
+  one compiled call);
 * ``rest of the loop``: the cycle less all of the above (encoder read, the twist check, the plant
   command, the loop's own bookkeeping).
 
@@ -64,7 +64,7 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
     run = BeamInsertion(load_beam_task(None), resolver=mode, video=False)
     loop = run.loop
     start, loop_step, task_step = loop.start, loop.step, run.step
-    record = plant_loop.cell_log_result
+    record = plant_loop.record_result
 
     def instrumented_start() -> None:
         start()
@@ -94,11 +94,11 @@ def cycle_breakdown(mode: str = "qp") -> dict[str, object]:
     loop.start = instrumented_start
     loop.step = instrumented_loop_step
     run.step = instrumented_task_step
-    plant_loop.cell_log_result = _timed(record, acc, "log row")
+    plant_loop.record_result = _timed(record, acc, "log row")
     try:
         report = run.run()
     finally:
-        plant_loop.cell_log_result = record
+        plant_loop.record_result = record
         run.close()
     log = loop.log
     n = int(log.count)
