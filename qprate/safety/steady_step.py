@@ -98,7 +98,8 @@ class SteadyCellStep:
             return None
         plan = ctl.solve(x, coords)
         out = self._out
-        kept = _K.safety_rates(plan.plans, self.arms, jacs, self.levers, self.reaches, ctl.q_cmd, coords,
+        starts = ctl.q_cmd_views if self.fresh_results else ctl.q_cmd  # the library's controllers: no copies
+        kept = _K.safety_rates(plan.plans, self.arms, jacs, self.levers, self.reaches, starts, coords,
                                float(ctl.dt), self.cap.v_max, joint, out)
         if kept is None:
             return plan
