@@ -602,55 +602,75 @@ def growth_exponent(results: dict[int, dict[str, dict[str, float]]], name: str) 
     return float(np.polyfit(np.log(d), np.log(t), 1)[0])
 
 
-def cycle_benchmark(pink_steps: int = 2000) -> dict[str, object]:
+def cycle_benchmark(rounds: int = 3, pink_steps: int = 700) -> dict[str, object]:
     """The main job's control cycle in both modes, Pink's one-arm step and the demo's real-time factor.
+
+    ``rounds`` interleaved rounds, each one run of the shipped insertion per mode and ``pink_steps``
+    timed steps of Pink's one-arm step (after 300 untimed ones in the first round), so that a spell
+    of load on a shared machine spreads over both modes and Pink instead of falling on one of them;
+    the statistics pool every step of every round.
 
     Returns:
         ``{"modes": {mode: {median, p90, p99 [µs], tail (p99 / median), physics_median [µs],
-        steps, success, real_time_factor}}, "pink": {solver, median, p90, p99 [µs]}, "date"}``.
+        steps, runs, success, simulated, wall, real_time_factor (the median over the rounds), phases}},
+        "pink": {solver, median, p90, p99 [µs]}, "parts", "rounds", "date"}``.
     """
     from qprate.tasks.cell import BeamInsertion
     from qprate.tasks.cell_script import load_beam_task
 
     task = load_beam_task(None)
+    solver, _ = fastest_correct(lambda s: PinkIK(7, s), ["daqp", "quadprog", "proxqp", "osqp"], 300)
+    pink = PinkIK(7, solver)
+    for k in range(300):
+        pink.step(k)
+    pink_ts: list[float] = []
+    pooled: dict[str, dict[str, list]] = {m: {"cycle": [], "physics": [], "phase": [], "reports": []}
+                                          for m in ("qp", "reference")}
+    for r in range(rounds):
+        for mode in ("qp", "reference"):
+            run = BeamInsertion(task, resolver=mode, video=False)  # start-up (models, scene, renderers) here
+            report = run.run()
+            log, acc = run.loop.log, pooled[mode]
+            acc["cycle"].append(np.asarray(log.view("cycle_time")) * 1e6)
+            acc["physics"].append(np.asarray(log.view("physics_time")) * 1e6)
+            acc["phase"].append(np.asarray(run.log.view("phase")))
+            acc["reports"].append(report)
+            run.close()
+            print(f"  round {r + 1} {mode:9s} cycle median {np.median(acc['cycle'][-1]):7.1f} µs, "
+                  f"{report.real_time_factor:.2f}x real time ({'success' if report.success else 'FAILED'})",
+                  flush=True)
+        for k in range(pink_steps):
+            t0 = time.perf_counter()
+            pink.step(300 + r * pink_steps + k)
+            pink_ts.append(time.perf_counter() - t0)
     modes: dict[str, dict[str, object]] = {}
-    for mode in ("qp", "reference"):
-        run = BeamInsertion(task, resolver=mode, video=False)  # start-up (models, scene, renderers) here
-        report = run.run()
-        log = run.loop.log
-        row: dict[str, object] = dict(stats(list(log.view("cycle_time"))))
+    for mode, acc in pooled.items():
+        cyc, phase_of_row = np.concatenate(acc["cycle"]), np.concatenate(acc["phase"])
+        reports = acc["reports"]
+        row: dict[str, object] = dict(stats(list(cyc * 1e-6)))
         row["tail"] = row["p99"] / row["median"]  # type: ignore[operator]
-        row["physics_median"] = float(np.median(log.view("physics_time")) * 1e6)
-        row["steps"] = int(log.count)
-        row["success"] = bool(report.success)
-        row["simulated"] = report.simulated_time
-        row["wall"] = report.wall_time
-        row["real_time_factor"] = report.real_time_factor
-        cyc = np.asarray(log.view("cycle_time")) * 1e6
-        phase_of_row = np.asarray(run.log.view("phase"))
+        row["physics_median"] = float(np.median(np.concatenate(acc["physics"])))
+        row["steps"] = int(cyc.size)
+        row["runs"] = len(reports)
+        row["success"] = all(rep.success for rep in reports)
+        row["simulated"] = float(np.median([rep.simulated_time for rep in reports]))
+        row["wall"] = float(np.median([rep.wall_time for rep in reports]))
+        row["real_time_factor"] = float(np.median([rep.real_time_factor for rep in reports]))
         row["phases"] = {spec.name: {"steps": int(np.sum(phase_of_row == k)),
                                      "median": float(np.median(cyc[phase_of_row == k])),
                                      "p99": float(np.percentile(cyc[phase_of_row == k], 99))}
                          for k, spec in enumerate(task.phases) if np.any(phase_of_row == k)}
         modes[mode] = row
         print(f"  cycle {mode:9s} median {row['median']:8.1f}  p90 {row['p90']:8.1f}  p99 {row['p99']:8.1f} µs  "
-              f"p99/median {row['tail']:.2f}; physics median {row['physics_median']:.1f} µs; "
-              f"{report.simulated_time:.2f} s simulated in {report.wall_time:.2f} s: "
-              f"{report.real_time_factor:.2f}x real time ({'success' if report.success else 'FAILED'})", flush=True)
-    solver, _ = fastest_correct(lambda s: PinkIK(7, s), ["daqp", "quadprog", "proxqp", "osqp"], 300)
-    pink = PinkIK(7, solver)
-    ts = []
-    for k in range(pink_steps + 300):
-        t0 = time.perf_counter()
-        pink.step(k)
-        if k >= 300:
-            ts.append(time.perf_counter() - t0)
-    pk: dict[str, object] = {"solver": solver, **stats(ts)}
+              f"p99/median {row['tail']:.2f}; physics median {row['physics_median']:.1f} µs; {rounds} runs, "
+              f"median {row['real_time_factor']:.2f}x real time ({'success' if row['success'] else 'FAILED'})",
+              flush=True)
+    pk: dict[str, object] = {"solver": solver, **stats(pink_ts)}
     print(f"  Pink ({solver}) one-arm step median {pk['median']:.1f}  p99 {pk['p99']:.1f} µs", flush=True)
     parts = cycle_breakdown("qp")
     print("  cycle parts (QP mode, mean µs per step): "
           + ", ".join(f"{k} {v:.1f}" for k, v in parts["parts"].items()), flush=True)  # type: ignore[attr-defined]
-    return {"modes": modes, "pink": pk, "parts": parts,
+    return {"modes": modes, "pink": pk, "parts": parts, "rounds": rounds,
             "date": datetime.datetime.now().isoformat(timespec="seconds")}
 
 
@@ -662,7 +682,9 @@ def cycle_section(cyc: dict[str, object] | None) -> list[str]:
     pk: dict[str, float] = cyc["pink"]  # type: ignore[assignment]
     modes: dict[str, dict[str, float]] = cyc["modes"]  # type: ignore[assignment]
     L.append(
-        f"From the run of {cyc['date']}: every control step of the dual-arm beam insertion of `qprate demo` "
+        f"From the run of {cyc['date']} ({cyc.get('rounds', 1)} interleaved rounds, each one run per mode and "
+        "Pink's step; every step of every round pooled): every control step of the dual-arm beam insertion of "
+        "`qprate demo` "
         "in the MuJoCo plant (`BeamCellLoop.step`, 250 Hz), timed without the physics: encoders, both F/T "
         "sensors, the sources the insertion runs (position with the scripted joystick, the vision source's "
         "twist, force with FMA on both arms) summed per arm, the load balancing, the safety layer "
@@ -679,7 +701,7 @@ def cycle_section(cyc: dict[str, object] | None) -> list[str]:
     for mode, r in modes.items():
         L.append(f"| {mode} | {r['median']:.1f} | {r['p90']:.1f} | {r['p99']:.1f} | {r['tail']:.2f} | "
                  f"{r['median'] / pk['median']:.2f} | {r['physics_median']:.1f} | {r['steps']} | "
-                 f"{r['real_time_factor']:.2f} ({r['simulated']:.2f} s in {r['wall']:.2f} s) | "
+                 f"{r['real_time_factor']:.2f} (median run: {r['simulated']:.2f} s in {r['wall']:.2f} s) | "
                  f"{'success' if r['success'] else 'FAILED'} |")
     L.append(f"| Pink one-arm step | {pk['median']:.1f} | {pk['p90']:.1f} | {pk['p99']:.1f} | "
              f"{pk['p99'] / pk['median']:.2f} | 1 | | | | |\n")
