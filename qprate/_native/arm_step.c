@@ -203,23 +203,8 @@ static PyObject *cell_commit2(PyObject *mod, PyObject *const *args, Py_ssize_t n
         float_arg(args[8], &st, "solve_time") || float_arg(args[20], &tol_p, "position_tolerance") ||
         float_arg(args[21], &tol_a, "angle_tolerance"))
         return NULL;
-    npy_intp n = -1;
-    for (int k = 0; k < 2; k++) {
-        PyObject *o = args[k ? 3 : 1];
-        if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_DOUBLE ||
-            !PyArray_ISNOTSWAPPED((PyArrayObject *)o) || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)o) ||
-            !PyArray_ISALIGNED((PyArrayObject *)o) || PyArray_NDIM((PyArrayObject *)o) != 1 ||
-            (k == 1 && PyArray_DIMS((PyArrayObject *)o)[0] != n)) {
-            PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous native float64 (n,) array%s",
-                         k ? "qdot" : "q", k ? " of the size of q" : "");
-            return NULL;
-        }
-        n = PyArray_DIMS((PyArrayObject *)o)[0];
-    }
-    if (!PyArray_Check(state_o) || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)state_o)) {
-        PyErr_SetString(PyExc_TypeError, "state must be a C-contiguous numpy array");
-        return NULL;
-    }
+    npy_intp n = batch_sizes(args[1], args[3], state_o);
+    if (n < 0) return NULL;
     Py_ssize_t n0 = PyLong_AsSsize_t(args[5]);
     if (n0 == -1 && PyErr_Occurred()) return NULL;
     if (n0 < 1 || n0 >= n) {

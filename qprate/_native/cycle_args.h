@@ -109,4 +109,27 @@ static PyObject *copy_of(PyObject *o, npy_intp n) {
     return c;
 }
 
+/* The common size n of a step's committed configurations q and rates qdot (C-contiguous native float64
+ * (n,) arrays) and a check of its report buffer `state` (a C-contiguous array), or -1 with a TypeError. */
+static npy_intp batch_sizes(PyObject *q, PyObject *qdot, PyObject *state) {
+    npy_intp n = -1;
+    for (int k = 0; k < 2; k++) {
+        PyObject *o = k ? qdot : q;
+        if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_DOUBLE ||
+            !PyArray_ISNOTSWAPPED((PyArrayObject *)o) || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)o) ||
+            !PyArray_ISALIGNED((PyArrayObject *)o) || PyArray_NDIM((PyArrayObject *)o) != 1 ||
+            (k == 1 && PyArray_DIMS((PyArrayObject *)o)[0] != n)) {
+            PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous native float64 (n,) array%s",
+                         k ? "qdot" : "q", k ? " of the size of q" : "");
+            return -1;
+        }
+        n = PyArray_DIMS((PyArrayObject *)o)[0];
+    }
+    if (!PyArray_Check(state) || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)state)) {
+        PyErr_SetString(PyExc_TypeError, "state must be a C-contiguous numpy array");
+        return -1;
+    }
+    return n;
+}
+
 #endif

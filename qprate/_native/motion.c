@@ -222,23 +222,8 @@ static PyObject *step_metrics2(PyObject *mod, PyObject *const *args, Py_ssize_t 
 static PyObject *batch_copies(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
     (void)mod;
     if (nargs_is(nargs, 4, "batch_copies")) return NULL;
-    npy_intp n = -1;
-    for (int k = 0; k < 2; k++) {
-        PyObject *o = args[k];
-        if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_DOUBLE ||
-            !PyArray_ISNOTSWAPPED((PyArrayObject *)o) || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)o) ||
-            !PyArray_ISALIGNED((PyArrayObject *)o) || PyArray_NDIM((PyArrayObject *)o) != 1 ||
-            (k == 1 && PyArray_DIMS((PyArrayObject *)o)[0] != n)) {
-            PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous native float64 (n,) array%s",
-                         k ? "qdot" : "q", k ? " of the size of q" : "");
-            return NULL;
-        }
-        n = PyArray_DIMS((PyArrayObject *)o)[0];
-    }
-    if (!PyArray_Check(args[2]) || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)args[2])) {
-        PyErr_SetString(PyExc_TypeError, "state must be a C-contiguous numpy array");
-        return NULL;
-    }
+    npy_intp n = batch_sizes(args[0], args[1], args[2]);
+    if (n < 0) return NULL;
     Py_ssize_t n0 = PyLong_AsSsize_t(args[3]);
     if (n0 == -1 && PyErr_Occurred()) return NULL;
     if (n0 < 0 || n0 > n) {
